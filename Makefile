@@ -1,0 +1,26 @@
+# The README's two commands: `make demo` (the main job on the built-in sample) and
+# `make test` (the whole suite). Both create and fill the virtual environment first.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+OUT ?= out/demo
+
+.PHONY: demo test bench lint clean
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+demo: $(VENV)/.installed
+	$(VENV)/bin/liptrack demo --out $(OUT)
+
+test: $(VENV)/.installed
+	$(PY) -m ruff check .
+	$(PY) -m pytest
+
+bench: $(VENV)/.installed
+	$(PY) scripts/benchmark_tracker.py
+
+clean:
+	rm -rf $(VENV) out

@@ -1,0 +1,122 @@
+"""3-class k-means on hue features: lips, face, background (section 2.1).
+
+Two features per pixel: the mean of U in a square neighbourhood, and the largest
+deviation of U from that mean inside the neighbourhood. Centres are initialised
+from the hue histogram (the mode of U is the mean face hue: the face covers most
+of the analysed region), re-estimated on every frame so the classes follow
+lighting changes, and warm-started from the previous frame's centres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+LIPS, FACE, BACKGROUND = 0, 1, 2
+CLASS_NAMES = ("lips", "face", "background")
+
+
+@dataclass(frozen=True)
+class KMeansParams:
+    #: Side of the square neighbourhood, in working pixels (odd).
+    neighbourhood: int = 5
+    #: Weight of the deviation feature against the mean feature in the distance.
+    deviation_weight: float = 0.5
+    #: Initial lip centre below the face hue, as a fraction of (255 - face hue) and
+    #: at least `min_lip_offset` hue levels: lips are redder, so lower in U.
+    lip_offset_fraction: float = 0.5
+    min_lip_offset: float = 8.0
+    iterations: int = 6
+    #: Where the lip/face decision boundary sits between the two centres (0 = at the
+    #: lip centre, 0.5 = plain nearest centre). The lip class is a few percent of the
+    #: pixels, so the midpoint takes in the darker tail of the much larger skin class;
+    #: moving the boundary toward the lip centre is the Bayes decision with those
+    #: class sizes as priors. 0.3 was measured best on the dev clips (precision 0.8-0.9
+    #: against the reference mouth polygon, recall about 0.9).
+    lip_boundary: float = 0.3
+    #: A warm start is abandoned (centres re-initialised from the histogram) when it
+    #: ends with more than this fraction of lip pixels: the classes have drifted.
+    max_lip_fraction: float = 0.35
+
+
+def hue_features(hue: np.ndarray, neighbourhood: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbourhood mean of U and the largest |U - mean| in the neighbourhood (float32 maps)."""
+    k = int(neighbourhood) | 1
+    mean = cv2.blur(hue, (k, k), borderType=cv2.BORDER_REPLICATE)
+    kernel = np.ones((k, k), np.uint8)
+    high = cv2.dilate(hue, kernel, borderType=cv2.BORDER_REPLICATE) - mean
+    low = mean - cv2.erode(hue, kernel, borderType=cv2.BORDER_REPLICATE)
+    return mean, np.maximum(high, low)
+
+
+def face_hue(hue: np.ndarray) -> float:
+    """Mean face hue: the mode of the U histogram over non-saturated pixels (smoothed)."""
+    values = hue[hue < 254.5]
+    if values.size < 16:
+        return 200.0
+    hist = np.bincount(values.astype(np.int32).ravel(), minlength=256).astype(np.float32)
+    hist = np.convolve(hist, np.ones(7, np.float32) / 7.0, mode="same")
+    # The face is most of the region, so its hue is the largest peak; refine to the
+    # mean of the values near the peak so the centre is not quantised.
+    peak = int(np.argmax(hist))
+    near = values[np.abs(values - peak) <= 6]
+    return float(near.mean()) if near.size else float(peak)
+
+
+def initial_centres(hue: np.ndarray, params: KMeansParams = KMeansParams()) -> np.ndarray:
+    """(3, 2) centres (mean U, deviation) for lips, face and background from the histogram."""
+    face = face_hue(hue)
+    lip = face - max(params.min_lip_offset, params.lip_offset_fraction * (255.0 - face))
+    return np.array([[lip, 4.0], [face, 2.0], [255.0, 0.0]], np.float32)
+
+
+def classify(
+    hue: np.ndarray,
+    centres: np.ndarray | None = None,
+    params: KMeansParams = KMeansParams(),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Class map (uint8 H x W: LIPS, FACE, BACKGROUND) and the re-estimated (3, 2) centres.
+
+    ``centres`` warm-starts the iterations (the previous frame's); None initialises
+    from the hue histogram.
+    """
+    mean, deviation = hue_features(hue, params.neighbourhood)
+    if centres is not None:
+        labels, new = _lloyd(mean, deviation, np.array(centres, np.float32), params)
+        if (labels == LIPS).mean() <= params.max_lip_fraction:
+            return labels, new
+    return _lloyd(mean, deviation, initial_centres(hue, params), params)
+
+
+def _lloyd(mean: np.ndarray, deviation: np.ndarray, centres: np.ndarray, params: KMeansParams):
+    """Lloyd iterations from ``centres``; labels in semantic order and the final centres."""
+    centres = centres.copy()
+    w = np.float32(params.deviation_weight)
+    m = mean.ravel()
+    d = deviation.ravel() * w
+    labels = np.zeros(m.shape, np.uint8)
+    for _ in range(params.iterations):
+        dist = (m[None, :] - centres[:, 0:1]) ** 2 + (d[None, :] - centres[:, 1:2] * w) ** 2
+        labels = np.argmin(dist, axis=0).astype(np.uint8)
+        counts = np.bincount(labels, minlength=3)
+        sum_m = np.bincount(labels, weights=m, minlength=3)
+        sum_d = np.bincount(labels, weights=d, minlength=3)
+        new = centres.copy()
+        present = counts > 0
+        new[present, 0] = sum_m[present] / counts[present]
+        new[present, 1] = sum_d[present] / counts[present] / w
+        if np.allclose(new, centres, atol=0.05):
+            centres = new
+            break
+        centres = new
+    # Keep the semantic order: lips have the lowest hue, background the highest.
+    order = np.argsort(centres[:, 0], kind="stable")
+    remap = np.empty(3, np.uint8)
+    remap[order] = np.arange(3, dtype=np.uint8)
+    centres = centres[order]
+    labels = remap[labels]
+    boundary = centres[LIPS, 0] + params.lip_boundary * (centres[FACE, 0] - centres[LIPS, 0])
+    labels[(labels == LIPS) & (m >= boundary)] = FACE
+    return labels.reshape(mean.shape), centres

@@ -1,0 +1,181 @@
+"""Lip bounding box: the causal non-linear filter M (Eq. 3) and the lip component.
+
+    M(i) = 1 + sum_{j in nu(i)} a_j M(j)   if i is a lip pixel
+           0                               otherwise                   (Eq. 3)
+
+nu(i) is the causal, connected neighbourhood of i in a raster scan: left, upper
+left, up, upper right. A large left coefficient and small upper ones make M grow
+along horizontal runs and saturate quickly across rows, so the biggest
+horizontally elongated reddish shape (the mouth) gets the highest value, above
+the ears and other blobs. The box is that of the connected lip component through
+the maximum of M, joined with the components near the Lucas-Kanade points when
+the two lips have split into two regions (an open [a]).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MFilterParams:
+    #: Coefficients a_j of Eq. 3: left, upper left, up, upper right.
+    left: float = 0.95
+    upper_left: float = 0.01
+    up: float = 0.02
+    upper_right: float = 0.01
+
+
+def m_filter(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.ndarray:
+    """M of Eq. 3 for a boolean lip mask (H, W); float32 (H, W).
+
+    Rows are scanned in order; inside a row the recurrence y[x] = c[x] + a y[x-1]
+    restarts at every run of lip pixels, so it is solved for the whole row at once:
+    y[x] = a^q (C[x] - C[s - 1]) with q = x - s the offset from the run start s and
+    C the cumulative sum of a^-q c over the row.
+    """
+    lip = np.asarray(lip, bool)
+    h, w = lip.shape
+    out = np.zeros((h, w), np.float64)
+    if h == 0 or w == 0 or not lip.any():
+        return out.astype(np.float32)
+    a = params.left
+    cols = np.arange(w)
+    # Run starts for every row at once: s = last index at or before x where a run began.
+    starts = lip & ~np.concatenate([np.zeros((h, 1), bool), lip[:, :-1]], axis=1)
+    start_idx = np.maximum.accumulate(np.where(starts, cols, 0), axis=1)
+    q = np.where(lip, cols - start_idx, 0)
+    grow = np.power(a, q)
+    shrink = np.where(lip, 1.0 / grow, 0.0)
+    prev = np.zeros(w + 2)
+    for r in range(h):
+        c = 1.0 + params.up * prev[1:-1] + params.upper_left * prev[:-2] + params.upper_right * prev[2:]
+        cum = np.cumsum(c * shrink[r])
+        base = np.where(start_idx[r] > 0, cum[start_idx[r] - 1], 0.0)
+        row = np.where(lip[r], grow[r] * (cum - base), 0.0)
+        out[r] = row
+        prev[1:-1] = row
+    return out.astype(np.float32)
+
+
+def m_filter_reference(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.ndarray:
+    """Eq. 3 pixel by pixel, as written in the paper (slow; for tests and reading)."""
+    h, w = lip.shape
+    m = np.zeros((h + 1, w + 2), np.float64)
+    for r in range(h):
+        for x in range(w):
+            if lip[r, x]:
+                m[r + 1, x + 1] = (
+                    1.0
+                    + params.left * m[r + 1, x]
+                    + params.upper_left * m[r, x]
+                    + params.up * m[r, x + 1]
+                    + params.upper_right * m[r, x + 2]
+                )
+    return m[1:, 1:-1].astype(np.float32)
+
+
+@dataclass
+class LipRegion:
+    """The mouth as found in the lip map: box (x0, y0, x1, y1 inclusive) and its mask."""
+
+    box: tuple[int, int, int, int]
+    mask: np.ndarray  # bool (H, W): the lip pixels of the mouth component(s)
+    peak: tuple[int, int]  # (x, y) of the maximum of M
+
+
+def lip_region(
+    lip: np.ndarray,
+    m: np.ndarray,
+    linked_points: np.ndarray | None = None,
+    link_box: tuple[int, int, int, int] | None = None,
+    min_area: int = 12,
+) -> LipRegion | None:
+    """The connected lip component through the maximum of M, plus the linked ones.
+
+    ``linked_points`` (N, 2) are Lucas-Kanade outer-lip points in the same
+    coordinates; ``link_box`` is the box they predict. A component that contains
+    one of the points, or lies mostly inside the predicted box, is joined to the
+    mouth, which is how an upper and a lower lip that have separated are read as
+    one mouth. None when there is no lip pixel or the mouth component is tiny.
+    """
+    if not lip.any():
+        return None
+    peak_flat = int(np.argmax(m))
+    py, px = divmod(peak_flat, m.shape[1])
+    if m[py, px] <= 0:
+        return None
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(lip.astype(np.uint8), connectivity=8)
+    keep = {int(labels[py, px])}
+    if linked_points is not None and len(linked_points):
+        h, w = lip.shape
+        pts = np.round(linked_points).astype(int)
+        ok = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
+        # Search a little around each point: LK points sit on the contour, which is
+        # the edge of the component.
+        for x, y in pts[ok]:
+            patch = labels[max(0, y - 2) : y + 3, max(0, x - 2) : x + 3]
+            keep.update(int(v) for v in np.unique(patch) if v)
+    if link_box is not None:
+        bx0, by0, bx1, by1 = link_box
+        for lab in range(1, n):
+            x, y, bw, bh, area = stats[lab]
+            ix = max(0, min(x + bw - 1, bx1) - max(x, bx0) + 1)
+            iy = max(0, min(y + bh - 1, by1) - max(y, by0) + 1)
+            if area >= min_area and ix * iy >= 0.6 * bw * bh:
+                keep.add(lab)
+    keep.discard(0)
+    mask = np.isin(labels, list(keep))
+    if linked_points is None and link_box is None:
+        mask = _trim_bridges(mask, py)
+        keep = {lab for lab in keep if (mask & (labels == lab)).any()}
+        keep |= _facing_lip(labels, stats, mask)
+        mask |= np.isin(labels, list(keep)) & ~np.isin(labels, [int(labels[py, px])])
+    if mask.sum() < min_area:
+        return None
+    ys, xs = np.nonzero(mask)
+    return LipRegion(
+        box=(int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())), mask=mask, peak=(px, py)
+    )
+
+
+def _facing_lip(labels: np.ndarray, stats: np.ndarray, mouth: np.ndarray) -> set[int]:
+    """Without tracked points (a first frame, a still), the other lip of an open mouth:
+    a component right above or below the mouth, spanning most of the same columns."""
+    ys, xs = np.nonzero(mouth)
+    x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
+    width, area = x1 - x0 + 1, int(mouth.sum())
+    found = set()
+    own = set(np.unique(labels[mouth]).tolist())
+    for lab in range(1, len(stats)):
+        if lab in own:
+            continue
+        x, y, bw, bh, a = stats[lab]
+        overlap = min(x + bw - 1, x1) - max(x, x0) + 1
+        gap = max(y - y1, y0 - (y + bh - 1))
+        if a >= 0.2 * area and overlap >= 0.6 * min(bw, width) and 0 < gap <= 0.6 * width:
+            found.add(lab)
+    return found
+
+
+def _trim_bridges(mask: np.ndarray, peak_row: int, fraction: float = 0.15) -> np.ndarray:
+    """Cut the component at narrow rows above and below the row of the M maximum.
+
+    On first sight (no Lucas-Kanade points yet) the mouth is closed, as the paper
+    asks, so it is one band of wide rows; a philtrum or a chin shadow joins other
+    reddish areas to it through rows with few lip pixels.
+    """
+    counts = mask.sum(axis=1)
+    band = counts[max(0, peak_row - 2) : peak_row + 3]
+    threshold = fraction * float(band.max())
+    lo = hi = peak_row
+    while lo > 0 and counts[lo - 1] >= threshold:
+        lo -= 1
+    while hi < len(counts) - 1 and counts[hi + 1] >= threshold:
+        hi += 1
+    out = np.zeros_like(mask)
+    out[lo : hi + 1] = mask[lo : hi + 1]
+    return out

@@ -1,0 +1,75 @@
+"""LUX colour space: luminance L (Eq. 1) and the simplified hue U (Eq. 2).
+
+    L = (R+1)^0.3 (G+1)^0.6 (B+1)^0.1 - 1                       (Eq. 1)
+    U = 256 (L+1)/(R+1)   if R > L and L >= lambda               (Eq. 2)
+        255               otherwise
+
+U is low on lips (red chromaticity), higher on skin, and saturated at 255 on
+non-reddish pixels (background, teeth) and on very dark ones (mouth cavity,
+nostrils). This runs on every pixel of every frame, so both are built from
+per-channel lookup tables: log(L+1) is a weighted sum of three table entries,
+and U = 256 exp(log(L+1) - log(R+1)).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Per-channel tables of the weighted logarithms in Eq. 1 (float32: the precision
+# the rest of the chain uses).
+_LEVELS = np.arange(256, dtype=np.float64)
+LOG_R = (0.3 * np.log1p(_LEVELS)).astype(np.float32)
+LOG_G = (0.6 * np.log1p(_LEVELS)).astype(np.float32)
+LOG_B = (0.1 * np.log1p(_LEVELS)).astype(np.float32)
+LOG_R_FULL = np.log1p(_LEVELS).astype(np.float32)
+
+#: Fraction of the mean luminance of the analysed region below which a pixel
+#: counts as "very dark" (lambda = LAMBDA_FRACTION * mean L). The paper gives no
+#: value; 0.35 puts the threshold well under skin and lips in shade (which stay
+#: above half the mean) and above the mouth cavity and nostrils (under a quarter).
+LAMBDA_FRACTION = 0.35
+#: Bounds on lambda, in luminance levels, so that a very dark or very bright
+#: frame still gets a usable threshold.
+LAMBDA_MIN, LAMBDA_MAX = 8.0, 80.0
+
+
+def lux_luminance(bgr: np.ndarray) -> np.ndarray:
+    """L of Eq. 1 for a BGR uint8 image (H, W, 3); float32 (H, W) in 0..255."""
+    b, g, r = bgr[..., 0], bgr[..., 1], bgr[..., 2]
+    return np.expm1(LOG_R[r] + LOG_G[g] + LOG_B[b])
+
+
+def default_lambda(luminance: np.ndarray) -> float:
+    """Dark threshold lambda from the region's luminance statistics (see LAMBDA_FRACTION)."""
+    return float(np.clip(LAMBDA_FRACTION * float(luminance.mean()), LAMBDA_MIN, LAMBDA_MAX))
+
+
+def lux(bgr: np.ndarray, dark_threshold: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """L (Eq. 1) and U (Eq. 2) of a BGR uint8 image.
+
+    Returns ``(L, U, lambda)``: two float32 (H, W) maps and the dark threshold used
+    (``dark_threshold``, or :func:`default_lambda` of this image when None).
+    """
+    if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
+        raise ValueError(f"lux needs a BGR uint8 image (H, W, 3), got {bgr.dtype} {bgr.shape}")
+    b, g, r = bgr[..., 0], bgr[..., 1], bgr[..., 2]
+    log_l1 = LOG_R[r] + LOG_G[g] + LOG_B[b]
+    luminance = np.expm1(log_l1)
+    lam = default_lambda(luminance) if dark_threshold is None else float(dark_threshold)
+    hue = 256.0 * np.exp(log_l1 - LOG_R_FULL[r])
+    hue[(r <= luminance) | (luminance < lam)] = 255.0
+    np.minimum(hue, 255.0, out=hue)
+    return luminance, hue, lam
+
+
+def is_colour(bgr: np.ndarray) -> bool:
+    """False for greyscale content stored as BGR (all three channels about equal).
+
+    Compression leaves several levels of chroma error on grey footage (5 on an
+    MPEG-4 grey frame), so the test is
+    statistical: a colour face differs between R, G and B by tens of levels.
+    """
+    step = max(1, min(bgr.shape[:2]) // 96)
+    small = bgr[::step, ::step].astype(np.int16)
+    spread = np.abs(small[..., 2] - small[..., 1]) + np.abs(small[..., 1] - small[..., 0])
+    return float(spread.mean()) >= 10.0 or float(np.percentile(spread, 99)) >= 24.0

@@ -1,0 +1,136 @@
+"""Pictures for people: overlays on footage, stage images (paper Fig. 2-5), contact sheets."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .kmeans import BACKGROUND, FACE, LIPS
+from .tracker import FrameResult, Stages
+
+# BGR colours, one per thing drawn, so every picture reads the same way.
+BOX_COLOUR = (255, 160, 0)
+OUTER_COLOUR = (0, 255, 0)
+INNER_COLOUR = (0, 220, 255)
+POINT_COLOUR = (0, 0, 255)
+CORRECTED_COLOUR = (255, 0, 255)
+FACE_COLOUR = (200, 200, 200)
+CLASS_COLOURS = {LIPS: (60, 40, 200), FACE: (140, 190, 230), BACKGROUND: (90, 60, 30)}
+
+_SHIFT = 4  # sub-pixel drawing: coordinates in 1/16 pixel
+
+
+def _pts(xy: np.ndarray) -> np.ndarray:
+    return np.round(np.asarray(xy) * (1 << _SHIFT)).astype(np.int32).reshape(-1, 1, 2)
+
+
+def draw_result(image: np.ndarray, result: FrameResult, corrected: set[str] | None = None) -> np.ndarray:
+    """A copy of ``image`` with the face box, lip box, contours and control points drawn."""
+    out = image.copy()
+    thick = max(1, round(min(out.shape[:2]) / 300))
+    if result.face:
+        x, y, w, h = result.face
+        cv2.rectangle(out, (x, y), (x + w, y + h), FACE_COLOUR, thick)
+    if not result.tracked:
+        cv2.putText(
+            out,
+            f"lost: {result.reason}",
+            (4, out.shape[0] - 6),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.35 * thick,
+            (0, 0, 255),
+            thick,
+            cv2.LINE_AA,
+        )
+        return out
+    x0, y0, x1, y1 = result.bbox
+    cv2.rectangle(out, _pts([x0, y0])[0, 0], _pts([x1, y1])[0, 0], BOX_COLOUR, thick, cv2.LINE_AA, _SHIFT)
+    cv2.polylines(out, [_pts(result.outer)], True, OUTER_COLOUR, thick, cv2.LINE_AA, _SHIFT)
+    cv2.polylines(out, [_pts(result.inner)], True, INNER_COLOUR, thick, cv2.LINE_AA, _SHIFT)
+    corrected = corrected or set()
+    for name, xy in result.points.items():
+        colour = CORRECTED_COLOUR if name in corrected else POINT_COLOUR
+        cv2.circle(out, _pts(xy)[0, 0], (thick + 1) << _SHIFT, colour, -1, cv2.LINE_AA, _SHIFT)
+    return out
+
+
+def _to_bgr(gray: np.ndarray) -> np.ndarray:
+    g = np.clip(gray, 0, 255).astype(np.uint8)
+    return cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
+
+
+def stage_images(stages: Stages) -> dict[str, np.ndarray]:
+    """The chain's stages as BGR pictures in working pixels, named after the paper's figures."""
+    pics: dict[str, np.ndarray] = {"image": stages.image.copy(), "hue_U": _to_bgr(stages.hue)}
+    if stages.classes is not None:
+        cmap = np.zeros((*stages.classes.shape, 3), np.uint8)
+        for c, colour in CLASS_COLOURS.items():
+            cmap[stages.classes == c] = colour
+        pics["classes"] = cmap
+    if stages.m is not None:
+        m = stages.m
+        mm = _to_bgr(255.0 * m / max(1e-6, float(m.max())))
+        if stages.region is not None:
+            px, py = stages.region.peak
+            cv2.drawMarker(mm, (px, py), (0, 0, 255), cv2.MARKER_CROSS, 7, 1)
+        pics["M_filter"] = mm
+    if stages.region is not None:
+        box = stages.image.copy()
+        x0, y0, x1, y1 = stages.region.box
+        box[stages.region.mask] = (0.5 * box[stages.region.mask] + (0, 0, 127)).astype(np.uint8)
+        cv2.rectangle(box, (x0, y0), (x1, y1), BOX_COLOUR, 1)
+        pics["lip_box"] = box
+    if stages.outer is not None:
+        snakes = stages.image.copy()
+        for contour, colour in (
+            (stages.initial_outer, BOX_COLOUR),
+            (stages.outer, OUTER_COLOUR),
+            (stages.inner, INNER_COLOUR),
+        ):
+            if contour is not None:
+                cv2.polylines(snakes, [_pts(contour.polygon())], True, colour, 1, cv2.LINE_AA, _SHIFT)
+        pics["snakes"] = snakes
+    return pics
+
+
+def _label(image: np.ndarray, text: str) -> np.ndarray:
+    out = image.copy()
+    cv2.putText(out, text, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (0, 0, 0), 2, cv2.LINE_AA)
+    cv2.putText(out, text, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def contact_sheet(rows: list[list[tuple[str, np.ndarray]]], cell_height: int = 120) -> np.ndarray:
+    """Labelled pictures in a grid: one row per list, each scaled to ``cell_height``."""
+    rendered = []
+    for row in rows:
+        cells = []
+        for label, pic in row:
+            w = max(1, round(pic.shape[1] * cell_height / pic.shape[0]))
+            cell = cv2.resize(
+                pic,
+                (w, cell_height),
+                interpolation=cv2.INTER_NEAREST if pic.shape[0] < cell_height else cv2.INTER_AREA,
+            )
+            cells.append(
+                cv2.copyMakeBorder(_label(cell, label), 2, 2, 2, 2, cv2.BORDER_CONSTANT, value=(40, 40, 40))
+            )
+        rendered.append(np.hstack(cells) if cells else np.zeros((cell_height + 4, 4, 3), np.uint8))
+    width = max(r.shape[1] for r in rendered)
+    rendered = [
+        cv2.copyMakeBorder(r, 0, 0, 0, width - r.shape[1], cv2.BORDER_CONSTANT, value=(40, 40, 40))
+        for r in rendered
+    ]
+    return np.vstack(rendered)
+
+
+def stages_sheet(frames: list[tuple[int, Stages]], cell_height: int = 120) -> np.ndarray:
+    """One row per frame: the chain's stages left to right."""
+    order = ("image", "hue_U", "classes", "M_filter", "lip_box", "snakes")
+    rows = []
+    for index, stages in frames:
+        pics = stage_images(stages)
+        rows.append(
+            [(f"{name} #{index}" if name == "image" else name, pics[name]) for name in order if name in pics]
+        )
+    return contact_sheet(rows, cell_height)

@@ -1,0 +1,185 @@
+"""Track a whole input: the loop shared by the command line, scripts and Blender.
+
+Frames are streamed (never all held in memory); the overlay video is written as
+frames go by; every output is written atomically; a cancel (Ctrl-C, or the
+``cancel`` callback) keeps the frames done so far.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .atomic import OutputError, atomic_path, check_writable
+from .footage import Footage
+from .overlay import draw_result, stage_images, stages_sheet
+from .tracker import FrameResult, Tracker, TrackerParams
+from .trackfile import track_document, write_track
+
+VIDEO_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v"}
+IMAGE_OUT_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+#: Frames shown in the contact sheet of stages.
+SHEET_FRAMES = 6
+
+
+@dataclass
+class TrackOutputs:
+    json: Path | None = None
+    overlay: Path | None = None
+    debug: Path | None = None
+    sheet: Path | None = None
+
+
+@dataclass
+class TrackRun:
+    document: dict
+    results: list[FrameResult] = field(default_factory=list)
+    cancelled: bool = False
+
+
+class _OverlayWriter:
+    """Overlay output: a video written frame by frame, or one picture (the first frame)."""
+
+    def __init__(self, path: Path, fps: float, size: tuple[int, int]):
+        self.path = path
+        self.is_video = path.suffix.lower() in VIDEO_SUFFIXES
+        self._stack = contextlib.ExitStack()
+        self._tmp = self._stack.enter_context(atomic_path(path))
+        self._writer = None
+        self._written = False
+        if self.is_video:
+            self._writer = cv2.VideoWriter(self._tmp, cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+            if not self._writer.isOpened():
+                self._stack.close()
+                raise OSError(f"{path}: OpenCV cannot write a video here")
+
+    def add(self, image: np.ndarray) -> None:
+        if self._writer is not None:
+            self._writer.write(image)
+        elif not self._written:
+            if not cv2.imwrite(self._tmp, image):
+                raise OSError(f"{self.path}: OpenCV cannot write this picture format")
+        self._written = True
+
+    def close(self, ok: bool = True) -> None:
+        if self._writer is not None:
+            self._writer.release()
+        if ok and self._written:
+            self._stack.close()
+        else:
+            self._stack.__exit__(RuntimeError, RuntimeError("cancelled"), None)
+
+
+def check_overlay_path(path: str | os.PathLike) -> Path:
+    path = check_writable(path)
+    suffix = path.suffix.lower()
+    if suffix not in VIDEO_SUFFIXES | IMAGE_OUT_SUFFIXES:
+        known = ", ".join(sorted(VIDEO_SUFFIXES | IMAGE_OUT_SUFFIXES))
+        raise ValueError(f"{path}: unknown overlay type '{suffix}' (use one of {known})")
+    return path
+
+
+def track_footage(
+    footage: Footage,
+    params: TrackerParams | None = None,
+    outputs: TrackOutputs | None = None,
+    progress: bool = False,
+    on_frame: Callable[[FrameResult], None] | None = None,
+    cancel: Callable[[], bool] | None = None,
+    stills: bool = False,
+) -> TrackRun:
+    """Track every frame of ``footage`` and write the requested outputs.
+
+    ``on_frame`` sees each result as it comes; ``cancel`` returning True stops the
+    run, which then writes what was done. Ctrl-C does the same and re-raises.
+    ``stills``: the images are unrelated photos, so no state is carried between them.
+    """
+    outputs = outputs or TrackOutputs()
+    for p in (outputs.json, outputs.sheet):
+        if p is not None and p.parent != outputs.debug:
+            check_writable(p)
+    if outputs.overlay is not None:
+        check_overlay_path(outputs.overlay)
+    if outputs.debug is not None:
+        if outputs.debug.exists() and not outputs.debug.is_dir():
+            raise OutputError(f"{outputs.debug}: --debug needs a folder, and this is a file")
+        outputs.debug.mkdir(parents=True, exist_ok=True)
+    want_stages = outputs.debug is not None or outputs.sheet is not None
+    tracker = Tracker(params, debug=want_stages, fps=footage.fps)
+    sheet_at = set(
+        np.linspace(0, max(0, footage.frame_count - 1), min(SHEET_FRAMES, footage.frame_count))
+        .round()
+        .astype(int)
+        .tolist()
+    )
+    overlay = None
+    if outputs.overlay is not None:
+        overlay = _OverlayWriter(outputs.overlay, footage.fps, (footage.width, footage.height))
+    frames_json: list[dict] = []
+    results: list[FrameResult] = []
+    sheet: list = []
+    cancelled = False
+    interrupted = None
+    bar = None
+    if progress and footage.is_video:
+        from tqdm import tqdm
+
+        bar = tqdm(total=footage.frame_count, file=sys.stderr, unit="frame", desc="tracking", leave=False)
+    try:
+        for frame in footage:
+            if cancel is not None and cancel():
+                cancelled = True
+                break
+            if stills:
+                tracker.reset()
+            result = tracker.track(frame.image, frame.index, frame.time, frame.source)
+            frames_json.append(result.to_json())
+            if overlay is not None:
+                overlay.add(draw_result(frame.image, result))
+            if result.stages is not None:
+                if outputs.debug is not None:
+                    _write_stages(outputs.debug, result)
+                if frame.index in sheet_at:
+                    sheet.append((frame.index, result.stages))
+                result.stages = None  # do not hold the pictures
+            results.append(result)
+            if on_frame is not None:
+                on_frame(result)
+            if bar is not None:
+                bar.update(1)
+    except KeyboardInterrupt as exc:
+        cancelled, interrupted = True, exc
+    finally:
+        if bar is not None:
+            bar.close()
+    document = track_document(
+        footage.path.name,
+        footage.width,
+        footage.height,
+        footage.fps,
+        frames_json,
+        **({"cancelled": True} if cancelled else {}),
+    )
+    if overlay is not None:
+        overlay.close(ok=bool(frames_json))
+    if outputs.json is not None:
+        write_track(outputs.json, document)
+    if outputs.sheet is not None and sheet:
+        with atomic_path(outputs.sheet) as tmp:
+            cv2.imwrite(tmp, stages_sheet(sheet))
+    if interrupted is not None:
+        raise interrupted
+    return TrackRun(document, results, cancelled)
+
+
+def _write_stages(folder: Path, result: FrameResult) -> None:
+    for name, pic in stage_images(result.stages).items():
+        with atomic_path(folder / f"frame{result.frame:05d}_{name}.png") as tmp:
+            cv2.imwrite(tmp, pic)

@@ -1,0 +1,242 @@
+"""Vertical-move snakes for the outer and inner lip contours (section 2.2).
+
+Each contour is two open curves (upper lip, lower lip) of ``points_per_lip``
+control points (the paper's 2 x 16 = 32) at fixed abscissae between the two
+corners; the corners are fixed and every other point moves vertically only. A
+point is driven by
+
+* the internal force: elasticity (first differences) and curvature (second
+  differences), solved semi-implicitly as in Kass et al. (1987), so the
+  (n x n) system matrix is inverted once;
+* the external force: the vertical derivative of a potential built from the
+  spatial gradients of the hue U and of the luminance L, with the sign that
+  matches the expected transition (skin above lip, lip above cavity, ...);
+* the constraint force: a pull toward the gravity centre of the lip box.
+
+Because the abscissae never change, the force is sampled from a few image
+columns by linear interpolation in y: cheap enough for every frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SnakeParams:
+    points_per_lip: int = 16
+    #: Internal force weights (elasticity, curvature) and the step inverse gamma.
+    elasticity: float = 0.4
+    curvature: float = 0.6
+    step: float = 1.0
+    #: External force weights for the hue and luminance gradients.
+    hue_weight: float = 1.0
+    luminance_weight: float = 0.5
+    #: Constraint force toward the box centre, per pixel of distance.
+    centre_pull: float = 0.01
+    #: Gaussian smoothing of the potential (pixels): the capture range.
+    smoothing: float = 1.5
+    iterations: int = 60
+    tolerance: float = 0.02
+    #: Inner contour: horizontal shrink about the mouth centre.
+    inner_width_scale: float = 0.9
+
+
+@lru_cache(maxsize=32)
+def _system_inverse(n: int, elasticity: float, curvature: float, step: float) -> np.ndarray:
+    """(K + step I)^-1 for an open curve of n points whose two ends are fixed."""
+    d1 = np.diff(np.eye(n), axis=0)
+    d2 = np.diff(np.eye(n), n=2, axis=0)
+    k = elasticity * d1.T @ d1 + curvature * d2.T @ d2 + step * np.eye(n)
+    k[0] = 0.0
+    k[-1] = 0.0
+    k[0, 0] = k[-1, -1] = 1.0
+    return np.linalg.inv(k)
+
+
+def gradient_maps(hue: np.ndarray, luminance: np.ndarray, smoothing: float):
+    """Vertical derivatives dU/dy and dL/dy of the smoothed maps, each scaled to about -1..1,
+    and the smoothed luminance in the same scale as its derivative (its valleys attract
+    the inner contour)."""
+    sigma = max(0.5, float(smoothing))
+    out = []
+    for image in (hue, luminance):
+        smooth = cv2.GaussianBlur(image, (0, 0), sigma)
+        g = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        scale = float(np.percentile(np.abs(g), 99)) + 1e-3
+        out.append((g / scale, smooth / scale))
+    return out[0][0], out[1][0], out[1][1]
+
+
+def _force_columns(potential: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """-dP/dy at the snake's abscissae: (H, n) columns, sampled by linear interpolation in x."""
+    h, w = potential.shape
+    force = np.empty_like(potential)
+    force[1:-1] = -(potential[2:] - potential[:-2]) * 0.5
+    force[0] = force[-1] = 0.0
+    x = np.clip(xs, 0, w - 1.001)
+    x0 = np.floor(x).astype(int)
+    fx = (x - x0).astype(np.float32)
+    return force[:, x0] * (1 - fx) + force[:, x0 + 1] * fx
+
+
+def _sample_rows(columns: np.ndarray, y: np.ndarray) -> np.ndarray:
+    h = columns.shape[0]
+    yc = np.clip(y, 0, h - 1.001)
+    y0 = np.floor(yc).astype(int)
+    fy = yc - y0
+    idx = np.arange(columns.shape[1])
+    return columns[y0, idx] * (1 - fy) + columns[y0 + 1, idx] * fy
+
+
+def converge_curve(
+    y: np.ndarray,
+    xs: np.ndarray,
+    potential: np.ndarray,
+    centre_y: float,
+    params: SnakeParams,
+    lower_bound: np.ndarray | None = None,
+    upper_bound: np.ndarray | None = None,
+) -> tuple[np.ndarray, int]:
+    """Move the interior points of one curve vertically to a minimum of ``potential``.
+
+    ``y`` (n,) initial ordinates, ends fixed; ``xs`` (n,) abscissae; bounds clip the
+    ordinates (another curve the contour must not cross). Returns (y, iterations).
+    """
+    n = len(y)
+    inv = _system_inverse(n, params.elasticity, params.curvature, params.step)
+    columns = _force_columns(potential, xs)
+    y = y.astype(np.float64).copy()
+    ends = (y[0], y[-1])
+    it = 0
+    for it in range(1, params.iterations + 1):  # noqa: B007 (returned: iterations used)
+        f = _sample_rows(columns, y) - params.centre_pull * (y - centre_y)
+        rhs = params.step * y + f
+        rhs[0], rhs[-1] = ends
+        new = inv @ rhs
+        if lower_bound is not None:
+            np.maximum(new, lower_bound, out=new)
+        if upper_bound is not None:
+            np.minimum(new, upper_bound, out=new)
+        moved = float(np.abs(new - y).max())
+        y = new
+        if moved < params.tolerance:
+            break
+    return y, it
+
+
+@dataclass
+class Contour:
+    """A lip contour: abscissae and the upper and lower curves' ordinates (working pixels)."""
+
+    xs: np.ndarray  # (n,)
+    upper: np.ndarray  # (n,)
+    lower: np.ndarray  # (n,)
+
+    def polygon(self) -> np.ndarray:
+        """Closed polygon (2n - 2, 2): upper curve left to right, then lower right to left."""
+        top = np.stack([self.xs, self.upper], axis=1)
+        bottom = np.stack([self.xs[::-1], self.lower[::-1]], axis=1)[1:-1]
+        return np.concatenate([top, bottom])
+
+    def at(self, x: float) -> tuple[float, float]:
+        """Upper and lower ordinates at abscissa x (linear interpolation)."""
+        return float(np.interp(x, self.xs, self.upper)), float(np.interp(x, self.xs, self.lower))
+
+
+def edge_potentials(hue_dy: np.ndarray, lum_dy: np.ndarray, lum: np.ndarray, params: SnakeParams):
+    """Potentials whose minima are the four lip edges, from the signed vertical gradients.
+
+    Going down the image: skin -> lip lowers U (upper outer edge), lip -> skin raises
+    it (lower outer edge), lip -> cavity or teeth raises it to 255 (upper inner edge),
+    cavity -> lip lowers it (lower inner edge). Luminance edges help where the hue
+    contrast is weak; their sign depends on the lighting, so their magnitude is used,
+    except for the upper outer edge where the lip is darker than the skin above. The
+    inner contours are drawn into dark areas (the cavity, the line where closed lips meet).
+    """
+    wu, wl = params.hue_weight, params.luminance_weight
+    mag_l = np.abs(lum_dy)
+    outer_upper = wu * hue_dy + wl * lum_dy
+    outer_lower = -wu * hue_dy - wl * mag_l
+    inner_upper = -wu * hue_dy + wl * lum
+    inner_lower = wu * hue_dy + wl * lum
+    return outer_upper, outer_lower, inner_upper, inner_lower
+
+
+def initial_outer(
+    left: tuple[float, float],
+    right: tuple[float, float],
+    top_profile: np.ndarray,
+    bottom_profile: np.ndarray,
+    profile_x0: int,
+    n: int,
+) -> Contour:
+    """Outer snake on cubic curves through the corners fitted to the lip map's top and bottom.
+
+    ``top_profile`` / ``bottom_profile``: per column from ``profile_x0``, the first and
+    last lip row of the mouth component (NaN where the column has none).
+    """
+    xs = np.linspace(left[0], right[0], n)
+    curves = []
+    for profile in (top_profile, bottom_profile):
+        cx = np.arange(len(profile)) + profile_x0
+        ok = np.isfinite(profile)
+        # Corners weigh in as fixed points of the cubic.
+        px = np.concatenate([cx[ok], [left[0], right[0]] * 3])
+        py = np.concatenate([profile[ok], [left[1], right[1]] * 3])
+        if ok.sum() >= 4:
+            coef = np.polyfit(px, py, 3)
+            y = np.polyval(coef, xs)
+        else:
+            y = np.interp(xs, [left[0], right[0]], [left[1], right[1]])
+        y[0], y[-1] = left[1], right[1]
+        curves.append(y)
+    upper, lower = curves
+    lower = np.maximum(lower, upper)
+    return Contour(xs, upper, lower)
+
+
+def converge_outer(contour: Contour, maps, centre_y: float, params: SnakeParams) -> tuple[Contour, int]:
+    """Converge the outer snake; ``maps`` are the four potentials from :func:`edge_potentials`."""
+    outer_upper, outer_lower = maps[0], maps[1]
+    up, it_u = converge_curve(contour.upper, contour.xs, outer_upper, centre_y, params)
+    lo, it_l = converge_curve(contour.lower, contour.xs, outer_lower, centre_y, params, lower_bound=up)
+    return Contour(contour.xs, up, lo), it_u + it_l
+
+
+def initial_inner(
+    outer: Contour, upper_thickness: float, lower_thickness: float, params: SnakeParams
+) -> Contour:
+    """Inner snake from the converged outer one: shrunk horizontally about the mouth centre
+    and moved in from each outer curve by the measured lip thickness, tapering to the corners."""
+    cx = 0.5 * (outer.xs[0] + outer.xs[-1])
+    xs = cx + (outer.xs - cx) * params.inner_width_scale
+    up_o = np.interp(xs, outer.xs, outer.upper)
+    lo_o = np.interp(xs, outer.xs, outer.lower)
+    t = (xs - cx) / max(1e-6, 0.5 * (outer.xs[-1] - outer.xs[0]))
+    taper = 1.0 - t**2
+    upper = up_o + upper_thickness * taper
+    lower = lo_o - lower_thickness * taper
+    mid = 0.5 * (upper + lower)
+    upper = np.minimum(upper, np.maximum(mid, up_o))
+    lower = np.maximum(lower, upper)
+    # The inner corners sit on the outer contour's line between the lips.
+    upper[0] = lower[0] = 0.5 * (up_o[0] + lo_o[0])
+    upper[-1] = lower[-1] = 0.5 * (up_o[-1] + lo_o[-1])
+    return Contour(xs, upper, lower)
+
+
+def converge_inner(
+    inner: Contour, outer: Contour, maps, centre_y: float, params: SnakeParams
+) -> tuple[Contour, int]:
+    """Converge the inner snake between the outer curves, upper never below lower."""
+    up_o = np.interp(inner.xs, outer.xs, outer.upper)
+    lo_o = np.interp(inner.xs, outer.xs, outer.lower)
+    inner_params = SnakeParams(**{**params.__dict__, "centre_pull": 0.0})
+    up, it_u = converge_curve(inner.upper, inner.xs, maps[2], centre_y, inner_params, up_o, lo_o)
+    lo, it_l = converge_curve(inner.lower, inner.xs, maps[3], centre_y, inner_params, up, lo_o)
+    return Contour(inner.xs, up, lo), it_u + it_l

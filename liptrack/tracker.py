@@ -1,0 +1,427 @@
+"""The forward analysis chain, one frame at a time (sections 2.1 and 2.2).
+
+    frame -> face framing -> region of interest -> LUX (L, U) -> 3-class k-means
+          -> M filter (Eq. 3) -> lip box (+ Lucas-Kanade links) -> outer snake
+          -> inner snake -> six control points
+
+:class:`Tracker` owns the state carried from frame to frame (face box, k-means
+centres, Lucas-Kanade points, last mouth box); every stage is a function of
+arrays in its own module. All analysis runs on a region of interest scaled to a
+working resolution, and results are mapped back to input-frame pixels.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from . import face as face_framing
+from .corners import refine_corners
+from .kmeans import LIPS, KMeansParams, classify
+from .lipbox import LipRegion, MFilterParams, lip_region, m_filter
+from .lux import is_colour, lux
+from .motion import rigid_shift, track_points
+from .snake import (
+    Contour,
+    SnakeParams,
+    converge_inner,
+    converge_outer,
+    edge_potentials,
+    gradient_maps,
+    initial_inner,
+    initial_outer,
+)
+
+#: The six control points, in the order of the track file. Image left and right:
+#: the subject's right corner is ``corner_left`` in non-mirrored footage.
+POINT_NAMES = ("corner_left", "corner_right", "outer_upper", "outer_lower", "inner_upper", "inner_lower")
+#: The paper's four control points (left and right corners, upper and lower lip).
+PAPER_POINTS = ("corner_left", "corner_right", "outer_upper", "outer_lower")
+
+MIN_FRAME_SIDE = 64
+STAGES = ("framing", "lux", "kmeans", "lipbox", "outer_snake", "inner_snake")
+
+Box = tuple[int, int, int, int]
+_OPEN_KERNEL = np.ones((3, 3), np.uint8)
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Tuning of the chain; every default is documented where it is used."""
+
+    #: Fixed face box (x, y, w, h) in frame pixels; None runs the Haar cascade.
+    face: Box | None = None
+    #: lambda of Eq. 2 in luminance levels; None derives it per frame (lux.default_lambda).
+    dark_threshold: float | None = None
+    #: The region of interest is scaled (never up) so the face is this wide, in pixels.
+    working_face_width: int = 180
+    #: Region of interest around the previous mouth box: margins as fractions of the
+    #: mouth width (sideways) and of the width again (up and down).
+    roi_margin_x: float = 0.55
+    roi_margin_y: float = 0.45
+    #: Largest plausible mouth box, as fractions of the face box's width and height
+    #: (a mouth is about 0.35-0.5 of the cascade's box wide, and under 0.4 of it tall
+    #: wide open).
+    max_mouth_face_width: float = 0.65
+    max_mouth_face_height: float = 0.45
+    kmeans: KMeansParams = field(default_factory=KMeansParams)
+    m_filter: MFilterParams = field(default_factory=MFilterParams)
+    snake: SnakeParams = field(default_factory=SnakeParams)
+
+
+@dataclass
+class Stages:
+    """Intermediate results of one frame, in working pixels (for --debug pictures)."""
+
+    roi: Box
+    scale: float
+    image: np.ndarray
+    hue: np.ndarray
+    classes: np.ndarray | None = None
+    m: np.ndarray | None = None
+    region: LipRegion | None = None
+    initial_outer: Contour | None = None
+    outer: Contour | None = None
+    initial_inner: Contour | None = None
+    inner: Contour | None = None
+
+
+@dataclass
+class FrameResult:
+    """What the tracker found on one frame, in input-frame pixels (x right, y down)."""
+
+    frame: int
+    time: float
+    status: str  # "tracked" or "lost"
+    reason: str | None = None
+    points: dict[str, tuple[float, float]] | None = None
+    outer: np.ndarray | None = None  # (2n - 2, 2) closed polygon
+    inner: np.ndarray | None = None
+    bbox: tuple[float, float, float, float] | None = None  # x0, y0, x1, y1
+    face: Box | None = None
+    source: str | None = None
+    timings: dict[str, float] = field(default_factory=dict)  # milliseconds per stage
+    stages: Stages | None = None
+
+    @property
+    def tracked(self) -> bool:
+        return self.status == "tracked"
+
+    @property
+    def mouth_width(self) -> float | None:
+        if not self.points:
+            return None
+        (x0, y0), (x1, y1) = self.points["corner_left"], self.points["corner_right"]
+        return float(np.hypot(x1 - x0, y1 - y0))
+
+    def to_json(self) -> dict:
+        """The frame's entry in the ``liptrack.track/1`` layout."""
+        out: dict = {"frame": self.frame, "time": round(self.time, 6), "status": self.status}
+        if self.source is not None:
+            out["source"] = self.source
+        if self.face is not None:
+            out["face"] = [int(v) for v in self.face]
+        if not self.tracked:
+            out["reason"] = self.reason
+            return out
+
+        def r(v):
+            return round(float(v), 2)
+
+        out["points"] = {name: [r(x), r(y)] for name, (x, y) in self.points.items()}
+        out["outer"] = [[r(x), r(y)] for x, y in self.outer]
+        out["inner"] = [[r(x), r(y)] for x, y in self.inner]
+        out["bbox"] = [r(v) for v in self.bbox]
+        return out
+
+
+class Tracker:
+    """Lip tracker fed one BGR uint8 frame at a time.
+
+    >>> tracker = Tracker()
+    >>> result = tracker.track(frame)          # doctest: +SKIP
+    >>> result.points["corner_left"]            # doctest: +SKIP
+    """
+
+    def __init__(self, params: TrackerParams | None = None, debug: bool = False, fps: float = 25.0):
+        self.params = params or TrackerParams()
+        self.debug = debug
+        self.fps = fps
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything carried between frames (a new shot, an unrelated still)."""
+        self._face: Box | None = self.params.face
+        self._face_searched = False
+        self._scale: float | None = None
+        self._centres: np.ndarray | None = None
+        self._box: tuple[float, float, float, float] | None = None  # last mouth box, frame px
+        self._lk_points: np.ndarray | None = None
+        self._grey: np.ndarray | None = None
+        self._shape: tuple[int, int] | None = None
+        self._count = 0
+
+    # -- per frame --------------------------------------------------------------------
+
+    def track(
+        self, bgr: np.ndarray, frame: int | None = None, time: float | None = None, source: str | None = None
+    ) -> FrameResult:
+        """Analyse one frame. Never raises on bad content: a frame it cannot read is lost."""
+        index = self._count if frame is None else int(frame)
+        self._count = index + 1
+        t = index / self.fps if time is None else float(time)
+        result = FrameResult(frame=index, time=t, status="lost", source=source)
+        problem = self._check_frame(bgr)
+        if problem:
+            result.reason = problem
+            self._lose()
+            return result
+        if self._shape is not None and self._shape != bgr.shape[:2]:
+            self.reset()
+        self._shape = bgr.shape[:2]
+        try:
+            acquiring = self._box is None
+            self._analyse(bgr, result)
+            if acquiring and result.tracked:
+                # First sight of the mouth came from the whole face region: zoom in on
+                # the box just found and analyse the frame again, as when tracking.
+                result = FrameResult(frame=index, time=t, status="lost", source=source)
+                self._analyse(bgr, result, relock=True)
+        except (cv2.error, ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            result.status, result.reason = "lost", f"analysis failed: {exc}"
+        if not result.tracked:
+            self._lose()
+        return result
+
+    @staticmethod
+    def _check_frame(bgr) -> str | None:
+        if not isinstance(bgr, np.ndarray) or bgr.dtype != np.uint8:
+            return "frame is not an 8-bit image"
+        if bgr.ndim != 3 or bgr.shape[2] != 3:
+            return "frame is not a 3-channel colour image (LUX needs colour)"
+        if min(bgr.shape[:2]) < MIN_FRAME_SIDE:
+            return f"frame is smaller than {MIN_FRAME_SIDE} pixels"
+        if not is_colour(bgr):
+            return "frame is greyscale (LUX needs colour)"
+        return None
+
+    def _lose(self) -> None:
+        self._box = None
+        self._centres = None
+        self._lk_points = None
+        self._face_searched = False if self.params.face is None else True
+
+    def _framing(self, bgr: np.ndarray) -> tuple[Box, float]:
+        """Region of interest (frame pixels) and working scale for this frame."""
+        h, w = bgr.shape[:2]
+        if self._face is None or not self._face_searched:
+            if self.params.face is None:
+                found = face_framing.detect_face(bgr, self._face)
+                self._face = found if found is not None else self._face
+            self._face_searched = True
+        face_w = self._face[2] if self._face else 0.6 * w
+        if self._scale is None or self._box is None:
+            self._scale = min(1.0, self.params.working_face_width / float(face_w))
+        if self._box is not None:
+            x0, y0, x1, y1 = self._box
+            bw = x1 - x0 + 1
+            mx = self.params.roi_margin_x * bw
+            my = self.params.roi_margin_y * bw
+            roi = (round(x0 - mx), round(y0 - my), round(bw + 2 * mx), round(y1 - y0 + 1 + 2 * my))
+        elif self._face is not None:
+            roi = face_framing.mouth_search_region(self._face, bgr.shape)
+        else:
+            roi = (0, 0, w, h)
+        clipped = face_framing.clip_box(roi, bgr.shape)
+        return (clipped or (0, 0, w, h)), self._scale
+
+    def _analyse(self, bgr: np.ndarray, result: FrameResult, relock: bool = False) -> None:
+        p = self.params
+        timings = result.timings
+        t0 = _time.perf_counter()
+        grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        # Lucas-Kanade: move the last mouth box with the lips before framing.
+        links = None
+        if not relock and self._box is not None and self._lk_points is not None and self._grey is not None:
+            new, ok = track_points(self._grey, grey, self._lk_points)
+            shift = rigid_shift(self._lk_points, new, ok)
+            x0, y0, x1, y1 = self._box
+            self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
+            if self._face is not None and self.params.face is None:
+                # The face moves with the mouth between detections.
+                fx, fy, fw, fh = self._face
+                self._face = (round(fx + shift[0]), round(fy + shift[1]), fw, fh)
+            links = new[ok]
+        self._grey = grey
+        roi, scale = self._framing(bgr)
+        result.face = self._face
+        rx, ry, rw, rh = roi
+        crop = bgr[ry : ry + rh, rx : rx + rw]
+        if scale < 1.0:
+            size = (max(8, round(rw * scale)), max(8, round(rh * scale)))
+            image = cv2.resize(crop, size, interpolation=cv2.INTER_AREA)
+        else:
+            image = crop
+        sx, sy = image.shape[1] / rw, image.shape[0] / rh
+
+        def to_frame(x, y):
+            return (np.asarray(x) + 0.5) / sx - 0.5 + rx, (np.asarray(y) + 0.5) / sy - 0.5 + ry
+
+        def to_work(x, y):
+            return (np.asarray(x) - rx + 0.5) * sx - 0.5, (np.asarray(y) - ry + 0.5) * sy - 0.5
+
+        t1 = _time.perf_counter()
+        timings["framing"] = (t1 - t0) * 1e3
+
+        luminance, hue, _lam = lux(image, p.dark_threshold)
+        t2 = _time.perf_counter()
+        timings["lux"] = (t2 - t1) * 1e3
+        stages = Stages(roi=roi, scale=sx, image=image, hue=hue) if self.debug else None
+        result.stages = stages
+
+        classes, self._centres = classify(hue, self._centres, p.kmeans)
+        # An opening removes speckle and the thin bridges (philtrum, nasolabial
+        # shadows) that would join the mouth to other reddish areas.
+        lip = cv2.morphologyEx((classes == LIPS).view(np.uint8), cv2.MORPH_OPEN, _OPEN_KERNEL) > 0
+        t3 = _time.perf_counter()
+        timings["kmeans"] = (t3 - t2) * 1e3
+
+        m = m_filter(lip, p.m_filter)
+        link_pts = link_box = None
+        if links is not None and len(links):
+            lx, ly = to_work(links[:, 0], links[:, 1])
+            link_pts = np.stack([lx, ly], axis=1)
+            bx0, by0 = to_work(self._box[0], self._box[1])
+            bx1, by1 = to_work(self._box[2], self._box[3])
+            link_box = (int(bx0), int(by0), int(np.ceil(bx1)), int(np.ceil(by1)))
+        region = lip_region(lip, m, link_pts, link_box)
+        t4 = _time.perf_counter()
+        timings["lipbox"] = (t4 - t3) * 1e3
+        if stages:
+            stages.classes, stages.m, stages.region = classes, m, region
+        if region is None:
+            result.reason = "no lip region in the search area"
+            return
+        problem = self._implausible(region, lip, sx, to_frame)
+        if problem:
+            result.reason = problem
+            return
+
+        # Outer snake from the box and the lip map.
+        left, right, top, bottom, x_start = _corners_and_profiles(region.mask, region.box)
+        left, right = refine_corners(luminance, left, right)
+        outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip)
+        maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
+        centre_y = 0.5 * (region.box[1] + region.box[3])
+        outer, _ = converge_outer(outer0, maps, centre_y, p.snake)
+        t5 = _time.perf_counter()
+        timings["outer_snake"] = (t5 - t4) * 1e3
+
+        up_t, lo_t = _lip_thickness(region.mask, outer)
+        inner0 = initial_inner(outer, up_t, lo_t, p.snake)
+        inner, _ = converge_inner(inner0, outer, maps, centre_y, p.snake)
+        t6 = _time.perf_counter()
+        timings["inner_snake"] = (t6 - t5) * 1e3
+        if stages:
+            stages.initial_outer, stages.outer = outer0, outer
+            stages.initial_inner, stages.inner = inner0, inner
+
+        # Control points at the mouth's middle abscissa, mapped to frame pixels.
+        x_mid = 0.5 * (outer.xs[0] + outer.xs[-1])
+        ou, ol = outer.at(x_mid)
+        iu, il = inner.at(x_mid)
+        work_pts = {
+            "corner_left": (outer.xs[0], outer.upper[0]),
+            "corner_right": (outer.xs[-1], outer.upper[-1]),
+            "outer_upper": (x_mid, ou),
+            "outer_lower": (x_mid, ol),
+            "inner_upper": (x_mid, iu),
+            "inner_lower": (x_mid, il),
+        }
+        points = {}
+        for name, (x, y) in work_pts.items():
+            fx, fy = to_frame(x, y)
+            points[name] = (float(fx), float(fy))
+        op = outer.polygon()
+        ip = inner.polygon()
+        ox, oy = to_frame(op[:, 0], op[:, 1])
+        ix, iy = to_frame(ip[:, 0], ip[:, 1])
+        bx0, by0 = to_frame(region.box[0], region.box[1])
+        bx1, by1 = to_frame(region.box[2], region.box[3])
+        if not all(np.isfinite(v).all() for v in (ox, oy, ix, iy)):
+            result.reason = "snake diverged"
+            return
+        result.status = "tracked"
+        result.points = points
+        result.outer = np.stack([ox, oy], axis=1)
+        result.inner = np.stack([ix, iy], axis=1)
+        result.bbox = (float(bx0), float(by0), float(bx1), float(by1))
+        self._box = result.bbox
+        # Points for Lucas-Kanade in the next frame: corners and outer contour samples.
+        self._lk_points = result.outer[:: max(1, len(result.outer) // 8)].astype(np.float32)
+
+    def _implausible(self, region: LipRegion, lip: np.ndarray, scale: float, to_frame) -> str | None:
+        x0, y0, x1, y1 = region.box
+        bw, bh = x1 - x0 + 1, y1 - y0 + 1
+        if bw < 8:
+            return f"lip region too small ({bw} px wide)"
+        if bw < 0.8 * bh:
+            return "lip region is not a mouth (taller than wide)"
+        if lip.mean() > 0.6:
+            return "lip class covers most of the search area (no contrast between lips and skin)"
+        if self._face is not None:
+            fx, fy, fw, fh = self._face
+            if bw / scale > self.params.max_mouth_face_width * fw:
+                return "lip region too wide for the face"
+            if bh / scale > self.params.max_mouth_face_height * fh:
+                return "lip region too tall for the face"
+            cx, cy = to_frame(0.5 * (x0 + x1), 0.5 * (y0 + y1))
+            if not (fx <= cx <= fx + fw and fy + 0.4 * fh <= cy <= fy + 1.2 * fh):
+                return "lip region outside the lower face"
+        return None
+
+
+def _corners_and_profiles(mask: np.ndarray, box):
+    """Lip corners from the lip map and, per column of the box, the first and last lip row."""
+    x0, y0, x1, y1 = box
+    sub = mask[:, x0 : x1 + 1]
+    has = sub.any(axis=0)
+    h = sub.shape[0]
+    top = np.where(has, np.argmax(sub, axis=0), np.nan).astype(np.float64)
+    bottom = np.where(has, h - 1 - np.argmax(sub[::-1], axis=0), np.nan).astype(np.float64)
+    # Corner ordinates: the middle of the lip pixels in the two outermost columns.
+    k = max(1, (x1 - x0 + 1) // 20)
+    left_y = float(np.nanmean(0.5 * (top[: k + 1] + bottom[: k + 1])))
+    right_y = float(np.nanmean(0.5 * (top[-k - 1 :] + bottom[-k - 1 :])))
+    return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
+
+
+def _lip_thickness(mask: np.ndarray, outer: Contour) -> tuple[float, float]:
+    """Upper and lower lip thickness (pixels) in the middle third of the mouth.
+
+    Along each column, the lip run down from the outer upper contour and up from
+    the outer lower contour; a column with no gap (closed mouth) meets in the middle.
+    """
+    h = mask.shape[0]
+    xs = outer.xs
+    cols = np.arange(int(np.ceil(xs[0] + (xs[-1] - xs[0]) / 3)), int(xs[-1] - (xs[-1] - xs[0]) / 3) + 1)
+    ups, lows = [], []
+    for c in cols:
+        yu, yl = outer.at(c)
+        a, b = int(round(max(0, yu))), int(round(min(h - 1, yl)))
+        if b - a < 2:
+            continue
+        column = mask[a : b + 1, c]
+        gap = np.nonzero(~column)[0]
+        if gap.size:
+            ups.append(gap[0])
+            lows.append(len(column) - 1 - gap[-1])
+        else:
+            ups.append(0.45 * (b - a))
+            lows.append(0.45 * (b - a))
+    if not ups:
+        return 0.0, 0.0
+    return float(np.median(ups)), float(np.median(lows))

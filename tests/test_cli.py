@@ -1,0 +1,188 @@
+"""The command line: outputs on real footage, and one clear line for every bad input."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from conftest import drawn_mouth
+
+from liptrack.cli import main
+from liptrack.tracker import POINT_NAMES
+
+
+def run_cli(*args, cwd=None):
+    proc = subprocess.run(
+        [sys.executable, "-m", "liptrack", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def write_video(path, frames, fps=25.0, colour=True):
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h), colour)
+    for f in frames:
+        writer.write(f)
+    writer.release()
+
+
+@pytest.fixture(scope="module")
+def carphone_track(carphone, tmp_path_factory):
+    out = tmp_path_factory.mktemp("carphone")
+    code, _, err = run_cli(
+        "track", carphone, "-o", out / "t.json", "--overlay", out / "o.mp4", "--debug", out / "debug"
+    )
+    assert code == 0, err
+    return out, json.loads((out / "t.json").read_text())
+
+
+def test_carphone_end_to_end(carphone_track, carphone):
+    out, doc = carphone_track
+    assert doc["format"] == "liptrack.track/1" and doc["source"] == carphone.name
+    assert (doc["width"], doc["height"]) == (176, 144) and abs(doc["fps"] - 29.97) < 0.01
+    frames = doc["frames"]
+    assert len(frames) == 120
+    assert [f["frame"] for f in frames] == list(range(120))
+    assert all(b["time"] > a["time"] for a, b in zip(frames, frames[1:]))
+    tracked = [f for f in frames if f["status"] == "tracked"]
+    assert len(tracked) >= 110  # the face is in view all along
+    for f in frames:
+        if f["status"] != "tracked":
+            assert f["reason"] and "points" not in f
+            continue
+        assert list(f["points"]) == list(POINT_NAMES)
+        values = [v for p in f["points"].values() for v in p] + [
+            v for p in f["outer"] + f["inner"] for v in p
+        ]
+        assert all(math.isfinite(v) for v in values)
+        # Inside the face found by the detector.
+        fx, fy, fw, fh = f["face"]
+        for x, y in f["points"].values():
+            assert fx <= x <= fx + fw and fy <= y <= fy + 1.15 * fh, (f["frame"], x, y, f["face"])
+        cl, cr = f["points"]["corner_left"], f["points"]["corner_right"]
+        assert cl[0] < cr[0]
+        assert f["points"]["outer_upper"][1] <= f["points"]["outer_lower"][1]
+
+
+def test_carphone_pictures(carphone_track):
+    out, _ = carphone_track
+    cap = cv2.VideoCapture(str(out / "o.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 120
+    ok, frame = cap.read()
+    assert ok and frame.shape == (144, 176, 3)
+    names = {p.name for p in (out / "debug").iterdir()}
+    for stage in ("hue_U", "classes", "M_filter", "lip_box", "snakes"):
+        assert f"frame00000_{stage}.png" in names
+    sheet = cv2.imread(str(out / "debug" / "stages.png"))
+    assert sheet is not None and sheet.shape[0] > 300
+
+
+def test_image_and_folder_input(tmp_path):
+    img, truth = drawn_mouth()
+    folder = tmp_path / "stills"
+    folder.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(folder / f"{i:02d}.png"), drawn_mouth(seed=i)[0])
+    assert (
+        main(
+            [
+                "track",
+                str(folder / "00.png"),
+                "-o",
+                str(tmp_path / "one.json"),
+                "--face",
+                "100,60,160,180",
+                "--overlay",
+                str(tmp_path / "one.png"),
+                "-q",
+            ]
+        )
+        == 0
+    )
+    one = json.loads((tmp_path / "one.json").read_text())
+    assert len(one["frames"]) == 1 and one["frames"][0]["status"] == "tracked"
+    assert cv2.imread(str(tmp_path / "one.png")).shape == img.shape
+    assert (
+        main(
+            [
+                "track",
+                str(folder),
+                "-o",
+                str(tmp_path / "many.json"),
+                "--face",
+                "100,60,160,180",
+                "--stills",
+                "-q",
+            ]
+        )
+        == 0
+    )
+    many = json.loads((tmp_path / "many.json").read_text())
+    assert [f["source"] for f in many["frames"]] == ["00.png", "01.png", "02.png"]
+    assert all(f["status"] == "tracked" for f in many["frames"])
+
+
+def _bad_inputs(tmp: Path):
+    corrupt = tmp / "corrupt.mp4"
+    corrupt.write_bytes(b"\x00\x00\x00\x18ftypmp42" + bytes(range(256)) * 20)
+    empty = tmp / "empty.mp4"
+    empty.write_bytes(b"")
+    grey = tmp / "grey.mp4"
+    g = np.full((120, 160), 128, np.uint8)
+    write_video(grey, [cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)] * 5)
+    tiny = tmp / "tiny.png"
+    cv2.imwrite(str(tiny), np.full((40, 50, 3), (90, 120, 200), np.uint8))
+    good = tmp / "good.png"
+    cv2.imwrite(str(good), drawn_mouth()[0])
+    empty_dir = tmp / "nothing"
+    empty_dir.mkdir()
+    return {
+        "missing": ([tmp / "nope.mp4"], "no such file"),
+        "corrupt": ([corrupt], "not a readable video"),
+        "no frames": ([empty], "video"),
+        "greyscale": ([grey], "greyscale"),
+        "tiny": ([tiny], "smaller than 64"),
+        "empty folder": ([empty_dir], "no image files"),
+        "face outside": ([good, "--face", "300,250,100,100"], "outside"),
+        "face malformed": ([good, "--face", "1,2,3"], "X,Y,W,H"),
+        "unwritable": ([good, "-o", tmp / "no_such_dir" / "t.json"], "does not exist"),
+        "output is a folder": ([good, "-o", empty_dir], "is a folder"),
+        "bad overlay type": ([good, "--overlay", tmp / "o.xyz"], "unknown overlay type"),
+    }
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        "missing",
+        "corrupt",
+        "no frames",
+        "greyscale",
+        "tiny",
+        "empty folder",
+        "face outside",
+        "face malformed",
+        "unwritable",
+        "output is a folder",
+        "bad overlay type",
+    ],
+)
+def test_bad_input_is_one_clear_line(case, tmp_path):
+    args, message = _bad_inputs(tmp_path)[case]
+    before = set(tmp_path.rglob("*"))
+    out = ["-o", tmp_path / "out.json"] if "-o" not in map(str, args) else []
+    code, stdout, stderr = run_cli("track", *args, *out, "-q", cwd=tmp_path)
+    assert code != 0
+    assert "Traceback" not in stderr
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("liptrack: ") and message in lines[0], stderr
+    # The file is named, and nothing (not even a partial output) was written.
+    assert set(tmp_path.rglob("*")) == before

@@ -1,0 +1,74 @@
+import numpy as np
+
+from liptrack.kmeans import (
+    BACKGROUND,
+    FACE,
+    LIPS,
+    classify,
+    face_hue,
+    hue_features,
+    initial_centres,
+)
+
+
+def three_regions(lip=150.0, face=200.0, seed=0):
+    rng = np.random.default_rng(seed)
+    hue = np.full((90, 120), face, np.float32)
+    hue[:, :20] = 255.0  # background at the side
+    hue[50:65, 40:90] = lip  # a horizontal mouth
+    hue += rng.normal(0, 2.0, hue.shape).astype(np.float32)
+    np.minimum(hue, 255, out=hue)
+    truth = np.full(hue.shape, FACE, np.uint8)
+    truth[:, :20] = BACKGROUND
+    truth[50:65, 40:90] = LIPS
+    return hue, truth
+
+
+def test_features_are_the_neighbourhood_mean_and_largest_deviation():
+    hue = np.zeros((7, 7), np.float32)
+    hue[3, 3] = 90.0
+    mean, dev = hue_features(hue, 3)
+    assert mean[3, 3] == 10.0
+    assert dev[3, 3] == 80.0  # 90 - 10
+    assert mean[0, 0] == 0.0 and dev[0, 0] == 0.0
+
+
+def test_face_hue_is_the_histogram_mode():
+    hue, _ = three_regions()
+    assert abs(face_hue(hue) - 200.0) < 1.5
+    centres = initial_centres(hue)
+    assert centres[0, 0] < centres[1, 0] < centres[2, 0] == 255.0
+
+
+def test_three_classes_are_recovered():
+    hue, truth = three_regions()
+    classes, centres = classify(hue)
+    inner = np.zeros_like(truth, bool)
+    inner[3:-3, 3:-3] = True
+    # Away from region borders (where the neighbourhood mixes classes) every pixel is right.
+    edges = np.abs(np.diff(truth.astype(int), axis=0, prepend=truth[:1])) + np.abs(
+        np.diff(truth.astype(int), axis=1, prepend=truth[:, :1])
+    )
+    far = inner & (np.convolve(edges.ravel(), np.ones(1), "same").reshape(edges.shape) == 0)
+    from scipy.ndimage import binary_dilation  # scipy comes with scikit-video
+
+    far &= ~binary_dilation(edges > 0, iterations=3)
+    assert (classes[far] == truth[far]).mean() > 0.99
+    assert abs(centres[LIPS, 0] - 150) < 10 and abs(centres[FACE, 0] - 200) < 3
+
+
+def test_classes_follow_a_lighting_change_from_a_warm_start():
+    hue, truth = three_regions()
+    _, centres = classify(hue)
+    darker, _ = three_regions(lip=135.0, face=185.0, seed=1)
+    classes, moved = classify(darker, centres)
+    assert abs(moved[LIPS, 0] - 135) < 10 and abs(moved[FACE, 0] - 185) < 3
+    assert (classes[55:60, 50:80] == LIPS).all()
+
+
+def test_a_drifted_warm_start_is_abandoned():
+    hue, truth = three_regions()
+    drifted = np.array([[199.0, 2.0], [230.0, 2.0], [255.0, 0.0]], np.float32)
+    classes, centres = classify(hue, drifted)
+    assert (classes == LIPS).mean() < 0.2
+    assert abs(centres[LIPS, 0] - 150) < 10

@@ -1,0 +1,61 @@
+import cv2
+import numpy as np
+
+from liptrack.lipbox import lip_region, m_filter, m_filter_reference
+
+
+def ellipse(mask, centre, axes):
+    cv2.ellipse(mask, centre, axes, 0, 0, 360, 1, -1)
+    return mask
+
+
+def test_vectorised_filter_equals_eq3_pixel_by_pixel():
+    rng = np.random.default_rng(3)
+    for density in (0.3, 0.6, 0.9):
+        lip = rng.random((23, 31)) < density
+        np.testing.assert_allclose(m_filter(lip), m_filter_reference(lip), rtol=1e-5)
+
+
+def test_non_lip_pixels_are_zero_and_isolated_pixels_one():
+    lip = np.zeros((5, 5), bool)
+    lip[2, 2] = True
+    m = m_filter(lip)
+    assert m[2, 2] == 1.0 and m.sum() == 1.0
+
+
+def test_the_mouth_wins_over_an_ear_of_the_same_area():
+    mask = np.zeros((120, 160), np.uint8)
+    ellipse(mask, (100, 90), (30, 8))  # mouth: wide and flat
+    ellipse(mask, (20, 40), (8, 30))  # ear: tall and narrow, same area
+    lip = mask.astype(bool)
+    m = m_filter(lip)
+    py, px = np.unravel_index(np.argmax(m), m.shape)
+    assert abs(px - 100) <= 31 and abs(py - 90) <= 9
+    region = lip_region(lip, m)
+    assert region.box == (70, 82, 130, 98)
+
+
+def test_split_lips_are_linked_by_the_tracked_points():
+    mask = np.zeros((80, 120), np.uint8)
+    ellipse(mask, (60, 22), (20, 5))  # upper lip
+    ellipse(mask, (60, 62), (20, 7))  # lower lip, far below: a wide open mouth
+    lip = mask.astype(bool)
+    m = m_filter(lip)
+    alone = lip_region(lip, m)
+    assert alone.box[3] - alone.box[1] < 16  # one lip only
+    points = np.array([[60, 17], [60, 69], [40, 40], [80, 40]], float)
+    linked = lip_region(lip, m, linked_points=points, link_box=(38, 15, 82, 70))
+    assert linked.box == (40, 17, 80, 69)
+
+
+def test_on_first_sight_the_facing_lip_of_an_open_mouth_is_joined():
+    mask = np.zeros((80, 120), np.uint8)
+    ellipse(mask, (60, 30), (30, 5))
+    ellipse(mask, (60, 50), (30, 7))
+    lip = mask.astype(bool)
+    assert lip_region(lip, m_filter(lip)).box == (30, 25, 90, 57)
+
+
+def test_no_lip_pixels_gives_none():
+    lip = np.zeros((10, 10), bool)
+    assert lip_region(lip, m_filter(lip)) is None

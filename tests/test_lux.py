@@ -1,0 +1,71 @@
+import numpy as np
+import pytest
+
+from liptrack.lux import LAMBDA_MAX, LAMBDA_MIN, default_lambda, lux, lux_luminance
+
+
+def by_hand(r, g, b):
+    """Eq. 1 and the first branch of Eq. 2 written out."""
+    L = (r + 1) ** 0.3 * (g + 1) ** 0.6 * (b + 1) ** 0.1 - 1
+    return L, 256 * (L + 1) / (r + 1)
+
+
+def pixel(r, g, b):
+    return np.array([[[b, g, r]]], np.uint8)
+
+
+@pytest.mark.parametrize("rgb", [(200, 150, 120), (180, 100, 100), (255, 200, 180), (120, 60, 50)])
+def test_reddish_colours_match_the_equations(rgb):
+    L_hand, U_hand = by_hand(*rgb)
+    L, U, _ = lux(pixel(*rgb), dark_threshold=5)
+    assert L[0, 0] == pytest.approx(L_hand, rel=1e-5)
+    assert U[0, 0] == pytest.approx(U_hand, rel=1e-5)
+
+
+def test_lips_are_lower_in_hue_than_skin():
+    _, u_skin = by_hand(200, 150, 120)
+    _, u_lip = by_hand(180, 100, 100)
+    assert u_lip < u_skin - 20
+
+
+@pytest.mark.parametrize("rgb", [(100, 150, 200), (128, 128, 128), (0, 255, 0), (250, 250, 250)])
+def test_r_not_above_l_saturates(rgb):
+    L, U, _ = lux(pixel(*rgb), dark_threshold=0)
+    assert rgb[0] <= L[0, 0] + 1e-3
+    assert U[0, 0] == 255.0
+
+
+def test_dark_pixels_below_lambda_saturate():
+    L_hand, U_hand = by_hand(30, 10, 10)
+    assert L_hand == pytest.approx(14.0, abs=0.1)
+    _, U, _ = lux(pixel(30, 10, 10), dark_threshold=20)
+    assert U[0, 0] == 255.0
+    _, U, _ = lux(pixel(30, 10, 10), dark_threshold=5)
+    assert U[0, 0] == pytest.approx(U_hand, rel=1e-5)
+
+
+def test_default_lambda_follows_the_luminance_and_is_bounded():
+    bright = np.full((4, 4), 160.0, np.float32)
+    assert default_lambda(bright) == pytest.approx(0.35 * 160)
+    assert default_lambda(np.zeros((4, 4), np.float32)) == LAMBDA_MIN
+    assert default_lambda(np.full((4, 4), 255.0, np.float32)) == LAMBDA_MAX
+    _, _, lam = lux(np.full((8, 8, 3), 100, np.uint8))
+    assert lam == pytest.approx(0.35 * 100, rel=1e-4)
+
+
+def test_every_colour_agrees_with_a_direct_computation():
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)
+    b, g, r = (img[..., i].astype(np.float64) for i in range(3))
+    L_ref = (r + 1) ** 0.3 * (g + 1) ** 0.6 * (b + 1) ** 0.1 - 1
+    U_ref = np.where((r > L_ref) & (L_ref >= 30), np.minimum(255, 256 * (L_ref + 1) / (r + 1)), 255)
+    L, U, _ = lux(img, dark_threshold=30)
+    np.testing.assert_allclose(lux_luminance(img), L_ref, rtol=1e-4, atol=1e-3)
+    # Pixels within float error of a branch boundary may fall either way.
+    clear = (np.abs(r - L_ref) > 1e-2) & (np.abs(L_ref - 30) > 1e-2)
+    np.testing.assert_allclose(U[clear], U_ref[clear], rtol=1e-4, atol=1e-3)
+
+
+def test_rejects_non_colour_input():
+    with pytest.raises(ValueError, match="BGR uint8"):
+        lux(np.zeros((4, 4), np.uint8))

@@ -1,0 +1,102 @@
+"""The whole chain and the snakes on drawn mouths with known contours."""
+
+import numpy as np
+import pytest
+from conftest import drawn_mouth
+
+from liptrack.snake import SnakeParams, converge_outer, edge_potentials, gradient_maps, initial_outer
+from liptrack.lux import lux
+from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams
+
+FACE = (100, 60, 160, 180)
+
+
+def errors(result, truth):
+    return {n: float(np.hypot(*np.subtract(result.points[n], truth[n]))) for n in POINT_NAMES}
+
+
+def test_closed_mouth_points_within_two_pixels():
+    img, truth = drawn_mouth()
+    result = Tracker(TrackerParams(face=FACE)).track(img)
+    assert result.tracked, result.reason
+    err = errors(result, truth)
+    assert max(err.values()) < 2.0, err
+
+
+def test_open_mouth_is_one_mouth_with_an_inner_contour():
+    img, truth = drawn_mouth(opening=6)
+    result = Tracker(TrackerParams(face=FACE)).track(img)
+    assert result.tracked, result.reason
+    err = errors(result, truth)
+    # Both lips are found (not only the lower one) and the cavity opens the inner contour.
+    assert err["corner_left"] < 3 and err["corner_right"] < 3, err
+    assert err["inner_upper"] < 3 and err["inner_lower"] < 3, err
+    assert result.points["inner_lower"][1] - result.points["inner_upper"][1] > 8
+
+
+def test_outer_snake_converges_from_a_perturbed_start():
+    img, truth = drawn_mouth()
+    luminance, hue, _ = lux(img)
+    maps = edge_potentials(*gradient_maps(hue, luminance, 1.5), SnakeParams())
+    n = 16
+    left, right = truth["corner_left"], truth["corner_right"]
+    xs = np.linspace(left[0], right[0], n)
+    t = np.linspace(-1, 1, n)
+    true_up = 190 - 14 * (1 - t**2)
+    true_lo = 190 + 16 * (1 - t**2)
+    # Start 4 pixels off, in opposite directions, with flat profiles.
+    start = initial_outer(left, right, true_up + 4, true_lo - 4, int(xs[0]), n)
+    start.xs = xs
+    start.upper = true_up + 4 * (1 - t**2)
+    start.lower = true_lo - 4 * (1 - t**2)
+    contour, iterations = converge_outer(start, maps, 190.0, SnakeParams())
+    assert np.abs(contour.upper - true_up)[1:-1].max() < 1.5
+    assert np.abs(contour.lower - true_lo)[1:-1].max() < 1.5
+    assert contour.upper[0] == pytest.approx(left[1]) and contour.lower[-1] == pytest.approx(right[1])
+    assert iterations < 2 * SnakeParams().iterations
+
+
+def test_tracking_follows_a_moving_mouth_and_reacquires_after_loss():
+    tracker = Tracker(TrackerParams(face=FACE))
+    blank = np.empty((288, 360, 3), np.uint8)
+    blank[:] = (120, 150, 205)
+    results = []
+    for i, dx in enumerate([0, 2, 4, 6, None, 6, 8]):
+        if dx is None:
+            results.append(tracker.track(blank, i))
+            continue
+        img, truth = drawn_mouth(centre=(180 + dx, 190), seed=i)
+        r = tracker.track(img, i)
+        assert r.tracked, (i, r.reason)
+        assert max(errors(r, truth).values()) < 2.5
+        results.append(r)
+    lost = results[4]
+    assert lost.status == "lost" and lost.reason and lost.points is None
+    assert [r.frame for r in results] == list(range(7))
+
+
+@pytest.mark.parametrize(
+    "frame, reason",
+    [
+        (np.zeros((100, 100), np.uint8), "colour"),
+        (np.zeros((40, 40, 3), np.uint8), "smaller than 64"),
+        (np.zeros((100, 100, 3), np.float32), "8-bit"),
+        (None, "8-bit"),
+        (np.full((100, 100, 3), 128, np.uint8), "greyscale"),
+    ],
+)
+def test_bad_frames_are_lost_with_a_reason(frame, reason):
+    result = Tracker().track(frame)
+    assert result.status == "lost" and reason in result.reason
+    assert result.to_json()["reason"] == result.reason
+
+
+def test_json_entry_layout():
+    img, _ = drawn_mouth()
+    entry = Tracker(TrackerParams(face=FACE)).track(img, 3, 0.12).to_json()
+    assert set(entry) == {"frame", "time", "status", "points", "outer", "inner", "bbox", "face"}
+    assert entry["frame"] == 3 and entry["time"] == 0.12 and entry["status"] == "tracked"
+    assert list(entry["points"]) == list(POINT_NAMES)
+    assert len(entry["outer"]) == 30 and len(entry["inner"]) == 30
+    x0, y0, x1, y1 = entry["bbox"]
+    assert x0 < x1 and y0 < y1
