@@ -40,8 +40,8 @@ class SnakeParams:
     centre_pull: float = 0.01
     #: Gaussian smoothing of the potential (pixels): the capture range.
     smoothing: float = 1.5
-    iterations: int = 60
-    tolerance: float = 0.02
+    iterations: int = 30
+    tolerance: float = 0.05
     #: Inner contour: horizontal shrink about the mouth centre.
     inner_width_scale: float = 0.9
 

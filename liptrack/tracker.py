@@ -56,12 +56,17 @@ class TrackerParams:
     face: Box | None = None
     #: lambda of Eq. 2 in luminance levels; None derives it per frame (lux.default_lambda).
     dark_threshold: float | None = None
-    #: The region of interest is scaled (never up) so the face is this wide, in pixels.
-    working_face_width: int = 180
+    #: The region of interest is scaled so the face is this wide, in pixels (down for
+    #: large faces: speed; up by at most ``max_upscale`` for small ones, so the
+    #: neighbourhoods and snakes have a few pixels per lip).
+    working_face_width: int = 150
+    max_upscale: float = 2.0
     #: Region of interest around the previous mouth box: margins as fractions of the
     #: mouth width (sideways) and of the width again (up and down).
-    roi_margin_x: float = 0.55
-    roi_margin_y: float = 0.45
+    roi_margin_x: float = 0.3
+    roi_margin_y: float = 0.3
+    #: ... and at least this many working pixels.
+    min_roi_margin: int = 12
     #: Largest plausible mouth box, as fractions of the face box's width and height
     #: (a mouth is about 0.35-0.5 of the cascade's box wide, and under 0.4 of it tall
     #: wide open).
@@ -224,12 +229,14 @@ class Tracker:
             self._face_searched = True
         face_w = self._face[2] if self._face else 0.6 * w
         if self._scale is None or self._box is None:
-            self._scale = min(1.0, self.params.working_face_width / float(face_w))
+            self._scale = min(self.params.max_upscale, self.params.working_face_width / float(face_w))
         if self._box is not None:
             x0, y0, x1, y1 = self._box
             bw = x1 - x0 + 1
-            mx = self.params.roi_margin_x * bw
-            my = self.params.roi_margin_y * bw
+            # A small mouth still needs some skin around it for the hue histogram.
+            least = self.params.min_roi_margin / self._scale
+            mx = max(least, self.params.roi_margin_x * bw)
+            my = max(least, self.params.roi_margin_y * bw)
             roi = (round(x0 - mx), round(y0 - my), round(bw + 2 * mx), round(y1 - y0 + 1 + 2 * my))
         elif self._face is not None:
             roi = face_framing.mouth_search_region(self._face, bgr.shape)
@@ -260,9 +267,9 @@ class Tracker:
         result.face = self._face
         rx, ry, rw, rh = roi
         crop = bgr[ry : ry + rh, rx : rx + rw]
-        if scale < 1.0:
+        if scale != 1.0:
             size = (max(8, round(rw * scale)), max(8, round(rh * scale)))
-            image = cv2.resize(crop, size, interpolation=cv2.INTER_AREA)
+            image = cv2.resize(crop, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
         else:
             image = crop
         sx, sy = image.shape[1] / rw, image.shape[0] / rh

@@ -51,7 +51,7 @@ def test_carphone_end_to_end(carphone_track, carphone):
     frames = doc["frames"]
     assert len(frames) == 120
     assert [f["frame"] for f in frames] == list(range(120))
-    assert all(b["time"] > a["time"] for a, b in zip(frames, frames[1:]))
+    assert all(b["time"] > a["time"] for a, b in zip(frames, frames[1:], strict=False))
     tracked = [f for f in frames if f["status"] == "tracked"]
     assert len(tracked) >= 110  # the face is in view all along
     for f in frames:

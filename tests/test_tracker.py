@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from conftest import drawn_mouth
 
-from liptrack.snake import SnakeParams, converge_outer, edge_potentials, gradient_maps, initial_outer
 from liptrack.lux import lux
+from liptrack.snake import SnakeParams, converge_outer, edge_potentials, gradient_maps, initial_outer
 from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams
 
 FACE = (100, 60, 160, 180)

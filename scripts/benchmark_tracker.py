@@ -1,0 +1,194 @@
+"""Benchmark of the forward chain: speed per stage on one core, accuracy on the dev data.
+
+    python scripts/benchmark_tracker.py [--dev ../shared/data/dev] [--out out/bench] [--repeat 3]
+
+Reports, per clip, the milliseconds per frame of every stage and the frames per
+second of the whole chain (decoding timed separately), the six-point error on the
+annotated photos in percent of the mouth width, and on the clips the median
+distance to the reference landmarker in the same unit, with a plot of the error
+per frame and a contact sheet of the worst frames. Writes out/bench/report.md.
+"""
+
+from __future__ import annotations
+
+import os
+
+# One core, as the target says: set before numpy and OpenCV start their pools.
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from liptrack.footage import open_footage, sample_clip  # noqa: E402
+from liptrack.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
+from liptrack.overlay import contact_sheet, draw_result  # noqa: E402
+from liptrack.tracker import POINT_NAMES, STAGES, Tracker  # noqa: E402
+
+CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")
+
+
+def time_clip(path: Path, repeat: int):
+    """Decode once (timed), then track the decoded frames ``repeat`` times (timed per stage)."""
+    t0 = time.perf_counter()
+    frames = [f for f in open_footage(path)]
+    decode_ms = (time.perf_counter() - t0) * 1e3 / len(frames)
+    best = None
+    for _ in range(repeat):
+        tracker = Tracker(fps=frames[0].time and 1 / frames[1].time or 25.0)
+        results = []
+        t0 = time.perf_counter()
+        for f in frames:
+            results.append(tracker.track(f.image, f.index, f.time))
+        total = (time.perf_counter() - t0) * 1e3 / len(frames)
+        if best is None or total < best[0]:
+            best = (total, results)
+    total, results = best
+    stages = {s: float(np.mean([r.timings.get(s, 0.0) for r in results])) for s in STAGES}
+    return frames, results, decode_ms, total, stages
+
+
+def worst_frames_sheet(frames, results, errors, reference, count=6):
+    order = np.argsort(-np.nan_to_num(errors, nan=1e9))[:count]
+    row = []
+    for i in order:
+        img = draw_result(frames[i].image, results[i])
+        ref = reference["frames"][i]
+        if ref.get("status") == "tracked":
+            for x, y in ref["points"].values():
+                cv2.drawMarker(img, (round(x), round(y)), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 6, 1)
+        row.append((f"#{i} {errors[i]:.1f}%", img))
+    return contact_sheet([row[:3], row[3:]], cell_height=200)
+
+
+def plot_errors(path: Path, series: dict[str, np.ndarray]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 3.2), dpi=100)
+    for name, e in series.items():
+        ax.plot(e, label=name, lw=1)
+    ax.axhline(6, color="k", ls="--", lw=0.8, label="target 6 %")
+    ax.set_xlabel("frame")
+    ax.set_ylabel("median point distance (% mouth width)")
+    ax.set_ylim(0, 40)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dev", default=str(ROOT.parent / "shared" / "data" / "dev"))
+    ap.add_argument("--out", default=str(ROOT / "out" / "bench"))
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    dev, out = Path(args.dev), Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    lines = ["# Tracker benchmark", "", f"One core (cv2.setNumThreads(1)); best of {args.repeat} runs.", ""]
+    lines += [
+        "## Speed (ms per frame)",
+        "",
+        "| clip | size | decode | " + " | ".join(STAGES) + " | chain | chain fps | lost |",
+        "|---" * (len(STAGES) + 6) + "|",
+    ]
+    clips = [sample_clip()] + ([dev / c for c in CLIPS if (dev / c).exists()] if dev.is_dir() else [])
+    if not dev.is_dir():
+        print(f"note: {dev} is absent; only the carphone clip is measured", file=sys.stderr)
+    accuracy, series = [], {}
+    for path in clips:
+        frames, results, decode_ms, total, stages = time_clip(path, args.repeat)
+        h, w = frames[0].image.shape[:2]
+        lost = sum(not r.tracked for r in results)
+        lines.append(
+            f"| {path.name} | {w}x{h} | {decode_ms:.2f} | "
+            + " | ".join(f"{stages[s]:.3f}" for s in STAGES)
+            + f" | {total:.2f} | {1000 / total:.0f} | {lost} |"
+        )
+        ref_path = dev / "reference" / (path.stem + ".dlib68.json")
+        if ref_path.exists():
+            reference = json.loads(ref_path.read_text())
+            cmp = compare_tracks({"frames": [r.to_json() for r in results]}, reference)
+            per_frame = np.nanmedian(cmp["errors"], axis=1)
+            series[path.stem] = per_frame
+            accuracy.append(
+                (
+                    path.name,
+                    np.nanmedian(cmp["errors"]),
+                    np.nanmedian(cmp["errors"], axis=0),
+                    len(cmp["lost"]),
+                )
+            )
+            cv2.imwrite(
+                str(out / f"worst_{path.stem}.png"), worst_frames_sheet(frames, results, per_frame, reference)
+            )
+    if accuracy:
+        lines += [
+            "",
+            "## Agreement with the reference landmarker (median distance, % of mouth width)",
+            "",
+            "| clip | all points | " + " | ".join(POINT_NAMES) + " | lost |",
+            "|---" * 9 + "|",
+        ]
+        for name, med, per_point, lost in accuracy:
+            lines.append(
+                f"| {name} | {med:.1f} | " + " | ".join(f"{v:.1f}" for v in per_point) + f" | {lost} |"
+            )
+        plot_errors(out / "error_per_frame.png", series)
+        lines += ["", "![error per frame](error_per_frame.png)", ""]
+        lines += [f"![worst frames of {n}](worst_{Path(n).stem}.png)" for n, *_ in accuracy]
+    photos = sorted(dev.glob("300w_*.jpg")) if dev.is_dir() else []
+    if photos:
+        lines += [
+            "",
+            "## Six-point error on the annotated photos (% of mouth width)",
+            "",
+            "| photo | mean | " + " | ".join(POINT_NAMES) + " |",
+            "|---" * 8 + "|",
+        ]
+        cells, means = [], []
+        for p in photos:
+            image = cv2.imread(str(p))
+            result = Tracker().track(image)
+            truth = points_from_ibug68(read_pts(p.with_suffix(".pts")))
+            if not result.tracked:
+                lines.append(f"| {p.name} | lost: {result.reason} |" + " |" * 6)
+                continue
+            e = point_errors(result.points, truth)
+            means.append(np.mean(list(e.values())))
+            lines.append(
+                f"| {p.name} | {means[-1]:.1f} | " + " | ".join(f"{e[n]:.1f}" for n in POINT_NAMES) + " |"
+            )
+            img = draw_result(image, result)
+            for x, y in truth.values():
+                cv2.drawMarker(img, (round(x), round(y)), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 14, 2)
+            x0, y0, x1, y1 = result.bbox
+            cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, 60)
+            crop = img[max(0, int(cy - half)) : int(cy + half), max(0, int(cx - half)) : int(cx + half)]
+            cells.append((f"{p.stem[-12:]} {means[-1]:.1f}%", crop))
+        if means:
+            lines.append(f"| **all photos** | **{np.mean(means):.1f}** |" + " |" * 6)
+        if cells:
+            cv2.imwrite(str(out / "photos.png"), contact_sheet([cells], cell_height=240))
+            lines += ["", "![photos](photos.png)"]
+    report = "\n".join(lines) + "\n"
+    (out / "report.md").write_text(report)
+    print(report)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""The tracker on the real development footage and photos (skipped when absent)."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from liptrack.footage import open_footage
+from liptrack.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts
+from liptrack.tracker import Tracker
+
+GRID = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg")
+
+
+@pytest.mark.parametrize("clip", GRID)
+def test_grid_clips_agree_with_the_reference_landmarker(dev_data, clip):
+    footage = open_footage(dev_data / clip)
+    tracker = Tracker(fps=footage.fps)
+    frames = [tracker.track(f.image, f.index, f.time).to_json() for f in footage]
+    reference = json.loads((dev_data / "reference" / (clip.split(".")[0] + ".dlib68.json")).read_text())
+    cmp = compare_tracks({"frames": frames}, reference)
+    assert len(frames) == 75
+    # Regression bounds, looser than the benchmark's targets (see scripts/benchmark_tracker.py).
+    assert len(cmp["lost"]) <= 8
+    assert np.nanmedian(cmp["errors"]) < 10.0
+
+
+def test_photos_are_found(dev_data):
+    errors = []
+    for photo in sorted(dev_data.glob("300w_*.jpg")):
+        result = Tracker().track(cv2.imread(str(photo)))
+        assert result.tracked, (photo.name, result.reason)
+        truth = points_from_ibug68(read_pts(photo.with_suffix(".pts")))
+        errors.append(np.mean(list(point_errors(result.points, truth).values())))
+    # At least two of the three photos are tracked to within 15 % of the mouth width.
+    assert sorted(errors)[1] < 15.0, errors
