@@ -1,9 +1,10 @@
 """Lip corners: from the lip map, extended along the dark line between the lips.
 
 Lip hue fades toward the corners, so the lip class stops short of them; the
-line where the lips meet stays darker than the skin above and below it right
-to the corner. Each corner found in the lip map is pushed outward along that
-luminance valley for as long as it is clearly darker than its surroundings.
+line where the lips meet (closed mouth) or the cavity and its shadowed
+commissures (open mouth) stay darker than the skin right to the corner. The
+corners are therefore the outermost points of the dark region that runs through
+the middle of the mouth, when it reaches further out than the lip map.
 """
 
 from __future__ import annotations
@@ -11,50 +12,100 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+#: How far beyond the lip map's corners the dark line may reach, as a fraction of
+#: the lip map's width.
+MAX_EXTENSION = 0.25
 
-def extend_corner(
-    luminance: np.ndarray,
-    corner: tuple[float, float],
-    direction: int,
-    max_steps: int,
-    half_gap: int = 2,
-    min_depth: float = 4.0,
-) -> tuple[float, float]:
-    """Follow the valley from ``corner`` one column at a time (``direction`` -1 left, +1 right).
 
-    A column continues the line when its darkest pixel within one row of the
-    previous one is at least ``min_depth`` luminance levels darker than both the
-    pixels ``half_gap + 1`` rows above and below. Returns the last such point.
+def dark_line(
+    luminance: np.ndarray, box: tuple[int, int, int, int], skin_luminance: float
+) -> np.ndarray | None:
+    """Boolean mask of the dark region through the middle of the mouth, or None.
+
+    The threshold is halfway between the darkest point of the mouth's middle
+    columns (the line between closed lips, or the cavity) and the skin. The region
+    is searched in the box's rows and a little beyond its sides.
     """
     h, w = luminance.shape
-    x, y = int(round(corner[0])), int(round(corner[1]))
-    best = (float(corner[0]), float(corner[1]))
-    d = half_gap + 1
+    x0, y0, x1, y1 = box
+    bw = x1 - x0 + 1
+    ext = int(np.ceil(MAX_EXTENSION * bw))
+    sx0, sx1 = max(0, x0 - ext), min(w - 1, x1 + ext)
+    sy0, sy1 = max(0, y0 - 1), min(h - 1, y1 + 1)
+    window = cv2.GaussianBlur(luminance[sy0 : sy1 + 1, sx0 : sx1 + 1], (0, 0), 0.7)
+    mid0, mid1 = x0 + bw // 3 - sx0, x1 - bw // 3 - sx0
+    middle = window[:, mid0 : mid1 + 1]
+    if middle.size == 0:
+        return None
+    darkest = float(middle.min())
+    if skin_luminance - darkest < 12.0:
+        return None  # no line to follow (low contrast)
+    dark = (window < 0.5 * (darkest + skin_luminance)).astype(np.uint8)
+    _, labels = cv2.connectedComponents(dark, connectivity=8)
+    seed_y, seed_x = np.unravel_index(int(np.argmin(middle)), middle.shape)
+    seed = labels[seed_y, seed_x + mid0]
+    if seed == 0:
+        return None
+    out = np.zeros(luminance.shape, bool)
+    out[sy0 : sy1 + 1, sx0 : sx1 + 1] = labels == seed
+    return out
+
+
+def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps: int):
+    """Follow the dark line column by column from ``corner``; stop where it ends or widens.
+
+    In each column the line is the run of dark rows touching the previous column's
+    run; a run that grows by more than two rows is a shadow the line has run into
+    (a smile's fold, a cheek), not the narrowing commissure.
+    """
+    h, w = line.shape
+    x = int(round(corner[0]))
+    if not 0 <= x < w:
+        return None
+    rows = np.nonzero(line[:, x])[0]
+    if rows.size == 0:
+        return None
+    # The run of the lip map's corner column nearest its ordinate.
+    y = rows[np.argmin(np.abs(rows - corner[1]))]
+    a = b = int(y)
+    while a - 1 >= 0 and line[a - 1, x]:
+        a -= 1
+    while b + 1 < h and line[b + 1, x]:
+        b += 1
+    best = (float(x), 0.5 * (a + b))
     for _ in range(max_steps):
-        x += direction
-        if x < 0 or x >= w or y - 1 - d < 0 or y + 1 + d >= h:
+        x += outward
+        if not 0 <= x < w:
             break
-        column = luminance[y - 1 : y + 2, x]
-        y = y - 1 + int(np.argmin(column))
-        depth = min(luminance[y - d, x], luminance[y + d, x]) - luminance[y, x]
-        if depth < min_depth:
+        touching = np.nonzero(line[max(0, a - 1) : b + 2, x])[0] + max(0, a - 1)
+        if touching.size == 0:
             break
-        best = (float(x), float(y))
+        na, nb = int(touching.min()), int(touching.max())
+        if (nb - na) > (b - a) + 2:
+            break
+        a, b = na, nb
+        best = (float(x), 0.5 * (a + b))
     return best
 
 
 def refine_corners(
     luminance: np.ndarray,
+    box: tuple[int, int, int, int],
     left: tuple[float, float],
     right: tuple[float, float],
-    max_extension: float = 0.2,
+    skin_luminance: float,
 ) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Both corners pushed outward by at most ``max_extension`` of the mouth width."""
-    smooth = cv2.GaussianBlur(luminance, (0, 0), 0.8)
-    width = right[0] - left[0]
-    steps = max(1, int(round(max_extension * width)))
-    half_gap = max(1, int(round(0.04 * width)))
-    return (
-        extend_corner(smooth, left, -1, steps, half_gap),
-        extend_corner(smooth, right, +1, steps, half_gap),
-    )
+    """Corners moved to the ends of the dark line through the mouth.
+
+    From each lip-map corner the line is followed outward (see :func:`_walk`) for at
+    most MAX_EXTENSION of the mouth width; a corner where no line is found stays.
+    """
+    line = dark_line(luminance, box, skin_luminance)
+    if line is None:
+        return left, right
+    steps = int(np.ceil(MAX_EXTENSION * (box[2] - box[0] + 1)))
+    out = []
+    for corner, outward in ((left, -1), (right, +1)):
+        found = _walk(line, corner, outward, steps)
+        out.append(found if found is not None else corner)
+    return out[0], out[1]

@@ -72,7 +72,7 @@ def mouth_search_region(face: Box, frame_shape: tuple[int, ...]) -> Box:
     x0 = max(0, round(x + 0.18 * w))
     x1 = min(fw, round(x + 0.82 * w))
     y0 = max(0, round(y + 0.66 * h))
-    y1 = min(fh, round(y + 1.1 * h))
+    y1 = min(fh, round(y + 1.0 * h))
     return (x0, y0, max(1, x1 - x0), max(1, y1 - y0))
 
 

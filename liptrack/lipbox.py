@@ -84,81 +84,101 @@ class LipRegion:
 
     box: tuple[int, int, int, int]
     mask: np.ndarray  # bool (H, W): the lip pixels of the mouth component(s)
-    peak: tuple[int, int]  # (x, y) of the maximum of M
+    peak: tuple[int, int] | None  # (x, y) of the maximum of M (initial localisation only)
 
 
-def lip_region(
-    lip: np.ndarray,
-    m: np.ndarray,
-    linked_points: np.ndarray | None = None,
-    link_box: tuple[int, int, int, int] | None = None,
-    min_area: int = 12,
-) -> LipRegion | None:
-    """The connected lip component through the maximum of M, plus the linked ones.
+def _components(lip: np.ndarray):
+    return cv2.connectedComponentsWithStats(lip.view(np.uint8), connectivity=8)
 
-    ``linked_points`` (N, 2) are Lucas-Kanade outer-lip points in the same
-    coordinates; ``link_box`` is the box they predict. A component that contains
-    one of the points, or lies mostly inside the predicted box, is joined to the
-    mouth, which is how an upper and a lower lip that have separated are read as
-    one mouth. None when there is no lip pixel or the mouth component is tiny.
-    """
-    if not lip.any():
-        return None
-    peak_flat = int(np.argmax(m))
-    py, px = divmod(peak_flat, m.shape[1])
-    if m[py, px] <= 0:
-        return None
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(lip.astype(np.uint8), connectivity=8)
-    keep = {int(labels[py, px])}
-    if linked_points is not None and len(linked_points):
-        h, w = lip.shape
-        pts = np.round(linked_points).astype(int)
-        ok = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
-        # Search a little around each point: LK points sit on the contour, which is
-        # the edge of the component.
-        for x, y in pts[ok]:
-            patch = labels[max(0, y - 2) : y + 3, max(0, x - 2) : x + 3]
-            keep.update(int(v) for v in np.unique(patch) if v)
-    if link_box is not None:
-        bx0, by0, bx1, by1 = link_box
-        for lab in range(1, n):
-            x, y, bw, bh, area = stats[lab]
-            ix = max(0, min(x + bw - 1, bx1) - max(x, bx0) + 1)
-            iy = max(0, min(y + bh - 1, by1) - max(y, by0) + 1)
-            if area >= min_area and ix * iy >= 0.6 * bw * bh:
-                keep.add(lab)
-    keep.discard(0)
-    mask = np.isin(labels, list(keep))
-    if linked_points is None and link_box is None:
-        mask = _trim_bridges(mask, py)
-        keep = {lab for lab in keep if (mask & (labels == lab)).any()}
-        keep |= _facing_lip(labels, stats, mask)
-        mask |= np.isin(labels, list(keep)) & ~np.isin(labels, [int(labels[py, px])])
+
+def _region(mask: np.ndarray, peak: tuple[int, int] | None, min_area: int) -> LipRegion | None:
     if mask.sum() < min_area:
         return None
     ys, xs = np.nonzero(mask)
-    return LipRegion(
-        box=(int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())), mask=mask, peak=(px, py)
-    )
+    box = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
+    return LipRegion(box=box, mask=mask, peak=peak)
+
+
+def locate_mouth(lip: np.ndarray, m: np.ndarray, min_area: int = 12) -> LipRegion | None:
+    """Initial localisation: the connected lip component through the maximum of M.
+
+    The mouth is closed at first (the paper asks the speaker to start so): narrow
+    bridges to other reddish areas are cut (see _trim_bridges), and for a still
+    with an open mouth the facing lip is joined (see _facing_lip). None when there
+    is no lip pixel or the component is tiny.
+    """
+    if not lip.any():
+        return None
+    py, px = divmod(int(np.argmax(m)), m.shape[1])
+    if m[py, px] <= 0:
+        return None
+    _, labels, stats, _ = _components(lip)
+    own = int(labels[py, px])
+    mask = _trim_bridges(labels == own, py)
+    facing = _facing_lip(labels, stats, mask)
+    if facing:
+        mask |= np.isin(labels, list(facing))
+    return _region(mask, (px, py), min_area)
+
+
+def follow_mouth(
+    lip: np.ndarray,
+    linked_points: np.ndarray,
+    link_box: tuple[int, int, int, int],
+    min_area: int = 12,
+) -> LipRegion | None:
+    """Tracking: the lip components at the Lucas-Kanade points or inside the box they predict.
+
+    ``linked_points`` (N, 2) are outer-lip points followed from the previous frame,
+    ``link_box`` (x0, y0, x1, y1) the mouth box moved with them. Joining every
+    component they touch is how an upper and a lower lip that have separated (an
+    open [a]) are read as one mouth.
+    """
+    if not lip.any():
+        return None
+    n, labels, stats, _ = _components(lip)
+    h, w = lip.shape
+    keep: set[int] = set()
+    pts = np.round(linked_points).astype(int)
+    ok = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
+    # Search a little around each point: the points sit on the contour, which is the
+    # edge of a component.
+    for x, y in pts[ok]:
+        patch = labels[max(0, y - 2) : y + 3, max(0, x - 2) : x + 3]
+        keep.update(np.unique(patch).tolist())
+    bx0, by0, bx1, by1 = link_box
+    x, y, bw, bh, area = (stats[:, i] for i in range(5))
+    ix = np.clip(np.minimum(x + bw - 1, bx1) - np.maximum(x, bx0) + 1, 0, None)
+    iy = np.clip(np.minimum(y + bh - 1, by1) - np.maximum(y, by0) + 1, 0, None)
+    inside = (area >= min_area) & (ix * iy >= 0.6 * bw * bh)
+    keep.update(np.nonzero(inside)[0].tolist())
+    keep.discard(0)
+    if not keep:
+        return None
+    return _region(np.isin(labels, list(keep)), None, min_area)
 
 
 def _facing_lip(labels: np.ndarray, stats: np.ndarray, mouth: np.ndarray) -> set[int]:
     """Without tracked points (a first frame, a still), the other lip of an open mouth:
-    a component right above or below the mouth, spanning most of the same columns."""
+    the largest component right above, and the largest right below, the mouth that
+    spans most of the same columns."""
     ys, xs = np.nonzero(mouth)
     x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
     width, area = x1 - x0 + 1, int(mouth.sum())
-    found = set()
     own = set(np.unique(labels[mouth]).tolist())
+    best: dict[str, tuple[int, int]] = {}
     for lab in range(1, len(stats)):
         if lab in own:
             continue
         x, y, bw, bh, a = stats[lab]
         overlap = min(x + bw - 1, x1) - max(x, x0) + 1
-        gap = max(y - y1, y0 - (y + bh - 1))
+        above, below = y0 - (y + bh - 1), y - y1
+        gap = max(above, below)
         if a >= 0.2 * area and overlap >= 0.6 * min(bw, width) and 0 < gap <= 0.6 * width:
-            found.add(lab)
-    return found
+            side = "above" if above > 0 else "below"
+            if side not in best or a > best[side][1]:
+                best[side] = (lab, int(a))
+    return {lab for lab, _ in best.values()}
 
 
 def _trim_bridges(mask: np.ndarray, peak_row: int, fraction: float = 0.15) -> np.ndarray:

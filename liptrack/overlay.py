@@ -70,7 +70,7 @@ def stage_images(stages: Stages) -> dict[str, np.ndarray]:
     if stages.m is not None:
         m = stages.m
         mm = _to_bgr(255.0 * m / max(1e-6, float(m.max())))
-        if stages.region is not None:
+        if stages.region is not None and stages.region.peak is not None:
             px, py = stages.region.peak
             cv2.drawMarker(mm, (px, py), (0, 0, 255), cv2.MARKER_CROSS, 7, 1)
         pics["M_filter"] = mm

@@ -67,7 +67,11 @@ def gradient_maps(hue: np.ndarray, luminance: np.ndarray, smoothing: float):
     for image in (hue, luminance):
         smooth = cv2.GaussianBlur(image, (0, 0), sigma)
         g = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3) / 8.0
-        scale = float(np.percentile(np.abs(g), 99)) + 1e-3
+        # Normalised by the 99th percentile of |g| (on every other pixel, for speed), so
+        # hue and luminance weigh as their weights say whatever the contrast.
+        sample = np.abs(g[::2, ::2]).ravel()
+        scale = float(np.partition(sample, int(0.99 * (sample.size - 1)))[int(0.99 * (sample.size - 1))])
+        scale += 1e-3
         out.append((g / scale, smooth / scale))
     return out[0][0], out[1][0], out[1][1]
 
@@ -75,58 +79,62 @@ def gradient_maps(hue: np.ndarray, luminance: np.ndarray, smoothing: float):
 def _force_columns(potential: np.ndarray, xs: np.ndarray) -> np.ndarray:
     """-dP/dy at the snake's abscissae: (H, n) columns, sampled by linear interpolation in x."""
     h, w = potential.shape
-    force = np.empty_like(potential)
-    force[1:-1] = -(potential[2:] - potential[:-2]) * 0.5
-    force[0] = force[-1] = 0.0
     x = np.clip(xs, 0, w - 1.001)
     x0 = np.floor(x).astype(int)
     fx = (x - x0).astype(np.float32)
-    return force[:, x0] * (1 - fx) + force[:, x0 + 1] * fx
+    cols = potential[:, x0] * (1 - fx) + potential[:, x0 + 1] * fx
+    force = np.zeros_like(cols)
+    force[1:-1] = (cols[:-2] - cols[2:]) * 0.5
+    return force
 
 
-def _sample_rows(columns: np.ndarray, y: np.ndarray) -> np.ndarray:
-    h = columns.shape[0]
-    yc = np.clip(y, 0, h - 1.001)
-    y0 = np.floor(yc).astype(int)
-    fy = yc - y0
-    idx = np.arange(columns.shape[1])
-    return columns[y0, idx] * (1 - fy) + columns[y0 + 1, idx] * fy
-
-
-def converge_curve(
-    y: np.ndarray,
+def converge_pair(
+    upper: np.ndarray,
+    lower: np.ndarray,
     xs: np.ndarray,
-    potential: np.ndarray,
+    potentials: tuple[np.ndarray, np.ndarray],
     centre_y: float,
     params: SnakeParams,
-    lower_bound: np.ndarray | None = None,
-    upper_bound: np.ndarray | None = None,
-) -> tuple[np.ndarray, int]:
-    """Move the interior points of one curve vertically to a minimum of ``potential``.
+    floor: np.ndarray | None = None,
+    ceiling: np.ndarray | None = None,
+    centre_pull: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Move the interior points of the two curves of a contour vertically to the minima
+    of their potentials, both at once (one block-diagonal system).
 
-    ``y`` (n,) initial ordinates, ends fixed; ``xs`` (n,) abscissae; bounds clip the
-    ordinates (another curve the contour must not cross). Returns (y, iterations).
+    ``upper``, ``lower`` (n,) initial ordinates, ends fixed; ``xs`` (n,) abscissae;
+    ``potentials`` one map per curve. The lower curve never rises above the upper one,
+    and both stay between ``floor`` and ``ceiling`` (n,) when given (the outer contour,
+    for the inner one). Returns (upper, lower, iterations).
     """
-    n = len(y)
+    n = len(xs)
     inv = _system_inverse(n, params.elasticity, params.curvature, params.step)
-    columns = _force_columns(potential, xs)
-    y = y.astype(np.float64).copy()
-    ends = (y[0], y[-1])
+    columns = np.concatenate([_force_columns(potentials[0], xs), _force_columns(potentials[1], xs)], axis=1)
+    rows = columns.shape[0]
+    index = np.arange(2 * n)
+    pull = params.centre_pull if centre_pull is None else centre_pull
+    y = np.concatenate([upper, lower]).astype(np.float64)
+    ends = y[[0, n - 1, n, 2 * n - 1]].copy()
     it = 0
     for it in range(1, params.iterations + 1):  # noqa: B007 (returned: iterations used)
-        f = _sample_rows(columns, y) - params.centre_pull * (y - centre_y)
-        rhs = params.step * y + f
-        rhs[0], rhs[-1] = ends
-        new = inv @ rhs
-        if lower_bound is not None:
-            np.maximum(new, lower_bound, out=new)
-        if upper_bound is not None:
-            np.minimum(new, upper_bound, out=new)
+        yc = np.clip(y, 0, rows - 1.001)
+        y0 = yc.astype(int)
+        fy = yc - y0
+        f = columns[y0, index] * (1 - fy) + columns[y0 + 1, index] * fy
+        rhs = params.step * y + f - pull * (y - centre_y)
+        rhs[[0, n - 1, n, 2 * n - 1]] = ends
+        new = np.concatenate([inv @ rhs[:n], inv @ rhs[n:]])
+        up, lo = new[:n], new[n:]
+        if floor is not None:
+            np.maximum(up, floor, out=up)
+        if ceiling is not None:
+            np.minimum(lo, ceiling, out=lo)
+        np.maximum(lo, up, out=lo)
         moved = float(np.abs(new - y).max())
         y = new
         if moved < params.tolerance:
             break
-    return y, it
+    return y[:n], y[n:], it
 
 
 @dataclass
@@ -189,8 +197,10 @@ def initial_outer(
         px = np.concatenate([cx[ok], [left[0], right[0]] * 3])
         py = np.concatenate([profile[ok], [left[1], right[1]] * 3])
         if ok.sum() >= 4:
-            coef = np.polyfit(px, py, 3)
-            y = np.polyval(coef, xs)
+            # Least-squares cubic, centred and scaled for conditioning.
+            c, half = 0.5 * (left[0] + right[0]), max(1.0, 0.5 * (right[0] - left[0]))
+            coef = np.linalg.lstsq(np.vander((px - c) / half, 4), py, rcond=None)[0]
+            y = np.vander((xs - c) / half, 4) @ coef
         else:
             y = np.interp(xs, [left[0], right[0]], [left[1], right[1]])
         y[0], y[-1] = left[1], right[1]
@@ -202,10 +212,8 @@ def initial_outer(
 
 def converge_outer(contour: Contour, maps, centre_y: float, params: SnakeParams) -> tuple[Contour, int]:
     """Converge the outer snake; ``maps`` are the four potentials from :func:`edge_potentials`."""
-    outer_upper, outer_lower = maps[0], maps[1]
-    up, it_u = converge_curve(contour.upper, contour.xs, outer_upper, centre_y, params)
-    lo, it_l = converge_curve(contour.lower, contour.xs, outer_lower, centre_y, params, lower_bound=up)
-    return Contour(contour.xs, up, lo), it_u + it_l
+    up, lo, it = converge_pair(contour.upper, contour.lower, contour.xs, maps[:2], centre_y, params)
+    return Contour(contour.xs, up, lo), it
 
 
 def initial_inner(
@@ -236,7 +244,7 @@ def converge_inner(
     """Converge the inner snake between the outer curves, upper never below lower."""
     up_o = np.interp(inner.xs, outer.xs, outer.upper)
     lo_o = np.interp(inner.xs, outer.xs, outer.lower)
-    inner_params = SnakeParams(**{**params.__dict__, "centre_pull": 0.0})
-    up, it_u = converge_curve(inner.upper, inner.xs, maps[2], centre_y, inner_params, up_o, lo_o)
-    lo, it_l = converge_curve(inner.lower, inner.xs, maps[3], centre_y, inner_params, up, lo_o)
-    return Contour(inner.xs, up, lo), it_u + it_l
+    up, lo, it = converge_pair(
+        inner.upper, inner.lower, inner.xs, maps[2:], centre_y, params, up_o, lo_o, centre_pull=0.0
+    )
+    return Contour(inner.xs, up, lo), it

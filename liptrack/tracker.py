@@ -20,8 +20,8 @@ import numpy as np
 
 from . import face as face_framing
 from .corners import refine_corners
-from .kmeans import LIPS, KMeansParams, classify
-from .lipbox import LipRegion, MFilterParams, lip_region, m_filter
+from .kmeans import FACE, LIPS, KMeansParams, classify
+from .lipbox import LipRegion, MFilterParams, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
 from .motion import rigid_shift, track_points
 from .snake import (
@@ -186,6 +186,10 @@ class Tracker:
             return result
         if self._shape is not None and self._shape != bgr.shape[:2]:
             self.reset()
+        if self._shape is None and not is_colour(bgr):
+            # Checked on the first frame of a shot only: the test costs as much as a stage.
+            result.reason = "frame is greyscale (LUX needs colour)"
+            return result
         self._shape = bgr.shape[:2]
         try:
             acquiring = self._box is None
@@ -209,8 +213,6 @@ class Tracker:
             return "frame is not a 3-channel colour image (LUX needs colour)"
         if min(bgr.shape[:2]) < MIN_FRAME_SIDE:
             return f"frame is smaller than {MIN_FRAME_SIDE} pixels"
-        if not is_colour(bgr):
-            return "frame is greyscale (LUX needs colour)"
         return None
 
     def _lose(self) -> None:
@@ -218,6 +220,22 @@ class Tracker:
         self._centres = None
         self._lk_points = None
         self._face_searched = False if self.params.face is None else True
+
+    def _lk_window(self, shape) -> Box | None:
+        """The window Lucas-Kanade works in: the last mouth box with a mouth width around it,
+        on a coarse grid so that consecutive frames share it."""
+        if self._box is None:
+            return None
+        x0, y0, x1, y1 = self._box
+        bw = x1 - x0 + 1
+        g = 16
+        box = (
+            int((x0 - bw) // g * g),
+            int((y0 - bw) // g * g),
+            int(np.ceil(3 * bw / g) * g + g),
+            int(np.ceil((y1 - y0 + 1 + 2 * bw) / g) * g + g),
+        )
+        return face_framing.clip_box(box, shape)
 
     def _framing(self, bgr: np.ndarray) -> tuple[Box, float]:
         """Region of interest (frame pixels) and working scale for this frame."""
@@ -249,11 +267,25 @@ class Tracker:
         p = self.params
         timings = result.timings
         t0 = _time.perf_counter()
-        grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
-        # Lucas-Kanade: move the last mouth box with the lips before framing.
+        # Lucas-Kanade: move the last mouth box with the lips before framing. Both frames
+        # are cropped to the same window around the mouth: pyramids of the whole frame
+        # would cost more than the rest of the chain.
         links = None
-        if not relock and self._box is not None and self._lk_points is not None and self._grey is not None:
-            new, ok = track_points(self._grey, grey, self._lk_points)
+        window = self._lk_window(bgr.shape)
+        grey = None
+        if window is not None:
+            wx, wy, ww, wh = window
+            grey = cv2.cvtColor(bgr[wy : wy + wh, wx : wx + ww], cv2.COLOR_BGR2GRAY)
+        if (
+            not relock
+            and grey is not None
+            and self._lk_points is not None
+            and self._grey is not None
+            and self._grey[0] == window
+        ):
+            offset = np.array(window[:2], np.float32)
+            new, ok = track_points(self._grey[1], grey, self._lk_points - offset)
+            new += offset
             shift = rigid_shift(self._lk_points, new, ok)
             x0, y0, x1, y1 = self._box
             self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
@@ -262,7 +294,7 @@ class Tracker:
                 fx, fy, fw, fh = self._face
                 self._face = (round(fx + shift[0]), round(fy + shift[1]), fw, fh)
             links = new[ok]
-        self._grey = grey
+        self._grey = (window, grey) if grey is not None else None
         roi, scale = self._framing(bgr)
         result.face = self._face
         rx, ry, rw, rh = roi
@@ -296,15 +328,19 @@ class Tracker:
         t3 = _time.perf_counter()
         timings["kmeans"] = (t3 - t2) * 1e3
 
-        m = m_filter(lip, p.m_filter)
-        link_pts = link_box = None
-        if links is not None and len(links):
+        # The M filter localises the mouth at first sight; afterwards the box follows
+        # the Lucas-Kanade points (the paper's discussion: "non linear filter for BB
+        # initial localisation, motion estimation via LK algorithm for BB tracking").
+        m = None
+        if links is not None and len(links) >= 3:
             lx, ly = to_work(links[:, 0], links[:, 1])
-            link_pts = np.stack([lx, ly], axis=1)
             bx0, by0 = to_work(self._box[0], self._box[1])
             bx1, by1 = to_work(self._box[2], self._box[3])
             link_box = (int(bx0), int(by0), int(np.ceil(bx1)), int(np.ceil(by1)))
-        region = lip_region(lip, m, link_pts, link_box)
+            region = follow_mouth(lip, np.stack([lx, ly], axis=1), link_box)
+        else:
+            m = m_filter(lip, p.m_filter)
+            region = locate_mouth(lip, m)
         t4 = _time.perf_counter()
         timings["lipbox"] = (t4 - t3) * 1e3
         if stages:
@@ -319,7 +355,9 @@ class Tracker:
 
         # Outer snake from the box and the lip map.
         left, right, top, bottom, x_start = _corners_and_profiles(region.mask, region.box)
-        left, right = refine_corners(luminance, left, right)
+        skin = classes == FACE
+        skin_l = float(np.median(luminance[skin])) if skin.any() else float(np.median(luminance))
+        left, right = refine_corners(luminance, region.box, left, right, skin_l)
         outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip)
         maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
         centre_y = 0.5 * (region.box[1] + region.box[3])
@@ -414,21 +452,21 @@ def _lip_thickness(mask: np.ndarray, outer: Contour) -> tuple[float, float]:
     """
     h = mask.shape[0]
     xs = outer.xs
-    cols = np.arange(int(np.ceil(xs[0] + (xs[-1] - xs[0]) / 3)), int(xs[-1] - (xs[-1] - xs[0]) / 3) + 1)
-    ups, lows = [], []
-    for c in cols:
-        yu, yl = outer.at(c)
-        a, b = int(round(max(0, yu))), int(round(min(h - 1, yl)))
-        if b - a < 2:
-            continue
-        column = mask[a : b + 1, c]
-        gap = np.nonzero(~column)[0]
-        if gap.size:
-            ups.append(gap[0])
-            lows.append(len(column) - 1 - gap[-1])
-        else:
-            ups.append(0.45 * (b - a))
-            lows.append(0.45 * (b - a))
-    if not ups:
+    third = (xs[-1] - xs[0]) / 3
+    cols = np.arange(int(np.ceil(xs[0] + third)), int(xs[-1] - third) + 1)
+    if cols.size == 0:
+        return 0.0, 0.0
+    top = np.clip(np.round(np.interp(cols, xs, outer.upper)), 0, h - 1).astype(int)
+    bottom = np.clip(np.round(np.interp(cols, xs, outer.lower)), 0, h - 1).astype(int)
+    rows = np.arange(h)[:, None]
+    inside = (rows >= top) & (rows <= bottom)
+    gap = inside & ~mask[:, cols]
+    has_gap = gap.any(axis=0)
+    first_gap = np.argmax(gap, axis=0) - top
+    last_gap = bottom - (h - 1 - np.argmax(gap[::-1], axis=0))
+    closed = 0.45 * (bottom - top)
+    ups = np.where(has_gap, first_gap, closed)[bottom - top >= 2]
+    lows = np.where(has_gap, last_gap, closed)[bottom - top >= 2]
+    if ups.size == 0:
         return 0.0, 0.0
     return float(np.median(ups)), float(np.median(lows))

@@ -1,7 +1,7 @@
 import cv2
 import numpy as np
 
-from liptrack.lipbox import lip_region, m_filter, m_filter_reference
+from liptrack.lipbox import follow_mouth, locate_mouth, m_filter, m_filter_reference
 
 
 def ellipse(mask, centre, axes):
@@ -31,7 +31,7 @@ def test_the_mouth_wins_over_an_ear_of_the_same_area():
     m = m_filter(lip)
     py, px = np.unravel_index(np.argmax(m), m.shape)
     assert abs(px - 100) <= 31 and abs(py - 90) <= 9
-    region = lip_region(lip, m)
+    region = locate_mouth(lip, m)
     assert region.box == (70, 82, 130, 98)
 
 
@@ -41,10 +41,10 @@ def test_split_lips_are_linked_by_the_tracked_points():
     ellipse(mask, (60, 62), (20, 7))  # lower lip, far below: a wide open mouth
     lip = mask.astype(bool)
     m = m_filter(lip)
-    alone = lip_region(lip, m)
+    alone = locate_mouth(lip, m)
     assert alone.box[3] - alone.box[1] < 16  # one lip only
     points = np.array([[60, 17], [60, 69], [40, 40], [80, 40]], float)
-    linked = lip_region(lip, m, linked_points=points, link_box=(38, 15, 82, 70))
+    linked = follow_mouth(lip, points, (38, 15, 82, 70))
     assert linked.box == (40, 17, 80, 69)
 
 
@@ -53,9 +53,10 @@ def test_on_first_sight_the_facing_lip_of_an_open_mouth_is_joined():
     ellipse(mask, (60, 30), (30, 5))
     ellipse(mask, (60, 50), (30, 7))
     lip = mask.astype(bool)
-    assert lip_region(lip, m_filter(lip)).box == (30, 25, 90, 57)
+    assert locate_mouth(lip, m_filter(lip)).box == (30, 25, 90, 57)
 
 
 def test_no_lip_pixels_gives_none():
     lip = np.zeros((10, 10), bool)
-    assert lip_region(lip, m_filter(lip)) is None
+    assert locate_mouth(lip, m_filter(lip)) is None
+    assert follow_mouth(lip, np.array([[5.0, 5.0]]), (2, 2, 8, 8)) is None
