@@ -72,6 +72,12 @@ def initial_centres(hue: np.ndarray, params: KMeansParams = KMeansParams()) -> n
     return np.array([[lip, 4.0], [face, 2.0], [255.0, 0.0]], np.float32)
 
 
+#: Features are quantised to whole hue levels; k-means then runs on the occupied
+#: bins of the 2-D histogram (a few hundred, weighted by their counts) instead of
+#: on every pixel, with the same result up to that quantisation.
+_DEV_BINS = 128
+
+
 def classify(
     hue: np.ndarray,
     centres: np.ndarray | None = None,
@@ -83,34 +89,44 @@ def classify(
     from the hue histogram.
     """
     mean, deviation = hue_features(hue, params.neighbourhood)
+    mi = np.clip(mean + 0.5, 0, 255).astype(np.int32)
+    di = np.clip(deviation + 0.5, 0, _DEV_BINS - 1).astype(np.int32)
+    bins, pixel_bin, counts = np.unique(mi * _DEV_BINS + di, return_inverse=True, return_counts=True)
+    features = (bins // _DEV_BINS, bins % _DEV_BINS, counts.astype(np.float64))
     if centres is not None:
-        labels, new = _lloyd(mean, deviation, np.array(centres, np.float32), params)
+        bin_labels, new = _lloyd(features, np.array(centres, np.float32), params)
+        labels = bin_labels[pixel_bin].reshape(hue.shape)
         if (labels == LIPS).mean() <= params.max_lip_fraction:
             return labels, new
-    return _lloyd(mean, deviation, initial_centres(hue, params), params)
+    bin_labels, new = _lloyd(features, initial_centres(hue, params), params)
+    return bin_labels[pixel_bin].reshape(hue.shape), new
 
 
-def _lloyd(mean: np.ndarray, deviation: np.ndarray, centres: np.ndarray, params: KMeansParams):
-    """Lloyd iterations from ``centres``; labels in semantic order and the final centres."""
-    centres = centres.copy()
-    w = np.float32(params.deviation_weight)
-    m = mean.ravel()
-    d = deviation.ravel() * w
+def _lloyd(features, centres: np.ndarray, params: KMeansParams):
+    """Weighted Lloyd iterations over histogram bins from ``centres``.
+
+    Returns the bins' labels in semantic order and the final centres.
+    """
+    m, d_raw, weight = features
+    m = m.astype(np.float64)
+    w = float(params.deviation_weight)
+    d = d_raw * w
+    centres = centres.astype(np.float64)
     labels = np.zeros(m.shape, np.uint8)
     for _ in range(params.iterations):
         dist = (m[None, :] - centres[:, 0:1]) ** 2 + (d[None, :] - centres[:, 1:2] * w) ** 2
         labels = np.argmin(dist, axis=0).astype(np.uint8)
-        counts = np.bincount(labels, minlength=3)
-        sum_m = np.bincount(labels, weights=m, minlength=3)
-        sum_d = np.bincount(labels, weights=d, minlength=3)
+        counts = np.bincount(labels, weights=weight, minlength=3)
+        sum_m = np.bincount(labels, weights=m * weight, minlength=3)
+        sum_d = np.bincount(labels, weights=d * weight, minlength=3)
         new = centres.copy()
         present = counts > 0
         new[present, 0] = sum_m[present] / counts[present]
         new[present, 1] = sum_d[present] / counts[present] / w
-        if np.allclose(new, centres, atol=0.05):
-            centres = new
-            break
+        done = np.allclose(new, centres, atol=0.05)
         centres = new
+        if done:
+            break
     # Keep the semantic order: lips have the lowest hue, background the highest.
     order = np.argsort(centres[:, 0], kind="stable")
     remap = np.empty(3, np.uint8)
@@ -119,4 +135,4 @@ def _lloyd(mean: np.ndarray, deviation: np.ndarray, centres: np.ndarray, params:
     labels = remap[labels]
     boundary = centres[LIPS, 0] + params.lip_boundary * (centres[FACE, 0] - centres[LIPS, 0])
     labels[(labels == LIPS) & (m >= boundary)] = FACE
-    return labels.reshape(mean.shape), centres
+    return labels, centres.astype(np.float32)

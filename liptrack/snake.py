@@ -40,8 +40,8 @@ class SnakeParams:
     centre_pull: float = 0.01
     #: Gaussian smoothing of the potential (pixels): the capture range.
     smoothing: float = 1.5
-    iterations: int = 30
-    tolerance: float = 0.05
+    iterations: int = 20
+    tolerance: float = 0.1
     #: Inner contour: horizontal shrink about the mouth centre.
     inner_width_scale: float = 0.9
 
@@ -56,6 +56,15 @@ def _system_inverse(n: int, elasticity: float, curvature: float, step: float) ->
     k[-1] = 0.0
     k[0, 0] = k[-1, -1] = 1.0
     return np.linalg.inv(k)
+
+
+@lru_cache(maxsize=32)
+def _pair_inverse(n: int, elasticity: float, curvature: float, step: float) -> np.ndarray:
+    """Block-diagonal inverse for the two curves of a contour, solved together."""
+    inv = _system_inverse(n, elasticity, curvature, step)
+    out = np.zeros((2 * n, 2 * n))
+    out[:n, :n] = out[n:, n:] = inv
+    return out
 
 
 def gradient_maps(hue: np.ndarray, luminance: np.ndarray, smoothing: float):
@@ -108,22 +117,31 @@ def converge_pair(
     for the inner one). Returns (upper, lower, iterations).
     """
     n = len(xs)
-    inv = _system_inverse(n, params.elasticity, params.curvature, params.step)
+    inv = _pair_inverse(n, params.elasticity, params.curvature, params.step)
+    # Force columns side by side, (H, 2n), read through flat indices.
     columns = np.concatenate([_force_columns(potentials[0], xs), _force_columns(potentials[1], xs)], axis=1)
-    rows = columns.shape[0]
+    rows, width = columns.shape
+    flat = columns.ravel()
     index = np.arange(2 * n)
+    top = rows - 1.001
     pull = params.centre_pull if centre_pull is None else centre_pull
     y = np.concatenate([upper, lower]).astype(np.float64)
-    ends = y[[0, n - 1, n, 2 * n - 1]].copy()
+    ends_at = [0, n - 1, n, 2 * n - 1]
+    ends = y[ends_at].copy()
+    # The constant part of the right-hand side: the centre pull's offset.
+    bias = pull * centre_y
+    keep = params.step - pull
     it = 0
     for it in range(1, params.iterations + 1):  # noqa: B007 (returned: iterations used)
-        yc = np.clip(y, 0, rows - 1.001)
-        y0 = yc.astype(int)
+        yc = np.clip(y, 0.0, top)
+        y0 = yc.astype(np.intp)
         fy = yc - y0
-        f = columns[y0, index] * (1 - fy) + columns[y0 + 1, index] * fy
-        rhs = params.step * y + f - pull * (y - centre_y)
-        rhs[[0, n - 1, n, 2 * n - 1]] = ends
-        new = np.concatenate([inv @ rhs[:n], inv @ rhs[n:]])
+        at = y0 * width + index
+        f0 = flat.take(at)
+        f = f0 + (flat.take(at + width) - f0) * fy
+        rhs = keep * y + f + bias
+        rhs[ends_at] = ends
+        new = inv @ rhs
         up, lo = new[:n], new[n:]
         if floor is not None:
             np.maximum(up, floor, out=up)
