@@ -4,7 +4,8 @@ Two features per pixel: the mean of U in a square neighbourhood, and the largest
 deviation of U from that mean inside the neighbourhood. Centres are initialised
 from the hue histogram (the mode of U is the mean face hue: the face covers most
 of the analysed region), re-estimated on every frame so the classes follow
-lighting changes, and warm-started from the previous frame's centres.
+lighting changes, and warm-started from the previous frame's centres. The
+background centre is pinned at U = 255 (see _lloyd).
 """
 
 from __future__ import annotations
@@ -123,6 +124,11 @@ def _lloyd(features, centres: np.ndarray, params: KMeansParams):
         present = counts > 0
         new[present, 0] = sum_m[present] / counts[present]
         new[present, 1] = sum_d[present] / counts[present] / w
+        # The background centre stays at the saturated hue: every non-reddish or very
+        # dark pixel has U = 255 exactly (Eq. 2), so that class is known a priori. A
+        # free centre would, in a tight region with no real background, split the
+        # skin or the lips into two classes instead.
+        new[BACKGROUND] = (255.0, 0.0)
         done = np.allclose(new, centres, atol=0.05)
         centres = new
         if done:

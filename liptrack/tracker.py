@@ -67,6 +67,9 @@ class TrackerParams:
     roi_margin_y: float = 0.3
     #: ... and at least this many working pixels.
     min_roi_margin: int = 12
+    #: The face detector runs again every this many frames (0: only after a loss), so a
+    #: mouth box that drifted off the mouth is caught by the position check.
+    redetect_every: int = 25
     #: Largest plausible mouth box, as fractions of the face box's width and height
     #: (a mouth is about 0.35-0.5 of the cascade's box wide, and under 0.4 of it tall
     #: wide open).
@@ -161,6 +164,7 @@ class Tracker:
         """Forget everything carried between frames (a new shot, an unrelated still)."""
         self._face: Box | None = self.params.face
         self._face_searched = False
+        self._face_frame = 0
         self._scale: float | None = None
         self._centres: np.ndarray | None = None
         self._box: tuple[float, float, float, float] | None = None  # last mouth box, frame px
@@ -240,11 +244,13 @@ class Tracker:
     def _framing(self, bgr: np.ndarray) -> tuple[Box, float]:
         """Region of interest (frame pixels) and working scale for this frame."""
         h, w = bgr.shape[:2]
-        if self._face is None or not self._face_searched:
+        due = self.params.redetect_every and self._count - self._face_frame >= self.params.redetect_every
+        if self._face is None or not self._face_searched or due:
             if self.params.face is None:
                 found = face_framing.detect_face(bgr, self._face)
                 self._face = found if found is not None else self._face
             self._face_searched = True
+            self._face_frame = self._count
         face_w = self._face[2] if self._face else 0.6 * w
         if self._scale is None or self._box is None:
             self._scale = min(self.params.max_upscale, self.params.working_face_width / float(face_w))
@@ -424,7 +430,7 @@ class Tracker:
             if bh / scale > self.params.max_mouth_face_height * fh:
                 return "lip region too tall for the face"
             cx, cy = to_frame(0.5 * (x0 + x1), 0.5 * (y0 + y1))
-            if not (fx <= cx <= fx + fw and fy + 0.4 * fh <= cy <= fy + 1.2 * fh):
+            if not (fx + 0.15 * fw <= cx <= fx + 0.85 * fw and fy + 0.5 * fh <= cy <= fy + 1.1 * fh):
                 return "lip region outside the lower face"
         return None
 
