@@ -198,11 +198,23 @@ class Tracker:
         try:
             acquiring = self._box is None
             self._analyse(bgr, result)
+            if not acquiring and not result.tracked:
+                # Tracking failed: look for the mouth afresh in the face region, in this
+                # same frame, before calling it lost.
+                self._lose()
+                self._face_searched = True  # the face box is still good
+                result = FrameResult(frame=index, time=t, status="lost", source=source)
+                acquiring = True
+                self._analyse(bgr, result)
             if acquiring and result.tracked:
                 # First sight of the mouth came from the whole face region: zoom in on
                 # the box just found and analyse the frame again, as when tracking.
+                first = result
                 result = FrameResult(frame=index, time=t, status="lost", source=source)
                 self._analyse(bgr, result, relock=True)
+                if not result.tracked:
+                    result = first
+                    self._box = first.bbox
         except (cv2.error, ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
