@@ -16,6 +16,8 @@ Box = tuple[int, int, int, int]  # x, y, w, h in frame pixels
 
 #: Frames are scaled down to at most this width for detection (speed).
 DETECTION_WIDTH = 320
+#: Re-detection near a known face scales it to about this width (pixels).
+RECHECK_WIDTH = 72
 
 
 @lru_cache(maxsize=1)
@@ -27,25 +29,50 @@ def _cascade() -> cv2.CascadeClassifier:
     return cascade
 
 
+def _detect(grey: np.ndarray, min_side: int, max_side: int | None = None) -> list:
+    grey = cv2.equalizeHist(grey)
+    kwargs = {"maxSize": (max_side, max_side)} if max_side else {}
+    faces = _cascade().detectMultiScale(
+        grey, scaleFactor=1.1, minNeighbors=4, minSize=(min_side, min_side), **kwargs
+    )
+    return list(faces)
+
+
 def detect_face(bgr: np.ndarray, previous: Box | None = None) -> Box | None:
     """The frontal face in a BGR frame as (x, y, w, h), or None.
 
-    With no ``previous`` face, the largest one. Otherwise the speaker is assumed to
-    stay in front of the camera: the detection that overlaps ``previous`` most, or
-    ``previous`` itself when none does (a false detection elsewhere is ignored).
+    With no ``previous`` face, the largest one in the whole frame. Otherwise the
+    speaker is assumed to stay in front of the camera: the search runs near
+    ``previous`` only, at a resolution where the face is about ``RECHECK_WIDTH``
+    pixels wide (a few milliseconds), and returns the detection that overlaps it
+    most, or ``previous`` itself when none does (a false detection is ignored).
     """
     h, w = bgr.shape[:2]
-    scale = min(1.0, DETECTION_WIDTH / float(w))
-    grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    if previous is None:
+        scale = min(1.0, DETECTION_WIDTH / float(w))
+        x0 = y0 = 0
+        crop = bgr
+        min_side, max_side = None, None
+    else:
+        px, py, pw, ph = previous
+        x0, y0 = max(0, px - pw // 2), max(0, py - ph // 2)
+        crop = bgr[y0 : min(h, py + ph + ph // 2), x0 : min(w, px + pw + pw // 2)]
+        scale = min(1.0, RECHECK_WIDTH / float(pw))
+        min_side, max_side = int(0.6 * RECHECK_WIDTH), int(1.6 * RECHECK_WIDTH)
+    grey = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
     if scale < 1.0:
-        grey = cv2.resize(grey, (round(w * scale), round(h * scale)), interpolation=cv2.INTER_AREA)
-    grey = cv2.equalizeHist(grey)
-    min_side = max(24, int(0.15 * min(grey.shape)))
-    faces = _cascade().detectMultiScale(grey, scaleFactor=1.1, minNeighbors=4, minSize=(min_side, min_side))
-    if len(faces) == 0:
-        return None
+        size = (max(1, round(crop.shape[1] * scale)), max(1, round(crop.shape[0] * scale)))
+        grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+    if min_side is None:
+        min_side = max(24, int(0.15 * min(grey.shape)))
+    elif scale >= 1.0:
+        min_side, max_side = int(0.6 * previous[2]), int(1.6 * previous[2])
+    faces = _detect(grey, min_side, max_side)
+    if not faces:
+        return None if previous is None else previous
     boxes = [
-        (round(x / scale), round(y / scale), round(fw / scale), round(fh / scale)) for x, y, fw, fh in faces
+        (round(x / scale) + x0, round(y / scale) + y0, round(fw / scale), round(fh / scale))
+        for x, y, fw, fh in faces
     ]
     if previous is None:
         return max(boxes, key=lambda b: b[2] * b[3])
