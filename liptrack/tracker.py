@@ -169,7 +169,7 @@ class Tracker:
         self._centres: np.ndarray | None = None
         self._box: tuple[float, float, float, float] | None = None  # last mouth box, frame px
         self._lk_points: np.ndarray | None = None
-        self._grey: np.ndarray | None = None
+        self._grey: tuple[Box, np.ndarray] | None = None  # LK window and its grey crop
         self._shape: tuple[int, int] | None = None
         self._count = 0
 
@@ -238,19 +238,12 @@ class Tracker:
         self._face_searched = False if self.params.face is None else True
 
     def _lk_window(self, shape) -> Box | None:
-        """The window Lucas-Kanade works in: the last mouth box with a mouth width around it,
-        on a coarse grid so that consecutive frames share it."""
+        """The window Lucas-Kanade works in: the last mouth box with a mouth width around it."""
         if self._box is None:
             return None
         x0, y0, x1, y1 = self._box
         bw = x1 - x0 + 1
-        g = 16
-        box = (
-            int((x0 - bw) // g * g),
-            int((y0 - bw) // g * g),
-            int(np.ceil(3 * bw / g) * g + g),
-            int(np.ceil((y1 - y0 + 1 + 2 * bw) / g) * g + g),
-        )
+        box = (int(x0 - bw), int(y0 - bw), int(3 * bw), int(y1 - y0 + 1 + 2 * bw))
         return face_framing.clip_box(box, shape)
 
     def _framing(self, bgr: np.ndarray) -> tuple[Box, float]:
@@ -286,23 +279,14 @@ class Tracker:
         timings = result.timings
         t0 = _time.perf_counter()
         # Lucas-Kanade: move the last mouth box with the lips before framing. Both frames
-        # are cropped to the same window around the mouth: pyramids of the whole frame
-        # would cost more than the rest of the chain.
+        # are cropped to the window saved with the last mouth: pyramids of the whole
+        # frame would cost more than the rest of the chain.
         links = None
-        window = self._lk_window(bgr.shape)
-        grey = None
-        if window is not None:
-            wx, wy, ww, wh = window
+        if not relock and self._box is not None and self._lk_points is not None and self._grey is not None:
+            (wx, wy, ww, wh), previous = self._grey
             grey = cv2.cvtColor(bgr[wy : wy + wh, wx : wx + ww], cv2.COLOR_BGR2GRAY)
-        if (
-            not relock
-            and grey is not None
-            and self._lk_points is not None
-            and self._grey is not None
-            and self._grey[0] == window
-        ):
-            offset = np.array(window[:2], np.float32)
-            new, ok = track_points(self._grey[1], grey, self._lk_points - offset)
+            offset = np.array((wx, wy), np.float32)
+            new, ok = track_points(previous, grey, self._lk_points - offset)
             new += offset
             shift = rigid_shift(self._lk_points, new, ok)
             x0, y0, x1, y1 = self._box
@@ -312,7 +296,6 @@ class Tracker:
                 fx, fy, fw, fh = self._face
                 self._face = (round(fx + shift[0]), round(fy + shift[1]), fw, fh)
             links = new[ok]
-        self._grey = (window, grey) if grey is not None else None
         roi, scale = self._framing(bgr)
         result.face = self._face
         rx, ry, rw, rh = roi
@@ -423,8 +406,13 @@ class Tracker:
         result.inner = np.stack([ix, iy], axis=1)
         result.bbox = (float(bx0), float(by0), float(bx1), float(by1))
         self._box = result.bbox
-        # Points for Lucas-Kanade in the next frame: corners and outer contour samples.
+        # Points for Lucas-Kanade in the next frame: corners and outer contour samples,
+        # and the window around the mouth that both frames will be cropped to.
         self._lk_points = result.outer[:: max(1, len(result.outer) // 8)].astype(np.float32)
+        window = self._lk_window(bgr.shape)
+        if window is not None:
+            wx, wy, ww, wh = window
+            self._grey = (window, cv2.cvtColor(bgr[wy : wy + wh, wx : wx + ww], cv2.COLOR_BGR2GRAY))
 
     def _implausible(self, region: LipRegion, lip: np.ndarray, scale: float, to_frame) -> str | None:
         x0, y0, x1, y1 = region.box
