@@ -129,7 +129,7 @@ def _lloyd(features, centres: np.ndarray, params: KMeansParams):
         # free centre would, in a tight region with no real background, split the
         # skin or the lips into two classes instead.
         new[BACKGROUND] = (255.0, 0.0)
-        done = np.allclose(new, centres, atol=0.05)
+        done = float(np.abs(new - centres).max()) < 0.05
         centres = new
         if done:
             break

@@ -138,14 +138,14 @@ def follow_mouth(
         return None
     n, labels, stats, _ = _components(lip)
     h, w = lip.shape
-    keep: set[int] = set()
+    # Search a little (2 pixels) around each point: the points sit on the contour,
+    # which is the edge of a component.
     pts = np.round(linked_points).astype(int)
-    ok = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
-    # Search a little around each point: the points sit on the contour, which is the
-    # edge of a component.
-    for x, y in pts[ok]:
-        patch = labels[max(0, y - 2) : y + 3, max(0, x - 2) : x + 3]
-        keep.update(np.unique(patch).tolist())
+    pts = pts[(pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)]
+    around = np.arange(-2, 3)
+    xs = np.clip(pts[:, 0, None, None] + around[None, None, :], 0, w - 1)
+    ys = np.clip(pts[:, 1, None, None] + around[None, :, None], 0, h - 1)
+    keep: set[int] = set(np.unique(labels[ys, xs]).tolist())
     bx0, by0, bx1, by1 = link_box
     x, y, bw, bh, area = (stats[:, i] for i in range(5))
     ix = np.clip(np.minimum(x + bw - 1, bx1) - np.maximum(x, bx0) + 1, 0, None)

@@ -69,7 +69,7 @@ class TrackerParams:
     min_roi_margin: int = 12
     #: The face detector runs again every this many frames (0: only after a loss), so a
     #: mouth box that drifted off the mouth is caught by the position check.
-    redetect_every: int = 25
+    redetect_every: int = 50
     #: Largest plausible mouth box, as fractions of the face box's width and height
     #: (a mouth is about 0.35-0.5 of the cascade's box wide, and under 0.4 of it tall
     #: wide open).
@@ -356,8 +356,8 @@ class Tracker:
 
         # Outer snake from the box and the lip map.
         left, right, top, bottom, x_start = _corners_and_profiles(region.mask, region.box)
-        skin = classes == FACE
-        skin_l = float(np.median(luminance[skin])) if skin.any() else float(np.median(luminance))
+        skin = (classes == FACE).view(np.uint8)
+        skin_l = cv2.mean(luminance, skin)[0] if skin.any() else float(luminance.mean())
         left, right = refine_corners(luminance, region.box, left, right, skin_l)
         outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip)
         maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
