@@ -40,8 +40,10 @@ class SnakeParams:
     centre_pull: float = 0.01
     #: Gaussian smoothing of the potential (pixels): the capture range.
     smoothing: float = 1.5
-    iterations: int = 20
-    tolerance: float = 0.1
+    #: Few iterations: the start from the lip map is within a few pixels, and measured
+    #: on the dev data more iterations let the curves creep along weak edges.
+    iterations: int = 12
+    tolerance: float = 0.15
     #: Inner contour: horizontal shrink about the mouth centre.
     inner_width_scale: float = 0.9
 
