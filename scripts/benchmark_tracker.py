@@ -39,12 +39,13 @@ CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")
 
 def time_clip(path: Path, repeat: int):
     """Decode once (timed), then track the decoded frames ``repeat`` times (timed per stage)."""
+    footage = open_footage(path)
     t0 = time.perf_counter()
-    frames = [f for f in open_footage(path)]
+    frames = list(footage)
     decode_ms = (time.perf_counter() - t0) * 1e3 / len(frames)
     best = None
     for _ in range(repeat):
-        tracker = Tracker(fps=frames[0].time and 1 / frames[1].time or 25.0)
+        tracker = Tracker(fps=footage.fps)
         results = []
         t0 = time.perf_counter()
         for f in frames:
@@ -93,12 +94,18 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dev", default=str(ROOT.parent / "shared" / "data" / "dev"))
     ap.add_argument("--out", default=str(ROOT / "out" / "bench"))
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
     cv2.setNumThreads(1)
     dev, out = Path(args.dev), Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    lines = ["# Tracker benchmark", "", f"One core (cv2.setNumThreads(1)); best of {args.repeat} runs.", ""]
+    lines = [
+        "# Tracker benchmark",
+        "",
+        f"One core (cv2.setNumThreads(1), one BLAS thread); best of {args.repeat} runs over frames decoded",
+        "beforehand. On these shared machines the same code varies by about 20 % between runs.",
+        "",
+    ]
     lines += [
         "## Speed (ms per frame)",
         "",

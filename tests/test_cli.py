@@ -186,3 +186,33 @@ def test_bad_input_is_one_clear_line(case, tmp_path):
     assert len(lines) == 1 and lines[0].startswith("liptrack: ") and message in lines[0], stderr
     # The file is named, and nothing (not even a partial output) was written.
     assert set(tmp_path.rglob("*")) == before
+
+
+def test_no_face_found_searches_the_whole_frame(tmp_path):
+    img, truth = drawn_mouth()  # a mouth on plain skin: the face detector finds nothing
+    path = tmp_path / "mouth.png"
+    cv2.imwrite(str(path), img)
+    assert main(["track", str(path), "-o", str(tmp_path / "t.json"), "-q"]) == 0
+    frame = json.loads((tmp_path / "t.json").read_text())["frames"][0]
+    assert frame["status"] == "tracked" and "face" not in frame
+    x, y = frame["points"]["corner_left"]
+    assert abs(x - truth["corner_left"][0]) < 3 and abs(y - truth["corner_left"][1]) < 3
+
+
+def test_cancel_keeps_the_frames_done(carphone, tmp_path):
+    from liptrack.footage import open_footage
+    from liptrack.session import TrackOutputs, track_footage
+
+    done = []
+    run = track_footage(
+        open_footage(carphone),
+        outputs=TrackOutputs(json=tmp_path / "t.json", overlay=tmp_path / "o.mp4"),
+        on_frame=done.append,
+        cancel=lambda: len(done) >= 10,
+    )
+    doc = json.loads((tmp_path / "t.json").read_text())
+    assert run.cancelled and doc["cancelled"] is True
+    assert [f["frame"] for f in doc["frames"]] == list(range(10))
+    cap = cv2.VideoCapture(str(tmp_path / "o.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 10
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o.mp4", "t.json"]  # no temporary left
