@@ -258,7 +258,9 @@ class Tracker:
             self._face_frame = self._count
         face_w = self._face[2] if self._face else 0.6 * w
         if self._scale is None or self._box is None:
-            self._scale = min(self.params.max_upscale, self.params.working_face_width / float(face_w))
+            scale = min(self.params.max_upscale, self.params.working_face_width / float(face_w))
+            # Near 1, resampling costs time and blurs the lips for nothing.
+            self._scale = 1.0 if 0.75 <= scale <= 1.33 else scale
         if self._box is not None:
             x0, y0, x1, y1 = self._box
             bw = x1 - x0 + 1
