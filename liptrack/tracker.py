@@ -163,12 +163,14 @@ class Tracker:
     def reset(self) -> None:
         """Forget everything carried between frames (a new shot, an unrelated still)."""
         self._face: Box | None = self.params.face
+        self._face_exact = self._face  # the face box in sub-pixels, as moved by the lips
         self._face_searched = False
         self._face_frame = 0
         self._scale: float | None = None
         self._centres: np.ndarray | None = None
         self._box: tuple[float, float, float, float] | None = None  # last mouth box, frame px
         self._lk_points: np.ndarray | None = None
+        self._lk_upper: np.ndarray | None = None  # which LK points are on the upper lip
         self._grey: tuple[Box, np.ndarray] | None = None  # LK window and its grey crop
         self._shape: tuple[int, int] | None = None
         self._count = 0
@@ -254,6 +256,7 @@ class Tracker:
             if self.params.face is None:
                 found = face_framing.detect_face(bgr, self._face)
                 self._face = found if found is not None else self._face
+                self._face_exact = self._face
             self._face_searched = True
             self._face_frame = self._count
         face_w = self._face[2] if self._face else 0.6 * w
@@ -294,9 +297,13 @@ class Tracker:
             x0, y0, x1, y1 = self._box
             self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
             if self._face is not None and self.params.face is None:
-                # The face moves with the mouth between detections.
-                fx, fy, fw, fh = self._face
-                self._face = (round(fx + shift[0]), round(fy + shift[1]), fw, fh)
+                # Between detections the face moves with the upper lip and the corners,
+                # which the skull carries; the lower lip moves with the jaw.
+                upper = self._lk_upper
+                head = rigid_shift(self._lk_points[upper], new[upper], ok[upper])
+                fx, fy, fw, fh = self._face_exact
+                self._face_exact = (fx + head[0], fy + head[1], fw, fh)
+                self._face = tuple(round(v) for v in self._face_exact)
             links = new[ok]
         roi, scale = self._framing(bgr)
         result.face = self._face
@@ -410,7 +417,9 @@ class Tracker:
         self._box = result.bbox
         # Points for Lucas-Kanade in the next frame: corners and outer contour samples,
         # and the window around the mouth that both frames will be cropped to.
-        self._lk_points = result.outer[:: max(1, len(result.outer) // 8)].astype(np.float32)
+        step = max(1, len(result.outer) // 8)
+        self._lk_points = result.outer[::step].astype(np.float32)
+        self._lk_upper = np.arange(0, len(result.outer), step) < len(outer.xs)
         window = self._lk_window(bgr.shape)
         if window is not None:
             wx, wy, ww, wh = window

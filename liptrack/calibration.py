@@ -1,0 +1,173 @@
+"""Neutral calibration: the closed mouth of the first frames, and the head's pose.
+
+The paper asks the speaker to start with the mouth closed "in order to make a good
+initialisation of his mouth proportions": the neutral control points, the mouth
+width MW0 (between the corners) and the mouth-nose separation MNS0 come from
+those frames. The tracker has no nose point, so MNS0 is estimated from MW0 with
+an anthropometric ratio (see MNS_PER_MW), and the method is recorded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .tracker import POINT_NAMES
+
+#: MNS0 / MW0. MNS is the distance from the nose base (9.15) to the middle of the
+#: upper lip (2.2), about subnasale-stomion (about 21 mm in adults, Farkas'
+#: anthropometric means); MW is cheilion-cheilion (about 52 mm): 21 / 52 = 0.40.
+MNS_PER_MW = 0.40
+MNS_METHOD = f"estimated: MNS0 = {MNS_PER_MW:.2f} x MW0 (anthropometric ratio; the tracker has no nose point)"
+#: At most this many frames are averaged for the neutral.
+NEUTRAL_FRAMES = 10
+#: A mouth counts as closed while its inner gap is under this fraction of its width.
+CLOSED_GAP = 0.08
+#: Largest head roll removed (radians): beyond it the corner line is a smile, not a tilt.
+MAX_ROLL = 0.35
+
+
+class CalibrationError(Exception):
+    """No neutral can be measured (no tracked frame in the range)."""
+
+
+@dataclass
+class Calibration:
+    """The neutral face: control points (frame pixels), FAPU distances and the head's rest pose."""
+
+    points: dict[str, tuple[float, float]]
+    mw0: float  # pixels
+    mns0: float  # pixels
+    frames: tuple[int, int]  # first and last frame used (inclusive)
+    closed: bool  # every frame used had the mouth closed
+    face: tuple[float, float, float] | None = None  # face box centre x, y and width
+    roll0: float = 0.0  # corner line angle, radians
+    mns_method: str = MNS_METHOD
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return {
+            "frames": list(self.frames),
+            "closed_mouth": self.closed,
+            "points": {n: [round(float(x), 3), round(float(y), 3)] for n, (x, y) in self.points.items()},
+            "MW0": round(self.mw0, 3),
+            "MNS0": round(self.mns0, 3),
+            "fapu": {"MW": round(self.mw0 / 1024, 6), "MNS": round(self.mns0 / 1024, 6)},
+            "mns_method": self.mns_method,
+            "face": None if self.face is None else [round(v, 3) for v in self.face],
+            "roll0": round(self.roll0, 6),
+        }
+
+    @classmethod
+    def from_json(cls, doc: dict) -> Calibration:
+        return cls(
+            points={n: tuple(v) for n, v in doc["points"].items()},
+            mw0=float(doc["MW0"]),
+            mns0=float(doc["MNS0"]),
+            frames=tuple(doc["frames"]),
+            closed=bool(doc["closed_mouth"]),
+            face=None if doc.get("face") is None else tuple(doc["face"]),
+            roll0=float(doc.get("roll0", 0.0)),
+            mns_method=doc.get("mns_method", MNS_METHOD),
+        )
+
+
+def _gap(frame: dict) -> float:
+    p = frame["points"]
+    width = np.hypot(*np.subtract(p["corner_right"], p["corner_left"]))
+    return (p["inner_lower"][1] - p["inner_upper"][1]) / max(width, 1e-6)
+
+
+def _roll(points: dict) -> float:
+    (x0, y0), (x1, y1) = points["corner_left"], points["corner_right"]
+    return float(np.arctan2(y1 - y0, x1 - x0))
+
+
+def _face_centre(frame: dict) -> tuple[float, float, float] | None:
+    face = frame.get("face")
+    if not face:
+        return None
+    x, y, w, h = face
+    return (x + w / 2.0, y + h / 2.0, float(w))
+
+
+def neutral_frames(frames: list[dict], limit: int = NEUTRAL_FRAMES) -> list[dict]:
+    """The first tracked frames with the mouth closed (at most ``limit``).
+
+    The run stops at the first open mouth once it has begun; when the footage
+    starts open (against the paper's advice), the first tracked frames are used.
+    """
+    tracked = [f for f in frames if f.get("status") == "tracked"]
+    chosen = []
+    for f in tracked:
+        if _gap(f) <= CLOSED_GAP:
+            chosen.append(f)
+            if len(chosen) == limit:
+                break
+        elif chosen:
+            break
+    return chosen or tracked[:limit]
+
+
+def calibrate(frames: list[dict], frame_range: tuple[int, int] | None = None) -> Calibration:
+    """The neutral from ``frames`` (track-file entries): the first closed-mouth frames, or
+    the tracked frames numbered ``frame_range`` = (first, last), inclusive."""
+    if frame_range is not None:
+        first, last = frame_range
+        used = [f for f in frames if first <= f["frame"] <= last and f.get("status") == "tracked"]
+        if not used:
+            raise CalibrationError(f"no tracked frame between {first} and {last} to calibrate on")
+    else:
+        used = neutral_frames(frames)
+        if not used:
+            raise CalibrationError("no tracked frame to calibrate on")
+    points = {n: tuple(np.median([f["points"][n] for f in used], axis=0).tolist()) for n in POINT_NAMES}
+    mw0 = float(np.hypot(*np.subtract(points["corner_right"], points["corner_left"])))
+    faces = [c for c in (_face_centre(f) for f in used) if c is not None]
+    return Calibration(
+        points=points,
+        mw0=mw0,
+        mns0=MNS_PER_MW * mw0,
+        frames=(int(used[0]["frame"]), int(used[-1]["frame"])),
+        closed=all(_gap(f) <= CLOSED_GAP for f in used),
+        face=tuple(np.median(faces, axis=0).tolist()) if len(faces) == len(used) else None,
+        roll0=float(np.median([_roll(f["points"]) for f in used])),
+    )
+
+
+@dataclass
+class HeadPose:
+    """Similarity from the neutral head to this frame's: p = s R(roll) (q - c0) + c."""
+
+    centre: np.ndarray  # this frame's face centre
+    centre0: np.ndarray  # the neutral face centre
+    scale: float
+    roll: float  # radians, relative to neutral
+
+    def to_neutral(self, p: np.ndarray) -> np.ndarray:
+        """A point of this frame mapped into the neutral frame's pixels."""
+        c, s = np.cos(-self.roll), np.sin(-self.roll)
+        d = (np.asarray(p, float) - self.centre) / self.scale
+        return np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]]) + self.centre0
+
+
+def head_pose(frame: dict, calibration: Calibration) -> HeadPose:
+    """The head's pose in ``frame`` relative to the neutral one.
+
+    Translation and scale from the face box (which the tracker moves with the lips'
+    rigid motion between detections); roll from the line through the lip corners,
+    limited to MAX_ROLL. Without a face box, only the roll is removed, about the
+    mouth's neutral centre.
+    """
+    roll = float(np.clip(_roll(frame["points"]) - calibration.roll0, -MAX_ROLL, MAX_ROLL))
+    face = _face_centre(frame)
+    if face is None or calibration.face is None:
+        # Without a face box the rotation turns about the corners' midpoint, which is
+        # left in place: its motion cannot be told from the lips' own.
+        p = frame["points"]
+        c = 0.5 * (np.asarray(p["corner_left"], float) + np.asarray(p["corner_right"], float))
+        return HeadPose(centre=c, centre0=c, scale=1.0, roll=roll)
+    cx, cy, w = face
+    cx0, cy0, w0 = calibration.face
+    return HeadPose(centre=np.array([cx, cy]), centre0=np.array([cx0, cy0]), scale=w / w0, roll=roll)

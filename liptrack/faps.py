@@ -1,0 +1,167 @@
+"""Control points to MPEG-4 FAPs: the analysis half of the paper's "simple system of
+linear equations" (section 2.2), in MPEG-4 terms (shared/docs/fap-reference.md).
+
+Each supported FAP is the displacement of one control point from its neutral
+position, along one axis of the face, in the FAP's unit (MNS or MW of the neutral
+face, divided by 1024). Before the conversion the head's motion (translation,
+scale, small roll) is removed, so only the lips' own motion is left.
+
+Face axes: the face's own left is the image's right in ordinary footage (the
+image's left with ``mirrored`` selfie footage); up is the image's -y.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .calibration import Calibration, HeadPose, calibrate, head_pose
+from .dynamics import DynamicsParams, fill_gaps, filter_channels
+from .fapfile import FAP_COUNT, FapStream
+
+
+@dataclass(frozen=True)
+class FapDef:
+    number: int
+    name: str
+    unit: str  # "MNS" or "MW"
+    bidirectional: bool
+    #: The control point that measures it: a tracker point name, or "left_corner" /
+    #: "right_corner" for the face's own corners.
+    point: str
+    #: The face axis of the FAP's + direction: "up", "down", "left" or "right".
+    direction: str
+
+
+#: The FAPs the tracker measures. Inner corners are not tracked apart from the outer
+#: ones, so FAPs 6, 7, 12 and 13 take the outer corners' motion, as 53, 54, 59, 60 do
+#: (players also copy one of a pair to the other).
+FAPS: tuple[FapDef, ...] = (
+    FapDef(3, "open_jaw", "MNS", False, "outer_lower", "down"),
+    FapDef(4, "lower_t_midlip", "MNS", True, "inner_upper", "down"),
+    FapDef(5, "raise_b_midlip", "MNS", True, "inner_lower", "up"),
+    FapDef(6, "stretch_l_cornerlip", "MW", True, "left_corner", "left"),
+    FapDef(7, "stretch_r_cornerlip", "MW", True, "right_corner", "right"),
+    FapDef(12, "raise_l_cornerlip", "MNS", True, "left_corner", "up"),
+    FapDef(13, "raise_r_cornerlip", "MNS", True, "right_corner", "up"),
+    FapDef(51, "lower_t_midlip_o", "MNS", True, "outer_upper", "down"),
+    FapDef(52, "raise_b_midlip_o", "MNS", True, "outer_lower", "up"),
+    FapDef(53, "stretch_l_cornerlip_o", "MW", True, "left_corner", "left"),
+    FapDef(54, "stretch_r_cornerlip_o", "MW", True, "right_corner", "right"),
+    FapDef(59, "raise_l_cornerlip_o", "MNS", True, "left_corner", "up"),
+    FapDef(60, "raise_r_cornerlip_o", "MNS", True, "right_corner", "up"),
+)
+FAP_NUMBERS = tuple(f.number for f in FAPS)
+FAP_BY_NUMBER = {f.number: f for f in FAPS}
+
+
+def corner_names(mirrored: bool) -> dict[str, str]:
+    """Tracker point names of the face's own left and right corners."""
+    if mirrored:
+        return {"left_corner": "corner_left", "right_corner": "corner_right"}
+    # Ordinary footage: the subject's left corner is on the image's right.
+    return {"left_corner": "corner_right", "right_corner": "corner_left"}
+
+
+def _face_vector(direction: str, mirrored: bool) -> np.ndarray:
+    """Unit image vector (x right, y down) of a face direction."""
+    left = np.array([-1.0, 0.0]) if mirrored else np.array([1.0, 0.0])
+    return {
+        "up": np.array([0.0, -1.0]),
+        "down": np.array([0.0, 1.0]),
+        "left": left,
+        "right": -left,
+    }[direction]
+
+
+def points_to_faps(
+    points: dict[str, tuple[float, float]],
+    calibration: Calibration,
+    pose: HeadPose | None = None,
+    mirrored: bool = False,
+) -> dict[int, float]:
+    """FAP values (FAPU, unrounded) of one frame's control points.
+
+    ``pose`` is the head's pose in this frame relative to the neutral one (see
+    calibration.head_pose); None means the head has not moved.
+    """
+    names = corner_names(mirrored)
+    fapu = {"MNS": calibration.mns0 / 1024.0, "MW": calibration.mw0 / 1024.0}
+    out: dict[int, float] = {}
+    for fap in FAPS:
+        name = names.get(fap.point, fap.point)
+        p = np.asarray(points[name], float)
+        if pose is not None:
+            p = pose.to_neutral(p)
+        d = p - np.asarray(calibration.points[name], float)
+        value = float(d @ _face_vector(fap.direction, mirrored)) / fapu[fap.unit]
+        if not fap.bidirectional:
+            value = max(0.0, value)
+        out[fap.number] = value
+    return out
+
+
+def track_faps(
+    frames: list[dict], calibration: Calibration, mirrored: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Raw FAPs of every frame of a track: ``(values (F, len(FAPS)), tracked (F,) bool)``.
+
+    Untracked frames are NaN.
+    """
+    values = np.full((len(frames), len(FAPS)), np.nan)
+    tracked = np.zeros(len(frames), bool)
+    for i, frame in enumerate(frames):
+        if frame.get("status") != "tracked":
+            continue
+        pose = head_pose(frame, calibration)
+        faps = points_to_faps(frame["points"], calibration, pose, mirrored)
+        values[i] = [faps[n] for n in FAP_NUMBERS]
+        tracked[i] = True
+    return values, tracked
+
+
+def add_faps(
+    document: dict,
+    frame_range: tuple[int, int] | None = None,
+    mirrored: bool = False,
+    dynamics: DynamicsParams | None = None,
+) -> np.ndarray:
+    """Calibrate on a track document and add its FAPs; returns the filtered (F, len(FAPS)) values.
+
+    Adds at top level ``"calibration"``, ``"dynamics"``, ``"faps_supported"`` and
+    ``"mirrored"``; per frame ``"faps"`` (FAP number -> integer, filtered, every frame:
+    lost frames are bridged) and ``"faps_raw"`` (tracked frames only). Nothing that
+    was there is renamed.
+    """
+    dynamics = dynamics or DynamicsParams()
+    frames = document["frames"]
+    calibration = calibrate(frames, frame_range)
+    raw, tracked = track_faps(frames, calibration, mirrored)
+    filled = fill_gaps(raw, tracked)
+    filtered = filter_channels(filled, float(document.get("fps") or 25.0), dynamics)
+    for fap in FAPS:
+        if not fap.bidirectional:
+            column = FAP_NUMBERS.index(fap.number)
+            np.maximum(filtered[:, column], 0.0, out=filtered[:, column])
+    document["calibration"] = calibration.to_json()
+    document["dynamics"] = dynamics.to_json()
+    document["mirrored"] = bool(mirrored)
+    document["faps_supported"] = list(FAP_NUMBERS)
+    for i, frame in enumerate(frames):
+        frame["faps"] = {str(n): int(round(v)) for n, v in zip(FAP_NUMBERS, filtered[i], strict=True)}
+        if tracked[i]:
+            frame["faps_raw"] = {str(n): int(round(v)) for n, v in zip(FAP_NUMBERS, raw[i], strict=True)}
+    return filtered
+
+
+def fap_stream(document: dict, name: str | None = None) -> FapStream:
+    """The document's filtered FAPs as a .fap stream (every frame, supported FAPs masked)."""
+    values = np.zeros((len(document["frames"]), FAP_COUNT), np.int32)
+    for i, frame in enumerate(document["frames"]):
+        for key, v in frame.get("faps", {}).items():
+            values[i, int(key) - 1] = v
+    mask = np.zeros(FAP_COUNT, bool)
+    mask[[n - 1 for n in document.get("faps_supported", FAP_NUMBERS)]] = True
+    return FapStream(name=name or document.get("source", "liptrack"), fps=float(document.get("fps") or 25.0),
+                     mask=mask, values=values)
