@@ -1,4 +1,4 @@
-"""Command line: ``liptrack track`` and ``liptrack demo``.
+"""Command line: ``liptrack track``, ``liptrack calibrate`` and ``liptrack demo``.
 
 Every error a user can cause is one line on stderr and a non-zero exit status,
 never a traceback; outputs are written atomically, so none is left half-written.
@@ -10,11 +10,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from .atomic import OutputError
+from .atomic import OutputError, check_writable
+from .calibration import CalibrationError
+from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
+from .fapfile import FapFileError, write_fap
+from .faps import AnimationParams, add_faps, fap_stream
 from .footage import FootageError, open_footage, sample_clip
 from .session import TrackOutputs, track_footage
 from .tracker import TrackerParams
-from .trackfile import TrackFileError
+from .trackfile import TrackFileError, read_track, write_track
 
 EXIT_USAGE, EXIT_INPUT, EXIT_CANCELLED = 2, 1, 130
 
@@ -31,6 +35,28 @@ def _face_box(text: str, path: Path, width: int, height: int) -> tuple[int, int,
     if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > width or y + h > height:
         raise UsageError(f"--face {text}: the box is outside the {width}x{height} frames of {path}")
     return (x, y, w, h)
+
+
+def _frame_range(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        first, last = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise UsageError(f"{text!r}: expected FIRST:LAST frame numbers, e.g. 0:9") from None
+    if first < 0 or last < first:
+        raise UsageError(f"{text}: the range must run forward from frame 0 or later")
+    return (first, last)
+
+
+def _animation(args) -> AnimationParams:
+    if args.time_constant < 0 or not 0 < args.damping <= 5:
+        raise UsageError("--time-constant must be >= 0 seconds and --damping in (0, 5]")
+    return AnimationParams(
+        frame_range=_frame_range(args.calibration),
+        mirrored=args.mirrored,
+        dynamics=DynamicsParams(time_constant=args.time_constant, damping=args.damping),
+    )
 
 
 def _summary(run, out: Path | None) -> str:
@@ -50,11 +76,45 @@ def cmd_track(args) -> int:
         overlay=Path(args.overlay) if args.overlay else None,
         debug=Path(args.debug) if args.debug else None,
         sheet=Path(args.debug) / "stages.png" if args.debug else None,
+        fap=Path(args.fap) if args.fap else None,
     )
     run = track_footage(
-        footage, TrackerParams(face=face), outputs, progress=not args.quiet, stills=args.stills
+        footage,
+        TrackerParams(face=face),
+        outputs,
+        progress=not args.quiet,
+        stills=args.stills,
+        animation=_animation(args),
     )
     print(_summary(run, out), file=sys.stderr)
+    if run.warning:
+        print(f"liptrack: warning: {run.warning}", file=sys.stderr)
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    """Recompute the calibration and FAPs of an existing track from a chosen frame range."""
+    document = read_track(args.track)
+    for key in ("calibration", "dynamics", "mirrored", "faps_supported"):
+        document.pop(key, None)
+    for frame in document["frames"]:
+        frame.pop("faps", None)
+        frame.pop("faps_raw", None)
+    animation = _animation(args)
+    out = Path(args.output) if args.output else Path(args.track)
+    check_writable(out)
+    if args.fap:
+        check_writable(args.fap)
+    add_faps(document, animation.frame_range, animation.mirrored, animation.dynamics)
+    if args.fap:
+        write_fap(args.fap, fap_stream(document, Path(document.get("source", "liptrack")).stem))
+    write_track(out, document)
+    cal = document["calibration"]
+    print(
+        f"{args.track}: calibrated on frames {cal['frames'][0]}-{cal['frames'][1]}, "
+        f"MW0 {cal['MW0']:.1f} px, MNS0 {cal['MNS0']:.1f} px -> {out}",
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -67,12 +127,34 @@ def cmd_demo(args) -> int:
         json=folder / "carphone.track.json",
         overlay=folder / "carphone_overlay.mp4",
         sheet=folder / "carphone_stages.png",
+        fap=folder / "carphone.fap",
     )
     run = track_footage(footage, TrackerParams(), outputs, progress=True)
     print(_summary(run, outputs.json), file=sys.stderr)
-    for p in (outputs.overlay, outputs.sheet):
+    for p in (outputs.overlay, outputs.sheet, outputs.fap):
         print(f"  wrote {p}", file=sys.stderr)
     return 0
+
+
+def _animation_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--calibration",
+        metavar="FIRST:LAST",
+        help="neutral (closed mouth) frames, inclusive (default: the first closed-mouth frames)",
+    )
+    p.add_argument(
+        "--mirrored", action="store_true", help="selfie footage: the face's own left is on the image's left"
+    )
+    p.add_argument(
+        "--time-constant",
+        type=float,
+        default=TIME_CONSTANT,
+        metavar="S",
+        help=f"animation filter time constant in seconds (default {TIME_CONSTANT}; 0: no filter)",
+    )
+    p.add_argument(
+        "--damping", type=float, default=DAMPING, help=f"animation filter damping factor (default {DAMPING})"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -92,8 +174,16 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--stills", action="store_true", help="the images are unrelated photos: no tracking between them"
     )
+    t.add_argument("--fap", metavar="OUT.fap", help="write the FAP stream as an MPEG-4 .fap file")
+    _animation_options(t)
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_track)
+    c = sub.add_parser("calibrate", help="recompute the neutral and the FAPs of a track from chosen frames")
+    c.add_argument("track", help="a liptrack.track/1 JSON file")
+    c.add_argument("-o", "--output", help="where to write the updated track (default: in place)")
+    c.add_argument("--fap", metavar="OUT.fap", help="also write the FAP stream as a .fap file")
+    _animation_options(c)
+    c.set_defaults(func=cmd_calibrate)
     d = sub.add_parser("demo", help="track the bundled carphone clip and write JSON, overlay and stages")
     d.add_argument("--out", default="out/demo", help="folder for the outputs (default out/demo)")
     d.set_defaults(func=cmd_demo)
@@ -108,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"liptrack: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except (FootageError, OutputError, TrackFileError, ValueError) as exc:
+    except (FootageError, OutputError, TrackFileError, FapFileError, CalibrationError, ValueError) as exc:
         print(f"liptrack: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except OSError as exc:

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Defaults for speech at 25-30 fps: a 30 ms time constant (cut-off about 5.3 Hz,
-#: above the 2-5 Hz of syllables) and a damping of 0.7 (no overshoot to speak of,
-#: the least lag for that cut-off).
+#: Defaults for speech at 25-30 fps: a 30 ms time constant (natural frequency about
+#: 5.3 Hz, above the 2-5 Hz of syllables) and a damping of 0.8 (a step overshoots by
+#: about 4 % once discretised at 25 fps: lips that do not bounce, little lag).
 TIME_CONSTANT = 0.03
-DAMPING = 0.7
+DAMPING = 0.8
 
 
 @dataclass(frozen=True)
@@ -30,8 +30,11 @@ class DynamicsParams:
     reject_outliers: bool = True
 
     def to_json(self) -> dict:
-        return {"time_constant": self.time_constant, "damping": self.damping,
-                "reject_outliers": self.reject_outliers}
+        return {
+            "time_constant": self.time_constant,
+            "damping": self.damping,
+            "reject_outliers": self.reject_outliers,
+        }
 
 
 def _biquad(fps: float, tau: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:

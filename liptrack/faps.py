@@ -121,6 +121,15 @@ def track_faps(
     return values, tracked
 
 
+@dataclass(frozen=True)
+class AnimationParams:
+    """How a track becomes animation: calibration frames, mirroring, dynamics."""
+
+    frame_range: tuple[int, int] | None = None  # neutral frames (inclusive); None: automatic
+    mirrored: bool = False  # selfie footage: the face's left is the image's left
+    dynamics: DynamicsParams = DynamicsParams()
+
+
 def add_faps(
     document: dict,
     frame_range: tuple[int, int] | None = None,
@@ -163,5 +172,9 @@ def fap_stream(document: dict, name: str | None = None) -> FapStream:
             values[i, int(key) - 1] = v
     mask = np.zeros(FAP_COUNT, bool)
     mask[[n - 1 for n in document.get("faps_supported", FAP_NUMBERS)]] = True
-    return FapStream(name=name or document.get("source", "liptrack"), fps=float(document.get("fps") or 25.0),
-                     mask=mask, values=values)
+    return FapStream(
+        name=name or document.get("source", "liptrack"),
+        fps=float(document.get("fps") or 25.0),
+        mask=mask,
+        values=values,
+    )

@@ -18,6 +18,9 @@ import cv2
 import numpy as np
 
 from .atomic import OutputError, atomic_path, check_writable
+from .calibration import CalibrationError
+from .fapfile import write_fap
+from .faps import AnimationParams, add_faps, fap_stream
 from .footage import Footage
 from .overlay import draw_result, stage_images, stages_sheet
 from .tracker import FrameResult, Tracker, TrackerParams
@@ -25,6 +28,7 @@ from .trackfile import track_document, write_track
 
 VIDEO_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v"}
 IMAGE_OUT_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+DEFAULT_ANIMATION = AnimationParams()
 #: Frames shown in the contact sheet of stages.
 SHEET_FRAMES = 6
 
@@ -35,6 +39,7 @@ class TrackOutputs:
     overlay: Path | None = None
     debug: Path | None = None
     sheet: Path | None = None
+    fap: Path | None = None
 
 
 @dataclass
@@ -42,6 +47,7 @@ class TrackRun:
     document: dict
     results: list[FrameResult] = field(default_factory=list)
     cancelled: bool = False
+    warning: str | None = None
 
 
 class _OverlayWriter:
@@ -94,15 +100,19 @@ def track_footage(
     on_frame: Callable[[FrameResult], None] | None = None,
     cancel: Callable[[], bool] | None = None,
     stills: bool = False,
+    animation: AnimationParams | None = DEFAULT_ANIMATION,
 ) -> TrackRun:
     """Track every frame of ``footage`` and write the requested outputs.
 
     ``on_frame`` sees each result as it comes; ``cancel`` returning True stops the
     run, which then writes what was done. Ctrl-C does the same and re-raises.
     ``stills``: the images are unrelated photos, so no state is carried between them.
+    ``animation``: calibrate on the track and add FAPs (see faps.add_faps); None skips it.
+    When nothing can be calibrated (no tracked frame), the track has no FAPs and
+    ``TrackRun.warning`` says why.
     """
     outputs = outputs or TrackOutputs()
-    for p in (outputs.json, outputs.sheet):
+    for p in (outputs.json, outputs.sheet, outputs.fap):
         if p is not None and p.parent != outputs.debug:
             check_writable(p)
     if outputs.overlay is not None:
@@ -169,6 +179,16 @@ def track_footage(
     )
     if overlay is not None:
         overlay.close(ok=bool(frames_json))
+    warning = None
+    if animation is not None and frames_json:
+        try:
+            add_faps(document, animation.frame_range, animation.mirrored, animation.dynamics)
+        except CalibrationError as exc:
+            warning = f"no FAPs: {exc}"
+    if outputs.fap is not None and "calibration" in document:
+        write_fap(outputs.fap, fap_stream(document, footage.path.stem))
+    elif outputs.fap is not None and warning is None:
+        warning = "no FAPs: nothing was tracked"
     if outputs.json is not None:
         write_track(outputs.json, document)
     if outputs.sheet is not None and sheet:
@@ -176,7 +196,7 @@ def track_footage(
             cv2.imwrite(tmp, stages_sheet(sheet))
     if interrupted is not None:
         raise interrupted
-    return TrackRun(document, results, cancelled)
+    return TrackRun(document, results, cancelled, warning)
 
 
 def _write_stages(folder: Path, result: FrameResult) -> None:

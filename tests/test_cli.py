@@ -12,6 +12,7 @@ import pytest
 from conftest import drawn_mouth
 
 from liptrack.cli import main
+from liptrack.fapfile import read_fap
 from liptrack.tracker import POINT_NAMES
 
 
@@ -38,7 +39,16 @@ def write_video(path, frames, fps=25.0, colour=True):
 def carphone_track(carphone, tmp_path_factory):
     out = tmp_path_factory.mktemp("carphone")
     code, _, err = run_cli(
-        "track", carphone, "-o", out / "t.json", "--overlay", out / "o.mp4", "--debug", out / "debug"
+        "track",
+        carphone,
+        "-o",
+        out / "t.json",
+        "--overlay",
+        out / "o.mp4",
+        "--debug",
+        out / "debug",
+        "--fap",
+        out / "t.fap",
     )
     assert code == 0, err
     return out, json.loads((out / "t.json").read_text())
@@ -70,6 +80,44 @@ def test_carphone_end_to_end(carphone_track, carphone):
         cl, cr = f["points"]["corner_left"], f["points"]["corner_right"]
         assert cl[0] < cr[0]
         assert f["points"]["outer_upper"][1] <= f["points"]["outer_lower"][1]
+
+
+def test_carphone_faps(carphone_track):
+    out, doc = carphone_track
+    cal = doc["calibration"]
+    assert cal["closed_mouth"] and cal["frames"][0] == 0 and cal["MW0"] > 10
+    faps = np.array([[f["faps"][str(k)] for k in (3, 5, 52)] for f in doc["frames"]])
+    # A neutral start near zero, then the mouth opens: open_jaw up, FAPs 5 and 52 down.
+    first, last = cal["frames"]
+    assert np.abs(faps[first : last + 1]).max() < 100
+    assert faps[:, 0].max() > 400 and faps[:, 1].min() < -200 and faps[:, 2].min() < -400
+    stream = read_fap(out / "t.fap")
+    assert stream.frame_count == 120 and stream.faps == doc["faps_supported"]
+    np.testing.assert_array_equal(stream.values[:, 51], [f["faps"]["52"] for f in doc["frames"]])
+
+
+def test_calibrate_command_recomputes_from_a_range(carphone_track, tmp_path):
+    out, doc = carphone_track
+    code, _, err = run_cli(
+        "calibrate",
+        out / "t.json",
+        "--calibration",
+        "20:24",
+        "-o",
+        tmp_path / "c.json",
+        "--fap",
+        tmp_path / "c.fap",
+        "--mirrored",
+    )
+    assert code == 0, err
+    again = json.loads((tmp_path / "c.json").read_text())
+    assert again["calibration"]["frames"] == [20, 24] and again["mirrored"] is True
+    assert again["frames"][0]["points"] == doc["frames"][0]["points"]  # the track itself is untouched
+    # Mirroring swaps which corner is the face's left.
+    assert (tmp_path / "c.fap").exists()
+    code, _, err = run_cli("calibrate", out / "t.json", "--calibration", "500:600", "-o", tmp_path / "d.json")
+    assert code == 1 and "no tracked frame between 500 and 600" in err and "Traceback" not in err
+    assert not (tmp_path / "d.json").exists()
 
 
 def test_carphone_pictures(carphone_track):

@@ -22,8 +22,19 @@ def test_grid_clips_agree_with_the_reference_landmarker(dev_data, clip):
     cmp = compare_tracks({"frames": frames}, reference)
     assert len(frames) == 75
     # Regression bounds, looser than the benchmark's targets (see scripts/benchmark_tracker.py).
-    assert len(cmp["lost"]) <= 8
-    assert np.nanmedian(cmp["errors"]) < 10.0
+    assert len(cmp["lost"]) <= 2
+    assert np.nanmedian(cmp["errors"]) < 8.0
+
+
+@pytest.mark.parametrize("clip", GRID)
+def test_grid_faps_start_neutral_and_open(dev_data, clip):
+    from liptrack.session import track_footage
+
+    doc = track_footage(open_footage(dev_data / clip)).document
+    first, last = doc["calibration"]["frames"]
+    faps = np.array([[f["faps"][str(k)] for k in (3, 5, 52)] for f in doc["frames"]])
+    assert np.abs(faps[first : last + 1]).max() < 150
+    assert faps[:, 0].max() > 150 and faps[:, 1].min() < -150 and faps[:, 2].min() < -150
 
 
 def test_photos_are_found(dev_data):

@@ -1,0 +1,143 @@
+"""Calibration, control points to FAPs, head-motion removal and the dynamics filter."""
+
+import numpy as np
+import pytest
+
+from liptrack.calibration import MNS_PER_MW, CalibrationError, calibrate, head_pose
+from liptrack.dynamics import DynamicsParams, filter_channels
+from liptrack.faps import FAP_NUMBERS, add_faps, points_to_faps
+
+NEUTRAL = {
+    "corner_left": (150.0, 200.0),
+    "corner_right": (200.0, 200.0),
+    "outer_upper": (175.0, 192.0),
+    "outer_lower": (175.0, 210.0),
+    "inner_upper": (175.0, 200.0),
+    "inner_lower": (175.0, 200.5),
+}
+FACE = [125, 100, 100, 100]  # x, y, w, h
+
+
+def frame(i, points=None, face=FACE, status="tracked"):
+    if status != "tracked":
+        return {"frame": i, "status": status, "reason": "test"}
+    return {"frame": i, "status": "tracked", "points": dict(points or NEUTRAL), "face": list(face)}
+
+
+def moved(**delta):
+    p = dict(NEUTRAL)
+    for name, (dx, dy) in delta.items():
+        p[name] = (p[name][0] + dx, p[name][1] + dy)
+    return p
+
+
+@pytest.fixture
+def cal():
+    return calibrate([frame(i) for i in range(5)])
+
+
+def test_calibration_from_the_closed_mouth_frames():
+    frames = [frame(i) for i in range(4)] + [frame(4, moved(inner_lower=(0, 10), outer_lower=(0, 10)))]
+    cal = calibrate(frames)
+    assert cal.frames == (0, 3) and cal.closed
+    assert cal.mw0 == pytest.approx(50.0)
+    assert cal.mns0 == pytest.approx(MNS_PER_MW * 50.0)
+    assert "estimated" in cal.mns_method
+    doc = cal.to_json()
+    assert doc["fapu"]["MW"] == pytest.approx(50 / 1024, abs=1e-6)
+    assert calibrate(frames, (4, 4)).closed is False  # a chosen range is used as it is
+    with pytest.raises(CalibrationError, match="between 10 and 20"):
+        calibrate(frames, (10, 20))
+
+
+def test_neutral_gives_zero(cal):
+    faps = points_to_faps(NEUTRAL, cal)
+    assert all(abs(v) < 1e-9 for v in faps.values())
+
+
+def test_mouth_opening_signs(cal):
+    # Lower lip 10 px down, upper lip 2 px up: open_jaw > 0, 5 and 52 < 0, 4 and 51 < 0.
+    p = moved(outer_lower=(0, 10), inner_lower=(0, 10), outer_upper=(0, -2), inner_upper=(0, -2))
+    faps = points_to_faps(p, cal)
+    mns = cal.mns0 / 1024
+    assert faps[3] == pytest.approx(10 / mns) and faps[52] == pytest.approx(-10 / mns)
+    assert faps[5] == pytest.approx(-10 / mns)
+    assert faps[4] == pytest.approx(-2 / mns) and faps[51] == pytest.approx(-2 / mns)
+    closing = points_to_faps(moved(outer_lower=(0, -3)), cal)
+    assert closing[3] == 0.0 and closing[52] > 0  # open_jaw never goes below 0
+
+
+def test_smile_and_stretch_use_the_face_own_left_and_right(cal):
+    # The image's right corner is the face's left in ordinary footage.
+    p = moved(corner_right=(5, -4), corner_left=(0, 0))
+    faps = points_to_faps(p, cal)
+    mw, mns = cal.mw0 / 1024, cal.mns0 / 1024
+    assert faps[53] == pytest.approx(5 / mw) and faps[6] == pytest.approx(5 / mw)
+    assert faps[59] == pytest.approx(4 / mns) and faps[12] == pytest.approx(4 / mns)
+    assert faps[54] == 0 and faps[60] == 0
+    # Mirrored (selfie) footage: the same motion belongs to the face's right corner.
+    mirrored = points_to_faps(p, cal, mirrored=True)
+    assert mirrored[54] == pytest.approx(5 / mw) and mirrored[60] == pytest.approx(4 / mns)
+    assert mirrored[53] == 0 and mirrored[59] == 0
+    # Both corners outward: both stretch FAPs positive.
+    wide = points_to_faps(moved(corner_left=(-3, 0), corner_right=(3, 0)), cal)
+    assert wide[53] > 0 and wide[54] > 0 and wide[6] > 0 and wide[7] > 0
+
+
+def test_head_motion_is_removed(cal):
+    """Translate, scale and roll the whole head: the FAPs stay at zero."""
+    angle, scale, shift = 0.12, 1.3, np.array([20.0, -15.0])
+    fx, fy, fw, fh = FACE
+    centre = np.array([fx + fw / 2, fy + fh / 2])
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -s], [s, c]])
+
+    def move(p):
+        return tuple(scale * rot @ (np.asarray(p) - centre) + centre + shift)
+
+    points = {n: move(p) for n, p in moved(outer_lower=(0, 6)).items()}
+    w = fw * scale
+    face = [centre[0] + shift[0] - w / 2, centre[1] + shift[1] - w / 2, w, w]
+    f = frame(0, points, face)
+    faps = points_to_faps(points, cal, head_pose(f, cal))
+    assert faps[52] == pytest.approx(-6 / (cal.mns0 / 1024), rel=1e-6)
+    others = [v for k, v in faps.items() if k not in (3, 52)]
+    assert max(abs(v) for v in others) < 1e-6
+
+
+def test_filter_step_is_smooth_and_settles():
+    fps = 25.0
+    x = np.zeros((50, 1))
+    x[10:] = 100.0
+    y = filter_channels(x, fps)[:, 0]
+    assert (y[:10] == 0).all()  # a neutral start stays neutral
+    assert y.max() < 105.0  # damping 0.8: about 4 % of overshoot once discretised
+    assert abs(y[-1] - 100.0) < 0.5
+    assert 20 < y[11] < 95  # it follows within a couple of frames, not instantly
+    raw = filter_channels(x, fps, DynamicsParams(time_constant=0.0))
+    np.testing.assert_array_equal(raw[:, 0], x[:, 0])
+
+
+def test_single_frame_outliers_are_rejected():
+    x = np.zeros((30, 2))
+    x[12, 0] = 500.0  # one mistracked frame
+    x[12:16, 1] = 300.0  # a real closure of four frames
+    y = filter_channels(x, 25.0)
+    assert np.abs(y[:, 0]).max() < 1.0
+    assert y[:, 1].max() > 200.0
+
+
+def test_add_faps_to_a_track():
+    frames = [frame(i) for i in range(5)]
+    frames += [frame(5 + i, moved(outer_lower=(0, 12), inner_lower=(0, 12))) for i in range(10)]
+    frames.insert(8, frame(8, status="lost"))
+    for i, f in enumerate(frames):
+        f["frame"] = i
+    doc = {"format": "liptrack.track/1", "fps": 25.0, "frames": frames}
+    add_faps(doc)
+    assert doc["calibration"]["frames"] == [0, 4] and doc["faps_supported"] == list(FAP_NUMBERS)
+    assert all("faps" in f for f in frames)
+    assert "faps_raw" not in frames[8] and "faps_raw" in frames[9]
+    assert all(abs(v) <= 1 for v in frames[2]["faps"].values())
+    assert frames[-1]["faps"]["52"] < -600 and frames[-1]["faps"]["3"] > 600
+    assert all(isinstance(v, int) for v in frames[-1]["faps"].values())
