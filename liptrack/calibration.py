@@ -138,36 +138,50 @@ def calibrate(frames: list[dict], frame_range: tuple[int, int] | None = None) ->
 
 @dataclass
 class HeadPose:
-    """Similarity from the neutral head to this frame's: p = s R(roll) (q - c0) + c."""
+    """Similarity from the neutral head to a frame's: p = s R(roll) (q - c0) + c.
 
-    centre: np.ndarray  # this frame's face centre
+    Fields are arrays over frames: centre, centre0 (F, 2), scale, roll (F,); a
+    single frame's pose has F = 1.
+    """
+
+    centre: np.ndarray  # the frame's face centre
     centre0: np.ndarray  # the neutral face centre
-    scale: float
-    roll: float  # radians, relative to neutral
+    scale: np.ndarray
+    roll: np.ndarray  # radians, relative to neutral
 
-    def to_neutral(self, p: np.ndarray) -> np.ndarray:
-        """A point of this frame mapped into the neutral frame's pixels."""
-        c, s = np.cos(-self.roll), np.sin(-self.roll)
-        d = (np.asarray(p, float) - self.centre) / self.scale
-        return np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]]) + self.centre0
+    def to_neutral(self, points: np.ndarray) -> np.ndarray:
+        """Points (F, N, 2) of the frames mapped into the neutral frame's pixels."""
+        c, s = np.cos(-self.roll)[:, None], np.sin(-self.roll)[:, None]
+        d = (np.asarray(points, float) - self.centre[:, None, :]) / self.scale[:, None, None]
+        x, y = d[..., 0], d[..., 1]
+        return np.stack([c * x - s * y, s * x + c * y], axis=-1) + self.centre0[:, None, :]
+
+
+def head_poses(frames: list[dict], calibration: Calibration) -> HeadPose:
+    """The head's pose in each of ``frames`` (tracked ones) relative to the neutral one.
+
+    Translation and scale from the face box (which the tracker moves with the upper
+    lip and corners between detections); roll from the line through the lip
+    corners, limited to MAX_ROLL. Without a face box the rotation turns about the
+    corners' midpoint, which is left in place: its motion cannot be told from the
+    lips' own.
+    """
+    n = len(frames)
+    centre, centre0 = np.zeros((n, 2)), np.zeros((n, 2))
+    scale, roll = np.ones(n), np.zeros(n)
+    for i, frame in enumerate(frames):
+        p = frame["points"]
+        roll[i] = np.clip(_roll(p) - calibration.roll0, -MAX_ROLL, MAX_ROLL)
+        face = _face_centre(frame)
+        if face is None or calibration.face is None:
+            centre[i] = centre0[i] = 0.5 * (np.asarray(p["corner_left"]) + np.asarray(p["corner_right"]))
+        else:
+            centre[i] = face[:2]
+            centre0[i] = calibration.face[:2]
+            scale[i] = face[2] / calibration.face[2]
+    return HeadPose(centre, centre0, scale, roll)
 
 
 def head_pose(frame: dict, calibration: Calibration) -> HeadPose:
-    """The head's pose in ``frame`` relative to the neutral one.
-
-    Translation and scale from the face box (which the tracker moves with the lips'
-    rigid motion between detections); roll from the line through the lip corners,
-    limited to MAX_ROLL. Without a face box, only the roll is removed, about the
-    mouth's neutral centre.
-    """
-    roll = float(np.clip(_roll(frame["points"]) - calibration.roll0, -MAX_ROLL, MAX_ROLL))
-    face = _face_centre(frame)
-    if face is None or calibration.face is None:
-        # Without a face box the rotation turns about the corners' midpoint, which is
-        # left in place: its motion cannot be told from the lips' own.
-        p = frame["points"]
-        c = 0.5 * (np.asarray(p["corner_left"], float) + np.asarray(p["corner_right"], float))
-        return HeadPose(centre=c, centre0=c, scale=1.0, roll=roll)
-    cx, cy, w = face
-    cx0, cy0, w0 = calibration.face
-    return HeadPose(centre=np.array([cx, cy]), centre0=np.array([cx0, cy0]), scale=w / w0, roll=roll)
+    """The head's pose in one frame (see head_poses)."""
+    return head_poses([frame], calibration)

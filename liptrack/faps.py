@@ -13,12 +13,14 @@ image's left with ``mirrored`` selfie footage); up is the image's -y.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
-from .calibration import Calibration, HeadPose, calibrate, head_pose
+from .calibration import Calibration, HeadPose, calibrate, head_poses
 from .dynamics import DynamicsParams, fill_gaps, filter_channels
 from .fapfile import FAP_COUNT, FapStream
+from .tracker import POINT_NAMES
 
 
 @dataclass(frozen=True)
@@ -75,31 +77,46 @@ def _face_vector(direction: str, mirrored: bool) -> np.ndarray:
     }[direction]
 
 
+@lru_cache(maxsize=2)
+def _projection(mirrored: bool) -> np.ndarray:
+    """(len(FAPS), 6, 2): for each FAP, its + direction at its control point, zero elsewhere,
+    so that FAPs = displacements (F, 6, 2) contracted with it."""
+    names = corner_names(mirrored)
+    out = np.zeros((len(FAPS), len(POINT_NAMES), 2))
+    for i, fap in enumerate(FAPS):
+        out[i, POINT_NAMES.index(names.get(fap.point, fap.point))] = _face_vector(fap.direction, mirrored)
+    return out
+
+
+_MNS_UNIT = np.array([f.unit == "MNS" for f in FAPS])
+_UNIDIRECTIONAL = np.array([not f.bidirectional for f in FAPS])
+
+
+def faps_from_points(
+    points: np.ndarray, calibration: Calibration, pose: HeadPose | None = None, mirrored: bool = False
+) -> np.ndarray:
+    """FAP values (F, len(FAPS)) in FAPU, unrounded, of control points (F, 6, 2) in
+    POINT_NAMES order; ``pose`` removes the head's motion (None: it has not moved)."""
+    points = np.asarray(points, float)
+    if pose is not None:
+        points = pose.to_neutral(points)
+    neutral = np.array([calibration.points[n] for n in POINT_NAMES], float)
+    values = np.einsum("fpk,npk->fn", points - neutral, _projection(mirrored))
+    values /= np.where(_MNS_UNIT, calibration.mns0, calibration.mw0) / 1024.0
+    values[:, _UNIDIRECTIONAL] = np.maximum(values[:, _UNIDIRECTIONAL], 0.0)
+    return values
+
+
 def points_to_faps(
     points: dict[str, tuple[float, float]],
     calibration: Calibration,
     pose: HeadPose | None = None,
     mirrored: bool = False,
 ) -> dict[int, float]:
-    """FAP values (FAPU, unrounded) of one frame's control points.
-
-    ``pose`` is the head's pose in this frame relative to the neutral one (see
-    calibration.head_pose); None means the head has not moved.
-    """
-    names = corner_names(mirrored)
-    fapu = {"MNS": calibration.mns0 / 1024.0, "MW": calibration.mw0 / 1024.0}
-    out: dict[int, float] = {}
-    for fap in FAPS:
-        name = names.get(fap.point, fap.point)
-        p = np.asarray(points[name], float)
-        if pose is not None:
-            p = pose.to_neutral(p)
-        d = p - np.asarray(calibration.points[name], float)
-        value = float(d @ _face_vector(fap.direction, mirrored)) / fapu[fap.unit]
-        if not fap.bidirectional:
-            value = max(0.0, value)
-        out[fap.number] = value
-    return out
+    """FAP number -> value (FAPU, unrounded) of one frame's control points."""
+    array = np.array([[points[n] for n in POINT_NAMES]], float)
+    values = faps_from_points(array, calibration, pose, mirrored)[0]
+    return {n: float(v) for n, v in zip(FAP_NUMBERS, values, strict=True)}
 
 
 def track_faps(
@@ -110,14 +127,11 @@ def track_faps(
     Untracked frames are NaN.
     """
     values = np.full((len(frames), len(FAPS)), np.nan)
-    tracked = np.zeros(len(frames), bool)
-    for i, frame in enumerate(frames):
-        if frame.get("status") != "tracked":
-            continue
-        pose = head_pose(frame, calibration)
-        faps = points_to_faps(frame["points"], calibration, pose, mirrored)
-        values[i] = [faps[n] for n in FAP_NUMBERS]
-        tracked[i] = True
+    tracked = np.array([f.get("status") == "tracked" for f in frames], bool)
+    used = [f for f, t in zip(frames, tracked, strict=True) if t]
+    if used:
+        points = np.array([[f["points"][n] for n in POINT_NAMES] for f in used], float)
+        values[tracked] = faps_from_points(points, calibration, head_poses(used, calibration), mirrored)
     return values, tracked
 
 
@@ -157,10 +171,13 @@ def add_faps(
     document["dynamics"] = dynamics.to_json()
     document["mirrored"] = bool(mirrored)
     document["faps_supported"] = list(FAP_NUMBERS)
+    keys = [str(n) for n in FAP_NUMBERS]
+    filtered_ints = np.rint(filtered).astype(np.int64).tolist()
+    raw_ints = np.rint(np.nan_to_num(raw)).astype(np.int64).tolist()
     for i, frame in enumerate(frames):
-        frame["faps"] = {str(n): int(round(v)) for n, v in zip(FAP_NUMBERS, filtered[i], strict=True)}
+        frame["faps"] = dict(zip(keys, filtered_ints[i], strict=True))
         if tracked[i]:
-            frame["faps_raw"] = {str(n): int(round(v)) for n, v in zip(FAP_NUMBERS, raw[i], strict=True)}
+            frame["faps_raw"] = dict(zip(keys, raw_ints[i], strict=True))
     return filtered
 
 
