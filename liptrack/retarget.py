@@ -1,0 +1,166 @@
+"""FAPs to shape-key weights, through mapping tables (data files in rigs/).
+
+A table maps FAPs to the shape keys of one naming scheme. Each channel is
+
+    weight = clip(gain * sum_k(coefficient_k * FAP_k) + offset, min, max)
+
+so one mechanism serves the default rig (a key per FAP direction: coefficient
+1/R or -1/R, clipped at 0) and other schemes such as ARKit-style mouth shapes
+(``jawOpen``, ``mouthSmileLeft`` ...), and users tune ``gain`` and ``offset`` per
+channel to drive rigs they already have.
+
+Table file (JSON)::
+
+    {"format": "liptrack.mapping/1", "name": "ARKit", "channels": {
+        "jawOpen": {"faps": {"3": 0.00125}, "gain": 1.0, "offset": 0.0, "min": 0.0, "max": 1.0}, ...}}
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path
+
+FORMAT = "liptrack.mapping/1"
+RIGS = Path(__file__).resolve().parents[1] / "rigs"
+#: The tables that ship with liptrack, by name (``--mapping NAME``).
+BUILTIN = {"default": RIGS / "default_head.map.json", "arkit": RIGS / "arkit.map.json"}
+
+
+class MappingError(Exception):
+    """A mapping table that cannot be used; the message names the file and the channel."""
+
+
+@dataclass
+class Channel:
+    faps: dict[int, float]  # FAP number -> coefficient (weight per FAPU)
+    gain: float = 1.0
+    offset: float = 0.0
+    min: float = 0.0
+    max: float = float("inf")
+
+    def to_json(self) -> dict:
+        out = {
+            "faps": {str(k): v for k, v in self.faps.items()},
+            "gain": self.gain,
+            "offset": self.offset,
+            "min": self.min,
+        }
+        if np.isfinite(self.max):
+            out["max"] = self.max
+        return out
+
+
+@dataclass
+class Mapping:
+    name: str
+    channels: dict[str, Channel] = field(default_factory=dict)
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.channels)
+
+    def matrix(self, fap_numbers) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(coefficients (C, len(fap_numbers)), gain, offset, lo, hi) for vectorised use."""
+        col = {n: i for i, n in enumerate(fap_numbers)}
+        coef = np.zeros((len(self.channels), len(col)))
+        for r, ch in enumerate(self.channels.values()):
+            for k, v in ch.faps.items():
+                if k in col:
+                    coef[r, col[k]] = v
+        chans = list(self.channels.values())
+        return (
+            coef,
+            np.array([c.gain for c in chans]),
+            np.array([c.offset for c in chans]),
+            np.array([c.min for c in chans]),
+            np.array([c.max for c in chans]),
+        )
+
+    def apply(self, faps: np.ndarray, fap_numbers) -> np.ndarray:
+        """Weights (F, channels) of FAP values (F, len(fap_numbers))."""
+        coef, gain, offset, lo, hi = self.matrix(list(fap_numbers))
+        return np.clip(gain * (np.asarray(faps, float) @ coef.T) + offset, lo, hi)
+
+    def weights(self, faps: dict[int, float]) -> dict[str, float]:
+        numbers = sorted(faps)
+        values = self.apply(np.array([[faps[n] for n in numbers]]), numbers)[0]
+        return dict(zip(self.names, values.tolist(), strict=True))
+
+    def with_gain(self, gains: dict[str, float]) -> Mapping:
+        """A copy with the named channels' gains replaced."""
+        unknown = set(gains) - set(self.channels)
+        if unknown:
+            raise MappingError(f"mapping {self.name!r} has no channels named {sorted(unknown)}")
+        channels = {
+            n: Channel(dict(c.faps), gains.get(n, c.gain), c.offset, c.min, c.max)
+            for n, c in self.channels.items()
+        }
+        return Mapping(self.name, channels)
+
+    def to_json(self) -> dict:
+        return {
+            "format": FORMAT,
+            "name": self.name,
+            "channels": {n: c.to_json() for n, c in self.channels.items()},
+        }
+
+
+def write_mapping(path: str | os.PathLike, mapping: Mapping) -> None:
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
+        json.dump(mapping.to_json(), f, indent=1)
+        f.write("\n")
+
+
+def load_mapping(source: str | os.PathLike = "default") -> Mapping:
+    """A table by built-in name (``default``, ``arkit``) or from a JSON file."""
+    path = BUILTIN.get(str(source), Path(source))
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        known = ", ".join(BUILTIN)
+        raise MappingError(f"{path}: no such mapping table (built-in tables: {known})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise MappingError(f"{path}: not a readable mapping table ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("channels"), dict):
+        raise MappingError(f"{path}: not a {FORMAT} table")
+    channels = {}
+    for name, ch in doc["channels"].items():
+        try:
+            faps = {int(k): float(v) for k, v in ch["faps"].items()}
+            channels[name] = Channel(
+                faps,
+                float(ch.get("gain", 1.0)),
+                float(ch.get("offset", 0.0)),
+                float(ch.get("min", 0.0)),
+                float(ch.get("max", float("inf"))),
+            )
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise MappingError(f"{path}: channel {name!r} is malformed ({exc})") from None
+    return Mapping(str(doc.get("name", Path(path).stem)), channels)
+
+
+def default_rig_mapping(references: dict[str, float]) -> Mapping:
+    """The default rig's table: one channel per key, weight = FAP / R on the key's side.
+
+    Where the rig's keys overlap, what another key already moves is taken off, so a
+    FAP stream in which a displacement shows in several FAPs (the tracker's) moves
+    each feature point once:
+
+    * open_jaw carries the lower lip: the lower-lip keys get FAP 5 + FAP 3 and
+      FAP 52 + FAP 3 (both are negative by about FAP 3 when the jaw opens);
+    * an outer corner key carries the inner corner: the inner corner keys get
+      FAP 6 - FAP 53, FAP 7 - FAP 54, FAP 12 - FAP 59, FAP 13 - FAP 60.
+    """
+    carried = {5: {3: 1.0}, 52: {3: 1.0}, 6: {53: -1.0}, 7: {54: -1.0}, 12: {59: -1.0}, 13: {60: -1.0}}
+    channels = {}
+    for key, ref in references.items():
+        fap = int(key[3:5])
+        coefficients = {fap: 1.0, **carried.get(fap, {})}
+        channels[key] = Channel({k: v / ref for k, v in coefficients.items()})
+    return Mapping("default", channels)
