@@ -344,7 +344,7 @@ def build_head() -> Rig:
     shell, shell_faces, side, info = _shell()
     vid, row_m, mid = info["vid"], info["row_m"], info["mid"]
     # Feature points on the shell.
-    zs, slit_cols, upper_copy = info["zs"], info["slit_cols"], info["upper_copy"]
+    zs, upper_copy = info["zs"], info["upper_copy"]
 
     def row_of(z):
         return int(np.argmin(np.abs(zs - z)))
@@ -450,7 +450,7 @@ def build_head() -> Rig:
 
     shapes: dict[str, np.ndarray] = {}
     references: dict[str, float] = {}
-    for fap, (name, point, direction, unidirectional) in KEYS.items():
+    for fap, (_, point, direction, unidirectional) in KEYS.items():
         ref = REFERENCE.get(fap, LIP_REFERENCE)
         magnitude = ref * fapu[FAPU_OF.get(fap, "MNS")] / 1024.0  # metres at weight 1
         if fap == 3:
@@ -572,7 +572,8 @@ def main(argv: list[str]) -> int:
     )
     fapu = rig.fapu
     print(
-        f"{out}: {len(rig.points)} vertices, {len(rig.face_counts)} faces, {len(rig.shape_names)} shape keys; "
+        f"{out}: {len(rig.points)} vertices, {len(rig.face_counts)} faces, "
+        f"{len(rig.shape_names)} shape keys; "
         f"MW {fapu['MW'] * 1000:.1f} mm, MNS {fapu['MNS'] * 1000:.1f} mm, ES {fapu['ES'] * 1000:.1f} mm, "
         f"ENS {fapu['ENS'] * 1000:.1f} mm"
     )

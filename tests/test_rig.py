@@ -94,9 +94,7 @@ def test_head_geometry(rig):
     fapu = rig.fapu
     assert 0.045 < fapu["MW"] < 0.06 and fapu["MNS"] == pytest.approx(0.40 * fapu["MW"], rel=1e-3)
     assert 0.055 < fapu["ES"] < 0.07 and 0.04 < fapu["ENS"] < 0.06
-    for name in (
-        ["2.%d" % i for i in range(1, 10)] + ["8.%d" % i for i in range(1, 9)] + ["9.15", "3.5", "3.6"]
-    ):
+    for name in [f"2.{i}" for i in range(1, 10)] + [f"8.{i}" for i in range(1, 9)] + ["9.15", "3.5", "3.6"]:
         assert name in rig.feature_points
     assert {m.name for m in load_rig().materials} <= {"skin", "lips", "teeth", "cavity", "eye_white", "iris"}
     assert rig.colours is not None and rig.colours.shape == rig.points.shape
