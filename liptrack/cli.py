@@ -16,6 +16,7 @@ from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
 from .fapfile import FapFileError, write_fap
 from .faps import AnimationParams, add_faps, fap_stream
 from .footage import FootageError, open_footage, sample_clip
+from .retarget import MappingError, load_mapping
 from .session import TrackOutputs, track_footage
 from .tracker import TrackerParams
 from .trackfile import TrackFileError, read_track, write_track
@@ -52,10 +53,21 @@ def _frame_range(text: str | None) -> tuple[int, int] | None:
 def _animation(args) -> AnimationParams:
     if args.time_constant < 0 or not 0 < args.damping <= 5:
         raise UsageError("--time-constant must be >= 0 seconds and --damping in (0, 5]")
+    mapping = load_mapping(args.mapping)
+    gains = {}
+    for item in args.gain or []:
+        name, _, value = item.partition("=")
+        try:
+            gains[name] = float(value)
+        except ValueError:
+            raise UsageError(f"--gain {item!r}: expected CHANNEL=NUMBER, e.g. jawOpen=1.2") from None
+    if gains:
+        mapping = mapping.with_gain(gains)
     return AnimationParams(
         frame_range=_frame_range(args.calibration),
         mirrored=args.mirrored,
         dynamics=DynamicsParams(time_constant=args.time_constant, damping=args.damping),
+        mapping=mapping,
     )
 
 
@@ -95,17 +107,17 @@ def cmd_track(args) -> int:
 def cmd_calibrate(args) -> int:
     """Recompute the calibration and FAPs of an existing track from a chosen frame range."""
     document = read_track(args.track)
-    for key in ("calibration", "dynamics", "mirrored", "faps_supported"):
+    for key in ("calibration", "dynamics", "mirrored", "faps_supported", "mapping"):
         document.pop(key, None)
     for frame in document["frames"]:
-        frame.pop("faps", None)
-        frame.pop("faps_raw", None)
+        for key in ("faps", "faps_raw", "weights"):
+            frame.pop(key, None)
     animation = _animation(args)
     out = Path(args.output) if args.output else Path(args.track)
     check_writable(out)
     if args.fap:
         check_writable(args.fap)
-    add_faps(document, animation.frame_range, animation.mirrored, animation.dynamics)
+    add_faps(document, animation.frame_range, animation.mirrored, animation.dynamics, animation.mapping)
     if args.fap:
         write_fap(args.fap, fap_stream(document, Path(document.get("source", "liptrack")).stem))
     write_track(out, document)
@@ -153,6 +165,18 @@ def _animation_options(p: argparse.ArgumentParser) -> None:
         help=f"animation filter time constant in seconds (default {TIME_CONSTANT}; 0: no filter)",
     )
     p.add_argument(
+        "--mapping",
+        default="default",
+        metavar="NAME|TABLE.json",
+        help="FAPs to shape-key weights: 'default' (the default rig), 'arkit', or a mapping table file",
+    )
+    p.add_argument(
+        "--gain",
+        action="append",
+        metavar="CHANNEL=G",
+        help="scale one channel of the mapping (repeatable), e.g. --gain jawOpen=1.2",
+    )
+    p.add_argument(
         "--damping", type=float, default=DAMPING, help=f"animation filter damping factor (default {DAMPING})"
     )
 
@@ -198,7 +222,15 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"liptrack: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except (FootageError, OutputError, TrackFileError, FapFileError, CalibrationError, ValueError) as exc:
+    except (
+        FootageError,
+        OutputError,
+        TrackFileError,
+        FapFileError,
+        CalibrationError,
+        MappingError,
+        ValueError,
+    ) as exc:
         print(f"liptrack: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except OSError as exc:

@@ -20,6 +20,7 @@ import numpy as np
 from .calibration import Calibration, HeadPose, calibrate, head_poses
 from .dynamics import DynamicsParams, fill_gaps, filter_channels
 from .fapfile import FAP_COUNT, FapStream
+from .retarget import Mapping, load_mapping
 from .tracker import POINT_NAMES
 
 
@@ -142,6 +143,8 @@ class AnimationParams:
     frame_range: tuple[int, int] | None = None  # neutral frames (inclusive); None: automatic
     mirrored: bool = False  # selfie footage: the face's left is the image's left
     dynamics: DynamicsParams = DynamicsParams()
+    #: FAPs to shape-key weights: a built-in table name ("default", "arkit"), a file, or a Mapping.
+    mapping: object = "default"
 
 
 def add_faps(
@@ -149,13 +152,16 @@ def add_faps(
     frame_range: tuple[int, int] | None = None,
     mirrored: bool = False,
     dynamics: DynamicsParams | None = None,
+    mapping: Mapping | str | None = "default",
 ) -> np.ndarray:
-    """Calibrate on a track document and add its FAPs; returns the filtered (F, len(FAPS)) values.
+    """Calibrate on a track document and add its FAPs and weights; returns the filtered
+    (F, len(FAPS)) FAP values.
 
-    Adds at top level ``"calibration"``, ``"dynamics"``, ``"faps_supported"`` and
-    ``"mirrored"``; per frame ``"faps"`` (FAP number -> integer, filtered, every frame:
-    lost frames are bridged) and ``"faps_raw"`` (tracked frames only). Nothing that
-    was there is renamed.
+    Adds at top level ``"calibration"``, ``"dynamics"``, ``"faps_supported"``,
+    ``"mirrored"`` and ``"mapping"``; per frame ``"faps"`` (FAP number -> integer,
+    filtered, every frame: lost frames are bridged), ``"faps_raw"`` (tracked frames
+    only) and ``"weights"`` (shape-key name -> float, from the filtered FAPs through
+    ``mapping``; None leaves weights out). Nothing that was there is renamed.
     """
     dynamics = dynamics or DynamicsParams()
     frames = document["frames"]
@@ -171,6 +177,12 @@ def add_faps(
     document["dynamics"] = dynamics.to_json()
     document["mirrored"] = bool(mirrored)
     document["faps_supported"] = list(FAP_NUMBERS)
+    if mapping is not None:
+        table = mapping if isinstance(mapping, Mapping) else load_mapping(mapping)
+        weights = np.round(table.apply(filtered, FAP_NUMBERS), 4).tolist()
+        document["mapping"] = table.name
+        for frame, row in zip(frames, weights, strict=True):
+            frame["weights"] = dict(zip(table.names, row, strict=True))
     keys = [str(n) for n in FAP_NUMBERS]
     filtered_ints = np.rint(filtered).astype(np.int64).tolist()
     raw_ints = np.rint(np.nan_to_num(raw)).astype(np.int64).tolist()

@@ -182,7 +182,9 @@ def track_footage(
     warning = None
     if animation is not None and frames_json:
         try:
-            add_faps(document, animation.frame_range, animation.mirrored, animation.dynamics)
+            add_faps(
+                document, animation.frame_range, animation.mirrored, animation.dynamics, animation.mapping
+            )
         except CalibrationError as exc:
             warning = f"no FAPs: {exc}"
     if outputs.fap is not None and "calibration" in document:

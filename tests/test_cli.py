@@ -91,6 +91,10 @@ def test_carphone_faps(carphone_track):
     first, last = cal["frames"]
     assert np.abs(faps[first : last + 1]).max() < 100
     assert faps[:, 0].max() > 400 and faps[:, 1].min() < -200 and faps[:, 2].min() < -400
+    # Weights for the default rig in every frame; the jaw key opens with the mouth.
+    assert doc["mapping"] == "default"
+    jaw = np.array([f["weights"]["fap03_open_jaw"] for f in doc["frames"]])
+    assert jaw[first : last + 1].max() < 0.1 and jaw.max() > 0.4
     stream = read_fap(out / "t.fap")
     assert stream.frame_count == 120 and stream.faps == doc["faps_supported"]
     np.testing.assert_array_equal(stream.values[:, 51], [f["faps"]["52"] for f in doc["frames"]])
@@ -108,10 +112,15 @@ def test_calibrate_command_recomputes_from_a_range(carphone_track, tmp_path):
         "--fap",
         tmp_path / "c.fap",
         "--mirrored",
+        "--mapping",
+        "arkit",
+        "--gain",
+        "jawOpen=1.5",
     )
     assert code == 0, err
     again = json.loads((tmp_path / "c.json").read_text())
     assert again["calibration"]["frames"] == [20, 24] and again["mirrored"] is True
+    assert again["mapping"] == "ARKit" and "jawOpen" in again["frames"][30]["weights"]
     assert again["frames"][0]["points"] == doc["frames"][0]["points"]  # the track itself is untouched
     # Mirroring swaps which corner is the face's left.
     assert (tmp_path / "c.fap").exists()
