@@ -22,6 +22,7 @@ test: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) scripts/benchmark_tracker.py
+	$(PY) scripts/benchmark_faps.py
 
 clean:
 	rm -rf $(VENV) out

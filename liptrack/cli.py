@@ -10,6 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .atomic import OutputError, check_writable
 from .calibration import CalibrationError
 from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
@@ -143,9 +145,37 @@ def cmd_demo(args) -> int:
     )
     run = track_footage(footage, TrackerParams(), outputs, progress=True)
     print(_summary(run, outputs.json), file=sys.stderr)
-    for p in (outputs.overlay, outputs.sheet, outputs.fap):
+    rig_png = folder / "carphone_rig.png"
+    _write_rig_sheet(rig_png, footage, run)
+    for p in (outputs.overlay, outputs.sheet, outputs.fap, rig_png):
         print(f"  wrote {p}", file=sys.stderr)
     return 0
+
+
+def _write_rig_sheet(path: Path, footage, run, count: int = 4) -> None:
+    """Footage next to the default rig posed with its weights, on telling frames: the
+    neutral, the widest jaw opening, the strongest smile and the middle of the clip."""
+    import cv2
+
+    from .atomic import atomic_path
+    from .overlay import rig_sheet
+    from .rig import load_rig
+
+    frames = run.document["frames"]
+    if not frames or "weights" not in frames[0]:
+        return
+    jaw = [f["faps"].get("3", 0) for f in frames]
+    smile = [f["faps"].get("59", 0) + f["faps"].get("60", 0) for f in frames]
+    chosen = sorted({0, int(np.argmax(jaw)), int(np.argmax(smile)), len(frames) // 2})[:count]
+    results = {r.frame: r for r in run.results}
+    picked = []
+    for frame in footage:
+        if frame.index in chosen:
+            picked.append(
+                (frame.index, frame.image, results.get(frame.index), frames[frame.index]["weights"])
+            )
+    with atomic_path(path) as tmp:
+        cv2.imwrite(tmp, rig_sheet(picked, load_rig()))
 
 
 def _animation_options(p: argparse.ArgumentParser) -> None:

@@ -134,3 +134,26 @@ def stages_sheet(frames: list[tuple[int, Stages]], cell_height: int = 120) -> np
             [(f"{name} #{index}" if name == "image" else name, pics[name]) for name in order if name in pics]
         )
     return contact_sheet(rows, cell_height)
+
+
+def rig_sheet(
+    frames: list[tuple[int, np.ndarray, FrameResult | None, dict]], rig, height: int = 240
+) -> np.ndarray:
+    """Footage next to the rig posed with that frame's weights: one row per
+    (frame number, BGR image, result or None, weights)."""
+    from .camera import front_camera
+    from .render import render
+
+    camera = front_camera(rig.points, width=round(height * 0.85), height=height, distance=0.55)
+    triangles = rig.triangles()
+    rows = []
+    for index, image, result, weights in frames:
+        shown = draw_result(image, result) if result is not None else image
+        posed = render(
+            rig.pose({k: v for k, v in weights.items() if k in rig.shape_names}),
+            triangles,
+            rig.colours,
+            camera,
+        )
+        rows.append([(f"footage #{index}", shown), ("default rig", posed)])
+    return contact_sheet(rows, cell_height=height)

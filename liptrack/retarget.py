@@ -162,5 +162,7 @@ def default_rig_mapping(references: dict[str, float]) -> Mapping:
     for key, ref in references.items():
         fap = int(key[3:5])
         coefficients = {fap: 1.0, **carried.get(fap, {})}
-        channels[key] = Channel({k: v / ref for k, v in coefficients.items()})
+        # Weight 1 is the key's full reference motion (half an MNS or MW, a whole MNS for
+        # the jaw): beyond it the generated shapes would only grow grotesque.
+        channels[key] = Channel({k: v / ref for k, v in coefficients.items()}, max=1.0)
     return Mapping("default", channels)
