@@ -234,6 +234,19 @@ def load_rig(path: str | os.PathLike = DEFAULT_RIG) -> Rig:
         shape_indices.append(idx)
         shape_offsets.append(off)
     data = prim.GetCustomDataByKey("liptrack") or {}
+    materials = []
+    for subset in UsdGeom.Subset.GetGeomSubsets(mesh, UsdGeom.Tokens.face, UsdShade.Tokens.materialBind):
+        bound, _ = UsdShade.MaterialBindingAPI(subset.GetPrim()).ComputeBoundMaterial()
+        colour, roughness = (0.8, 0.8, 0.8), 0.6
+        if bound:
+            shader = bound.ComputeSurfaceSource()[0]
+            if shader:
+                c = shader.GetInput("diffuseColor")
+                r = shader.GetInput("roughness")
+                colour = tuple(c.Get()) if c and c.Get() is not None else colour
+                roughness = float(r.Get()) if r and r.Get() is not None else roughness
+        faces = np.array(subset.GetIndicesAttr().Get(), np.int32)
+        materials.append(Material(subset.GetPrim().GetName(), colour, faces, roughness))
     colours = None
     primvar = UsdGeom.PrimvarsAPI(prim).GetPrimvar("displayColor")
     if primvar and primvar.HasValue():
@@ -250,5 +263,6 @@ def load_rig(path: str | os.PathLike = DEFAULT_RIG) -> Rig:
         feature_points={k: int(v) for k, v in dict(data.get("featurePoints", {})).items()},
         references={k: float(v) for k, v in dict(data.get("references", {})).items()},
         colours=colours,
+        materials=materials,
         name=prim.GetName(),
     )

@@ -96,7 +96,11 @@ def test_head_geometry(rig):
     assert 0.055 < fapu["ES"] < 0.07 and 0.04 < fapu["ENS"] < 0.06
     for name in [f"2.{i}" for i in range(1, 10)] + [f"8.{i}" for i in range(1, 9)] + ["9.15", "3.5", "3.6"]:
         assert name in rig.feature_points
-    assert {m.name for m in load_rig().materials} <= {"skin", "lips", "teeth", "cavity", "eye_white", "iris"}
+    materials = {m.name: m for m in rig.materials}
+    assert set(materials) == {"skin", "lips", "teeth", "cavity", "eye_white", "iris"}
+    assert sum(len(m.faces) for m in rig.materials) == len(rig.face_counts)  # every face, once
+    assert materials["lips"].colour[0] > materials["lips"].colour[1] + 0.2  # red lips
+    assert sum(materials["cavity"].colour) < 0.2 and sum(materials["teeth"].colour) > 2.0
     assert rig.colours is not None and rig.colours.shape == rig.points.shape
 
 

@@ -1,0 +1,218 @@
+"""Synthetic footage with exact ground truth: the bpy-free half of the test bench.
+
+A FAP sequence (a neutral start, then visemes) drives the default rig; the
+renderer (scripts/render_synthetic.py, Cycles through bpy) films it under a
+chosen condition, and this module computes what the footage must show: per frame
+the six control points (the rig's feature points 8.4, 8.3, 8.1, 8.2, 2.2, 2.3
+projected through the render camera, occlusion checked by a ray cast), the FAPs
+and the weights, in the ``liptrack.track/1`` layout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import PinholeCamera, front_camera
+from .faps import FAP_NUMBERS
+from .retarget import load_mapping
+from .rig import Rig
+from .trackfile import track_document
+from .tracker import POINT_NAMES
+
+#: Tracker control point -> MPEG-4 feature point, for non-mirrored footage of a face that
+#: looks at the camera (the face's left, +X, on the image's right).
+CONTROL_POINTS = {"corner_left": "8.4", "corner_right": "8.3", "outer_upper": "8.1", "outer_lower": "8.2",
+                  "inner_upper": "2.2", "inner_lower": "2.3"}
+
+WIDTH, HEIGHT, FPS = 360, 288, 25.0
+
+
+def _viseme(jaw=0.0, upper=0.0, press=0.0, stretch=0.0, raise_corners=0.0, protrude=0.0) -> dict[int, float]:
+    """A mouth shape in FAPU, in the tracker's own terms (the jaw shows in FAPs 3, 5 and 52;
+    the outer corners in 53/6, 54/7, 59/12, 60/13)."""
+    f = {n: 0.0 for n in FAP_NUMBERS}
+    f[3] = jaw
+    f[5] = f[52] = -jaw + press
+    f[4] = f[51] = -upper + press
+    f[53] = f[54] = f[6] = f[7] = stretch
+    f[59] = f[60] = f[12] = f[13] = raise_corners
+    f[16] = f[17] = protrude  # depth: the rig shows it, the tracker cannot measure it
+    return f
+
+
+#: Viseme targets (FAPU): open vowels, rounded [o]/[u], spread [i]/[e], closures on p/b/m.
+VISEMES = {
+    "neutral": _viseme(),
+    "a": _viseme(jaw=420, upper=60, stretch=20),
+    "e": _viseme(jaw=200, upper=30, stretch=120, raise_corners=40),
+    "i": _viseme(jaw=90, upper=20, stretch=190, raise_corners=80),
+    "o": _viseme(jaw=260, upper=40, stretch=-150, protrude=200),
+    "u": _viseme(jaw=110, upper=10, stretch=-230, protrude=320),
+    "m": _viseme(press=40, stretch=-20),
+}
+
+#: The default sentence: "ma pi bo mu pe ba", after a closed-mouth start.
+SENTENCE = ("m", "a", "p", "i", "b", "o", "m", "u", "p", "e", "b", "a", "m")
+
+
+@dataclass(frozen=True)
+class Condition:
+    """How a clip is filmed. Every switch can be combined with the others."""
+
+    name: str = "clean"
+    lamp_switch: bool = False  # a second lamp switched on halfway through
+    side_light: bool = False  # the key light from the side, little fill
+    specular_lips: bool = False  # wet, glossy lips with highlights
+    head_motion: bool = False  # small translation and rotation of the head
+    noise: float = 0.0  # camera noise, standard deviation in levels
+    jpeg_quality: int = 0  # > 0: each frame goes through JPEG at this quality (compression)
+    tone: str = "medium"  # skin and lip tones: "light", "medium", "dark"
+
+
+CONDITIONS = {
+    "clean": Condition(),
+    "lamp_switch": Condition("lamp_switch", lamp_switch=True),
+    "side_light": Condition("side_light", side_light=True),
+    "specular": Condition("specular", specular_lips=True),
+    "head_motion": Condition("head_motion", head_motion=True),
+    "noisy": Condition("noisy", noise=4.0, jpeg_quality=40),
+    "light_tone": Condition("light_tone", tone="light"),
+    "dark_tone": Condition("dark_tone", tone="dark"),
+}
+
+#: Skin and lip base colours (linear RGB) for each tone.
+TONES = {
+    "light": ((0.86, 0.64, 0.54), (0.70, 0.30, 0.32)),
+    "medium": ((0.74, 0.50, 0.38), (0.55, 0.21, 0.21)),
+    "dark": ((0.36, 0.22, 0.15), (0.25, 0.10, 0.09)),
+}
+
+
+def viseme_sequence(sentence=SENTENCE, neutral_frames: int = 12, transition: int = 4, hold: int = 3,
+                    fps: float = FPS) -> tuple[np.ndarray, list[str]]:
+    """FAP values per frame (F, len(FAP_NUMBERS) + 2 depth FAPs) and the viseme label of each.
+
+    Closures (p, b, m) and vowels alternate with eased transitions; the clip starts
+    on the closed, neutral mouth as the paper requires.
+    """
+    numbers = list(FAP_NUMBERS) + [16, 17]
+    keys = [VISEMES["m" if s in "pbm" else s] for s in sentence]
+    labels = ["neutral"] * neutral_frames
+    frames = [np.array([VISEMES["neutral"][n] for n in numbers])] * neutral_frames
+    previous = np.array([VISEMES["neutral"][n] for n in numbers])
+    for symbol, target in zip(sentence, keys, strict=True):
+        goal = np.array([target[n] for n in numbers])
+        for k in range(1, transition + 1):
+            t = 0.5 - 0.5 * np.cos(np.pi * k / transition)
+            frames.append(previous + (goal - previous) * t)
+            labels.append(symbol)
+        frames += [goal] * hold
+        labels += [symbol] * hold
+        previous = goal
+    return np.array(frames), labels
+
+
+def sequence_numbers() -> list[int]:
+    return list(FAP_NUMBERS) + [16, 17]
+
+
+def head_transform(frame: int, condition: Condition) -> np.ndarray:
+    """4x4 world transform of the head in ``frame``: identity, or a slow sway of a few
+    millimetres and degrees (none during the neutral start, so calibration is clean)."""
+    m = np.eye(4)
+    if not condition.head_motion or frame < 12:
+        return m
+    t = (frame - 12) / FPS
+    yaw, roll = np.radians(4.0 * np.sin(2 * np.pi * 0.4 * t)), np.radians(3.0 * np.sin(2 * np.pi * 0.3 * t + 1))
+    cz, sz = np.cos(yaw), np.sin(yaw)
+    cy, sy = np.cos(roll), np.sin(roll)
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    m[:3, :3] = rz @ ry
+    m[:3, 3] = [0.004 * np.sin(2 * np.pi * 0.5 * t), 0.0, 0.003 * np.sin(2 * np.pi * 0.35 * t)]
+    return m
+
+
+def render_camera(rig: Rig) -> PinholeCamera:
+    """The camera of the synthetic clips: 360x288, the face about 150 pixels wide."""
+    return front_camera(rig.points, WIDTH, HEIGHT, distance=0.62, focal=620.0)
+
+
+@dataclass
+class SyntheticClip:
+    """A FAP sequence on the rig, ready to render, with its exact truth."""
+
+    rig: Rig
+    condition: Condition
+    faps: np.ndarray  # (F, len(sequence_numbers()))
+    labels: list[str]
+    camera: PinholeCamera
+    weights: list[dict[str, float]] = field(default_factory=list)
+
+    @classmethod
+    def build(cls, rig: Rig, condition: Condition = CONDITIONS["clean"], frames: int | None = None,
+              sentence=SENTENCE) -> SyntheticClip:
+        faps, labels = viseme_sequence(sentence)
+        if frames is not None:
+            faps, labels = faps[:frames], labels[:frames]
+        table = load_mapping("default")
+        weights = table.apply(faps, sequence_numbers())
+        rows = [dict(zip(table.names, w, strict=True)) for w in weights.tolist()]
+        return cls(rig, condition, faps, labels, render_camera(rig), rows)
+
+    def posed_world(self, frame: int) -> np.ndarray:
+        """World points (N, 3) of the rig in ``frame`` (shape keys, then the head's motion)."""
+        local = self.rig.pose(self.weights[frame])
+        m = head_transform(frame, self.condition)
+        return local @ m[:3, :3].T + m[:3, 3]
+
+    def truth(self, source: str) -> dict:
+        """The exact answer in the ``liptrack.track/1`` layout (plus ``faps``, ``weights``,
+        ``viseme`` and ``occluded`` per frame)."""
+        import trimesh
+
+        triangles = self.rig.triangles()
+        frames = []
+        numbers = sequence_numbers()
+        for i in range(len(self.faps)):
+            world = self.posed_world(i)
+            ids = [self.rig.feature_points[CONTROL_POINTS[n]] for n in POINT_NAMES]
+            pix, depth = self.camera.project(world[ids])
+            # Occlusion: a ray from the camera to the point meets the mesh well before it.
+            mesh = trimesh.Trimesh(world, triangles, process=False)
+            origins = np.broadcast_to(self.camera.position, (len(ids), 3))
+            directions = world[ids] - origins
+            distance = np.linalg.norm(directions, axis=1)
+            hits, rays, _ = mesh.ray.intersects_location(origins, directions / distance[:, None],
+                                                         multiple_hits=False)
+            occluded = []
+            for r, h in zip(rays, hits, strict=True):
+                if np.linalg.norm(h - origins[r]) < distance[r] - 0.0015:
+                    occluded.append(POINT_NAMES[r])
+            frames.append({
+                "frame": i, "time": round(i / FPS, 6), "status": "tracked",
+                "points": {n: [round(float(x), 3), round(float(y), 3)] for n, (x, y) in zip(POINT_NAMES, pix,
+                                                                                           strict=True)},
+                "faps": {str(n): int(round(v)) for n, v in zip(numbers, self.faps[i], strict=True)},
+                "weights": {k: round(v, 5) for k, v in self.weights[i].items() if v},
+                "viseme": self.labels[i],
+                "occluded": occluded,
+            })
+        return track_document(source, self.camera.width, self.camera.height, FPS, frames,
+                              condition=self.condition.__dict__, generator="liptrack synthetic bench")
+
+
+def degrade(image: np.ndarray, condition: Condition, frame: int) -> np.ndarray:
+    """Camera noise and compression, deterministic per frame."""
+    import cv2
+
+    out = image
+    if condition.noise > 0:
+        rng = np.random.default_rng(1000 + frame)
+        out = np.clip(out.astype(np.float32) + rng.normal(0, condition.noise, out.shape), 0, 255).astype(np.uint8)
+    if condition.jpeg_quality > 0:
+        ok, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(condition.jpeg_quality)])
+        out = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    return out
