@@ -18,13 +18,19 @@ from .camera import PinholeCamera, front_camera
 from .faps import FAP_NUMBERS
 from .retarget import load_mapping
 from .rig import Rig
-from .trackfile import track_document
 from .tracker import POINT_NAMES
+from .trackfile import track_document
 
 #: Tracker control point -> MPEG-4 feature point, for non-mirrored footage of a face that
 #: looks at the camera (the face's left, +X, on the image's right).
-CONTROL_POINTS = {"corner_left": "8.4", "corner_right": "8.3", "outer_upper": "8.1", "outer_lower": "8.2",
-                  "inner_upper": "2.2", "inner_lower": "2.3"}
+CONTROL_POINTS = {
+    "corner_left": "8.4",
+    "corner_right": "8.3",
+    "outer_upper": "8.1",
+    "outer_lower": "8.2",
+    "inner_upper": "2.2",
+    "inner_lower": "2.3",
+}
 
 WIDTH, HEIGHT, FPS = 360, 288, 25.0
 
@@ -90,8 +96,9 @@ TONES = {
 }
 
 
-def viseme_sequence(sentence=SENTENCE, neutral_frames: int = 12, transition: int = 4, hold: int = 3,
-                    fps: float = FPS) -> tuple[np.ndarray, list[str]]:
+def viseme_sequence(
+    sentence=SENTENCE, neutral_frames: int = 12, transition: int = 4, hold: int = 3, fps: float = FPS
+) -> tuple[np.ndarray, list[str]]:
     """FAP values per frame (F, len(FAP_NUMBERS) + 2 depth FAPs) and the viseme label of each.
 
     Closures (p, b, m) and vowels alternate with eased transitions; the clip starts
@@ -125,7 +132,10 @@ def head_transform(frame: int, condition: Condition) -> np.ndarray:
     if not condition.head_motion or frame < 12:
         return m
     t = (frame - 12) / FPS
-    yaw, roll = np.radians(4.0 * np.sin(2 * np.pi * 0.4 * t)), np.radians(3.0 * np.sin(2 * np.pi * 0.3 * t + 1))
+    yaw, roll = (
+        np.radians(4.0 * np.sin(2 * np.pi * 0.4 * t)),
+        np.radians(3.0 * np.sin(2 * np.pi * 0.3 * t + 1)),
+    )
     cz, sz = np.cos(yaw), np.sin(yaw)
     cy, sy = np.cos(roll), np.sin(roll)
     rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
@@ -152,8 +162,13 @@ class SyntheticClip:
     weights: list[dict[str, float]] = field(default_factory=list)
 
     @classmethod
-    def build(cls, rig: Rig, condition: Condition = CONDITIONS["clean"], frames: int | None = None,
-              sentence=SENTENCE) -> SyntheticClip:
+    def build(
+        cls,
+        rig: Rig,
+        condition: Condition = CONDITIONS["clean"],
+        frames: int | None = None,
+        sentence=SENTENCE,
+    ) -> SyntheticClip:
         faps, labels = viseme_sequence(sentence)
         if frames is not None:
             faps, labels = faps[:frames], labels[:frames]
@@ -173,7 +188,12 @@ class SyntheticClip:
         ``viseme`` and ``occluded`` per frame)."""
         import trimesh
 
+        # Only what can hide a mouth point is ray-cast: the faces within 6 cm of the mouth
+        # (lips, teeth, cheeks, nose), a tenth of the mesh.
         triangles = self.rig.triangles()
+        mouth = self.rig.feature("2.2")
+        near = np.linalg.norm(self.rig.points - mouth, axis=1) < 0.06
+        triangles = triangles[near[triangles].all(axis=1)]
         frames = []
         numbers = sequence_numbers()
         for i in range(len(self.faps)):
@@ -185,23 +205,37 @@ class SyntheticClip:
             origins = np.broadcast_to(self.camera.position, (len(ids), 3))
             directions = world[ids] - origins
             distance = np.linalg.norm(directions, axis=1)
-            hits, rays, _ = mesh.ray.intersects_location(origins, directions / distance[:, None],
-                                                         multiple_hits=False)
+            hits, rays, _ = mesh.ray.intersects_location(
+                origins, directions / distance[:, None], multiple_hits=False
+            )
             occluded = []
             for r, h in zip(rays, hits, strict=True):
                 if np.linalg.norm(h - origins[r]) < distance[r] - 0.0015:
                     occluded.append(POINT_NAMES[r])
-            frames.append({
-                "frame": i, "time": round(i / FPS, 6), "status": "tracked",
-                "points": {n: [round(float(x), 3), round(float(y), 3)] for n, (x, y) in zip(POINT_NAMES, pix,
-                                                                                           strict=True)},
-                "faps": {str(n): int(round(v)) for n, v in zip(numbers, self.faps[i], strict=True)},
-                "weights": {k: round(v, 5) for k, v in self.weights[i].items() if v},
-                "viseme": self.labels[i],
-                "occluded": occluded,
-            })
-        return track_document(source, self.camera.width, self.camera.height, FPS, frames,
-                              condition=self.condition.__dict__, generator="liptrack synthetic bench")
+            frames.append(
+                {
+                    "frame": i,
+                    "time": round(i / FPS, 6),
+                    "status": "tracked",
+                    "points": {
+                        n: [round(float(x), 3), round(float(y), 3)]
+                        for n, (x, y) in zip(POINT_NAMES, pix, strict=True)
+                    },
+                    "faps": {str(n): int(round(v)) for n, v in zip(numbers, self.faps[i], strict=True)},
+                    "weights": {k: round(v, 5) for k, v in self.weights[i].items() if v},
+                    "viseme": self.labels[i],
+                    "occluded": occluded,
+                }
+            )
+        return track_document(
+            source,
+            self.camera.width,
+            self.camera.height,
+            FPS,
+            frames,
+            condition=self.condition.__dict__,
+            generator="liptrack synthetic bench",
+        )
 
 
 def degrade(image: np.ndarray, condition: Condition, frame: int) -> np.ndarray:
@@ -211,7 +245,9 @@ def degrade(image: np.ndarray, condition: Condition, frame: int) -> np.ndarray:
     out = image
     if condition.noise > 0:
         rng = np.random.default_rng(1000 + frame)
-        out = np.clip(out.astype(np.float32) + rng.normal(0, condition.noise, out.shape), 0, 255).astype(np.uint8)
+        out = np.clip(out.astype(np.float32) + rng.normal(0, condition.noise, out.shape), 0, 255).astype(
+            np.uint8
+        )
     if condition.jpeg_quality > 0:
         ok, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(condition.jpeg_quality)])
         out = cv2.imdecode(data, cv2.IMREAD_COLOR)

@@ -67,11 +67,19 @@ def build_scene(rig: Rig, clip: SyntheticClip, samples: int):
     mesh.polygons.foreach_set("use_smooth", [True] * len(mesh.polygons))
 
     skin, lips = TONES[clip.condition.tone]
-    tones = {"skin": (skin, 0.5, 0.4, 0.0), "lips": (lips, 0.12 if clip.condition.specular_lips else 0.45,
-                                                       0.9 if clip.condition.specular_lips else 0.4,
-                                                       0.8 if clip.condition.specular_lips else 0.0),
-             "teeth": ((0.85, 0.82, 0.74), 0.3, 0.5, 0.0), "cavity": ((0.04, 0.01, 0.012), 0.9, 0.1, 0.0),
-             "eye_white": ((0.9, 0.9, 0.88), 0.15, 0.5, 0.0), "iris": ((0.12, 0.16, 0.25), 0.15, 0.5, 0.0)}
+    tones = {
+        "skin": (skin, 0.5, 0.4, 0.0),
+        "lips": (
+            lips,
+            0.12 if clip.condition.specular_lips else 0.45,
+            0.9 if clip.condition.specular_lips else 0.4,
+            0.8 if clip.condition.specular_lips else 0.0,
+        ),
+        "teeth": ((0.85, 0.82, 0.74), 0.3, 0.5, 0.0),
+        "cavity": ((0.04, 0.01, 0.012), 0.9, 0.1, 0.0),
+        "eye_white": ((0.9, 0.9, 0.88), 0.15, 0.5, 0.0),
+        "iris": ((0.12, 0.16, 0.25), 0.15, 0.5, 0.0),
+    }
     index = np.zeros(len(faces), np.int32)
     for k, m in enumerate(rig.materials):
         colour, rough, spec, coat = tones[m.name]
@@ -145,8 +153,13 @@ def build_scene(rig: Rig, clip: SyntheticClip, samples: int):
     return obj, key, fill, lamp
 
 
-def render_clip(condition: Condition | str, out_dir: str | Path, frames: int | None = None,
-                samples: int = 12, progress: bool = True) -> tuple[Path, Path]:
+def render_clip(
+    condition: Condition | str,
+    out_dir: str | Path,
+    frames: int | None = None,
+    samples: int = 12,
+    progress: bool = True,
+) -> tuple[Path, Path]:
     """Render one condition to ``out_dir``: (video path, truth path)."""
     import bpy
     import cv2
@@ -165,8 +178,9 @@ def render_clip(condition: Condition | str, out_dir: str | Path, frames: int | N
     truth = out_dir / f"{condition.name}.truth.json"
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp, atomic_path(video) as tmp_video:
-        writer = cv2.VideoWriter(tmp_video, cv2.VideoWriter_fourcc(*"mp4v"), FPS, (clip.camera.width,
-                                                                                    clip.camera.height))
+        writer = cv2.VideoWriter(
+            tmp_video, cv2.VideoWriter_fourcc(*"mp4v"), FPS, (clip.camera.width, clip.camera.height)
+        )
         for i in range(n):
             for name in rig.shape_names:
                 blocks[name].value = float(clip.weights[i].get(name, 0.0))
@@ -205,7 +219,10 @@ def main() -> int:
     names = list(CONDITIONS) if args.condition == "all" else [args.condition]
     for name in names:
         if name not in CONDITIONS:
-            print(f"render_synthetic: unknown condition {name!r} (known: {', '.join(CONDITIONS)})", file=sys.stderr)
+            print(
+                f"render_synthetic: unknown condition {name!r} (known: {', '.join(CONDITIONS)})",
+                file=sys.stderr,
+            )
             return 2
         t0 = time.perf_counter()
         video, truth = render_clip(name, args.out, args.frames, args.samples)
