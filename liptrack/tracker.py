@@ -375,7 +375,7 @@ class Tracker:
         t5 = _time.perf_counter()
         timings["outer_snake"] = (t5 - t4) * 1e3
 
-        up_t, lo_t = _lip_thickness(region.mask, outer)
+        up_t, lo_t = _lip_thickness(region.mask, outer, luminance)
         inner0 = initial_inner(outer, up_t, lo_t, p.snake)
         inner, _ = converge_inner(inner0, outer, maps, centre_y, p.snake)
         t6 = _time.perf_counter()
@@ -461,11 +461,12 @@ def _corners_and_profiles(mask: np.ndarray, box):
     return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
 
 
-def _lip_thickness(mask: np.ndarray, outer: Contour) -> tuple[float, float]:
+def _lip_thickness(mask: np.ndarray, outer: Contour, luminance: np.ndarray) -> tuple[float, float]:
     """Upper and lower lip thickness (pixels) in the middle third of the mouth.
 
     Along each column, the lip run down from the outer upper contour and up from
-    the outer lower contour; a column with no gap (closed mouth) meets in the middle.
+    the outer lower contour. A column with no gap in the lip map (a closed mouth)
+    splits at its darkest row, where the lips meet.
     """
     h = mask.shape[0]
     xs = outer.xs
@@ -481,9 +482,10 @@ def _lip_thickness(mask: np.ndarray, outer: Contour) -> tuple[float, float]:
     has_gap = gap.any(axis=0)
     first_gap = np.argmax(gap, axis=0) - top
     last_gap = bottom - (h - 1 - np.argmax(gap[::-1], axis=0))
-    closed = 0.45 * (bottom - top)
-    ups = np.where(has_gap, first_gap, closed)[bottom - top >= 2]
-    lows = np.where(has_gap, last_gap, closed)[bottom - top >= 2]
+    strict = (rows > top) & (rows < bottom)
+    darkest = np.argmin(np.where(strict, luminance[:, cols], np.inf), axis=0)
+    ups = np.where(has_gap, first_gap, darkest - top)[bottom - top >= 2]
+    lows = np.where(has_gap, last_gap, bottom - darkest)[bottom - top >= 2]
     if ups.size == 0:
         return 0.0, 0.0
     return float(np.median(ups)), float(np.median(lows))

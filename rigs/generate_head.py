@@ -40,7 +40,7 @@ MAP_OUT = ROOT / "rigs" / "default_head.map.json"
 A, B, C = 0.076, 0.098, 0.118  # half width, half depth, half height of the skull ellipsoid
 Z_MOUTH = -0.042  # the line where the lips meet (stomion)
 W_OUT = 0.026  # half mouth width: MW = 52 mm (cheilion to cheilion)
-W_SLIT = 0.0245  # half length of the slit between the lips (inner corners)
+W_SLIT = 0.0255  # half length of the slit between the lips: its ends are the corners
 H_UPPER, H_LOWER = 0.0090, 0.0105  # vermilion heights at the middle
 Z_NOSE_BASE = Z_MOUTH + 0.40 * 2 * W_OUT  # refined below from the grid's real mouth width
 EYE_X, EYE_Z, EYE_R = 0.031, 0.030, 0.0118
@@ -92,13 +92,15 @@ def _columns():
 
 
 def _corner_columns(theta):
-    """Columns of the inner corners (ends of the slit) and of the outer corners (one further)."""
+    """Columns of the corners: where the slit closes. The inner (2.4, 2.5) and outer (8.3, 8.4)
+    corners are the same commissure, as on a real mouth, so both sets of FAP keys and the
+    tracker's corners agree on one point."""
     x = _shape(theta, np.full_like(theta, Z_MOUTH))[:, 0]
     front = np.cos(theta) > 0
     slit = np.flatnonzero((np.abs(x) < W_SLIT) & front)
     left_in = slit[np.argmax(x[slit])] + 1
     right_in = slit[np.argmin(x[slit])] - 1
-    return slit, (left_in, right_in), (left_in + 1, right_in - 1), x
+    return slit, (left_in, right_in), (left_in, right_in), x
 
 
 def _grid():
