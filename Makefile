@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= out/demo
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench bench-synthetic lint clean
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
@@ -23,6 +23,9 @@ test: $(VENV)/.installed
 bench: $(VENV)/.installed
 	$(PY) scripts/benchmark_tracker.py
 	$(PY) scripts/benchmark_faps.py
+
+bench-synthetic: $(VENV)/.installed
+	$(PY) scripts/benchmark_synthetic.py
 
 clean:
 	rm -rf $(VENV) out

@@ -38,7 +38,8 @@ LAMP_POWER = 6.0  # watts of the lamp switched on halfway through (lamp_switch)
 
 def _material(bpy, name, colour, roughness, specular=0.5, coat=0.0):
     m = bpy.data.materials.new(name)
-    m.use_nodes = True
+    if m.node_tree is None:  # Blender 5 gives new materials a node tree; 4.x needs use_nodes
+        m.use_nodes = True
     bsdf = m.node_tree.nodes["Principled BSDF"]
     bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
     bsdf.inputs["Roughness"].default_value = roughness
@@ -97,7 +98,8 @@ def build_scene(rig: Rig, clip: SyntheticClip, samples: int):
         kb.slider_min, kb.slider_max = 0.0, 1.0
 
     world = bpy.data.worlds.new("World")
-    world.use_nodes = True
+    if world.node_tree is None:
+        world.use_nodes = True
     world.node_tree.nodes["Background"].inputs["Color"].default_value = (*BACKDROP, 1.0)
     world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.35
     scene.world = world
