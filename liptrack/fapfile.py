@@ -1,15 +1,16 @@
 """MPEG-4 ASCII FAP files, version 2.1 (see shared/docs/fap-reference.md).
 
     2.1 <name> <fps> <nframes>
-    <68 tokens 0|1: the mask of FAPs 1..68>
-    <frame number> <one integer per masked FAP, ascending FAP order>
-    ... two lines per frame
+    <68 tokens 0|1: the mask of FAPs 1..68>                      } two lines
+    <frame number> <one integer per masked FAP, ascending order>   } per frame
+    ...
 
-Written exactly so: a one-token name, a 68-token mask, 0-based consecutive frame
-numbers, integers only, no comments, FAPs 1 and 2 (viseme, expression records)
-never masked. Read leniently where other tools differ (trailing spaces, blank
-lines, ``#`` comment lines), strictly where a reader would go wrong, with the line
-number in every error.
+Written exactly so: a one-token name, a 68-token mask before every frame (an
+unmasked FAP reads as neutral in that frame, so every animated FAP is masked in
+every frame), 0-based consecutive frame numbers, integers only, no comments,
+FAPs 1 and 2 (viseme, expression records) never masked. Read leniently where
+other tools differ (trailing spaces, blank lines, ``#`` comment lines), strictly
+where a reader would go wrong, with the line number in every error.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ class FapStream:
 
     name: str
     fps: float
-    mask: np.ndarray  # bool (68,): FAPs present in the file
+    mask: np.ndarray  # bool (68,): FAPs masked in any frame
     values: np.ndarray  # int32 (frames, 68); unmasked FAPs are 0 (neutral)
 
     @property
@@ -72,11 +73,10 @@ def write_fap(path: str | os.PathLike, stream: FapStream) -> None:
         raise FapFileError(f"{path}: FAP values must be finite")
     ints = np.rint(values).astype(np.int64)
     columns = np.flatnonzero(mask)
-    lines = [
-        f"{VERSION} {fap_name(stream.name)} {stream.fps:g} {len(ints)}",
-        " ".join("1" if m else "0" for m in mask),
-    ]
+    mask_line = " ".join("1" if m else "0" for m in mask)
+    lines = [f"{VERSION} {fap_name(stream.name)} {stream.fps:g} {len(ints)}"]
     for f, row in enumerate(ints):
+        lines.append(mask_line)
         lines.append(" ".join([str(f), *map(str, row[columns].tolist())]))
     with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as out:
         out.write("\n".join(lines) + "\n")
@@ -137,32 +137,38 @@ def read_fap(path: str | os.PathLike) -> FapStream:
     count = _int(count_text, path, line, "the frame count")
     if not 0 <= count <= MAX_FRAMES:
         raise FapFileError(f"{path}:{line}: frame count {count} is out of range")
-    try:
-        line, mask_tokens = next(lines)
-    except StopIteration:
-        raise FapFileError(f"{path}: the mask line (68 tokens 0 or 1) is missing") from None
-    if len(mask_tokens) != FAP_COUNT:
-        raise FapFileError(f"{path}:{line}: the mask needs {FAP_COUNT} tokens, got {len(mask_tokens)}")
-    if any(t not in ("0", "1") for t in mask_tokens):
-        raise FapFileError(f"{path}:{line}: mask tokens must be 0 or 1")
-    mask = np.array([t == "1" for t in mask_tokens])
-    columns = np.flatnonzero(mask)
-    rows: list[list[int]] = []
-    for line, tokens in lines:
-        expected = len(rows)
+    values = np.zeros((count, FAP_COUNT), np.int32)
+    seen = np.zeros(FAP_COUNT, bool)
+    frame_count = 0
+    for line, mask_tokens in lines:
+        if frame_count >= count:
+            raise FapFileError(f"{path}:{line}: more frames than the header's {count}")
+        if len(mask_tokens) != FAP_COUNT:
+            raise FapFileError(
+                f"{path}:{line}: frame {frame_count}'s mask needs {FAP_COUNT} tokens, got {len(mask_tokens)}"
+            )
+        if any(t not in ("0", "1") for t in mask_tokens):
+            raise FapFileError(f"{path}:{line}: mask tokens must be 0 or 1")
+        mask = np.array([t == "1" for t in mask_tokens])
+        columns = np.flatnonzero(mask)
+        try:
+            line, tokens = next(lines)
+        except StopIteration:
+            raise FapFileError(
+                f"{path}: the file ends after frame {frame_count}'s mask, before its values"
+            ) from None
         frame = _int(tokens[0], path, line, "the frame number")
-        if frame != expected:
-            raise FapFileError(f"{path}:{line}: frame number {frame} out of order (expected {expected})")
+        if frame != frame_count:
+            raise FapFileError(f"{path}:{line}: frame number {frame} out of order (expected {frame_count})")
         if len(tokens) - 1 != len(columns):
             raise FapFileError(
-                f"{path}:{line}: frame {frame} has {len(tokens) - 1} values, the mask asks for {len(columns)}"
+                f"{path}:{line}: frame {frame} has {len(tokens) - 1} values, its mask asks for {len(columns)}"
             )
-        rows.append([_int(t, path, line, f"FAP {k + 1}") for t, k in zip(tokens[1:], columns, strict=True)])
-        if len(rows) > count:
-            raise FapFileError(f"{path}:{line}: more frames than the header's {count}")
-    if len(rows) != count:
-        raise FapFileError(f"{path}: the header says {count} frames, the file has {len(rows)}")
-    values = np.zeros((count, FAP_COUNT), np.int32)
-    if count and len(columns):
-        values[:, columns] = np.array(rows, np.int64)
+        row = [_int(t, path, line, f"FAP {k + 1}") for t, k in zip(tokens[1:], columns, strict=True)]
+        values[frame, columns] = row
+        seen |= mask
+        frame_count += 1
+    if frame_count != count:
+        raise FapFileError(f"{path}: the header says {count} frames, the file has {frame_count}")
+    mask = seen
     return FapStream(name=name, fps=fps, mask=mask, values=values)
