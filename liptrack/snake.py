@@ -134,8 +134,12 @@ def converge_pair(
     bias = pull * centre_y
     keep = params.step - pull
     it = 0
+    # Raw ufuncs in this loop: the numpy wrappers (np.clip, ndarray.max) cost more than
+    # the arithmetic on 32 numbers.
+    clip, maximum, minimum, absolute = np.core.umath.clip, np.maximum, np.minimum, np.absolute
+    largest = np.maximum.reduce
     for it in range(1, params.iterations + 1):  # noqa: B007 (returned: iterations used)
-        yc = np.clip(y, 0.0, top)
+        yc = clip(y, 0.0, top)
         y0 = yc.astype(np.intp)
         fy = yc - y0
         at = y0 * width + index
@@ -146,11 +150,11 @@ def converge_pair(
         new = inv @ rhs
         up, lo = new[:n], new[n:]
         if floor is not None:
-            np.maximum(up, floor, out=up)
+            maximum(up, floor, out=up)
         if ceiling is not None:
-            np.minimum(lo, ceiling, out=lo)
-        np.maximum(lo, up, out=lo)
-        moved = float(np.abs(new - y).max())
+            minimum(lo, ceiling, out=lo)
+        maximum(lo, up, out=lo)
+        moved = largest(absolute(new - y))
         y = new
         if moved < params.tolerance:
             break
