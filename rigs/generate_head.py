@@ -158,6 +158,12 @@ def _shape(theta, z):
     lower_lip = np.where(z < Z_MOUTH, 0.0045 + 0.0035 * np.sin(np.pi * np.clip(s_lo, 0, 1) * 0.7), 0.0)
     lower_lip = lower_lip * np.where(s_lo > 1, bump((s_lo - 1) / 1.4), 1.0)
     y = y - lat * front * (upper_lip + lower_lip)
+    # Where the lips meet: a shallow groove along the line, and a dimple at each commissure,
+    # so the closed mouth shows its line and its corners in shadow, as real mouths do.
+    groove = bump((z - Z_MOUTH) / 0.0016) * bump(np.maximum(0.0, np.abs(x) - 0.7 * W_SLIT) / (0.35 * W_SLIT))
+    y = y + 0.0012 * groove * front
+    for cx in (-W_SLIT, W_SLIT):
+        y = y + 0.0022 * bump(np.hypot((x - cx) / 0.0035, (z - Z_MOUTH) / 0.0030)) * front
     # The mentolabial fold under the lower lip.
     y = y + 0.003 * bump(x / 0.02) * bump((z - (Z_MOUTH - 0.021)) / 0.006)
     return np.stack([x, y, np.broadcast_to(z, x.shape)], axis=-1)
