@@ -36,6 +36,8 @@ class SnakeParams:
     #: External force weights for the hue and luminance gradients.
     hue_weight: float = 1.0
     luminance_weight: float = 0.5
+    #: ... and for the inner contour, whose luminance term draws it into dark areas.
+    inner_luminance_weight: float = 0.5
     #: Constraint force toward the box centre, per pixel of distance.
     centre_pull: float = 0.01
     #: Gaussian smoothing of the potential (pixels): the capture range.
@@ -194,8 +196,9 @@ def edge_potentials(hue_dy: np.ndarray, lum_dy: np.ndarray, lum: np.ndarray, par
     mag_l = np.abs(lum_dy)
     outer_upper = wu * hue_dy + wl * lum_dy
     outer_lower = -wu * hue_dy - wl * mag_l
-    inner_upper = -wu * hue_dy + wl * lum
-    inner_lower = wu * hue_dy + wl * lum
+    wi = params.inner_luminance_weight
+    inner_upper = -wu * hue_dy + wi * lum
+    inner_lower = wu * hue_dy + wi * lum
     return outer_upper, outer_lower, inner_upper, inner_lower
 
 

@@ -37,11 +37,12 @@ WIDTH, HEIGHT, FPS = 360, 288, 25.0
 
 def _viseme(jaw=0.0, upper=0.0, press=0.0, stretch=0.0, raise_corners=0.0, protrude=0.0) -> dict[int, float]:
     """A mouth shape in FAPU, in the tracker's own terms (the jaw shows in FAPs 3, 5 and 52;
-    the outer corners in 53/6, 54/7, 59/12, 60/13)."""
+    the outer corners in 53/6, 54/7, 59/12, 60/13). ``press``: lips pressed together, the
+    outer contours come in (thinner lips) while the inner ones stay touching."""
     f = {n: 0.0 for n in FAP_NUMBERS}
     f[3] = jaw
-    f[5] = f[52] = -jaw + press
-    f[4] = f[51] = -upper + press
+    f[5], f[52] = -jaw, -jaw + press
+    f[4], f[51] = -upper, -upper + press
     f[53] = f[54] = f[6] = f[7] = stretch
     f[59] = f[60] = f[12] = f[13] = raise_corners
     f[16] = f[17] = protrude  # depth: the rig shows it, the tracker cannot measure it

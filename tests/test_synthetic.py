@@ -39,6 +39,9 @@ def test_sequence_starts_neutral_then_speaks():
         if start is None and s in "pbm":
             start = i
     assert len(segments) >= 5 and all(jaw[a:b].min() < 1 for a, b in segments)
+    # Closed lips touch, they never pass through each other: the inner gap is never negative.
+    gap = -faps[:, col[5]] - faps[:, col[4]]
+    assert gap.min() >= 0
 
 
 def test_truth_is_the_projected_rig(rig):
