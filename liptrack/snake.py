@@ -35,9 +35,11 @@ class SnakeParams:
     step: float = 1.0
     #: External force weights for the hue and luminance gradients.
     hue_weight: float = 1.0
-    luminance_weight: float = 0.5
+    #: Measured on the synthetic bench and the dev clips: a light luminance term (lighting
+    #: makes its edges shift) and a stronger one on the inner contour (dark cavity, lip line).
+    luminance_weight: float = 0.1
     #: ... and for the inner contour, whose luminance term draws it into dark areas.
-    inner_luminance_weight: float = 0.5
+    inner_luminance_weight: float = 0.25
     #: Constraint force toward the box centre, per pixel of distance.
     centre_pull: float = 0.01
     #: Gaussian smoothing of the potential (pixels): the capture range.
