@@ -41,7 +41,7 @@ class Calibration:
     mns0: float  # pixels
     frames: tuple[int, int]  # first and last frame used (inclusive)
     closed: bool  # every frame used had the mouth closed
-    face: tuple[float, float, float] | None = None  # face box centre x, y and width
+    face: tuple[float, float, float, float] | None = None  # face centre x, y, width, roll (NaN: unknown)
     roll0: float = 0.0  # corner line angle, radians
     mns_method: str = MNS_METHOD
     notes: list[str] = field(default_factory=list)
@@ -84,12 +84,18 @@ def _roll(points: dict) -> float:
     return float(np.arctan2(y1 - y0, x1 - x0))
 
 
-def _face_centre(frame: dict) -> tuple[float, float, float] | None:
+def _face_centre(frame: dict) -> tuple[float, float, float, float | None] | None:
+    """Face centre x, y, width and roll (None when unknown) of a track frame: from the
+    tracker's head estimate (``head``: the face box as the head moved it) or its face box."""
+    head = frame.get("head")
+    if head:
+        cx, cy, w, _, roll = head
+        return (float(cx), float(cy), float(w), float(roll))
     face = frame.get("face")
     if not face:
         return None
     x, y, w, h = face
-    return (x + w / 2.0, y + h / 2.0, float(w))
+    return (x + w / 2.0, y + h / 2.0, float(w), None)
 
 
 def neutral_frames(frames: list[dict], limit: int = NEUTRAL_FRAMES) -> list[dict]:
@@ -124,7 +130,7 @@ def calibrate(frames: list[dict], frame_range: tuple[int, int] | None = None) ->
             raise CalibrationError("no tracked frame to calibrate on")
     points = {n: tuple(np.median([f["points"][n] for f in used], axis=0).tolist()) for n in POINT_NAMES}
     mw0 = float(np.hypot(*np.subtract(points["corner_right"], points["corner_left"])))
-    faces = [c for c in (_face_centre(f) for f in used) if c is not None]
+    faces = [c[:3] + (c[3] if c[3] is not None else np.nan,) for c in (_face_centre(f) for f in used) if c]
     return Calibration(
         points=points,
         mw0=mw0,
@@ -160,11 +166,11 @@ class HeadPose:
 def head_poses(frames: list[dict], calibration: Calibration) -> HeadPose:
     """The head's pose in each of ``frames`` (tracked ones) relative to the neutral one.
 
-    Translation and scale from the face box (which the tracker moves with the upper
-    lip and corners between detections); roll from the line through the lip
-    corners, limited to MAX_ROLL. Without a face box the rotation turns about the
-    corners' midpoint, which is left in place: its motion cannot be told from the
-    lips' own.
+    Translation, scale and roll from the tracker's head estimate (the face box moved
+    by the similarity fitted to features of the upper face); a track with only face
+    boxes takes the roll from the line through the lip corners, limited to MAX_ROLL.
+    Without a face box the rotation turns about the corners' midpoint, which is left
+    in place: its motion cannot be told from the lips' own.
     """
     n = len(frames)
     centre, centre0 = np.zeros((n, 2)), np.zeros((n, 2))
@@ -179,6 +185,8 @@ def head_poses(frames: list[dict], calibration: Calibration) -> HeadPose:
             centre[i] = face[:2]
             centre0[i] = calibration.face[:2]
             scale[i] = face[2] / calibration.face[2]
+            if face[3] is not None and len(calibration.face) > 3 and np.isfinite(calibration.face[3]):
+                roll[i] = face[3] - calibration.face[3]
     return HeadPose(centre, centre0, scale, roll)
 
 

@@ -40,3 +40,69 @@ def rigid_shift(old: np.ndarray, new: np.ndarray, ok: np.ndarray) -> np.ndarray:
     if not ok.any():
         return np.zeros(2, np.float32)
     return np.median(new[ok] - old[ok], axis=0).astype(np.float32)
+
+
+class HeadTracker:
+    """The head's own motion: Lucas-Kanade on corners of the upper face (eyes, nose), which
+    the jaw and the lips do not move, fitted frame to frame with a similarity (translation,
+    scale, roll) that is robust to a few bad points (RANSAC)."""
+
+    #: The part of the face box searched for features: above the mouth.
+    REGION = (0.15, 0.15, 0.85, 0.62)  # x0, y0, x1, y1 as fractions of the face box
+
+    def __init__(self):
+        self.points: np.ndarray | None = None
+        self.window: tuple[int, int, int, int] | None = None
+        self.grey: np.ndarray | None = None
+
+    def seed(self, bgr: np.ndarray, face: tuple[float, float, float, float]) -> bool:
+        """Pick features inside ``face`` (x, y, w, h); False when too few are found."""
+        h, w = bgr.shape[:2]
+        fx, fy, fw, fh = face
+        m = 0.3
+        x0, y0 = max(0, int(fx - m * fw)), max(0, int(fy - m * fh))
+        x1, y1 = min(w, int(fx + (1 + m) * fw)), min(h, int(fy + (1 + m) * fh))
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            self.points = None
+            return False
+        grey = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+        rx0, ry0, rx1, ry1 = self.REGION
+        mask = np.zeros_like(grey)
+        ax0, ay0 = int(fx + rx0 * fw) - x0, int(fy + ry0 * fh) - y0
+        ax1, ay1 = int(fx + rx1 * fw) - x0, int(fy + ry1 * fh) - y0
+        mask[max(0, ay0) : max(0, ay1), max(0, ax0) : max(0, ax1)] = 255
+        found = cv2.goodFeaturesToTrack(
+            grey, maxCorners=24, qualityLevel=0.01, minDistance=max(3, int(fw / 16)), mask=mask
+        )
+        if found is None or len(found) < 6:
+            self.points = None
+            return False
+        self.window, self.grey = (x0, y0, x1, y1), grey
+        self.points = found.reshape(-1, 2) + np.array([x0, y0], np.float32)
+        return True
+
+    def update(self, bgr: np.ndarray) -> np.ndarray | None:
+        """The 2x3 similarity from the last frame to this one (frame pixels), or None when
+        the features are lost (seed again)."""
+        if self.points is None:
+            return None
+        x0, y0, x1, y1 = self.window
+        grey = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+        offset = np.array([x0, y0], np.float32)
+        new, ok = track_points(self.grey, grey, self.points - offset)
+        new += offset
+        if ok.sum() < 5:
+            self.points = None
+            return None
+        matrix, inliers = cv2.estimateAffinePartial2D(
+            self.points[ok], new[ok], method=cv2.RANSAC, ransacReprojThreshold=1.0
+        )
+        if matrix is None:
+            self.points = None
+            return None
+        keep = ok.copy()
+        keep[np.flatnonzero(ok)] = inliers.ravel().astype(bool)
+        self.points, self.grey = new[keep], grey
+        if len(self.points) < 5:
+            self.points = None
+        return matrix

@@ -23,7 +23,7 @@ from .corners import refine_corners
 from .kmeans import FACE, LIPS, KMeansParams, classify
 from .lipbox import LipRegion, MFilterParams, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
-from .motion import rigid_shift, track_points
+from .motion import HeadTracker, rigid_shift, track_points
 from .snake import (
     Contour,
     SnakeParams,
@@ -110,6 +110,8 @@ class FrameResult:
     inner: np.ndarray | None = None
     bbox: tuple[float, float, float, float] | None = None  # x0, y0, x1, y1
     face: Box | None = None
+    #: The face as the head moves it: centre x, y, width, height (pixels), roll (radians).
+    face_geometry: tuple[float, float, float, float, float] | None = None
     source: str | None = None
     timings: dict[str, float] = field(default_factory=dict)  # milliseconds per stage
     stages: Stages | None = None
@@ -132,6 +134,8 @@ class FrameResult:
             out["source"] = self.source
         if self.face is not None:
             out["face"] = [int(v) for v in self.face]
+        if self.face_geometry is not None:
+            out["head"] = [round(float(v), 4) for v in self.face_geometry]
         if not self.tracked:
             out["reason"] = self.reason
             return out
@@ -163,14 +167,18 @@ class Tracker:
     def reset(self) -> None:
         """Forget everything carried between frames (a new shot, an unrelated still)."""
         self._face: Box | None = self.params.face
-        self._face_exact = self._face  # the face box in sub-pixels, as moved by the lips
+        # The face box in sub-pixels as the head moves it: centre x, y, width, height, roll.
+        self._head = HeadTracker()
+        self._face_geom: tuple[float, float, float, float, float] | None = None
+        if self._face is not None:
+            x, y, w, h = self._face
+            self._face_geom = (x + w / 2, y + h / 2, float(w), float(h), 0.0)
         self._face_searched = False
         self._face_frame = 0
         self._scale: float | None = None
         self._centres: np.ndarray | None = None
         self._box: tuple[float, float, float, float] | None = None  # last mouth box, frame px
         self._lk_points: np.ndarray | None = None
-        self._lk_upper: np.ndarray | None = None  # which LK points are on the upper lip
         self._grey: tuple[Box, np.ndarray] | None = None  # LK window and its grey crop
         self._shape: tuple[int, int] | None = None
         self._count = 0
@@ -239,6 +247,37 @@ class Tracker:
         self._lk_points = None
         self._face_searched = False if self.params.face is None else True
 
+    def _place_face(self, bgr: np.ndarray, found: Box | None) -> None:
+        """A fresh detection: taken when nothing is tracked or the tracked face has drifted
+        off it; otherwise the tracked face stays (detections jitter by a few pixels and
+        per cent of size, which would show as head motion), and its features are renewed."""
+        if found is not None:
+            tracked = self._face
+            if tracked is None or face_framing.overlap(tracked, found) < 0.5:
+                x, y, w, h = found
+                self._face_geom = (x + w / 2, y + h / 2, float(w), float(h), 0.0)
+                self._face = found
+        if self._face_geom is not None:
+            cx, cy, w, h, _ = self._face_geom
+            self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
+
+    def _follow_head(self, bgr: np.ndarray) -> None:
+        """Move the face box with the head's own motion (see motion.HeadTracker)."""
+        if self._face_geom is None or self.params.face is not None:
+            return
+        matrix = self._head.update(bgr)
+        if matrix is None:
+            cx, cy, w, h, _ = self._face_geom
+            self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
+            return
+        cx, cy, w, h, roll = self._face_geom
+        ncx, ncy = matrix @ np.array([cx, cy, 1.0])
+        scale = float(np.sqrt(abs(np.linalg.det(matrix[:, :2]))))
+        roll += float(np.arctan2(matrix[1, 0], matrix[0, 0]))
+        w, h = w * scale, h * scale
+        self._face_geom = (float(ncx), float(ncy), w, h, roll)
+        self._face = (round(ncx - w / 2), round(ncy - h / 2), round(w), round(h))
+
     def _lk_window(self, shape) -> Box | None:
         """The window Lucas-Kanade works in: the last mouth box with a mouth width around it."""
         if self._box is None:
@@ -255,8 +294,7 @@ class Tracker:
         if self._face is None or not self._face_searched or due:
             if self.params.face is None:
                 found = face_framing.detect_face(bgr, self._face)
-                self._face = found if found is not None else self._face
-                self._face_exact = self._face
+                self._place_face(bgr, found)
             self._face_searched = True
             self._face_frame = self._count
         face_w = self._face[2] if self._face else 0.6 * w
@@ -296,17 +334,14 @@ class Tracker:
             shift = rigid_shift(self._lk_points, new, ok)
             x0, y0, x1, y1 = self._box
             self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
-            if self._face is not None and self.params.face is None:
-                # Between detections the face moves with the upper lip and the corners,
-                # which the skull carries; the lower lip moves with the jaw.
-                upper = self._lk_upper
-                head = rigid_shift(self._lk_points[upper], new[upper], ok[upper])
-                fx, fy, fw, fh = self._face_exact
-                self._face_exact = (fx + head[0], fy + head[1], fw, fh)
-                self._face = tuple(round(v) for v in self._face_exact)
             links = new[ok]
+        if not relock:
+            self._follow_head(bgr)
         roi, scale = self._framing(bgr)
         result.face = self._face
+        if self._face_geom is not None and self.params.face is None:
+            cx, cy, w, h, roll = self._face_geom
+            result.face_geometry = (cx, cy, w, h, roll)
         rx, ry, rw, rh = roi
         crop = bgr[ry : ry + rh, rx : rx + rw]
         if scale != 1.0:
@@ -419,7 +454,6 @@ class Tracker:
         # and the window around the mouth that both frames will be cropped to.
         step = max(1, len(result.outer) // 8)
         self._lk_points = result.outer[::step].astype(np.float32)
-        self._lk_upper = np.arange(0, len(result.outer), step) < len(outer.xs)
         window = self._lk_window(bgr.shape)
         if window is not None:
             wx, wy, ww, wh = window

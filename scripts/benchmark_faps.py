@@ -96,8 +96,9 @@ def main() -> int:
         # The reference has no face box: give it ours, so both have the head's motion
         # removed the same way and only the lips' own motion is compared.
         for mine, theirs in zip(doc["frames"], reference["frames"], strict=True):
-            if "face" in mine:
-                theirs["face"] = mine["face"]
+            for key in ("face", "head"):
+                if key in mine:
+                    theirs[key] = mine[key]
         first, last = doc["calibration"]["frames"]
         add_faps(reference, frame_range=(first, last))
         ours, ref = fap_matrix(doc), fap_matrix(reference)
