@@ -77,8 +77,16 @@ class HeadTracker:
         if found is None or len(found) < 6:
             self.points = None
             return False
-        self.window, self.grey = (x0, y0, x1, y1), grey
-        self.points = found.reshape(-1, 2) + np.array([x0, y0], np.float32)
+        points = found.reshape(-1, 2) + np.array([x0, y0], np.float32)
+        # Work in a window around the features with room for the head to move (a third of
+        # the face): the whole face would make every pyramid dearer for nothing.
+        pad = 0.35 * fw
+        lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
+        x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
+        x1, y1 = min(w, int(hi[0]) + 1), min(h, int(hi[1]) + 1)
+        self.window = (x0, y0, x1, y1)
+        self.grey = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+        self.points = points
         return True
 
     def update(self, bgr: np.ndarray) -> np.ndarray | None:
@@ -89,8 +97,12 @@ class HeadTracker:
         x0, y0, x1, y1 = self.window
         grey = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
         offset = np.array([x0, y0], np.float32)
-        new, ok = track_points(self.grey, grey, self.points - offset)
-        new += offset
+        # Forward only: RANSAC below throws out the points a backward check would.
+        p1, status, _ = cv2.calcOpticalFlowPyrLK(
+            self.grey, grey, (self.points - offset).reshape(-1, 1, 2), None, **_LK
+        )
+        new = p1.reshape(-1, 2) + offset
+        ok = status.ravel() == 1
         if ok.sum() < 5:
             self.points = None
             return None
