@@ -12,17 +12,8 @@ from liptrack.camera import front_camera
 from liptrack.faps import FAP_NUMBERS, corner_names, points_to_faps
 from liptrack.retarget import load_mapping
 from liptrack.rig import DEFAULT_RIG, load_rig
+from liptrack.synthetic import CONTROL_POINTS as CONTROL
 from liptrack.tracker import POINT_NAMES
-
-# The tracker's six control points are these feature points (non-mirrored view from the front).
-CONTROL = {
-    "corner_left": "8.4",
-    "corner_right": "8.3",
-    "outer_upper": "8.1",
-    "outer_lower": "8.2",
-    "inner_upper": "2.2",
-    "inner_lower": "2.3",
-}
 
 
 @pytest.fixture(scope="module")
