@@ -7,7 +7,8 @@ goes through
 * a centred median of three frames, which removes single-frame outliers (a
   closure on p/b/m lasts several frames at 25-30 fps, a mistracked frame one);
 * a second-order low-pass ``w^2 / (s^2 + 2 zeta w s + w^2)`` with ``w = 1 / tau``,
-  discretised by the bilinear transform with pre-warping, run causally.
+  discretised exactly for a signal held between frames (zero-order hold), run
+  causally. (The bilinear transform rings at 25 fps for a cut-off this high.)
 """
 
 from __future__ import annotations
@@ -18,7 +19,9 @@ import numpy as np
 
 #: Defaults for speech at 25-30 fps: a 30 ms time constant (natural frequency about
 #: 5.3 Hz, above the 2-5 Hz of syllables) and a damping of 0.8 (a step overshoots by
-#: about 4 % once discretised at 25 fps: lips that do not bounce, little lag).
+#: 1.5 %: lips that do not bounce). Measured on the synthetic bench against the exact
+#: FAPs (RMS, FAPU, FAPs 3/51/52/53/54): 47/31/53/24/28 with these, 30/30/33/17/22 with
+#: no filter, which leaves the frame-to-frame jitter of real footage in.
 TIME_CONSTANT = 0.03
 DAMPING = 0.8
 
@@ -37,15 +40,30 @@ class DynamicsParams:
         }
 
 
-def _biquad(fps: float, tau: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
-    """(b, a) of the discretised second-order low-pass, a[0] = 1."""
+def _expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a small matrix: scaling and squaring of a Taylor series."""
+    norm = max(1.0, float(np.abs(a).sum(axis=1).max()))
+    k = int(np.ceil(np.log2(norm))) + 1
+    m = a / 2.0**k
+    out, term = np.eye(len(a)), np.eye(len(a))
+    for i in range(1, 16):
+        term = term @ m / i
+        out = out + term
+    for _ in range(k):
+        out = out @ out
+    return out
+
+
+def _zoh(fps: float, tau: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+    """State transition (2, 2) and input (2,) of the filter over one frame, input held."""
     w = 1.0 / tau
-    # Pre-warp so the discrete filter has the analogue one's natural frequency.
-    k = w / np.tan(w / (2.0 * fps))
-    a0 = k * k + 2 * zeta * w * k + w * w
-    b = np.array([w * w, 2 * w * w, w * w]) / a0
-    a = np.array([1.0, (2 * w * w - 2 * k * k) / a0, (k * k - 2 * zeta * w * k + w * w) / a0])
-    return b, a
+    a = np.array([[0.0, 1.0], [-w * w, -2.0 * zeta * w]])
+    b = np.array([0.0, w * w])
+    # exp([[A, B], [0, 0]] T) holds both: Phi = exp(A T), Gamma = integral exp(A t) B dt.
+    big = np.zeros((3, 3))
+    big[:2, :2], big[:2, 2] = a / fps, b / fps
+    e = _expm(big)
+    return e[:2, :2], e[:2, 2]
 
 
 def median3(values: np.ndarray) -> np.ndarray:
@@ -81,15 +99,15 @@ def filter_channels(values: np.ndarray, fps: float, params: DynamicsParams = Dyn
         x = median3(x)
     if params.time_constant <= 0:
         return x
-    b, a = _biquad(fps, params.time_constant, params.damping)
+    phi, gamma = _zoh(fps, params.time_constant, params.damping)
     y = np.empty_like(x)
-    # Direct form I, started in steady state on the first sample.
-    x1 = x2 = x[0]
-    y1 = y2 = x[0]
+    # State: value and rate per channel, at rest on the first sample. Each frame's value
+    # is taken as held since the frame before, so the output answers in the same frame.
+    pos, vel = x[0].copy(), np.zeros_like(x[0])
     for i in range(len(x)):
-        xi = x[i]
-        yi = b[0] * xi + b[1] * x1 + b[2] * x2 - a[1] * y1 - a[2] * y2
-        y[i] = yi
-        x2, x1 = x1, xi
-        y2, y1 = y1, yi
+        pos, vel = (
+            phi[0, 0] * pos + phi[0, 1] * vel + gamma[0] * x[i],
+            phi[1, 0] * pos + phi[1, 1] * vel + gamma[1] * x[i],
+        )
+        y[i] = pos
     return y

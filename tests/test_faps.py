@@ -111,9 +111,9 @@ def test_filter_step_is_smooth_and_settles():
     x[10:] = 100.0
     y = filter_channels(x, fps)[:, 0]
     assert (y[:10] == 0).all()  # a neutral start stays neutral
-    assert y.max() < 105.0  # damping 0.8: about 4 % of overshoot once discretised
+    assert y.max() < 102.0  # damping 0.8: 1.5 % of overshoot
     assert abs(y[-1] - 100.0) < 0.5
-    assert 20 < y[11] < 95  # it follows within a couple of frames, not instantly
+    assert 20 < y[10] < 60 and y[12] > 95  # it follows within a couple of frames, not instantly
     raw = filter_channels(x, fps, DynamicsParams(time_constant=0.0))
     np.testing.assert_array_equal(raw[:, 0], x[:, 0])
 
