@@ -67,10 +67,14 @@ def _zoh(fps: float, tau: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def median3(values: np.ndarray) -> np.ndarray:
-    """Centred median of three frames along axis 0; the first and last frames are kept."""
+    """Centred median of three frames along axis 0; the first and last frames take the
+    median of the three at their end (the first frame is the tracker's first sight, the
+    likeliest outlier)."""
     out = values.copy()
     if len(values) >= 3:
         out[1:-1] = np.median(np.stack([values[:-2], values[1:-1], values[2:]]), axis=0)
+        out[0] = np.median(values[:3], axis=0)
+        out[-1] = np.median(values[-3:], axis=0)
     return out
 
 

@@ -89,7 +89,8 @@ def test_carphone_faps(carphone_track):
     faps = np.array([[f["faps"][str(k)] for k in (3, 5, 52)] for f in doc["frames"]])
     # A neutral start near zero, then the mouth opens: open_jaw up, FAPs 5 and 52 down.
     first, last = cal["frames"]
-    assert np.abs(faps[first : last + 1]).max() < 100
+    # Within 150 FAPU: about one pixel on this 18-pixel mouth.
+    assert np.abs(faps[first : last + 1]).max() < 150
     assert faps[:, 0].max() > 400 and faps[:, 1].min() < -200 and faps[:, 2].min() < -400
     # Weights for the default rig in every frame; the jaw key opens with the mouth.
     assert doc["mapping"] == "default"

@@ -53,6 +53,22 @@ def test_default_lambda_follows_the_luminance_and_is_bounded():
     assert lam == pytest.approx(0.35 * 100, rel=1e-4)
 
 
+def test_lambda_follows_the_local_light():
+    """Side light: a dark-red lip in the shaded half is a lip, not a cavity; a black gap
+    in the lit half is a cavity."""
+    from liptrack.lux import local_lambda
+
+    img = np.zeros((60, 120, 3), np.uint8)
+    img[:, :60] = (20, 30, 70)  # shaded half: dim skin
+    img[:, 60:] = (120, 150, 205)  # lit half
+    img[25:35, 20:40] = (10, 12, 40)  # a lip in the shade (L about 24)
+    img[25:35, 80:100] = (8, 8, 10)  # a dark gap in the light
+    L, U, _ = lux(img)
+    assert U[30, 30] < 255 and U[30, 90] == 255
+    lam = local_lambda(L)
+    assert lam[30, 10] < lam[30, 110]
+
+
 def test_every_colour_agrees_with_a_direct_computation():
     rng = np.random.default_rng(1)
     img = rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)
