@@ -106,6 +106,7 @@ class HeadTracker:
         if ok.sum() < 5:
             self.points = None
             return None
+        cv2.setRNGSeed(0)  # RANSAC draws at random: the same input must give the same head
         matrix, inliers = cv2.estimateAffinePartial2D(
             self.points[ok], new[ok], method=cv2.RANSAC, ransacReprojThreshold=1.0
         )

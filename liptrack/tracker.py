@@ -168,6 +168,8 @@ class Tracker:
         """Forget everything carried between frames (a new shot, an unrelated still)."""
         self._face: Box | None = self.params.face
         # The face box in sub-pixels as the head moves it: centre x, y, width, height, roll.
+        self._face_exact = self._face  # the search face box in sub-pixels
+        self._lk_upper: np.ndarray | None = None  # which LK points are on the upper lip
         self._head = HeadTracker()
         self._face_geom: tuple[float, float, float, float, float] | None = None
         if self._face is not None:
@@ -256,7 +258,8 @@ class Tracker:
             if tracked is None or face_framing.overlap(tracked, found) < 0.5:
                 x, y, w, h = found
                 self._face_geom = (x + w / 2, y + h / 2, float(w), float(h), 0.0)
-                self._face = found
+            self._face = found
+            self._face_exact = found
         if self._face_geom is not None:
             cx, cy, w, h, _ = self._face_geom
             self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
@@ -274,9 +277,7 @@ class Tracker:
         ncx, ncy = matrix @ np.array([cx, cy, 1.0])
         scale = float(np.sqrt(abs(np.linalg.det(matrix[:, :2]))))
         roll += float(np.arctan2(matrix[1, 0], matrix[0, 0]))
-        w, h = w * scale, h * scale
-        self._face_geom = (float(ncx), float(ncy), w, h, roll)
-        self._face = (round(ncx - w / 2), round(ncy - h / 2), round(w), round(h))
+        self._face_geom = (float(ncx), float(ncy), w * scale, h * scale, roll)
 
     def _lk_window(self, shape) -> Box | None:
         """The window Lucas-Kanade works in: the last mouth box with a mouth width around it."""
@@ -334,6 +335,14 @@ class Tracker:
             shift = rigid_shift(self._lk_points, new, ok)
             x0, y0, x1, y1 = self._box
             self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
+            if self._face is not None and self.params.face is None:
+                # The search region follows the upper lip and the corners between detections.
+                # (The head's own motion, for the FAPs, is measured apart: _follow_head.)
+                upper = self._lk_upper
+                head = rigid_shift(self._lk_points[upper], new[upper], ok[upper])
+                fx, fy, fw, fh = self._face_exact
+                self._face_exact = (fx + head[0], fy + head[1], fw, fh)
+                self._face = tuple(round(v) for v in self._face_exact)
             links = new[ok]
         if not relock:
             self._follow_head(bgr)
@@ -454,6 +463,7 @@ class Tracker:
         # and the window around the mouth that both frames will be cropped to.
         step = max(1, len(result.outer) // 8)
         self._lk_points = result.outer[::step].astype(np.float32)
+        self._lk_upper = np.arange(0, len(result.outer), step) < len(outer.xs)
         window = self._lk_window(bgr.shape)
         if window is not None:
             wx, wy, ww, wh = window
