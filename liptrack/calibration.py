@@ -59,19 +59,6 @@ class Calibration:
             "roll0": round(self.roll0, 6),
         }
 
-    @classmethod
-    def from_json(cls, doc: dict) -> Calibration:
-        return cls(
-            points={n: tuple(v) for n, v in doc["points"].items()},
-            mw0=float(doc["MW0"]),
-            mns0=float(doc["MNS0"]),
-            frames=tuple(doc["frames"]),
-            closed=bool(doc["closed_mouth"]),
-            face=None if doc.get("face") is None else tuple(doc["face"]),
-            roll0=float(doc.get("roll0", 0.0)),
-            mns_method=doc.get("mns_method", MNS_METHOD),
-        )
-
 
 def _gap(frame: dict) -> float:
     p = frame["points"]

@@ -71,13 +71,6 @@ class Rig:
             "ES": float(fp("3.5")[0] - fp("3.6")[0]),
         }
 
-    def dense_offsets(self) -> np.ndarray:
-        """(K, N, 3) offsets of every shape (zeros where a shape does not move a vertex)."""
-        out = np.zeros((len(self.shape_names), len(self.points), 3), np.float32)
-        for k, (idx, off) in enumerate(zip(self.shape_indices, self.shape_offsets, strict=True)):
-            out[k, idx] = off
-        return out
-
     def pose(self, weights: dict[str, float]) -> np.ndarray:
         """Posed points (N, 3): neutral plus the weighted offsets of the named shapes."""
         unknown = set(weights) - set(self.shape_names)

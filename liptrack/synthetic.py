@@ -105,7 +105,7 @@ def viseme_sequence(
     Closures (p, b, m) and vowels alternate with eased transitions; the clip starts
     on the closed, neutral mouth as the paper requires.
     """
-    numbers = list(FAP_NUMBERS) + [16, 17]
+    numbers = sequence_numbers()
     keys = [VISEMES["m" if s in "pbm" else s] for s in sentence]
     labels = ["neutral"] * neutral_frames
     frames = [np.array([VISEMES["neutral"][n] for n in numbers])] * neutral_frames
@@ -123,6 +123,7 @@ def viseme_sequence(
 
 
 def sequence_numbers() -> list[int]:
+    """The FAPs of a sequence's columns: the tracker's, then the lips' depth (16, 17)."""
     return list(FAP_NUMBERS) + [16, 17]
 
 

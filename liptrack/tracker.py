@@ -54,7 +54,7 @@ class TrackerParams:
 
     #: Fixed face box (x, y, w, h) in frame pixels; None runs the Haar cascade.
     face: Box | None = None
-    #: lambda of Eq. 2 in luminance levels; None derives it per frame (lux.default_lambda).
+    #: lambda of Eq. 2 in luminance levels; None derives it per pixel (lux.local_lambda).
     dark_threshold: float | None = None
     #: The region of interest is scaled so the face is this wide, in pixels (down for
     #: large faces: speed; up by at most ``max_upscale`` for small ones, so the

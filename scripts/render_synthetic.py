@@ -30,7 +30,15 @@ if str(ROOT) not in sys.path:
 
 from liptrack.atomic import atomic_path  # noqa: E402
 from liptrack.rig import Rig, load_rig  # noqa: E402
-from liptrack.synthetic import CONDITIONS, FPS, TONES, Condition, SyntheticClip, degrade  # noqa: E402
+from liptrack.synthetic import (  # noqa: E402
+    CONDITIONS,
+    FPS,
+    TONES,
+    Condition,
+    SyntheticClip,
+    degrade,
+    head_transform,
+)
 
 BACKDROP = (0.08, 0.22, 0.35)  # a blue studio backdrop, as in the GRID corpus
 LAMP_POWER = 6.0  # watts of the lamp switched on halfway through (lamp_switch)
@@ -186,7 +194,7 @@ def render_clip(
         for i in range(n):
             for name in rig.shape_names:
                 blocks[name].value = float(clip.weights[i].get(name, 0.0))
-            obj.matrix_world = Matrix(_head_matrix(clip, i).tolist())
+            obj.matrix_world = Matrix(head_transform(i, condition).tolist())
             if lamp is not None:
                 lamp.energy = LAMP_POWER if i >= n // 2 else 0.0
             bpy.context.scene.render.filepath = str(Path(tmp) / "frame.png")
@@ -203,12 +211,6 @@ def render_clip(
     with atomic_path(truth) as tmp, open(tmp, "w") as f:
         json.dump(document, f)
     return video, truth
-
-
-def _head_matrix(clip: SyntheticClip, frame: int) -> np.ndarray:
-    from liptrack.synthetic import head_transform
-
-    return head_transform(frame, clip.condition)
 
 
 def main() -> int:
