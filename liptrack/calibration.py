@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .tracker import POINT_NAMES
+from .tracker import POINT_NAMES, TRACKED
 
 #: MNS0 / MW0. MNS is the distance from the nose base (9.15) to the middle of the
 #: upper lip (2.2), about subnasale-stomion (about 21 mm in adults, Farkas'
@@ -91,7 +91,7 @@ def neutral_frames(frames: list[dict], limit: int = NEUTRAL_FRAMES) -> list[dict
     The run stops at the first open mouth once it has begun; when the footage
     starts open (against the paper's advice), the first tracked frames are used.
     """
-    tracked = [f for f in frames if f.get("status") == "tracked"]
+    tracked = [f for f in frames if f.get("status") in TRACKED]
     chosen = []
     for f in tracked:
         if _gap(f) <= CLOSED_GAP:
@@ -108,7 +108,7 @@ def calibrate(frames: list[dict], frame_range: tuple[int, int] | None = None) ->
     the tracked frames numbered ``frame_range`` = (first, last), inclusive."""
     if frame_range is not None:
         first, last = frame_range
-        used = [f for f in frames if first <= f["frame"] <= last and f.get("status") == "tracked"]
+        used = [f for f in frames if first <= f["frame"] <= last and f.get("status") in TRACKED]
         if not used:
             raise CalibrationError(f"no tracked frame between {first} and {last} to calibrate on")
     else:

@@ -60,3 +60,71 @@ def front_camera(rig_points: np.ndarray, width=640, height=480, distance=0.6, fo
     if focal is None:
         focal = 0.9 * height * distance / (hi[2] - lo[2])
     return PinholeCamera.looking_at(position, target, width=width, height=height, focal=focal)
+
+
+#: The default focal length of an aligned camera, in image widths: a normal lens (50 mm
+#: on 35 mm film, 40 degrees across). The footage does not say; for a face filmed
+#: frontally it only sets how strong the perspective is.
+NORMAL_FOCAL = 50.0 / 36.0
+
+
+def _frontal(params, depth, width, height, focal, mirrored) -> PinholeCamera:
+    """A camera at (x, depth - distance, z) looking along +Y, rolled by ``roll``."""
+    x, z, distance, roll = params
+    position = np.array([x, depth - distance, z])
+    up = (np.sin(roll), 0.0, np.cos(roll))
+    camera = PinholeCamera.looking_at(position, position + (0.0, 1.0, 0.0), up, width, height, focal)
+    if mirrored:  # selfie footage: the face's left on the image's left
+        camera.rotation = camera.rotation * np.array([[-1.0], [1.0], [1.0]])
+    return camera
+
+
+def align_camera(
+    model_points: np.ndarray,
+    image_points: np.ndarray,
+    width: int,
+    height: int,
+    mirrored: bool = False,
+    focal: float | None = None,
+) -> tuple[PinholeCamera, float]:
+    """The camera in front of the rig that projects ``model_points`` (N, 3) onto
+    ``image_points`` (N, 2): position (distance and sideways), and roll about its axis;
+    the focal length is given (pixels) or NORMAL_FOCAL. Returns the camera and the RMS
+    residual in pixels.
+
+    Solved in closed form for the image-plane similarity (scale = focal / distance),
+    then refined by Gauss-Newton for the perspective."""
+    model = np.asarray(model_points, float)
+    image = np.asarray(image_points, float)
+    focal = float(focal or NORMAL_FOCAL * width)
+    depth = float(model[:, 1].mean())
+    sign = -1.0 if mirrored else 1.0
+    flat = np.stack([sign * model[:, 0], -model[:, 2]], axis=1)
+    a, b = flat - flat.mean(axis=0), image - image.mean(axis=0)
+    # Least-squares similarity b = s R a (Umeyama in 2-D, complex form).
+    za, zb = a[:, 0] + 1j * a[:, 1], b[:, 0] + 1j * b[:, 1]
+    k = np.vdot(za, zb) / np.vdot(za, za)
+    scale, angle = abs(k), float(np.angle(k))
+    centre = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+    # The model point that lands on the image centre is straight ahead of the camera.
+    d = (centre - image.mean(axis=0)) / scale
+    c, s = np.cos(-angle), np.sin(-angle)
+    ahead = flat.mean(axis=0) + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
+    params = np.array([sign * ahead[0], -ahead[1], focal / scale, -sign * angle])
+
+    def residual(p):
+        pix, _ = _frontal(p, depth, width, height, focal, mirrored).project(model)
+        return (pix - image).ravel()
+
+    for _ in range(6):
+        r = residual(params)
+        steps = np.array([1e-5, 1e-5, 1e-4, 1e-5])
+        jac = np.stack(
+            [(residual(params + np.eye(4)[i] * steps[i]) - r) / steps[i] for i in range(4)], axis=1
+        )
+        delta = np.linalg.lstsq(jac, -r, rcond=None)[0]
+        params = params + delta
+        if np.abs(delta[:2]).max() < 1e-7 and abs(delta[2]) < 1e-6:
+            break
+    rms = float(np.sqrt(np.mean(residual(params).reshape(-1, 2) ** 2, axis=0).sum()))
+    return _frontal(params, depth, width, height, focal, mirrored), rms

@@ -20,7 +20,7 @@ from .faps import AnimationParams, add_faps, fap_stream
 from .footage import FootageError, open_footage, sample_clip
 from .retarget import MappingError, load_mapping
 from .session import TrackOutputs, track_footage
-from .tracker import TrackerParams
+from .tracker import TRACKED, TrackerParams
 from .trackfile import TrackFileError, read_track, write_track
 
 EXIT_USAGE, EXIT_INPUT, EXIT_CANCELLED = 2, 1, 130
@@ -75,7 +75,7 @@ def _animation(args) -> AnimationParams:
 
 def _summary(run, out: Path | None) -> str:
     frames = run.document["frames"]
-    tracked = sum(f["status"] == "tracked" for f in frames)
+    tracked = sum(f["status"] in TRACKED for f in frames)
     where = f" -> {out}" if out else ""
     note = " (cancelled: partial results kept)" if run.cancelled else ""
     return f"{run.document['source']}: {tracked}/{len(frames)} frames tracked{where}{note}"

@@ -21,7 +21,7 @@ from .calibration import Calibration, HeadPose, calibrate, head_poses
 from .dynamics import DynamicsParams, fill_gaps, filter_channels
 from .fapfile import FAP_COUNT, FapStream
 from .retarget import Mapping, load_mapping
-from .tracker import POINT_NAMES
+from .tracker import POINT_NAMES, TRACKED
 
 
 @dataclass(frozen=True)
@@ -128,7 +128,7 @@ def track_faps(
     Untracked frames are NaN.
     """
     values = np.full((len(frames), len(FAPS)), np.nan)
-    tracked = np.array([f.get("status") == "tracked" for f in frames], bool)
+    tracked = np.array([f.get("status") in TRACKED for f in frames], bool)
     used = [f for f, t in zip(frames, tracked, strict=True) if t]
     if used:
         points = np.array([[f["points"][n] for n in POINT_NAMES] for f in used], float)

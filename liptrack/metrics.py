@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .tracker import POINT_NAMES
+from .tracker import POINT_NAMES, TRACKED
 
 #: The six tracker points in the iBUG 68-point layout (0-based).
 IBUG68_INDEX = {
@@ -57,14 +57,14 @@ def compare_tracks(track: dict, reference: dict) -> dict:
     Returns ``{"errors": (F, 6) array in % of mouth width (NaN where either side is
     lost), "frames": frame numbers, "lost": frames the track lost but the reference has}``.
     """
-    ref = {f["frame"]: f for f in reference["frames"] if f.get("status") == "tracked"}
+    ref = {f["frame"]: f for f in reference["frames"] if f.get("status") in TRACKED}
     rows, frames, lost = [], [], []
     for f in track["frames"]:
         r = ref.get(f["frame"])
         if r is None:
             continue
         frames.append(f["frame"])
-        if f.get("status") != "tracked":
+        if f.get("status") not in TRACKED:
             lost.append(f["frame"])
             rows.append([np.nan] * len(POINT_NAMES))
             continue

@@ -254,3 +254,89 @@ def degrade(image: np.ndarray, condition: Condition, frame: int) -> np.ndarray:
         ok, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(condition.jpeg_quality)])
         out = cv2.imdecode(data, cv2.IMREAD_COLOR)
     return out
+
+
+#: Failures injected into rendered clips for the feedback loop's benchmark, each from the
+#: first frame after the neutral start (or over a short span), placed from the truth.
+FAILURES = ("highlight", "beard", "teeth_gap", "occlusion")
+#: Frames (first, last) of the short occlusion by a hand.
+OCCLUSION_FRAMES = (40, 52)
+
+
+def _blob(
+    image: np.ndarray, centre, axes, colour_bgr, softness: float = 0.35, angle: float = 0.0
+) -> np.ndarray:
+    """``image`` with a soft-edged filled ellipse of ``colour_bgr`` painted over it."""
+    import cv2
+
+    h, w = image.shape[:2]
+    mask = np.zeros((h, w), np.float32)
+    cv2.ellipse(
+        mask,
+        (round(centre[0] * 16), round(centre[1] * 16)),
+        (max(1, round(axes[0] * 16)), max(1, round(axes[1] * 16))),
+        angle,
+        0,
+        360,
+        1.0,
+        -1,
+        cv2.LINE_AA,
+        4,
+    )
+    sigma = max(0.6, softness * min(axes))
+    mask = cv2.GaussianBlur(mask, (0, 0), sigma)[..., None]
+    out = image.astype(np.float32) * (1 - mask) + np.array(colour_bgr, np.float32) * mask
+    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+
+
+def inject_failure(
+    image: np.ndarray, truth_frame: dict, failure: str, frame: int, neutral: int = 14
+) -> np.ndarray:
+    """``image`` with ``failure`` painted on the mouth where the truth says it is.
+
+    * ``highlight``: a bright specular spot on the lower lip, as on wet lips;
+    * ``beard``: a dark, beard-coloured patch against the image's right lip corner;
+    * ``teeth_gap``: white teeth with a dark gap between the upper and lower rows in the
+      open mouth;
+    * ``occlusion``: a hand-coloured blob over the left part of the mouth, for a few frames.
+    """
+    if failure not in FAILURES:
+        raise ValueError(f"unknown failure {failure!r} (known: {', '.join(FAILURES)})")
+    if frame < neutral:
+        return image
+    p = {k: np.asarray(v, float) for k, v in truth_frame["points"].items()}
+    width = float(np.linalg.norm(p["corner_right"] - p["corner_left"]))
+    mid_x = 0.5 * (p["corner_left"][0] + p["corner_right"][0])
+    if failure == "highlight":
+        lower = p["outer_lower"][1] - p["inner_lower"][1]
+        y = p["inner_lower"][1] + 0.45 * max(lower, 2.0)
+        return _blob(
+            image, (mid_x + 0.04 * width, y), (0.13 * width, max(1.2, 0.22 * lower)), (250, 250, 255)
+        )
+    if failure == "beard":
+        corner = p["corner_right"]
+        return _blob(
+            image,
+            (corner[0] + 0.06 * width, corner[1] + 0.02 * width),
+            (0.1 * width, 0.09 * width),
+            (38, 48, 62),
+        )
+    if failure == "teeth_gap":
+        top, bottom = p["inner_upper"][1], p["inner_lower"][1]
+        gap = bottom - top
+        if gap < 3.0:
+            return image
+        centre = (mid_x, 0.5 * (top + bottom))
+        half = 0.5 * (p["corner_right"][0] - p["corner_left"][0])
+        out = _blob(image, centre, (0.55 * half, 0.42 * gap), (225, 235, 240), softness=0.15)
+        return _blob(out, centre, (0.5 * half, max(0.8, 0.08 * gap)), (20, 20, 25), softness=0.2)
+    first, last = OCCLUSION_FRAMES
+    if not first <= frame <= last:
+        return image
+    corner = p["corner_left"]
+    return _blob(
+        image,
+        (corner[0] - 0.05 * width, corner[1] + 0.05 * width),
+        (0.28 * width, 0.2 * width),
+        (120, 150, 205),
+    )

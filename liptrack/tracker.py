@@ -41,6 +41,8 @@ POINT_NAMES = ("corner_left", "corner_right", "outer_upper", "outer_lower", "inn
 #: The paper's four control points (left and right corners, upper and lower lip).
 PAPER_POINTS = ("corner_left", "corner_right", "outer_upper", "outer_lower")
 
+#: Frame statuses that carry points.
+TRACKED = ("tracked", "corrected")
 MIN_FRAME_SIDE = 64
 STAGES = ("framing", "lux", "kmeans", "lipbox", "outer_snake", "inner_snake")
 
@@ -103,7 +105,7 @@ class FrameResult:
 
     frame: int
     time: float
-    status: str  # "tracked" or "lost"
+    status: str  # "tracked", "corrected" (by the feedback loop) or "lost"
     reason: str | None = None
     points: dict[str, tuple[float, float]] | None = None
     outer: np.ndarray | None = None  # (2n - 2, 2) closed polygon
@@ -115,10 +117,15 @@ class FrameResult:
     source: str | None = None
     timings: dict[str, float] = field(default_factory=dict)  # milliseconds per stage
     stages: Stages | None = None
+    #: The feedback loop's check of each control point (feedback.PointCheck), when it ran.
+    feedback: list | None = None
+    #: The k-means class centres of this frame (the loop's re-runs start from them).
+    centres: np.ndarray | None = None
 
     @property
     def tracked(self) -> bool:
-        return self.status == "tracked"
+        """The frame has points (as tracked, or corrected by the feedback loop)."""
+        return self.status in TRACKED
 
     @property
     def mouth_width(self) -> float | None:
@@ -147,6 +154,8 @@ class FrameResult:
         out["outer"] = [[r(x), r(y)] for x, y in self.outer]
         out["inner"] = [[r(x), r(y)] for x, y in self.inner]
         out["bbox"] = [r(v) for v in self.bbox]
+        if self.feedback is not None:
+            out["feedback"] = [c.to_json() for c in self.feedback]
         return out
 
 
@@ -454,6 +463,7 @@ class Tracker:
             result.reason = "snake diverged"
             return
         result.status = "tracked"
+        result.centres = self._centres
         result.points = points
         result.outer = np.stack([ox, oy], axis=1)
         result.inner = np.stack([ix, iy], axis=1)

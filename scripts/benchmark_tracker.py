@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 from liptrack.footage import open_footage, sample_clip  # noqa: E402
 from liptrack.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
 from liptrack.overlay import contact_sheet, draw_result  # noqa: E402
-from liptrack.tracker import POINT_NAMES, STAGES, Tracker  # noqa: E402
+from liptrack.tracker import POINT_NAMES, STAGES, TRACKED, Tracker  # noqa: E402
 
 CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")
 
@@ -64,7 +64,7 @@ def worst_frames_sheet(frames, results, errors, reference, count=6):
     for i in order:
         img = draw_result(frames[i].image, results[i])
         ref = reference["frames"][i]
-        if ref.get("status") == "tracked":
+        if ref.get("status") in TRACKED:
             for x, y in ref["points"].values():
                 cv2.drawMarker(img, (round(x), round(y)), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 6, 1)
         row.append((f"#{i} {errors[i]:.1f}%", img))

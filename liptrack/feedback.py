@@ -1,0 +1,828 @@
+"""The feedback loop (paper Fig. 1 and 7, section 4): the 3-D model checks every point.
+
+After the neutral frames have calibrated the face, each tracked frame goes through
+
+1. **Camera alignment** (once): the pinhole camera that puts the rig's mouth feature
+   points on the tracked neutral points (camera.align_camera); per frame it moves with
+   the head as the tracker measures it (:class:`FrameCamera`).
+2. **Model prediction**: the rig's lip curves (lipmodel.LipModel) posed by the FAPs of
+   eight control coordinates and projected. The coordinates are fitted to every snake
+   point of both contours (robust least squares), with the model's own semantics as
+   priors: lips keep their thickness, the two sides move alike. The paper's
+   observation sets how much each contour is trusted: the outer one when the mouth is
+   wide open, the inner one when it is closed or protruded. The neutral's own shape is
+   learnt at calibration, so the model starts exactly on the speaker's mouth.
+3. **Error measure**: per control point, its distance to the model's (vertical for the
+   mid-lip points, as in the paper; both axes for the corners), in MNS.
+4. **Correction**: a point beyond the threshold is re-segmented in a zoomed region of
+   interest, with tuning parameters chosen from what is there (a highlight, a beard,
+   teeth or a dark gap: the model's ray cast and the pixels tell); the re-run is
+   accepted when it agrees with the model, the tracked point kept when the re-run
+   confirms it, and otherwise the model's point replaces it. One pass, no iteration.
+
+The loop is causal: frames wait only until the neutral is known (at most
+``FeedbackParams.max_wait`` frames), then each is checked as it comes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .calibration import NEUTRAL_FRAMES, Calibration, CalibrationError, HeadPose, calibrate, head_pose
+from .camera import PinholeCamera, align_camera
+from .faps import FAP_NUMBERS, faps_from_points
+from .kmeans import LIPS, KMeansParams, classify
+from .lipmodel import SAMPLES, LipModel, RayCaster, TrimeshCaster
+from .lux import lux
+from .rig import DEFAULT_RIG, Rig, load_rig
+from .tracker import PAPER_POINTS, POINT_NAMES, FrameResult
+
+#: Control point -> the rig feature point it is, for ordinary (non-mirrored) footage.
+FEATURE_OF = {
+    "corner_left": "8.4",
+    "corner_right": "8.3",
+    "outer_upper": "8.1",
+    "outer_lower": "8.2",
+    "inner_upper": "2.2",
+    "inner_lower": "2.3",
+}
+#: The curve each mid-lip point lies on (index into lipmodel.CURVES).
+CURVE_OF = {"outer_upper": 0, "outer_lower": 1, "inner_upper": 2, "inner_lower": 3}
+ACTIONS = ("kept", "resegmented", "replaced")
+
+
+@dataclass(frozen=True)
+class FeedbackParams:
+    """Tuning of the loop. Distances are in MNS of the neutral face (about 0.4 of its
+    mouth width): 0.25 MNS is about 10 % of the mouth width."""
+
+    enabled: bool = True
+    #: A point farther than this from the model is bad (scaled by the contour's trust:
+    #: x (0.5 + trust), trust in 0.5..1).
+    threshold: float = 0.25
+    #: A re-run is accepted within this fraction of the limit from the model.
+    agree: float = 0.5
+    #: A re-run within this of the tracked point confirms it (the model was wrong).
+    confirm: float = 0.08
+    #: Spread of a snake point around the model (before trust), and of the priors.
+    point_sigma: float = 0.05
+    thickness_sigma: float = 0.15
+    #: Neutral lip thickness within these multiples of the model's is believed; outside,
+    #: the thickness sigma is multiplied by loose_thickness.
+    plausible_thickness: tuple[float, float] = (0.6, 1.67)
+    loose_thickness: float = 4.0
+    symmetry_sigma: float = 0.2
+    #: A weak pull toward the neutral (so a coordinate whose rows are all out stays defined).
+    rest_sigma: float = 1.0
+    #: Snake points this close to a corner (fraction of the width) are not fitted: the
+    #: curves are steep there and the corner is measured on its own.
+    end_margin: float = 0.1
+    #: Openness (inner gap / mouth width) above which the mouth counts as wide open.
+    wide_open: float = 0.2
+    #: Focal length of the aligned camera in pixels (None: camera.NORMAL_FOCAL).
+    focal: float | None = None
+    #: What leaving a point out must gain in misfit (chi-square) to be believed, and
+    #: the largest misfit one snake point can add (in sigmas).
+    exclusion_cost: float = 16.0
+    row_cap: float = 3.0
+    #: The model may move no control coordinate farther than this from the track (MNS):
+    #: beyond, it is no longer a correction but a guess.
+    max_correction: float = 0.8
+    #: A point is bad only this many standard deviations of the model's prediction away.
+    significance: float = 2.0
+    #: At most this many points of a frame are corrected.
+    max_bad: int = 3
+    #: Frames held back at most while waiting for the neutral.
+    max_wait: int = 50
+
+
+@dataclass
+class PointCheck:
+    point: str
+    distance_mns: float
+    action: str  # "kept", "resegmented" or "replaced"
+    model: tuple[float, float]  # the model's position (frame pixels)
+    context: str | None = None  # what the re-run was tuned for
+
+    def to_json(self) -> dict:
+        out = {
+            "point": self.point,
+            "distance_mns": round(float(self.distance_mns), 4),
+            "action": self.action,
+            "model": [round(float(self.model[0]), 2), round(float(self.model[1]), 2)],
+        }
+        if self.context:
+            out["context"] = self.context
+        return out
+
+
+@dataclass
+class ModelFit:
+    """The model fitted to one frame, in neutral-frame pixels."""
+
+    u: np.ndarray  # the eight control coordinates (LipFeedback._coordinates)
+    trust: dict[str, float]  # "outer", "inner": 0.5 (little) .. 1 (full)
+    points: dict[str, np.ndarray]  # the model's six control points
+    #: Each control point as the model fitted without it puts it (the check's reference).
+    predicted: dict[str, np.ndarray]
+    measured: np.ndarray  # (6, 2) the tracked points, POINT_NAMES order
+    distance: dict[str, float]  # tracked to predicted, MNS
+    limits: dict[str, float]  # beyond this a point is bad, MNS
+    bad: list[str]  # the points found bad, worst first
+
+
+class FrameCamera:
+    """The aligned camera moved with the head in one frame: the head's similarity in the
+    image (HeadPose) applied after the projection, undone before casting rays."""
+
+    def __init__(self, camera: PinholeCamera, pose: HeadPose):
+        self.camera, self.pose = camera, pose
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        pix, _ = self.camera.project(points)
+        return from_neutral(self.pose, pix[None])[0]
+
+    def rays(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.camera.rays(self.pose.to_neutral(np.asarray(pixels, float)[None])[0])
+
+
+def from_neutral(pose: HeadPose, points: np.ndarray) -> np.ndarray:
+    """Inverse of HeadPose.to_neutral: neutral-frame pixels (F, N, 2) to the frames'."""
+    c, s = np.cos(pose.roll)[:, None], np.sin(pose.roll)[:, None]
+    d = np.asarray(points, float) - pose.centre0[:, None, :]
+    x, y = d[..., 0], d[..., 1]
+    rotated = np.stack([c * x - s * y, s * x + c * y], axis=-1)
+    return rotated * pose.scale[:, None, None] + pose.centre[:, None, :]
+
+
+def _frame_dict(result: FrameResult) -> dict:
+    """What calibration needs of a result (its track-file entry, without the contours)."""
+    out = {"frame": result.frame, "status": "tracked", "points": result.points}
+    if result.face is not None:
+        out["face"] = list(result.face)
+    if result.face_geometry is not None:
+        out["head"] = list(result.face_geometry)
+    return out
+
+
+def _curves(result: FrameResult) -> list[np.ndarray]:
+    """The tracked outer upper, outer lower, inner upper, inner lower curves (n, 2)."""
+    out = []
+    for poly in (result.outer, result.inner):
+        n = (len(poly) + 2) // 2
+        upper = poly[:n]
+        lower = np.concatenate([poly[:1], poly[n:][::-1], poly[n - 1 : n]])
+        out += [upper, lower]
+    return out
+
+
+class LipFeedback:
+    """The calibrated model of one shot: camera, lip curves, and the per-frame check."""
+
+    def __init__(
+        self,
+        model: LipModel,
+        calibration: Calibration,
+        neutral: list[FrameResult],
+        width: int,
+        height: int,
+        params: FeedbackParams,
+        mirrored: bool = False,
+        caster: RayCaster | None = None,
+    ):
+        self.model, self.calibration, self.params, self.mirrored = model, calibration, params, mirrored
+        self.caster = caster
+        # In mirrored footage the image's left corner is the face's left (8.3).
+        feature = dict(FEATURE_OF)
+        if mirrored:
+            feature["corner_left"], feature["corner_right"] = "8.3", "8.4"
+        # Aligned on the paper's four points: a closed mouth's inner points are the least
+        # sure of the neutral's (where exactly the lips meet).
+        rig_points = np.array([model.feature(feature[n]) for n in PAPER_POINTS])
+        image_points = np.array([calibration.points[n] for n in PAPER_POINTS])
+        self.camera, self.alignment_rms = align_camera(
+            rig_points, image_points, width, height, mirrored, params.focal
+        )
+        self._cam0 = self.camera.to_camera(model.neutral)
+        self._cam_offsets = (model.offsets @ self.camera.rotation.T).reshape(len(model.offsets), -1)
+        self.mns = calibration.mns0
+        # The model the loop checks against is not limited to the keys' range (weight
+        # 1): a clamped model would call every point beyond the rig's reach bad.
+        coef, gain, offset, lo, _ = model.mapping.matrix(FAP_NUMBERS)
+        self._mapping = (coef, gain, offset, lo, np.inf)
+        self.neutral_u = self._coordinates(calibration.points)
+        # The speaker's own neutral shape: what the tracked neutral curves differ from the
+        # rig's, per sample, added to the model from now on.
+        base = self._project(self._weights(self.neutral_u[None]))[0]
+        self.shape = np.zeros((4, SAMPLES))
+        rows = []
+        for result in neutral:
+            pose = head_pose(_frame_dict(result), calibration)
+            curves = [pose.to_neutral(c[None])[0] for c in _curves(result)]
+            rows.append(
+                [np.interp(base[k, :, 0], c[:, 0], c[:, 1]) - base[k, :, 1] for k, c in enumerate(curves)]
+            )
+        if rows:
+            self.shape = np.median(np.array(rows), axis=0)
+        # The neutral's lips against the rig's: a neutral whose inner contour was missed
+        # (a mouth that was not quite closed, say) gives lips of implausible thickness;
+        # then the thickness priors, learnt from it, are loosened.
+        x_mid = 0.5 * (self.neutral_u[0] + self.neutral_u[2])
+        rig = _model_points(base, x_mid)
+        rig_thickness = np.array(
+            [rig["inner_upper"][1] - rig["outer_upper"][1], rig["outer_lower"][1] - rig["inner_lower"][1]]
+        )
+        nu = self.neutral_u
+        ratio = np.array([nu[6] - nu[4], nu[5] - nu[7]]) / np.maximum(rig_thickness, 1e-6)
+        lo, hi = params.plausible_thickness
+        self.thickness_scale = 1.0
+        self.checked = list(POINT_NAMES)  # the points the loop may correct
+        self.notes: list[str] = []
+        if not ((ratio >= lo) & (ratio <= hi)).all():
+            self.thickness_scale = params.loose_thickness
+            self.checked = list(PAPER_POINTS)
+            self.notes.append(
+                "the neutral's lips are {:.1f} and {:.1f} times as thick as the model's: its inner "
+                "contour is doubtful, so only the four outer points are corrected".format(*ratio)
+            )
+
+    # -- the model ------------------------------------------------------------------
+
+    @staticmethod
+    def _coordinates(points: dict) -> np.ndarray:
+        """The eight fitted coordinates: both corners (x, y), then the four mid-lip y."""
+        p = points
+        return np.array(
+            [
+                *p["corner_left"],
+                *p["corner_right"],
+                p["outer_upper"][1],
+                p["outer_lower"][1],
+                p["inner_upper"][1],
+                p["inner_lower"][1],
+            ],
+            float,
+        )
+
+    @staticmethod
+    def _points(u: np.ndarray) -> np.ndarray:
+        """(B, 6, 2) control points of coordinates (B, 8), POINT_NAMES order."""
+        mid = 0.5 * (u[:, 0] + u[:, 2])
+        out = np.empty((len(u), 6, 2))
+        out[:, 0] = u[:, 0:2]
+        out[:, 1] = u[:, 2:4]
+        out[:, 2:, 0] = mid[:, None]
+        out[:, 2:, 1] = u[:, 4:8]
+        return out
+
+    def _weights(self, u: np.ndarray) -> np.ndarray:
+        faps = faps_from_points(self._points(u), self.calibration, None, self.mirrored)
+        coef, gain, offset, lo, hi = self._mapping
+        return np.clip(gain * (faps @ coef.T) + offset, lo, hi)
+
+    def _project(self, weights: np.ndarray) -> np.ndarray:
+        """(B, 4, SAMPLES, 2) model curves in neutral-frame pixels, left to right."""
+        # Posing and the camera's rotation are both linear: one product in camera space.
+        cam = self._cam0 + (weights @ self._cam_offsets).reshape(len(weights), -1, 3)
+        pix = self.camera.focal * cam[..., :2] / cam[..., 2:] + self.camera.centre
+        pix = pix.reshape(len(weights), 4, SAMPLES, 2)
+        return pix[:, :, ::-1] if self.mirrored else pix
+
+    def curves(self, u: np.ndarray) -> np.ndarray:
+        """The model's curves for coordinates (B, 8), with the speaker's neutral shape."""
+        pix = self._project(self._weights(u))
+        pix[..., 1] += self.shape
+        return pix
+
+    # -- the check ------------------------------------------------------------------
+
+    def fit(self, result: FrameResult, pose: HeadPose) -> ModelFit:
+        """The model that best explains the tracked contours of ``result``."""
+        p = self.params
+        tracked = [pose.to_neutral(c[None])[0] for c in _curves(result)]
+        measured = pose.to_neutral(np.array([[result.points[n] for n in POINT_NAMES]]))[0]
+        u0 = self._coordinates(dict(zip(POINT_NAMES, measured, strict=True)))
+        width = max(1e-6, float(np.hypot(*(u0[2:4] - u0[0:2]))))
+        openness = max(0.0, (u0[7] - u0[6]) / width)
+        protrusion = np.clip((1.0 - width / self.calibration.mw0) / 0.15, 0.0, 1.0)
+        trust_outer = 0.5 + 0.5 * min(1.0, openness / p.wide_open)
+        trust_inner = 0.5 + 0.5 * max(1.0 - min(1.0, openness / p.wide_open), float(protrusion))
+        trust = {"outer": trust_outer, "inner": trust_inner}
+
+        # Rows: the interior snake points of each curve, then the corners.
+        xs, ys, ts, curve_of, sigma = [], [], [], [], []
+        for k, c in enumerate(tracked):
+            t = (c[:, 0] - c[0, 0]) / max(1e-6, c[-1, 0] - c[0, 0])
+            keep = (t > p.end_margin) & (t < 1 - p.end_margin)
+            xs.append(c[keep, 0])
+            ys.append(c[keep, 1])
+            ts.append(t[keep])
+            curve_of.append(np.full(keep.sum(), k))
+            s = p.point_sigma / (trust_outer if k < 2 else trust_inner)
+            sigma.append(np.full(keep.sum(), s))
+        # Same order as _padded(...)[select] below: curve by curve.
+        xs, ys, ts = np.concatenate(xs), np.concatenate(ys), np.concatenate(ts)
+        curve_of, sigma = np.concatenate(curve_of), np.concatenate(sigma) * self.mns
+        corner_sigma = p.point_sigma * self.mns
+        n_points = len(xs)
+        n_measured = n_points + 4
+        # Priors: the neutral lip thickness (upper, lower), left-right symmetry of the
+        # corners, the rest pose.
+        nu = self.neutral_u
+        prior_a = np.zeros((12, 8))
+        prior_b = np.zeros(12)
+        prior_a[0, [6, 4]] = (1, -1)  # upper lip thickness
+        prior_b[0] = nu[6] - nu[4]
+        prior_a[1, [5, 7]] = (1, -1)  # lower lip thickness
+        prior_b[1] = nu[5] - nu[7]
+        prior_a[2, [1, 3]] = (1, -1)  # both corners raised alike
+        prior_b[2] = nu[1] - nu[3]
+        prior_a[3, [0, 2]] = (1, 1)  # both corners stretched alike (mirror image)
+        prior_b[3] = nu[0] + nu[2]
+        prior_a[4:] = np.eye(8)  # a weak pull to the rest pose keeps every coordinate defined
+        prior_b[4:] = nu
+        thickness = p.thickness_sigma * self.thickness_scale
+        prior_s = np.array([thickness] * 2 + [p.symmetry_sigma] * 2 + [p.rest_sigma] * 8) * self.mns
+
+        x_mid = 0.5 * (measured[0, 0] + measured[1, 0])
+        # One linearisation at the measured coordinates (central differences, so the
+        # FAPs' two-sided keys are averaged at neutral; the model is nearly linear over a
+        # frame's motion), then iteratively reweighted least squares (Huber).
+        queries = _padded([xs[curve_of == k] for k in range(4)])
+        select = ~np.isnan(queries)
+        h = 0.25  # pixels
+        batch = np.concatenate([u0[None], u0[None] + h * np.eye(8), u0[None] - h * np.eye(8)])
+        curves = self.curves(batch)
+        model_y = _interp_curves(curves, queries)[:, select]  # (17, n_points)
+        jac = (model_y[1:9] - model_y[9:17]).T / (2 * h)
+        # How the model's control points move with the coordinates (for their spread).
+        mids = _interp_curves(curves, np.full((4, 1), x_mid))[:, :, 0]  # (17, 4)
+        ends = [0.5 * (curves[:, 0, i] + curves[:, 1, i]) for i in (0, -1)]  # (17, 2) each
+        point_jac = {"corner_left": ends[0], "corner_right": ends[1]}
+        for name, k in CURVE_OF.items():
+            point_jac[name] = mids[:, k : k + 1]
+        point_jac = {n: ((v[1:9] - v[9:17]) / (2 * h)).T for n, v in point_jac.items()}  # (1 or 2, 8)
+        # Rows in the unknown du = u - u0: points, corners, priors.
+        a = np.vstack([jac / sigma[:, None], np.eye(8)[:4] / corner_sigma, prior_a / prior_s[:, None]])
+        b = np.concatenate(
+            [
+                (ys - model_y[0]) / sigma,
+                (measured[:2].ravel() - u0[:4]) / corner_sigma,
+                (prior_b - prior_a @ u0) / prior_s,
+            ]
+        )
+
+        def solve(w):
+            return _solve(a, b, w)
+
+        # Each control point is checked against the model fitted without it: without its
+        # own rows (the middle of its curve; a corner and the curve ends next to it), so
+        # that the rest of the mouth and the priors say where it should be. The worst
+        # point beyond its limit is taken out and the others checked again (at most
+        # max_bad times), so that one bad point does not make its neighbours look bad.
+        middle = np.abs(ts - 0.5) < 0.3
+        none = np.zeros(12, bool)
+        groups = {
+            "corner_left": np.concatenate([ts < 0.25, [True, True, False, False], none]),
+            "corner_right": np.concatenate([ts > 0.75, [False, False, True, True], none]),
+        }
+        for name, k in CURVE_OF.items():
+            groups[name] = np.concatenate([middle & (curve_of == k), [False] * 4, none])
+        limits = {}
+        for name in POINT_NAMES:
+            if name.startswith("corner"):
+                limits[name] = p.threshold * (0.5 + min(trust_outer, trust_inner))
+            else:
+                limits[name] = p.threshold * (
+                    0.5 + (trust_outer if name.startswith("outer") else trust_inner)
+                )
+        # 1. Which points are out: the fewest whose removal makes the rest agree with the
+        #    model, tried over no point, every point, every pair, and the whole inner
+        #    contour (its two halves fail together when the inner snake misses).
+        groups["inner"] = groups["inner_upper"] | groups["inner_lower"]
+
+        def plausible(step: np.ndarray) -> bool:
+            """Lips in their order (outer upper above inner upper, and so on) and no
+            control coordinate moved more than max_correction from what was tracked."""
+            u = u0 + step
+            tol = 0.05 * self.mns
+            ordered = u[4] <= u[6] + tol and u[6] <= u[7] + tol and u[7] <= u[5] + tol
+            return ordered and float(np.abs(step).max()) <= p.max_correction * self.mns
+
+        def misfit(x, keep):
+            """Chi-square of the kept rows; one snake point adds at most row_cap^2 (a lone
+            point off its edge decides nothing)."""
+            r2 = (a @ x - b) ** 2 * keep
+            return float(np.minimum(r2[:n_measured], p.row_cap**2).sum() + r2[n_measured:].sum())
+
+        inner_checked = "inner_upper" in self.checked
+        candidates = {
+            n: g for n, g in groups.items() if n in self.checked or (n == "inner" and inner_checked)
+        }
+        bad = list(_best_hypothesis(solve, misfit, candidates, len(b), p, plausible))
+        # 2. Then each remaining point against the model fitted without it and without
+        #    the points already out; the worst beyond its limit goes out, and so on.
+        out = np.zeros(len(b), bool)
+        for n in bad:
+            out |= groups[n]
+        bad = [n for n in bad if n != "inner"] + (["inner_upper", "inner_lower"] if "inner" in bad else [])
+        distance: dict[str, float] = {}
+        spread: dict[str, float] = {}  # standard deviation of each prediction (MNS)
+        while True:
+            corner_out = any(n.startswith("corner") for n in bad)
+            # With one corner out, the other is only held by the symmetry prior: it is
+            # not judged then (the width of the mouth would be the model's guess).
+            good = [n for n in POINT_NAMES if n not in bad and not (n.startswith("corner") and corner_out)]
+            keep = np.where(out, 0.0, 1.0)
+            steps = [solve(keep)] + [solve(np.where(groups[n], 0.0, keep)) for n in good]
+            # The curves evaluated exactly (a fit may cross a key's switch between sides).
+            final = self.curves(u0 + np.array(steps))
+            points = _model_points(final[0], x_mid)
+            predicted = {n: _model_points(final[1 + i], x_mid)[n] for i, n in enumerate(good)}
+            for n in good:
+                distance[n] = _distance(n, measured[POINT_NAMES.index(n)], predicted[n]) / self.mns
+                spread[n] = self._spread(a, np.where(out | groups[n], 0.0, keep), point_jac[n]) / self.mns
+            judged = [n for n in good if n in self.checked and distance[n] > p.significance * spread[n]]
+            worst = max(judged, key=lambda n: distance[n] / limits[n]) if judged else None
+            if worst is None or distance[worst] <= limits[worst] or len(bad) >= p.max_bad:
+                break
+            if not plausible(steps[1 + good.index(worst)]):
+                break  # the model without it is no mouth: it cannot judge this point
+            bad.append(worst)
+            out |= groups[worst]
+        for n in POINT_NAMES:  # the points out are predicted by the model fitted without them all
+            if n not in predicted:
+                predicted[n] = points[n]
+                distance[n] = _distance(n, measured[POINT_NAMES.index(n)], points[n]) / self.mns
+                spread[n] = self._spread(a, np.where(out, 0.0, 1.0), point_jac[n]) / self.mns
+        # A point is bad when it is out and far enough from the model to matter, and the
+        # model without the points out is still a mouth.
+        if not plausible(steps[0]):
+            bad = []
+        bad = [n for n in bad if distance[n] > limits[n] and distance[n] > p.significance * spread[n]]
+        return ModelFit(u0 + steps[0], trust, points, predicted, measured, distance, limits, bad)
+
+    @staticmethod
+    def _spread(a: np.ndarray, keep: np.ndarray, jac: np.ndarray) -> float:
+        """Standard deviation (pixels) of a model point (Jacobian ``jac``, 1 or 2 rows)
+        predicted from the kept rows of ``a``: the least-squares covariance, propagated."""
+        aw = a * keep[:, None]
+        cov = np.linalg.inv(aw.T @ a + 1e-9 * np.eye(a.shape[1]))
+        return float(np.sqrt(np.trace(jac @ cov @ jac.T) / len(jac)))
+
+    def check(self, image: np.ndarray, result: FrameResult) -> list[PointCheck]:
+        """Check ``result`` against the model; correct its points in place. Returns the
+        per-point report (every control point, in POINT_NAMES order)."""
+        p = self.params
+        pose = head_pose(_frame_dict(result), self.calibration)
+        fit = self.fit(result, pose)
+        names = list(POINT_NAMES)
+        model_frame = from_neutral(pose, np.array([[fit.predicted[n] for n in names]]))[0]
+        report = []
+        weights = None
+        for i, name in enumerate(names):
+            distance, limit = fit.distance[name], fit.limits[name]
+            check = PointCheck(name, distance, "kept", tuple(model_frame[i]))
+            if name in fit.bad:
+                if weights is None:
+                    values = self._weights(fit.u[None])[0].tolist()
+                    weights = dict(zip(self.model.mapping.names, values, strict=True))
+                camera = FrameCamera(self.camera, pose)
+                check.context = self._context(image, result, name, camera, weights)
+                found = resegment(image, result, name, model_frame[i], check.context)
+                if found is not None:
+                    f = pose.to_neutral(found[None, None])[0, 0]
+                    to_model = _distance(name, f, fit.predicted[name]) / self.mns
+                    to_tracked = float(np.hypot(*(f - fit.measured[i]))) / self.mns
+                if found is not None and to_model <= p.agree * limit:
+                    check.action = "resegmented"
+                    result.points[name] = (float(found[0]), float(found[1]))
+                elif found is not None and to_tracked <= p.confirm and distance <= 1.5 * limit:
+                    pass  # the re-run confirms the tracker, not far off: the model is off here
+                else:
+                    check.action = "replaced"
+                    result.points[name] = (float(model_frame[i, 0]), float(model_frame[i, 1]))
+            report.append(check)
+        if any(c.action != "kept" for c in report[:2]):
+            # A corner moved: the mid-lip points belong at the new middle of the mouth.
+            x_mid = 0.5 * (result.points["corner_left"][0] + result.points["corner_right"][0])
+            for check, curve in zip(report[2:], _curves(result), strict=True):
+                x, y = result.points[check.point]
+                if check.action == "kept":
+                    y = float(np.interp(x_mid, curve[:, 0], curve[:, 1]))
+                result.points[check.point] = (float(x_mid), y)
+        return report
+
+    def _context(self, image, result, name, camera: FrameCamera, weights) -> str:
+        """What is at a bad point: the model's part under it (ray cast) and the pixels."""
+        x, y = result.points[name]
+        part = None
+        if self.caster is not None:
+            origins, directions = camera.rays(np.array([[x, y]]))
+            _, parts = self.caster.cast(weights, origins, directions)
+            part = parts[0]
+        width = result.mouth_width or 10.0
+        r = max(3, int(0.08 * width))
+        x0, y0 = max(0, int(x) - r), max(0, int(y) - r)
+        patch = image[y0 : int(y) + r + 1, x0 : int(x) + r + 1].astype(np.float32)
+        if patch.size == 0:
+            return "plain"
+        top, low = patch.max(axis=2), patch.min(axis=2)
+        bright = (top > 190) & ((top - low) < 0.3 * top)
+        dark = top < 0.35 * float(np.median(image[int(y)].max(axis=1)))
+        if name.startswith("corner"):
+            return "beard" if dark.mean() > 0.2 else "plain"
+        if part in ("teeth", "cavity") or name.startswith("inner"):
+            if bright.mean() > 0.05:
+                return "teeth"
+            if dark.mean() > 0.2:
+                return "dark_gap"
+        if bright.mean() > 0.02:
+            return "highlight"
+        return "plain"
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Tuning of the zoomed re-run for one kind of trouble."""
+
+    inpaint_bright: bool = False  # paint highlights and teeth over before the hue
+    dark_threshold: float | None = None  # lambda of Eq. 2 (None: local)
+    neighbourhood: int = 3  # k-means neighbourhood, zoomed pixels
+    lip_boundary: float = 0.3
+    close: int = 0  # close the lip map (fill small holes) with this kernel
+
+
+PRESETS = {
+    "plain": Preset(),
+    # A highlight is a bright, colourless hole in the lip class: paint it over.
+    "highlight": Preset(inpaint_bright=True, close=5),
+    # A beard or shadow at a corner is dark: a high lambda keeps it out of the lips.
+    "beard": Preset(dark_threshold=60.0, neighbourhood=3, lip_boundary=0.25),
+    # Teeth are bright and colourless, a gap between them dark: both are mouth, not lip;
+    # a low lambda and the plain lip class find where the lip ends.
+    "teeth": Preset(dark_threshold=20.0, neighbourhood=3),
+    "dark_gap": Preset(dark_threshold=20.0, neighbourhood=3),
+}
+ZOOM_HEIGHT = 96  # the zoomed region is at least this many pixels tall
+
+
+def resegment(image: np.ndarray, result: FrameResult, name: str, model_xy, context: str) -> np.ndarray | None:
+    """Find ``name`` again in a zoomed region around it and the model's position, with
+    the preset for ``context``. Returns the new point (frame pixels) or None."""
+    preset = PRESETS.get(context, PRESETS["plain"])
+    x0, y0, x1, y1 = result.bbox
+    width = max(8.0, x1 - x0)
+    mx, my = model_xy
+    tx, ty = result.points[name]
+    margin = 0.25 * width
+    if name.startswith("corner"):
+        box = (min(tx, mx) - margin, y0 - 0.1 * width, max(tx, mx) + margin, y1 + 0.1 * width)
+    else:
+        box = (tx - margin, min(y0, ty, my) - 0.15 * width, tx + margin, max(y1, ty, my) + 0.15 * width)
+    h, w = image.shape[:2]
+    bx0, by0 = max(0, int(np.floor(box[0]))), max(0, int(np.floor(box[1])))
+    bx1, by1 = min(w, int(np.ceil(box[2])) + 1), min(h, int(np.ceil(box[3])) + 1)
+    if bx1 - bx0 < 4 or by1 - by0 < 4:
+        return None
+    zoom = float(np.clip(ZOOM_HEIGHT / (by1 - by0), 1.0, 4.0))
+    crop = image[by0:by1, bx0:bx1]
+    if zoom > 1.0:
+        crop = cv2.resize(crop, None, fx=zoom, fy=zoom, interpolation=cv2.INTER_CUBIC)
+    if preset.inpaint_bright:
+        top = crop.max(axis=2).astype(np.int32)
+        low = crop.min(axis=2).astype(np.int32)
+        mask = ((top > 180) & ((top - low) < 0.3 * top)).astype(np.uint8)
+        if mask.any():
+            mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
+            crop = cv2.inpaint(crop, mask, 3, cv2.INPAINT_TELEA)
+    luminance, hue, _ = lux(crop, preset.dark_threshold)
+    kmeans = KMeansParams(neighbourhood=preset.neighbourhood, lip_boundary=preset.lip_boundary)
+    classes, _ = classify(hue, result.centres, kmeans)
+    lip = (classes == LIPS).view(np.uint8)
+    lip = cv2.morphologyEx(lip, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    if preset.close:
+        lip = cv2.morphologyEx(lip, cv2.MORPH_CLOSE, np.ones((preset.close, preset.close), np.uint8))
+    lip = lip > 0
+
+    def to_zoom(x, y):
+        return (x - bx0 + 0.5) * zoom - 0.5, (y - by0 + 0.5) * zoom - 0.5
+
+    def to_frame(x, y):
+        return (x + 0.5) / zoom - 0.5 + bx0, (y + 0.5) / zoom - 0.5 + by0
+
+    zx, zy = to_zoom(tx, ty)
+    zmx, zmy = to_zoom(mx, my)
+    if name.startswith("corner"):
+        rows = np.clip(np.round(zmy + np.arange(-2, 3) * zoom).astype(int), 0, lip.shape[0] - 1)
+        found = []
+        for r in rows:
+            line = lip[r].astype(np.int8)
+            edges = np.flatnonzero(np.diff(line) == (1 if name == "corner_left" else -1))
+            if edges.size:
+                e = edges[np.argmin(np.abs(edges - zmx))] + (1 if name == "corner_left" else 0)
+                found.append(e)
+        if not found:
+            return None
+        fx = float(np.median(found))
+        col = lip[:, int(np.clip(round(fx + (2 if name == "corner_left" else -2)), 0, lip.shape[1] - 1))]
+        fy = float(np.flatnonzero(col).mean()) if col.any() else zmy
+        return np.array(to_frame(fx, fy))
+    # Vertical points, in a few columns: the outer ones where the lip class starts or
+    # ends (the edge nearest the model's); the inner ones at the inner edge of the lip
+    # that the outer contour bounds (the run of lip pixels that ends at the outer
+    # lower contour is the lower lip, whatever teeth or tongue lie above it), or, where
+    # one run spans both lips (a closed mouth), at its darkest row.
+    _, top = to_zoom(tx, result.points["outer_upper"][1])
+    _, bottom = to_zoom(tx, result.points["outer_lower"][1])
+    cols = np.clip(np.round(zx + np.arange(-2, 3) * zoom).astype(int), 0, lip.shape[1] - 1)
+    found = []
+    for c in cols:
+        runs = _runs(lip[:, c], min_length=max(2, round(zoom)))
+        if not runs:
+            continue
+        if name in ("outer_upper", "outer_lower"):
+            edges = np.array([r[0] if name == "outer_upper" else r[1] for r in runs], float)
+            found.append(edges[np.argmin(np.abs(edges - zmy))])
+            continue
+        upper_lip = min(runs, key=lambda r: abs(r[0] - top))
+        lower_lip = min(runs, key=lambda r: abs(r[1] - bottom))
+        if upper_lip == lower_lip:
+            r0, r1 = upper_lip
+            lo, hi = int(r0 + 0.2 * (r1 - r0)), int(r1 - 0.2 * (r1 - r0)) + 1
+            found.append(float(lo + np.argmin(luminance[lo:hi, c])) if hi > lo else 0.5 * (r0 + r1))
+        else:
+            found.append(float(upper_lip[1] + 1 if name == "inner_upper" else lower_lip[0]))
+    if not found:
+        return None
+    return np.array(to_frame(zx, float(np.median(found))))
+
+
+def _runs(column: np.ndarray, min_length: int) -> list[tuple[int, int]]:
+    """(first, last) rows of the runs of True in ``column`` at least ``min_length`` long."""
+    padded = np.concatenate([[False], column, [False]]).astype(np.int8)
+    change = np.flatnonzero(np.diff(padded))
+    return [
+        (int(s), int(e) - 1) for s, e in zip(change[::2], change[1::2], strict=True) if e - s >= min_length
+    ]
+
+
+@dataclass
+class FeedbackLoop:
+    """The loop over a stream of frames: waits for the neutral, then checks each frame.
+
+    ``push(image, result)`` returns the (image, result) pairs that are ready, in order;
+    ``finish()`` returns the rest. Checked results carry ``feedback`` (list of
+    PointCheck) and the status ``"corrected"`` when a point changed.
+    """
+
+    width: int
+    height: int
+    params: FeedbackParams = field(default_factory=FeedbackParams)
+    rig: Rig | None = None
+    model: LipModel | None = None
+    mirrored: bool = False
+    frame_range: tuple[int, int] | None = None
+    caster: RayCaster | None = None
+    feedback: LipFeedback | None = None
+    note: str | None = None  # why frames went unchecked, if any did
+    _waiting: list = field(default_factory=list)
+
+    def __post_init__(self):
+        if self.model is None:
+            self.rig = self.rig or load_rig(DEFAULT_RIG)
+            self.model = LipModel.from_rig(self.rig)
+        if self.caster is None:
+            self.caster = TrimeshCaster(self.model.rig)
+
+    def push(self, image: np.ndarray, result: FrameResult) -> list[tuple[np.ndarray, FrameResult]]:
+        if not self.params.enabled:
+            return [(image, result)]
+        if self.feedback is not None:
+            self.apply(image, result)
+            return [(image, result)]
+        self._waiting.append((image, result))
+        if self._neutral_known() or len(self._waiting) >= self.params.max_wait:
+            return self._release()
+        return []
+
+    def finish(self) -> list[tuple[np.ndarray, FrameResult]]:
+        return self._release() if self._waiting else []
+
+    def apply(self, image: np.ndarray, result: FrameResult) -> None:
+        if not result.tracked or self.feedback is None:
+            return
+        result.feedback = self.feedback.check(image, result)
+        if any(c.action != "kept" for c in result.feedback):
+            result.status = "corrected"
+
+    def _neutral_known(self) -> bool:
+        tracked = [r for _, r in self._waiting if r.tracked]
+        if self.frame_range is not None:
+            return self._waiting[-1][1].frame >= self.frame_range[1]
+        closed = [_closed(r) for r in tracked]
+        if sum(closed) >= NEUTRAL_FRAMES:
+            return True
+        # The first open mouth after closed ones ends the neutral (calibration.neutral_frames).
+        return any(closed) and not closed[-1] if closed else False
+
+    def _release(self) -> list[tuple[np.ndarray, FrameResult]]:
+        waiting, self._waiting = self._waiting, []
+        tracked = [r for _, r in waiting if r.tracked]
+        try:
+            calibration = calibrate([_frame_dict(r) for r in tracked], self.frame_range)
+        except CalibrationError as exc:
+            self.note = f"feedback off until a neutral is seen: {exc}"
+            return waiting
+        used = [r for r in tracked if calibration.frames[0] <= r.frame <= calibration.frames[1]]
+        self.feedback = LipFeedback(
+            self.model, calibration, used, self.width, self.height, self.params, self.mirrored, self.caster
+        )
+        for image, result in waiting:
+            self.apply(image, result)
+        return waiting
+
+
+def _distance(name: str, tracked: np.ndarray, model: np.ndarray) -> float:
+    """The paper's vertical distance for the mid-lip points; both axes for the corners."""
+    d = np.asarray(tracked) - np.asarray(model)
+    return float(np.hypot(*d)) if name.startswith("corner") else abs(float(d[1]))
+
+
+def _best_hypothesis(solve, misfit, groups: dict, rows: int, params, plausible) -> tuple[str, ...]:
+    """The set of groups (points, or "inner") whose rows, left out, leave the smallest
+    ``misfit`` plus ``params.exclusion_cost`` per group: a chi-square test of each
+    hypothesis "these points are wrong". A hypothesis whose model is not a mouth
+    (``plausible`` of its solution is False) is not considered."""
+    names = list(groups)
+    hypotheses: list[tuple[str, ...]] = [()] + [(n,) for n in names]
+    for i, m in enumerate(names):
+        for n in names[i + 1 :]:
+            if (m.startswith("corner") and n.startswith("corner")) or (groups[m] & groups[n]).any():
+                continue
+            hypotheses.append((m, n))
+    best, best_cost = (), np.inf
+    for hypothesis in hypotheses:
+        keep = np.ones(rows)
+        for n in hypothesis:
+            keep[groups[n]] = 0.0
+        x = solve(keep)
+        if not plausible(x):
+            continue
+        cost = misfit(x, keep) + params.exclusion_cost * len(hypothesis)
+        if cost < best_cost:
+            best, best_cost = hypothesis, cost
+    return best
+
+
+def _solve(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Weighted least squares: the x minimising sum w (a x - b)^2 (normal equations)."""
+    aw = a * w[:, None]
+    return np.linalg.solve(aw.T @ a + 1e-9 * np.eye(a.shape[1]), aw.T @ b)
+
+
+def _model_points(curves: np.ndarray, x_mid: float) -> dict[str, np.ndarray]:
+    """The six control points of model curves (4, SAMPLES, 2): the outer curves' ends and
+    the four curves at the mouth's middle abscissa."""
+    points = {
+        "corner_left": 0.5 * (curves[0, 0] + curves[1, 0]),
+        "corner_right": 0.5 * (curves[0, -1] + curves[1, -1]),
+    }
+    for name, k in CURVE_OF.items():
+        points[name] = np.array([x_mid, np.interp(x_mid, curves[k, :, 0], curves[k, :, 1])])
+    return points
+
+
+def _padded(rows: list[np.ndarray]) -> np.ndarray:
+    """(len(rows), longest) array of the rows, NaN after each row's end."""
+    out = np.full((len(rows), max(1, max(len(r) for r in rows))), np.nan)
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+    return out
+
+
+def _interp_curves(curves: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """y of curves (B, K, S, 2) (x increasing along S) at abscissae x (K, Q): (B, K, Q).
+
+    np.interp for a batch of nearby curves at once: the segments are found on the first
+    curve and used for all (a curve a little off extends its segment linearly)."""
+    xp, fp = curves[..., 0], curves[..., 1]
+    idx = (xp[0, :, :, None] <= np.nan_to_num(x)[:, None, :]).sum(axis=1)
+    idx = np.broadcast_to(np.clip(idx, 1, xp.shape[2] - 1), (len(xp),) + idx.shape)
+    x0 = np.take_along_axis(xp, idx - 1, axis=2)
+    x1 = np.take_along_axis(xp, idx, axis=2)
+    f0 = np.take_along_axis(fp, idx - 1, axis=2)
+    f1 = np.take_along_axis(fp, idx, axis=2)
+    t = (x[None] - x0) / np.where(x1 - x0 == 0, 1e-9, x1 - x0)
+    return f0 + t * (f1 - f0)
+
+
+def _closed(result: FrameResult) -> bool:
+    from .calibration import CLOSED_GAP
+
+    p = result.points
+    width = np.hypot(*np.subtract(p["corner_right"], p["corner_left"]))
+    return (p["inner_lower"][1] - p["inner_upper"][1]) / max(width, 1e-6) <= CLOSED_GAP
