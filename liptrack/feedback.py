@@ -229,12 +229,11 @@ class LipFeedback:
             self.shape = np.median(np.array(rows), axis=0)
         # The neutral's lips against the rig's: a neutral whose inner contour was missed
         # (a mouth that was not quite closed, say) gives lips of implausible thickness;
-        # then the thickness priors, learnt from it, are loosened.
+        # then the thickness priors, learnt from it, are loosened and the inner points
+        # are not corrected.
         x_mid = 0.5 * (self.neutral_u[0] + self.neutral_u[2])
-        rig = _model_points(base, x_mid)
-        rig_thickness = np.array(
-            [rig["inner_upper"][1] - rig["outer_upper"][1], rig["outer_lower"][1] - rig["inner_lower"][1]]
-        )
+        rig = _model_points(base[None], x_mid)[0, :, 1]  # POINT_NAMES order
+        rig_thickness = np.array([rig[4] - rig[2], rig[3] - rig[5]])
         nu = self.neutral_u
         ratio = np.array([nu[6] - nu[4], nu[5] - nu[7]]) / np.maximum(rig_thickness, 1e-6)
         lo, hi = params.plausible_thickness
@@ -248,6 +247,7 @@ class LipFeedback:
                 "the neutral's lips are {:.1f} and {:.1f} times as thick as the model's: its inner "
                 "contour is doubtful, so only the four outer points are corrected".format(*ratio)
             )
+        self._hypotheses = _hypotheses(self.checked)
 
     # -- the model ------------------------------------------------------------------
 
@@ -302,8 +302,11 @@ class LipFeedback:
     def fit(self, result: FrameResult, pose: HeadPose) -> ModelFit:
         """The model that best explains the tracked contours of ``result``."""
         p = self.params
-        tracked = [pose.to_neutral(c[None])[0] for c in _curves(result)]
-        measured = pose.to_neutral(np.array([[result.points[n] for n in POINT_NAMES]]))[0]
+        curves = _curves(result)
+        sizes = np.cumsum([len(c) for c in curves])
+        flat = np.concatenate(curves + [np.array([result.points[n] for n in POINT_NAMES])])
+        flat = pose.to_neutral(flat[None])[0]
+        tracked, measured = np.split(flat[: sizes[-1]], sizes[:-1]), flat[sizes[-1] :]
         u0 = self._coordinates(dict(zip(POINT_NAMES, measured, strict=True)))
         width = max(1e-6, float(np.hypot(*(u0[2:4] - u0[0:2]))))
         openness = max(0.0, (u0[7] - u0[6]) / width)
@@ -351,15 +354,18 @@ class LipFeedback:
         # One linearisation at the measured coordinates (central differences, so the
         # FAPs' two-sided keys are averaged at neutral; the model is nearly linear over a
         # frame's motion), then iteratively reweighted least squares (Huber).
-        queries = _padded([xs[curve_of == k] for k in range(4)])
+        # The snake points of each curve, and (last column) the mouth's middle.
+        queries = np.concatenate([_padded([xs[curve_of == k] for k in range(4)]), np.full((4, 1), x_mid)], 1)
         select = ~np.isnan(queries)
+        select[:, -1] = False
         h = 0.25  # pixels
         batch = np.concatenate([u0[None], u0[None] + h * np.eye(8), u0[None] - h * np.eye(8)])
         curves = self.curves(batch)
-        model_y = _interp_curves(curves, queries)[:, select]  # (17, n_points)
+        at = _interp_curves(curves, queries)
+        model_y = at[:, select]  # (17, n_points)
         jac = (model_y[1:9] - model_y[9:17]).T / (2 * h)
         # How the model's control points move with the coordinates (for their spread).
-        mids = _interp_curves(curves, np.full((4, 1), x_mid))[:, :, 0]  # (17, 4)
+        mids = at[:, :, -1]  # (17, 4)
         ends = [0.5 * (curves[:, 0, i] + curves[:, 1, i]) for i in (0, -1)]  # (17, 2) each
         point_jac = {"corner_left": ends[0], "corner_right": ends[1]}
         for name, k in CURVE_OF.items():
@@ -375,14 +381,10 @@ class LipFeedback:
             ]
         )
 
-        def solve(w):
-            return _solve(a, b, w)
-
+        rows = _LeastSquares(a, b, n_measured)
         # Each control point is checked against the model fitted without it: without its
         # own rows (the middle of its curve; a corner and the curve ends next to it), so
-        # that the rest of the mouth and the priors say where it should be. The worst
-        # point beyond its limit is taken out and the others checked again (at most
-        # max_bad times), so that one bad point does not make its neighbours look bad.
+        # that the rest of the mouth and the priors say where it should be.
         middle = np.abs(ts - 0.5) < 0.3
         none = np.zeros(12, bool)
         groups = {
@@ -391,6 +393,7 @@ class LipFeedback:
         }
         for name, k in CURVE_OF.items():
             groups[name] = np.concatenate([middle & (curve_of == k), [False] * 4, none])
+        groups["inner"] = groups["inner_upper"] | groups["inner_lower"]
         limits = {}
         for name in POINT_NAMES:
             if name.startswith("corner"):
@@ -399,79 +402,73 @@ class LipFeedback:
                 limits[name] = p.threshold * (
                     0.5 + (trust_outer if name.startswith("outer") else trust_inner)
                 )
-        # 1. Which points are out: the fewest whose removal makes the rest agree with the
-        #    model, tried over no point, every point, every pair, and the whole inner
-        #    contour (its two halves fail together when the inner snake misses).
-        groups["inner"] = groups["inner_upper"] | groups["inner_lower"]
 
-        def plausible(step: np.ndarray) -> bool:
-            """Lips in their order (outer upper above inner upper, and so on) and no
-            control coordinate moved more than max_correction from what was tracked."""
-            u = u0 + step
+        def plausible(steps: np.ndarray) -> np.ndarray:
+            """Per step (H, 8): lips in their order (outer upper above inner upper, and so
+            on) and no coordinate moved more than max_correction from what was tracked."""
+            u = u0 + steps
             tol = 0.05 * self.mns
-            ordered = u[4] <= u[6] + tol and u[6] <= u[7] + tol and u[7] <= u[5] + tol
-            return ordered and float(np.abs(step).max()) <= p.max_correction * self.mns
+            ordered = (u[:, 4] <= u[:, 6] + tol) & (u[:, 6] <= u[:, 7] + tol) & (u[:, 7] <= u[:, 5] + tol)
+            return ordered & (np.abs(steps).max(axis=1) <= p.max_correction * self.mns)
 
-        def misfit(x, keep):
-            """Chi-square of the kept rows; one snake point adds at most row_cap^2 (a lone
-            point off its edge decides nothing)."""
-            r2 = (a @ x - b) ** 2 * keep
-            return float(np.minimum(r2[:n_measured], p.row_cap**2).sum() + r2[n_measured:].sum())
-
-        inner_checked = "inner_upper" in self.checked
-        candidates = {
-            n: g for n, g in groups.items() if n in self.checked or (n == "inner" and inner_checked)
-        }
-        bad = list(_best_hypothesis(solve, misfit, candidates, len(b), p, plausible))
-        # 2. Then each remaining point against the model fitted without it and without
-        #    the points already out; the worst beyond its limit goes out, and so on.
+        # 1. Which points are out: the fewest whose removal makes the rest agree with the
+        #    model (a chi-square test of each hypothesis, exclusion_cost per point left
+        #    out), over no point, every point, every pair but the two corners, and the
+        #    whole inner contour (its halves fail together when the inner snake misses).
+        hypotheses, incidence = self._hypotheses
+        group_rows = np.array([groups[n] for n in GROUPS], float)
+        keep = (incidence @ group_rows == 0).astype(float)
+        steps, _ = rows.solve(keep)
+        cost = rows.misfit(steps, keep, p.row_cap) + p.exclusion_cost * incidence.sum(axis=1)
+        cost[~plausible(steps)] = np.inf
+        chosen = hypotheses[int(np.argmin(cost))]
         out = np.zeros(len(b), bool)
-        for n in bad:
+        for n in chosen:
             out |= groups[n]
-        bad = [n for n in bad if n != "inner"] + (["inner_upper", "inner_lower"] if "inner" in bad else [])
+        bad = [m for n in chosen for m in (("inner_upper", "inner_lower") if n == "inner" else (n,))]
+
+        # 2. Then each remaining point against the model fitted without it and without
+        #    the points already out; the worst beyond its limit (and well beyond the
+        #    spread of its prediction) goes out, and so on, at most max_bad in all.
         distance: dict[str, float] = {}
         spread: dict[str, float] = {}  # standard deviation of each prediction (MNS)
+        predicted: dict[str, np.ndarray] = {}
+        index = {n: i for i, n in enumerate(POINT_NAMES)}
         while True:
-            corner_out = any(n.startswith("corner") for n in bad)
             # With one corner out, the other is only held by the symmetry prior: it is
             # not judged then (the width of the mouth would be the model's guess).
+            corner_out = any(n.startswith("corner") for n in bad)
             good = [n for n in POINT_NAMES if n not in bad and not (n.startswith("corner") and corner_out)]
-            keep = np.where(out, 0.0, 1.0)
-            steps = [solve(keep)] + [solve(np.where(groups[n], 0.0, keep)) for n in good]
+            keep = np.array([~out] + [~(out | groups[n]) for n in good], float)
+            steps, normal = rows.solve(keep)
             # The curves evaluated exactly (a fit may cross a key's switch between sides).
-            final = self.curves(u0 + np.array(steps))
-            points = _model_points(final[0], x_mid)
-            predicted = {n: _model_points(final[1 + i], x_mid)[n] for i, n in enumerate(good)}
-            for n in good:
-                distance[n] = _distance(n, measured[POINT_NAMES.index(n)], predicted[n]) / self.mns
-                spread[n] = self._spread(a, np.where(out | groups[n], 0.0, keep), point_jac[n]) / self.mns
+            model = _model_points(self.curves(u0 + steps), x_mid)  # (1 + len(good), 6, 2)
+            points = dict(zip(POINT_NAMES, model[0], strict=True))
+            cov = np.linalg.inv(normal)
+            for i, n in enumerate(good):
+                predicted[n] = model[1 + i, index[n]]
+                distance[n] = _distance(n, measured[index[n]], predicted[n]) / self.mns
+                spread[n] = _spread(cov[1 + i], point_jac[n]) / self.mns
             judged = [n for n in good if n in self.checked and distance[n] > p.significance * spread[n]]
             worst = max(judged, key=lambda n: distance[n] / limits[n]) if judged else None
             if worst is None or distance[worst] <= limits[worst] or len(bad) >= p.max_bad:
                 break
-            if not plausible(steps[1 + good.index(worst)]):
+            if not plausible(steps[1 + good.index(worst)][None])[0]:
                 break  # the model without it is no mouth: it cannot judge this point
             bad.append(worst)
             out |= groups[worst]
         for n in POINT_NAMES:  # the points out are predicted by the model fitted without them all
-            if n not in predicted:
+            if n not in good:
                 predicted[n] = points[n]
-                distance[n] = _distance(n, measured[POINT_NAMES.index(n)], points[n]) / self.mns
-                spread[n] = self._spread(a, np.where(out, 0.0, 1.0), point_jac[n]) / self.mns
-        # A point is bad when it is out and far enough from the model to matter, and the
-        # model without the points out is still a mouth.
-        if not plausible(steps[0]):
+                distance[n] = _distance(n, measured[index[n]], points[n]) / self.mns
+                spread[n] = _spread(cov[0], point_jac[n]) / self.mns
+        # A point is bad when it is out, far enough from the model to matter and well
+        # beyond the spread of the prediction, and the model without the points out is
+        # still a mouth.
+        if not plausible(steps[:1])[0]:
             bad = []
         bad = [n for n in bad if distance[n] > limits[n] and distance[n] > p.significance * spread[n]]
         return ModelFit(u0 + steps[0], trust, points, predicted, measured, distance, limits, bad)
-
-    @staticmethod
-    def _spread(a: np.ndarray, keep: np.ndarray, jac: np.ndarray) -> float:
-        """Standard deviation (pixels) of a model point (Jacobian ``jac``, 1 or 2 rows)
-        predicted from the kept rows of ``a``: the least-squares covariance, propagated."""
-        aw = a * keep[:, None]
-        cov = np.linalg.inv(aw.T @ a + 1e-9 * np.eye(a.shape[1]))
-        return float(np.sqrt(np.trace(jac @ cov @ jac.T) / len(jac)))
 
     def check(self, image: np.ndarray, result: FrameResult) -> list[PointCheck]:
         """Check ``result`` against the model; correct its points in place. Returns the
@@ -752,48 +749,65 @@ def _distance(name: str, tracked: np.ndarray, model: np.ndarray) -> float:
     return float(np.hypot(*d)) if name.startswith("corner") else abs(float(d[1]))
 
 
-def _best_hypothesis(solve, misfit, groups: dict, rows: int, params, plausible) -> tuple[str, ...]:
-    """The set of groups (points, or "inner") whose rows, left out, leave the smallest
-    ``misfit`` plus ``params.exclusion_cost`` per group: a chi-square test of each
-    hypothesis "these points are wrong". A hypothesis whose model is not a mouth
-    (``plausible`` of its solution is False) is not considered."""
-    names = list(groups)
+#: The groups of snake rows the hypotheses leave out: each control point's, and the
+#: whole inner contour's.
+GROUPS = POINT_NAMES + ("inner",)
+
+
+def _hypotheses(checked: list[str]) -> tuple[list[tuple[str, ...]], np.ndarray]:
+    """The hypotheses "these points are wrong" over the ``checked`` points: none, each
+    one, each pair but the two corners (the mouth's width would be a guess), and the
+    whole inner contour (its halves fail together when the inner snake misses). Returns
+    them and their incidence matrix over GROUPS."""
+    names = [n for n in GROUPS if n in checked or (n == "inner" and "inner_upper" in checked)]
     hypotheses: list[tuple[str, ...]] = [()] + [(n,) for n in names]
     for i, m in enumerate(names):
         for n in names[i + 1 :]:
-            if (m.startswith("corner") and n.startswith("corner")) or (groups[m] & groups[n]).any():
+            if (m.startswith("corner") and n.startswith("corner")) or "inner" in (m, n):
                 continue
             hypotheses.append((m, n))
-    best, best_cost = (), np.inf
-    for hypothesis in hypotheses:
-        keep = np.ones(rows)
-        for n in hypothesis:
-            keep[groups[n]] = 0.0
-        x = solve(keep)
-        if not plausible(x):
-            continue
-        cost = misfit(x, keep) + params.exclusion_cost * len(hypothesis)
-        if cost < best_cost:
-            best, best_cost = hypothesis, cost
-    return best
+    incidence = np.array([[n in h for n in GROUPS] for h in hypotheses], float)
+    return hypotheses, incidence
 
 
-def _solve(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Weighted least squares: the x minimising sum w (a x - b)^2 (normal equations)."""
-    aw = a * w[:, None]
-    return np.linalg.solve(aw.T @ a + 1e-9 * np.eye(a.shape[1]), aw.T @ b)
+class _LeastSquares:
+    """Rows ``a x = b`` (already divided by their sigmas) solved for many row selections
+    at once: the normal equations are sums of per-row outer products."""
+
+    def __init__(self, a: np.ndarray, b: np.ndarray, n_measured: int):
+        self.a, self.b, self.n_measured = a, b, n_measured
+        self.outer = (a[:, :, None] * a[:, None, :]).reshape(len(a), -1)
+        self.rhs = a * b[:, None]
+
+    def solve(self, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Solutions (H, n) for row weights ``keep`` (H, rows), and their normal matrices."""
+        n = self.a.shape[1]
+        normal = (keep @ self.outer).reshape(len(keep), n, n) + 1e-9 * np.eye(n)
+        return np.linalg.solve(normal, (keep @ self.rhs)[..., None])[..., 0], normal
+
+    def misfit(self, x: np.ndarray, keep: np.ndarray, cap: float) -> np.ndarray:
+        """Chi-square of each solution over its kept rows; a measured row adds at most
+        ``cap``^2 (a lone snake point off its edge decides nothing)."""
+        r2 = (x @ self.a.T - self.b) ** 2 * keep
+        m = self.n_measured
+        return np.minimum(r2[:, :m], cap**2).sum(axis=1) + r2[:, m:].sum(axis=1)
 
 
-def _model_points(curves: np.ndarray, x_mid: float) -> dict[str, np.ndarray]:
-    """The six control points of model curves (4, SAMPLES, 2): the outer curves' ends and
-    the four curves at the mouth's middle abscissa."""
-    points = {
-        "corner_left": 0.5 * (curves[0, 0] + curves[1, 0]),
-        "corner_right": 0.5 * (curves[0, -1] + curves[1, -1]),
-    }
-    for name, k in CURVE_OF.items():
-        points[name] = np.array([x_mid, np.interp(x_mid, curves[k, :, 0], curves[k, :, 1])])
-    return points
+def _spread(cov: np.ndarray, jac: np.ndarray) -> float:
+    """Standard deviation (pixels) of a model point (Jacobian ``jac``, 1 or 2 rows) fitted
+    with covariance ``cov`` (the inverse normal matrix), propagated."""
+    return float(np.sqrt(np.trace(jac @ cov @ jac.T) / len(jac)))
+
+
+def _model_points(curves: np.ndarray, x_mid: float) -> np.ndarray:
+    """The six control points (B, 6, 2), POINT_NAMES order, of model curves (B, 4, S, 2):
+    the outer curves' ends and the four curves at the mouth's middle abscissa."""
+    out = np.empty((len(curves), 6, 2))
+    out[:, 0] = 0.5 * (curves[:, 0, 0] + curves[:, 1, 0])
+    out[:, 1] = 0.5 * (curves[:, 0, -1] + curves[:, 1, -1])
+    out[:, 2:, 0] = x_mid
+    out[:, 2:, 1] = _interp_curves(curves, np.full((4, 1), x_mid))[:, :, 0]
+    return out
 
 
 def _padded(rows: list[np.ndarray]) -> np.ndarray:
@@ -808,15 +822,15 @@ def _interp_curves(curves: np.ndarray, x: np.ndarray) -> np.ndarray:
     """y of curves (B, K, S, 2) (x increasing along S) at abscissae x (K, Q): (B, K, Q).
 
     np.interp for a batch of nearby curves at once: the segments are found on the first
-    curve and used for all (a curve a little off extends its segment linearly)."""
+    curve and used for all (a curve a little off extends its segment linearly). NaN
+    abscissae give NaN."""
     xp, fp = curves[..., 0], curves[..., 1]
-    idx = (xp[0, :, :, None] <= np.nan_to_num(x)[:, None, :]).sum(axis=1)
-    idx = np.broadcast_to(np.clip(idx, 1, xp.shape[2] - 1), (len(xp),) + idx.shape)
-    x0 = np.take_along_axis(xp, idx - 1, axis=2)
-    x1 = np.take_along_axis(xp, idx, axis=2)
-    f0 = np.take_along_axis(fp, idx - 1, axis=2)
-    f1 = np.take_along_axis(fp, idx, axis=2)
-    t = (x[None] - x0) / np.where(x1 - x0 == 0, 1e-9, x1 - x0)
+    idx = (xp[0, :, :, None] <= x[:, None, :]).sum(axis=1)
+    idx = np.clip(idx, 1, xp.shape[2] - 1)
+    k = np.arange(len(x))[:, None]
+    x0, x1 = xp[:, k, idx - 1], xp[:, k, idx]
+    f0, f1 = fp[:, k, idx - 1], fp[:, k, idx]
+    t = (x - x0) / np.where(x1 == x0, 1e-9, x1 - x0)
     return f0 + t * (f1 - f0)
 
 
