@@ -33,7 +33,7 @@ import numpy as np
 
 from .calibration import NEUTRAL_FRAMES, Calibration, CalibrationError, HeadPose, calibrate, head_pose
 from .camera import PinholeCamera, align_camera
-from .faps import FAP_NUMBERS, faps_from_points
+from .faps import FAP_NUMBERS, FAPS, faps_from_points
 from .kmeans import LIPS, KMeansParams, classify
 from .lipmodel import SAMPLES, LipModel, RayCaster, TrimeshCaster
 from .lux import lux
@@ -213,6 +213,15 @@ class LipFeedback:
         # 1): a clamped model would call every point beyond the rig's reach bad.
         coef, gain, offset, lo, _ = model.mapping.matrix(FAP_NUMBERS)
         self._mapping = (coef, gain, offset, lo, np.inf)
+        # The coordinates-to-FAPs map is linear but for the one-sided FAPs (open_jaw,
+        # never negative): measured on a wide-open mouth, where every FAP is two-sided.
+        self._unidirectional = np.array([0.0 if f.bidirectional else 1.0 for f in FAPS])
+        origin = (
+            self._coordinates(calibration.points) + np.array([0, 0, 0, 0, 0, 10, 0, 10]) * calibration.mns0
+        )
+        batch = np.concatenate([origin[None], origin[None] + np.eye(8)])
+        values = faps_from_points(self._points(batch), calibration, None, mirrored)
+        self._fap_origin, self._fap_base, self._fap_jac = origin, values[0], (values[1:] - values[0]).T
         self.neutral_u = self._coordinates(calibration.points)
         # The speaker's own neutral shape: what the tracked neutral curves differ from the
         # rig's, per sample, added to the model from now on.
@@ -297,6 +306,31 @@ class LipFeedback:
         pix[..., 1] += self.shape
         return pix
 
+    def linearised(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The curves (4, SAMPLES, 2) at coordinates ``u`` (8,) and their derivatives
+        (4, SAMPLES, 2, 8), by the chain rule: coordinates -> FAPs (linear, FAP 3 one-sided)
+        -> weights (affine, each key one-sided) -> camera space (linear) -> pixels. At a
+        one-sided switch (a key at exactly zero) the two sides are averaged."""
+        coef, gain, offset, lo, _ = self._mapping
+        faps = self._fap_base + (u - self._fap_origin) @ self._fap_jac.T  # unclipped, linear
+        d_faps = self._fap_jac * np.where(self._unidirectional > 0, _side(faps), 1.0)[:, None]
+        pre = gain * (np.maximum(faps, np.where(self._unidirectional > 0, 0.0, -np.inf)) @ coef.T) + offset
+        d_weights = (_side(pre - lo) * gain)[:, None] * (coef @ d_faps)  # (keys, 8)
+        weights = np.maximum(pre, lo)
+        cam = self._cam0 + (weights @ self._cam_offsets).reshape(-1, 3)
+        d_cam = (self._cam_offsets.T @ d_weights).reshape(-1, 3, 8)
+        z = cam[:, 2:3]
+        pix = self.camera.focal * cam[:, :2] / z + self.camera.centre
+        d_pix = self.camera.focal * (
+            d_cam[:, :2] / z[:, :, None] - (cam[:, :2] / z**2)[:, :, None] * d_cam[:, 2:3]
+        )
+        pix, d_pix = pix.reshape(4, SAMPLES, 2), d_pix.reshape(4, SAMPLES, 2, 8)
+        if self.mirrored:
+            pix, d_pix = pix[:, ::-1], d_pix[:, ::-1]
+        pix = pix.copy()
+        pix[..., 1] += self.shape
+        return pix, d_pix
+
     # -- the check ------------------------------------------------------------------
 
     def fit(self, result: FrameResult, pose: HeadPose) -> ModelFit:
@@ -358,24 +392,21 @@ class LipFeedback:
         queries = np.concatenate([_padded([xs[curve_of == k] for k in range(4)]), np.full((4, 1), x_mid)], 1)
         select = ~np.isnan(queries)
         select[:, -1] = False
-        h = 0.25  # pixels
-        batch = np.concatenate([u0[None], u0[None] + h * np.eye(8), u0[None] - h * np.eye(8)])
-        curves = self.curves(batch)
-        at = _interp_curves(curves, queries)
-        model_y = at[:, select]  # (17, n_points)
-        jac = (model_y[1:9] - model_y[9:17]).T / (2 * h)
+        base, d_base = self.linearised(u0)
+        at, d_at = _interp_linearised(base, d_base, queries)
+        model_y, jac = at[select], d_at[select]  # (n_points,), (n_points, 8)
         # How the model's control points move with the coordinates (for their spread).
-        mids = at[:, :, -1]  # (17, 4)
-        ends = [0.5 * (curves[:, 0, i] + curves[:, 1, i]) for i in (0, -1)]  # (17, 2) each
-        point_jac = {"corner_left": ends[0], "corner_right": ends[1]}
+        point_jac = {
+            "corner_left": 0.5 * (d_base[0, 0] + d_base[1, 0]),
+            "corner_right": 0.5 * (d_base[0, -1] + d_base[1, -1]),
+        }
         for name, k in CURVE_OF.items():
-            point_jac[name] = mids[:, k : k + 1]
-        point_jac = {n: ((v[1:9] - v[9:17]) / (2 * h)).T for n, v in point_jac.items()}  # (1 or 2, 8)
+            point_jac[name] = d_at[k, -1][None]  # (1, 8): the ordinate only
         # Rows in the unknown du = u - u0: points, corners, priors.
         a = np.vstack([jac / sigma[:, None], np.eye(8)[:4] / corner_sigma, prior_a / prior_s[:, None]])
         b = np.concatenate(
             [
-                (ys - model_y[0]) / sigma,
+                (ys - model_y) / sigma,
                 (measured[:2].ravel() - u0[:4]) / corner_sigma,
                 (prior_b - prior_a @ u0) / prior_s,
             ]
@@ -816,6 +847,27 @@ def _padded(rows: list[np.ndarray]) -> np.ndarray:
     for i, r in enumerate(rows):
         out[i, : len(r)] = r
     return out
+
+
+def _side(value: np.ndarray) -> np.ndarray:
+    """Derivative factor of max(value, 0): 1 above, 0 below, 1/2 at the switch."""
+    return np.where(value > 1e-9, 1.0, np.where(value < -1e-9, 0.0, 0.5))
+
+
+def _interp_linearised(curves, d_curves, x) -> tuple[np.ndarray, np.ndarray]:
+    """y of curves (K, S, 2) at abscissae x (K, Q), and its derivatives (K, Q, n) given
+    the curves' (K, S, 2, n): a sample moving sideways changes y at a fixed abscissa
+    by minus the slope times its motion."""
+    xp, fp = curves[..., 0], curves[..., 1]
+    idx = np.clip((xp[:, :, None] <= x[:, None, :]).sum(axis=1), 1, xp.shape[1] - 1)
+    k = np.arange(len(x))[:, None]
+    x0, x1, f0, f1 = xp[k, idx - 1], xp[k, idx], fp[k, idx - 1], fp[k, idx]
+    run = np.where(x1 == x0, 1e-9, x1 - x0)
+    t = (x - x0) / run
+    slope = (f1 - f0) / run
+    d0, d1 = d_curves[k, idx - 1], d_curves[k, idx]  # (K, Q, 2, n)
+    d_point = (1 - t)[..., None, None] * d0 + t[..., None, None] * d1
+    return f0 + t * (f1 - f0), d_point[..., 1, :] - slope[..., None] * d_point[..., 0, :]
 
 
 def _interp_curves(curves: np.ndarray, x: np.ndarray) -> np.ndarray:
