@@ -402,6 +402,17 @@ class LipFeedback:
         }
         for name, k in CURVE_OF.items():
             point_jac[name] = d_at[k, -1][None]  # (1, 8): the ordinate only
+        # The six control points as linear functions of the step du: (6, 2) + (6, 2, 8) du.
+        linear_points = np.empty((6, 2))
+        linear_jac = np.zeros((6, 2, 8))
+        for i, name in enumerate(POINT_NAMES):
+            if name.startswith("corner"):
+                end = 0 if name == "corner_left" else -1
+                linear_points[i] = 0.5 * (base[0, end] + base[1, end])
+                linear_jac[i] = point_jac[name]
+            else:
+                linear_points[i] = (x_mid, at[CURVE_OF[name], -1])
+                linear_jac[i, 1] = point_jac[name][0]
         # Rows in the unknown du = u - u0: points, corners, priors.
         a = np.vstack([jac / sigma[:, None], np.eye(8)[:4] / corner_sigma, prior_a / prior_s[:, None]])
         b = np.concatenate(
@@ -472,8 +483,8 @@ class LipFeedback:
             good = [n for n in POINT_NAMES if n not in bad and not (n.startswith("corner") and corner_out)]
             keep = np.array([~out] + [~(out | groups[n]) for n in good], float)
             steps, normal = rows.solve(keep)
-            # The curves evaluated exactly (a fit may cross a key's switch between sides).
-            model = _model_points(self.curves(u0 + steps), x_mid)  # (1 + len(good), 6, 2)
+            # Linear predictions, to judge (the exact curves come at the end).
+            model = linear_points + np.einsum("pcu,bu->bpc", linear_jac, steps)  # (1 + len(good), 6, 2)
             points = dict(zip(POINT_NAMES, model[0], strict=True))
             cov = np.linalg.inv(normal)
             for i, n in enumerate(good):
@@ -499,6 +510,15 @@ class LipFeedback:
         if not plausible(steps[:1])[0]:
             bad = []
         bad = [n for n in bad if distance[n] > limits[n] and distance[n] > p.significance * spread[n]]
+        if bad:
+            # Where the model puts the bad points: its curves evaluated exactly (the fit may
+            # have crossed a key's switch from one side to the other), and judged again.
+            exact = _model_points(self.curves((u0 + steps[0])[None]), x_mid)[0]
+            points = dict(zip(POINT_NAMES, exact, strict=True))
+            for n in bad:
+                predicted[n] = points[n]
+                distance[n] = _distance(n, measured[index[n]], points[n]) / self.mns
+            bad = [n for n in bad if distance[n] > limits[n]]
         return ModelFit(u0 + steps[0], trust, points, predicted, measured, distance, limits, bad)
 
     def check(self, image: np.ndarray, result: FrameResult) -> list[PointCheck]:
