@@ -457,13 +457,18 @@ class LipFeedback:
         #    model (a chi-square test of each hypothesis, exclusion_cost per point left
         #    out), over no point, every point, every pair but the two corners, and the
         #    whole inner contour (its halves fail together when the inner snake misses).
+        #    When the whole frame fits within one exclusion_cost, no hypothesis can win.
         hypotheses, incidence = self._hypotheses
-        group_rows = np.array([groups[n] for n in GROUPS], float)
-        keep = (incidence @ group_rows == 0).astype(float)
-        steps, _ = rows.solve(keep)
-        cost = rows.misfit(steps, keep, p.row_cap) + p.exclusion_cost * incidence.sum(axis=1)
-        cost[~plausible(steps)] = np.inf
-        chosen = hypotheses[int(np.argmin(cost))]
+        everything = np.ones((1, len(b)))
+        step, _ = rows.solve(everything)
+        chosen: tuple[str, ...] = ()
+        if rows.misfit(step, everything, p.row_cap)[0] >= p.exclusion_cost or not plausible(step)[0]:
+            group_rows = np.array([groups[n] for n in GROUPS], float)
+            keep = (incidence @ group_rows == 0).astype(float)
+            steps, _ = rows.solve(keep)
+            cost = rows.misfit(steps, keep, p.row_cap) + p.exclusion_cost * incidence.sum(axis=1)
+            cost[~plausible(steps)] = np.inf
+            chosen = hypotheses[int(np.argmin(cost))]
         out = np.zeros(len(b), bool)
         for n in chosen:
             out |= groups[n]
