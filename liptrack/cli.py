@@ -17,6 +17,7 @@ from .calibration import CalibrationError
 from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
 from .fapfile import FapFileError, write_fap
 from .faps import AnimationParams, add_faps, fap_stream
+from .feedback import FeedbackParams
 from .footage import FootageError, open_footage, sample_clip
 from .retarget import MappingError, load_mapping
 from .session import TrackOutputs, track_footage
@@ -73,12 +74,25 @@ def _animation(args) -> AnimationParams:
     )
 
 
+def _feedback(args) -> FeedbackParams:
+    if args.feedback_threshold is not None and not 0 < args.feedback_threshold <= 5:
+        raise UsageError("--feedback-threshold must be in (0, 5] MNS (0.25 is about 10 % of the mouth width)")
+    threshold = args.feedback_threshold if args.feedback_threshold is not None else FeedbackParams().threshold
+    return FeedbackParams(enabled=not args.no_feedback, threshold=threshold)
+
+
 def _summary(run, out: Path | None) -> str:
     frames = run.document["frames"]
     tracked = sum(f["status"] in TRACKED for f in frames)
+    corrected = sum(f["status"] == "corrected" for f in frames)
     where = f" -> {out}" if out else ""
     note = " (cancelled: partial results kept)" if run.cancelled else ""
-    return f"{run.document['source']}: {tracked}/{len(frames)} frames tracked{where}{note}"
+    loop = (
+        f", {corrected} corrected by the feedback loop"
+        if run.document.get("feedback", {}).get("enabled")
+        else ""
+    )
+    return f"{run.document['source']}: {tracked}/{len(frames)} frames tracked{loop}{where}{note}"
 
 
 def cmd_track(args) -> int:
@@ -99,6 +113,7 @@ def cmd_track(args) -> int:
         progress=not args.quiet,
         stills=args.stills,
         animation=_animation(args),
+        feedback=_feedback(args),
     )
     print(_summary(run, out), file=sys.stderr)
     if run.warning:
@@ -211,6 +226,20 @@ def _animation_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _feedback_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--no-feedback",
+        action="store_true",
+        help="do not check the points against the 3-D model (the feedback loop is on by default)",
+    )
+    p.add_argument(
+        "--feedback-threshold",
+        type=float,
+        metavar="MNS",
+        help=f"distance to the model beyond which a point is bad, MNS (default {FeedbackParams().threshold})",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="liptrack", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -230,6 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--fap", metavar="OUT.fap", help="write the FAP stream as an MPEG-4 .fap file")
     _animation_options(t)
+    _feedback_options(t)
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_track)
     c = sub.add_parser("calibrate", help="recompute the neutral and the FAPs of a track from chosen frames")

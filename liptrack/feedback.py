@@ -35,7 +35,7 @@ from .calibration import NEUTRAL_FRAMES, Calibration, CalibrationError, HeadPose
 from .camera import PinholeCamera, align_camera
 from .faps import FAP_NUMBERS, FAPS, faps_from_points
 from .kmeans import LIPS, KMeansParams, classify
-from .lipmodel import SAMPLES, LipModel, RayCaster, TrimeshCaster
+from .lipmodel import SAMPLES, LipModel, MeshCaster, RayCaster
 from .lux import lux
 from .rig import DEFAULT_RIG, Rig, load_rig
 from .tracker import PAPER_POINTS, POINT_NAMES, FrameResult
@@ -69,6 +69,7 @@ class FeedbackParams:
     confirm: float = 0.08
     #: Spread of a snake point around the model (before trust), and of the priors.
     point_sigma: float = 0.05
+    min_sigma: float = 0.5  # pixels
     thickness_sigma: float = 0.15
     #: Neutral lip thickness within these multiples of the model's is believed; outside,
     #: the thickness sigma is multiplied by loose_thickness.
@@ -106,6 +107,7 @@ class PointCheck:
     action: str  # "kept", "resegmented" or "replaced"
     model: tuple[float, float]  # the model's position (frame pixels)
     context: str | None = None  # what the re-run was tuned for
+    tracked: tuple[float, float] | None = None  # where the tracker had it, when it changed
 
     def to_json(self) -> dict:
         out = {
@@ -116,6 +118,8 @@ class PointCheck:
         }
         if self.context:
             out["context"] = self.context
+        if self.tracked is not None:
+            out["tracked"] = [round(float(self.tracked[0]), 2), round(float(self.tracked[1]), 2)]
         return out
 
 
@@ -362,8 +366,10 @@ class LipFeedback:
             sigma.append(np.full(keep.sum(), s))
         # Same order as _padded(...)[select] below: curve by curve.
         xs, ys, ts = np.concatenate(xs), np.concatenate(ys), np.concatenate(ts)
-        curve_of, sigma = np.concatenate(curve_of), np.concatenate(sigma) * self.mns
-        corner_sigma = p.point_sigma * self.mns
+        # Spreads in pixels, never under min_sigma: a small mouth's points are no finer.
+        curve_of = np.concatenate(curve_of)
+        sigma = np.maximum(np.concatenate(sigma) * self.mns, p.min_sigma)
+        corner_sigma = max(p.point_sigma * self.mns, p.min_sigma)
         n_points = len(xs)
         n_measured = n_points + 4
         # Priors: the neutral lip thickness (upper, lower), left-right symmetry of the
@@ -383,6 +389,7 @@ class LipFeedback:
         prior_b[4:] = nu
         thickness = p.thickness_sigma * self.thickness_scale
         prior_s = np.array([thickness] * 2 + [p.symmetry_sigma] * 2 + [p.rest_sigma] * 8) * self.mns
+        prior_s = np.maximum(prior_s, 2 * p.min_sigma)  # a difference of two points
 
         x_mid = 0.5 * (measured[0, 0] + measured[1, 0])
         # One linearisation at the measured coordinates (central differences, so the
@@ -540,6 +547,7 @@ class LipFeedback:
             distance, limit = fit.distance[name], fit.limits[name]
             check = PointCheck(name, distance, "kept", tuple(model_frame[i]))
             if name in fit.bad:
+                check.tracked = result.points[name]
                 if weights is None:
                     values = self._weights(fit.u[None])[0].tolist()
                     weights = dict(zip(self.model.mapping.names, values, strict=True))
@@ -558,6 +566,8 @@ class LipFeedback:
                 else:
                     check.action = "replaced"
                     result.points[name] = (float(model_frame[i, 0]), float(model_frame[i, 1]))
+                if check.action == "kept":
+                    check.tracked = None
             report.append(check)
         if any(c.action != "kept" for c in report[:2]):
             # A corner moved: the mid-lip points belong at the new middle of the mouth.
@@ -749,7 +759,7 @@ class FeedbackLoop:
             self.rig = self.rig or load_rig(DEFAULT_RIG)
             self.model = LipModel.from_rig(self.rig)
         if self.caster is None:
-            self.caster = TrimeshCaster(self.model.rig)
+            self.caster = MeshCaster(self.model.rig)
 
     def push(self, image: np.ndarray, result: FrameResult) -> list[tuple[np.ndarray, FrameResult]]:
         if not self.params.enabled:
@@ -764,6 +774,25 @@ class FeedbackLoop:
 
     def finish(self) -> list[tuple[np.ndarray, FrameResult]]:
         return self._release() if self._waiting else []
+
+    def describe(self) -> dict:
+        """The loop's settings and calibration, for the track document."""
+        p = self.params
+        out: dict = {"enabled": bool(p.enabled), "threshold_mns": p.threshold}
+        if self.feedback is not None:
+            cam = self.feedback.camera
+            out["camera"] = {
+                "focal_px": round(cam.focal, 2),
+                "position": [round(float(v), 5) for v in cam.position],
+                "rotation": [[round(float(v), 6) for v in row] for row in cam.rotation],
+                "alignment_rms_px": round(self.feedback.alignment_rms, 3),
+            }
+            out["calibration_frames"] = list(self.feedback.calibration.frames)
+            out["checked_points"] = list(self.feedback.checked)
+        notes = ([self.note] if self.note else []) + (self.feedback.notes if self.feedback else [])
+        if notes:
+            out["notes"] = notes
+        return out
 
     def apply(self, image: np.ndarray, result: FrameResult) -> None:
         if not result.tracked or self.feedback is None:

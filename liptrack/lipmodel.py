@@ -10,7 +10,7 @@ the model for a frame costs a small matrix product, not a pose of the whole mesh
 A rig without a lips material falls back to polylines through its MPEG-4 lip
 feature points (8.x outer, 2.x inner).
 
-Ray casting (:class:`TrimeshCaster`, or Blender's BVH tree through the same
+Ray casting (:class:`MeshCaster`, or Blender's BVH tree through the same
 :class:`RayCaster` interface) tells which part of the posed model is seen through
 a pixel: the loop uses it to learn what is under a badly tracked point.
 """
@@ -182,11 +182,14 @@ class RayCaster(Protocol):
     ) -> tuple[np.ndarray, list[str | None]]: ...
 
 
-class TrimeshCaster:
-    """:class:`RayCaster` on the rig's mesh with trimesh, near the mouth only.
+class MeshCaster:
+    """:class:`RayCaster` on the rig's own mesh, near the mouth only, in numpy.
 
-    Only the faces within ``radius`` of the mouth are cast against (a tenth of the
-    default head), which keeps the bounding-volume build a few milliseconds.
+    Each ray is tested (Moller-Trumbore) against the few triangles whose bounding sphere
+    it meets, among the faces within ``radius`` of the mouth (a tenth of the default
+    head). No bounding-volume tree: the mesh is posed anew for every cast, and building
+    one would take 80 ms. (trimesh has the same test, but importing it pulls in scipy,
+    1.2 s, longer than a whole bake of a short clip.)
     """
 
     def __init__(self, rig: Rig, radius: float = 0.06):
@@ -207,41 +210,39 @@ class TrimeshCaster:
         self.triangle_material = material[owner[near]]
 
     def cast(self, weights, origins, directions):
-        from trimesh import intersections
-        from trimesh import triangles as triangles_mod
-
         posed = self.rig.pose({k: v for k, v in weights.items() if k in self.rig.shape_names})
         origins = np.asarray(origins, float)
         directions = np.asarray(directions, float)
         hits = np.full(origins.shape, np.nan)
         parts: list[str | None] = [None] * len(origins)
-        # trimesh's ray-triangle test, on the few triangles whose bounding sphere each ray
-        # meets: a bounding-volume tree of the posed mesh would take 80 ms to build.
         t = self.triangles
         centre = (posed[t[:, 0]] + posed[t[:, 1]] + posed[t[:, 2]]) / 3.0
         for r, (o, d) in enumerate(zip(origins, directions, strict=True)):
             rel = centre - o
             off = np.linalg.norm(rel - (rel @ d)[:, None] * d, axis=1)
             cand = np.flatnonzero(off <= self.radius)
-            if cand.size == 0:
+            depth = _ray_triangles(o, d, posed[t[cand]])
+            if cand.size == 0 or not np.isfinite(depth).any():
                 continue
-            tris = posed[t[cand]]
-            normals, ok = triangles_mod.normals(tris)
-            tris, cand = tris[ok], cand[ok]
-            location, valid = intersections.planes_lines(
-                tris[:, 0], normals, np.broadcast_to(o, (len(tris), 3)), np.broadcast_to(d, (len(tris), 3))
-            )
-            if not valid.any():
-                continue
-            bary = triangles_mod.points_to_barycentric(tris[valid], location)
-            inside = (bary > -1e-9).all(axis=1) & (bary < 1 + 1e-9).all(axis=1)
-            location, cand = location[inside], cand[valid][inside]
-            depth = (location - o) @ d
-            ahead = depth > -1e-9
-            if not ahead.any():
-                continue
-            first = np.flatnonzero(ahead)[np.argmin(depth[ahead])]
-            hits[r] = location[first]
+            first = int(np.nanargmin(depth))
+            hits[r] = o + depth[first] * d
             m = self.triangle_material[cand[first]]
             parts[r] = self.names[m] if m >= 0 else "mesh"
         return hits, parts
+
+
+def _ray_triangles(origin: np.ndarray, direction: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Distance along the ray to each triangle (T, 3, 3) it hits in front, NaN elsewhere
+    (Moller and Trumbore 1997)."""
+    e1, e2 = tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
+    p = np.cross(direction, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    ok = np.abs(det) > 1e-12
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = origin - tris[:, 0]
+    u = np.einsum("ij,ij->i", s, p) * inv
+    q = np.cross(s, e1)
+    v = (q @ direction) * inv
+    depth = np.einsum("ij,ij->i", e2, q) * inv
+    hit = ok & (u >= -1e-9) & (v >= -1e-9) & (u + v <= 1 + 1e-9) & (depth > 0)
+    return np.where(hit, depth, np.nan)

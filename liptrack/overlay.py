@@ -25,7 +25,9 @@ def _pts(xy: np.ndarray) -> np.ndarray:
 
 
 def draw_result(image: np.ndarray, result: FrameResult, corrected: set[str] | None = None) -> np.ndarray:
-    """A copy of ``image`` with the face box, lip box, contours and control points drawn."""
+    """A copy of ``image`` with the face box, lip box, contours and control points drawn;
+    points the feedback loop corrected (``corrected``) in magenta, with a ring where the
+    tracker had them."""
     out = image.copy()
     thick = max(1, round(min(out.shape[:2]) / 300))
     if result.face:
@@ -48,6 +50,12 @@ def draw_result(image: np.ndarray, result: FrameResult, corrected: set[str] | No
     cv2.polylines(out, [_pts(result.outer)], True, OUTER_COLOUR, thick, cv2.LINE_AA, _SHIFT)
     cv2.polylines(out, [_pts(result.inner)], True, INNER_COLOUR, thick, cv2.LINE_AA, _SHIFT)
     corrected = corrected or set()
+    for check in result.feedback or ():
+        if check.tracked is not None:
+            # Where the tracker had a corrected point: a ring, joined to the correction.
+            a, b = _pts(check.tracked)[0, 0], _pts(result.points[check.point])[0, 0]
+            cv2.line(out, a, b, CORRECTED_COLOUR, 1, cv2.LINE_AA, _SHIFT)
+            cv2.circle(out, a, (thick + 1) << _SHIFT, CORRECTED_COLOUR, 1, cv2.LINE_AA, _SHIFT)
     for name, xy in result.points.items():
         colour = CORRECTED_COLOUR if name in corrected else POINT_COLOUR
         cv2.circle(out, _pts(xy)[0, 0], (thick + 1) << _SHIFT, colour, -1, cv2.LINE_AA, _SHIFT)

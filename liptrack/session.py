@@ -21,6 +21,7 @@ from .atomic import OutputError, atomic_path, check_writable
 from .calibration import CalibrationError
 from .fapfile import write_fap
 from .faps import AnimationParams, add_faps, fap_stream
+from .feedback import FeedbackLoop, FeedbackParams
 from .footage import Footage
 from .overlay import draw_result, stage_images, stages_sheet
 from .tracker import FrameResult, Tracker, TrackerParams
@@ -29,6 +30,7 @@ from .trackfile import track_document, write_track
 VIDEO_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v"}
 IMAGE_OUT_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 DEFAULT_ANIMATION = AnimationParams()
+DEFAULT_FEEDBACK = FeedbackParams()
 #: Frames shown in the contact sheet of stages.
 SHEET_FRAMES = 6
 
@@ -101,6 +103,8 @@ def track_footage(
     cancel: Callable[[], bool] | None = None,
     stills: bool = False,
     animation: AnimationParams | None = DEFAULT_ANIMATION,
+    feedback: FeedbackParams | None = DEFAULT_FEEDBACK,
+    rig=None,
 ) -> TrackRun:
     """Track every frame of ``footage`` and write the requested outputs.
 
@@ -108,6 +112,9 @@ def track_footage(
     run, which then writes what was done. Ctrl-C does the same and re-raises.
     ``stills``: the images are unrelated photos, so no state is carried between them.
     ``animation``: calibrate on the track and add FAPs (see faps.add_faps); None skips it.
+    ``feedback``: the loop that checks every frame against the 3-D model (``rig``, the
+    default rig when None) and corrects bad points (see feedback.py); None or
+    ``enabled=False`` turns it off, and it is off for ``stills``.
     When nothing can be calibrated (no tracked frame), the track has no FAPs and
     ``TrackRun.warning`` says why.
     """
@@ -138,6 +145,34 @@ def track_footage(
     cancelled = False
     interrupted = None
     bar = None
+    loop = None
+    if feedback is not None and feedback.enabled and not stills:
+        anim = animation or DEFAULT_ANIMATION
+        loop = FeedbackLoop(
+            footage.width,
+            footage.height,
+            feedback,
+            rig=rig,
+            mirrored=anim.mirrored,
+            frame_range=anim.frame_range,
+        )
+
+    def emit(image: np.ndarray, result: FrameResult) -> None:
+        """Outputs of one finished frame (the loop may hold frames back until the neutral)."""
+        frames_json.append(result.to_json())
+        if overlay is not None:
+            corrected = {c.point for c in result.feedback or () if c.action != "kept"}
+            overlay.add(draw_result(image, result, corrected))
+        if result.stages is not None:
+            if outputs.debug is not None:
+                _write_stages(outputs.debug, result)
+            if result.frame in sheet_at:
+                sheet.append((result.frame, result.stages))
+            result.stages = None  # do not hold the pictures
+        results.append(result)
+        if on_frame is not None:
+            on_frame(result)
+
     if progress and footage.is_video:
         from tqdm import tqdm
 
@@ -150,23 +185,17 @@ def track_footage(
             if stills:
                 tracker.reset()
             result = tracker.track(frame.image, frame.index, frame.time, frame.source)
-            frames_json.append(result.to_json())
-            if overlay is not None:
-                overlay.add(draw_result(frame.image, result))
-            if result.stages is not None:
-                if outputs.debug is not None:
-                    _write_stages(outputs.debug, result)
-                if frame.index in sheet_at:
-                    sheet.append((frame.index, result.stages))
-                result.stages = None  # do not hold the pictures
-            results.append(result)
-            if on_frame is not None:
-                on_frame(result)
+            ready = loop.push(frame.image, result) if loop is not None else [(frame.image, result)]
+            for image, done in ready:
+                emit(image, done)
             if bar is not None:
                 bar.update(1)
     except KeyboardInterrupt as exc:
         cancelled, interrupted = True, exc
     finally:
+        if loop is not None:  # frames held for the neutral are checked and kept, even on cancel
+            for image, done in loop.finish():
+                emit(image, done)
         if bar is not None:
             bar.close()
     document = track_document(
@@ -176,6 +205,7 @@ def track_footage(
         footage.fps,
         frames_json,
         **({"cancelled": True} if cancelled else {}),
+        feedback=loop.describe() if loop is not None else {"enabled": False},
     )
     if overlay is not None:
         overlay.close(ok=bool(frames_json))

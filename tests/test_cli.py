@@ -13,7 +13,7 @@ from conftest import drawn_mouth
 
 from liptrack.cli import main
 from liptrack.fapfile import read_fap
-from liptrack.tracker import POINT_NAMES
+from liptrack.tracker import POINT_NAMES, TRACKED
 
 
 def run_cli(*args, cwd=None):
@@ -62,10 +62,10 @@ def test_carphone_end_to_end(carphone_track, carphone):
     assert len(frames) == 120
     assert [f["frame"] for f in frames] == list(range(120))
     assert all(b["time"] > a["time"] for a, b in zip(frames, frames[1:], strict=False))
-    tracked = [f for f in frames if f["status"] == "tracked"]
+    tracked = [f for f in frames if f["status"] in TRACKED]
     assert len(tracked) >= 110  # the face is in view all along
     for f in frames:
-        if f["status"] != "tracked":
+        if f["status"] not in TRACKED:
             assert f["reason"] and "points" not in f
             continue
         assert list(f["points"]) == list(POINT_NAMES)
