@@ -146,6 +146,14 @@ class LipModel:
     def from_rig(cls, rig: Rig, mapping: Mapping | None = None) -> LipModel:
         mapping = mapping or default_rig_mapping(rig.references)
         lines = _material_lines(rig) or _feature_lines(rig)
+        # The outer curves end at the corner feature points, which may lie a little beyond
+        # the lip colour, in the commissure: that is where the tracker puts its corners.
+        ends = [rig.feature_points.get(fp) for fp in ("8.4", "8.3")]
+        if None not in ends:
+            for curve in ("outer_upper", "outer_lower"):
+                v = lines[curve]
+                lines[curve] = np.unique(np.concatenate([v, ends]))
+                lines[curve] = lines[curve][np.argsort(rig.points[lines[curve], 0], kind="stable")]
         index = {n: i for i, n in enumerate(rig.shape_names)}
         dense = np.zeros((len(mapping.names), len(rig.points), 3))
         for k, name in enumerate(mapping.names):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import cv2
@@ -28,6 +29,20 @@ def dev_data() -> Path:
     if not DEV.is_dir():
         pytest.skip(f"the development data folder {DEV} is absent; these checks need it")
     return DEV
+
+
+@pytest.fixture(scope="session")
+def rendered(tmp_path_factory):
+    """The first 14 frames of the clean synthetic clip (the neutral start, then the first
+    closure), rendered with Cycles: (video, truth JSON)."""
+    pytest.importorskip("bpy", reason="rendering needs the bpy module (pip install '.[test]' installs it)")
+    spec = importlib.util.spec_from_file_location(
+        "render_synthetic", ROOT / "scripts" / "render_synthetic.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = tmp_path_factory.mktemp("synthetic")
+    return module.render_clip("clean", out, frames=14, samples=4, progress=False)
 
 
 def drawn_mouth(

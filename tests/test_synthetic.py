@@ -1,6 +1,5 @@
 """The synthetic bench: FAP sequences, exact truth (with occlusion), and a real Cycles render."""
 
-import importlib.util
 import json
 
 import cv2
@@ -13,8 +12,6 @@ from liptrack.metrics import compare_tracks
 from liptrack.rig import load_rig
 from liptrack.session import track_footage
 from liptrack.synthetic import CONDITIONS, FPS, SyntheticClip, degrade, sequence_numbers, viseme_sequence
-
-ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -93,18 +90,6 @@ def test_degrade_adds_noise_and_compression():
     squeezed = degrade(ramp, Condition(jpeg_quality=20), 0)
     assert 0 < np.abs(squeezed.astype(int) - ramp).mean() < 10  # lossy, but the same picture
     np.testing.assert_array_equal(degrade(image, CONDITIONS["clean"], 3), image)
-
-
-@pytest.fixture(scope="module")
-def rendered(tmp_path_factory):
-    pytest.importorskip("bpy", reason="rendering needs the bpy module (pip install '.[test]' installs it)")
-    spec = importlib.util.spec_from_file_location(
-        "render_synthetic", ROOT / "scripts" / "render_synthetic.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    out = tmp_path_factory.mktemp("synthetic")
-    return module.render_clip("clean", out, frames=14, samples=4, progress=False)
 
 
 def test_cycles_render_and_truth(rendered):

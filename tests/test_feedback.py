@@ -1,0 +1,244 @@
+"""The feedback loop: camera alignment, the rig's lip curves, ray casting, and the check
+and correction of points on a real Cycles render of the default rig."""
+
+import copy
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from liptrack.camera import align_camera
+from liptrack.feedback import FeedbackLoop, FeedbackParams
+from liptrack.footage import open_footage
+from liptrack.lipmodel import CURVES, SAMPLES, LipModel, MeshCaster
+from liptrack.metrics import point_errors
+from liptrack.rig import Rig, load_rig
+from liptrack.session import track_footage
+from liptrack.synthetic import CONTROL_POINTS, FAILURES, inject_failure, render_camera
+from liptrack.tracker import POINT_NAMES, Tracker
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return load_rig()
+
+
+# -- camera, model, caster (no bpy) ------------------------------------------------------
+
+
+def test_align_camera_finds_the_render_camera(rig):
+    camera = render_camera(rig)
+    model = np.array([rig.feature(CONTROL_POINTS[n]) for n in POINT_NAMES])
+    image, _ = camera.project(model)
+    found, rms = align_camera(model, image, camera.width, camera.height, focal=camera.focal)
+    assert rms < 1e-6 and np.allclose(found.position, camera.position, atol=1e-6)
+    # Another focal length, a rolled and shifted face, selfie footage: still on the points.
+    roll = np.radians(8)
+    rot = np.array([[np.cos(roll), -np.sin(roll)], [np.sin(roll), np.cos(roll)]])
+    moved = (image - camera.centre) @ rot.T + camera.centre + (12.0, -7.0)
+    for points, mirrored in ((moved, False), (moved * (-1, 1) + (camera.width - 1, 0), True)):
+        found, rms = align_camera(model, points, camera.width, camera.height, mirrored=mirrored)
+        assert rms < 1.0
+        projected, _ = found.project(model)
+        assert np.abs(projected - points).max() < 1.5
+
+
+def test_lip_curves_follow_the_rig(rig):
+    model = LipModel.from_rig(rig)
+    curves = model.neutral.reshape(4, SAMPLES, 3)
+    mid = SAMPLES // 2
+    # The curves run corner to corner through the lip feature points (within a millimetre,
+    # 2 % of the mouth: the curves smooth the border's steps along the mesh grid).
+    assert np.abs(curves[0, mid] - rig.feature("8.1")).max() < 1e-3
+    assert np.abs(curves[1, mid] - rig.feature("8.2")).max() < 1e-3
+    assert (
+        abs(curves[0, 0, 0] - rig.feature("8.4")[0]) < 1e-3
+        and abs(curves[0, -1, 0] - rig.feature("8.3")[0]) < 1e-3
+    )
+    # Opening the jaw lowers the lower curves, not the upper ones.
+    weights = np.zeros((1, len(model.mapping.names)))
+    weights[0, model.mapping.names.index("fap03_open_jaw")] = 0.5
+    moved = model.posed(weights)[0].reshape(4, SAMPLES, 3) - curves
+    lower, upper = CURVES.index("outer_lower"), CURVES.index("outer_upper")
+    assert moved[lower, mid, 2] < -0.004 and abs(moved[upper, mid, 2]) < 0.001
+
+
+def test_lip_curves_from_feature_points_without_materials(rig):
+    bare = Rig(**{**rig.__dict__, "materials": []})
+    model = LipModel.from_rig(bare)
+    assert np.abs(model.neutral.reshape(4, SAMPLES, 3)[0, SAMPLES // 2] - rig.feature("8.1")).max() < 1e-3
+
+
+def test_mesh_caster_agrees_with_trimesh(rig):
+    import trimesh
+
+    caster = MeshCaster(rig)
+    camera = render_camera(rig)
+    centre, _ = camera.project(rig.feature("2.2")[None])
+    pixels = centre + np.random.default_rng(0).normal(0, 20, (60, 2))
+    origins, directions = camera.rays(pixels)
+    hits, parts = caster.cast({}, origins, directions)
+    mesh = trimesh.Trimesh(rig.points, caster.triangles, process=False)
+    where, rays, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=False)
+    expected = np.full(origins.shape, np.nan)
+    expected[rays] = where
+    np.testing.assert_allclose(hits, expected, atol=1e-9)
+    assert {"lips", "skin"} <= set(parts)
+    # Posed, the cast follows the keys: with the jaw open the middle of the mouth is dark.
+    open_jaw = {"fap03_open_jaw": 0.8}
+    slit, _ = camera.project(rig.feature("2.3")[None] + (0, 0, -0.004))
+    _, part = caster.cast(open_jaw, *camera.rays(slit))
+    assert part[0] in ("cavity", "teeth")
+
+
+# -- the loop on the render ----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def checked(rendered):
+    """Every frame of the render tracked with and without the loop: (images, truth, with, without)."""
+    video, truth_path = rendered
+    truth = json.loads(truth_path.read_text())
+    footage = open_footage(video)
+    tracker = Tracker(fps=footage.fps)
+    loop = FeedbackLoop(footage.width, footage.height)
+    images, plain, looped = [], [], []
+    for frame in footage:
+        result = tracker.track(frame.image, frame.index, frame.time)
+        images.append(frame.image)
+        plain.append(copy.deepcopy(result))
+        looped += loop.push(frame.image, result)
+    looped += loop.finish()
+    return images, truth, [r for _, r in looped], plain, loop
+
+
+def test_loop_leaves_good_points_alone(checked):
+    images, truth, looped, plain, loop = checked
+    assert loop.feedback is not None and loop.feedback.alignment_rms < 1.5
+    assert [r.frame for r in looped] == list(range(len(images)))  # in order, none lost
+    for with_loop, without in zip(looped, plain, strict=True):
+        assert [c.point for c in with_loop.feedback] == list(POINT_NAMES)
+        errors = point_errors(without.points, truth["frames"][without.frame]["points"])
+        for check in with_loop.feedback:
+            if errors[check.point] < 6.0:  # a good point
+                assert check.action == "kept", (with_loop.frame, check)
+                assert with_loop.points[check.point] == without.points[check.point]
+
+
+def _pushed(result, name: str, offset: float):
+    """A copy of ``result`` with ``name`` moved vertically by ``offset`` pixels, and its
+    contour with it (a smooth bump over the middle of the mouth)."""
+    bad = copy.deepcopy(result)
+    x, y = bad.points[name]
+    bad.points[name] = (x, y + offset)
+    poly = bad.outer if name.startswith("outer") else bad.inner
+    n = (len(poly) + 2) // 2
+    lower = np.zeros(len(poly), bool)
+    lower[n:] = True
+    part = lower if name.endswith("lower") else ~lower
+    x0, x1 = poly[:, 0].min(), poly[:, 0].max()
+    t = (poly[:, 0] - x0) / (x1 - x0)
+    bump = np.clip(1 - ((t - 0.5) / 0.35) ** 2, 0, 1)
+    poly[part, 1] += offset * bump[part]
+    return bad
+
+
+@pytest.mark.parametrize(
+    "name, push", [("outer_lower", 0.3), ("outer_upper", -0.25), ("inner_lower", 0.3), ("inner_upper", -0.2)]
+)
+def test_a_point_pushed_off_the_lip_is_corrected(checked, name, push):
+    images, truth, looped, plain, loop = checked
+    frame = len(images) - 1
+    true = truth["frames"][frame]["points"]
+    width = np.hypot(*np.subtract(true["corner_right"], true["corner_left"]))
+    bad = _pushed(plain[frame], name, push * width)
+    assert point_errors(bad.points, true)[name] > 18
+    report = {c.point: c for c in loop.feedback.check(images[frame], bad)}
+    assert report[name].action in ("resegmented", "replaced")
+    assert report[name].distance_mns > loop.params.threshold
+    assert report[name].tracked is not None
+    assert point_errors(bad.points, true)[name] < 7.0
+    # The other points were good and stay where they were (but for the middle abscissa).
+    for other in POINT_NAMES:
+        if other != name:
+            assert report[other].action == "kept"
+
+
+def test_a_point_that_cannot_be_found_again_is_replaced_by_the_model(checked):
+    images, truth, looped, plain, loop = checked
+    frame = len(images) - 1
+    true = truth["frames"][frame]["points"]
+    width = np.hypot(*np.subtract(true["corner_right"], true["corner_left"]))
+    # The lower lip painted over with skin: no lip edge left to re-segment there.
+    image = images[frame].copy()
+    x, y = true["outer_lower"]
+    skin = image[int(y + 0.3 * width), int(x)].tolist()
+    cv2.ellipse(image, (int(x), int(y)), (int(0.22 * width), int(0.14 * width)), 0, 0, 360, skin, -1)
+    bad = _pushed(plain[frame], "outer_lower", 0.3 * width)
+    report = {c.point: c for c in loop.feedback.check(image, bad)}
+    assert report["outer_lower"].action == "replaced"
+    assert point_errors(bad.points, true)["outer_lower"] < 8.0
+
+
+def test_corrected_frames_in_the_track_file(rendered, tmp_path):
+    video, truth_path = rendered
+    truth = json.loads(truth_path.read_text())
+    # A highlight on the lower lip from frame 11 on (after the neutral).
+    footage = open_footage(video)
+    broken = tmp_path / "highlight.mp4"
+    writer = cv2.VideoWriter(
+        str(broken), cv2.VideoWriter_fourcc(*"mp4v"), footage.fps, (footage.width, footage.height)
+    )
+    for frame in footage:
+        writer.write(
+            inject_failure(frame.image, truth["frames"][frame.index], "highlight", frame.index, neutral=11)
+        )
+    writer.release()
+    on = track_footage(open_footage(broken)).document
+    off = track_footage(open_footage(broken), feedback=FeedbackParams(enabled=False)).document
+    assert off["feedback"] == {"enabled": False} and all("feedback" not in f for f in off["frames"])
+    assert on["feedback"]["enabled"] and on["feedback"]["camera"]["alignment_rms_px"] < 1.5
+    corrected = [f for f in on["frames"] if f["status"] == "corrected"]
+    assert corrected and all(f["frame"] >= 11 for f in corrected)
+    for f in on["frames"]:
+        assert [c["point"] for c in f["feedback"]] == list(POINT_NAMES)
+        for c in f["feedback"]:
+            assert c["action"] in ("kept", "resegmented", "replaced") and c["distance_mns"] >= 0
+            assert ("tracked" in c) == (c["action"] != "kept")
+
+    # The loop brings the lower lip back: less error than without it.
+    def lower_error(doc):
+        return np.mean(
+            [
+                point_errors(f["points"], truth["frames"][f["frame"]]["points"])["outer_lower"]
+                for f in doc["frames"][11:]
+            ]
+        )
+
+    assert lower_error(on) < lower_error(off) - 3.0
+    # Nothing else changes in the document's layout: the FAPs are there, from the corrected points.
+    assert "calibration" in on and all("faps" in f for f in on["frames"])
+
+
+def test_injected_failures_land_on_the_mouth(rig):
+    image = np.full((288, 360, 3), 128, np.uint8)
+    frame = {
+        "points": {
+            "corner_left": [150, 190],
+            "corner_right": [210, 190],
+            "outer_upper": [180, 182],
+            "outer_lower": [180, 202],
+            "inner_upper": [180, 188],
+            "inner_lower": [180, 194],
+        }
+    }
+    for name in FAILURES:
+        painted = inject_failure(image, frame, name, 45)
+        changed = np.argwhere(np.abs(painted.astype(int) - image).sum(axis=2) > 10)
+        assert len(changed) > 20, name
+        cy, cx = changed.mean(axis=0)
+        assert 130 <= cx <= 225 and 175 <= cy <= 210, (name, cx, cy)
+        np.testing.assert_array_equal(inject_failure(image, frame, name, 3), image)  # not in the neutral
+    with pytest.raises(ValueError, match="unknown failure"):
+        inject_failure(image, frame, "rain", 20)
