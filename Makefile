@@ -26,6 +26,7 @@ bench: $(VENV)/.installed
 
 bench-synthetic: $(VENV)/.installed
 	$(PY) scripts/benchmark_synthetic.py
+	$(PY) scripts/benchmark_feedback.py
 
 clean:
 	rm -rf $(VENV) out

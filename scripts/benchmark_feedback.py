@@ -1,0 +1,274 @@
+"""The feedback loop off against on: injected failures, clean renders, real footage, cost.
+
+    python scripts/benchmark_feedback.py [--clips out/synthetic] [--dev ../shared/data/dev]
+                                         [--out out/bench] [--repeat 3]
+
+* Injected failures (liptrack.synthetic.FAILURES) painted on the clean render: a
+  highlight on the lower lip, a beard-coloured patch at a corner, teeth with a dark gap
+  in the open mouth, a hand over a corner for half a second. Mean control-point error
+  and the points beyond 10 % of the mouth width, loop off and on (target: at least 40 %
+  fewer such points with the loop on).
+* Clean renders (every condition of liptrack.synthetic.CONDITIONS) and the dev clips
+  against the reference landmarker: the loop must not make things worse (mean within
+  0.3 % of the mouth width, median agreement not lower).
+* Cost per frame of the loop on the GRID clips (target: at most 1 ms), one core.
+
+Each clip is tracked once; the loop runs on copies of the same results, so off and on
+differ by the loop alone. Writes out/bench/feedback.md with a plot and contact sheets
+of corrected frames (magenta: corrected points, ring: where the tracker had them).
+"""
+
+from __future__ import annotations
+
+import os
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+import argparse  # noqa: E402
+import copy  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from liptrack.atomic import atomic_path  # noqa: E402
+from liptrack.feedback import FeedbackLoop  # noqa: E402
+from liptrack.footage import open_footage  # noqa: E402
+from liptrack.metrics import point_errors  # noqa: E402
+from liptrack.overlay import contact_sheet, draw_result  # noqa: E402
+from liptrack.synthetic import CONDITIONS, FAILURES, inject_failure  # noqa: E402
+from liptrack.tracker import POINT_NAMES, Tracker  # noqa: E402
+
+DEV_CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")
+
+
+def injected_clip(clips: Path, failure: str) -> tuple[Path, Path]:
+    """The clean render with ``failure`` painted on (cached next to it)."""
+    video, truth_path = clips / f"failure_{failure}.mp4", clips / "clean.truth.json"
+    if not video.exists():
+        truth = json.loads(truth_path.read_text())
+        footage = open_footage(clips / "clean.mp4")
+        with atomic_path(video) as tmp:
+            writer = cv2.VideoWriter(
+                tmp, cv2.VideoWriter_fourcc(*"mp4v"), footage.fps, (footage.width, footage.height)
+            )
+            for frame in footage:
+                writer.write(inject_failure(frame.image, truth["frames"][frame.index], failure, frame.index))
+            writer.release()
+    return video, truth_path
+
+
+def run(video: Path):
+    """Track once; then the loop over copies: (images, results off, results on, loop)."""
+    footage = open_footage(video)
+    tracker = Tracker(fps=footage.fps)
+    images, off = [], []
+    for frame in footage:
+        images.append(frame.image)
+        off.append(tracker.track(frame.image, frame.index, frame.time))
+    loop = FeedbackLoop(footage.width, footage.height)
+    on = []
+    for image, result in zip(images, off, strict=True):
+        on += [r for _, r in loop.push(image, copy.deepcopy(result))]
+    on += [r for _, r in loop.finish()]
+    return images, off, on, loop
+
+
+def errors(results, reference: dict, skip_occluded: bool = True) -> np.ndarray:
+    """(F, 6) errors in % of the mouth width against a track document (NaN: not scored)."""
+    ref = {f["frame"]: f for f in reference["frames"] if f.get("points")}
+    rows = []
+    for r in results:
+        f = ref.get(r.frame)
+        if f is None or not r.tracked:
+            continue
+        e = point_errors(r.points, f["points"])
+        hidden = set(f.get("occluded", [])) if skip_occluded else set()
+        rows.append([np.nan if n in hidden else e[n] for n in POINT_NAMES])
+    return np.array(rows, float).reshape(-1, len(POINT_NAMES))
+
+
+def corrected_sheet(images, results, count=6) -> np.ndarray | None:
+    picked = [r for r in results if r.status == "corrected"]
+    if not picked:
+        return None
+    picked = [picked[i] for i in np.linspace(0, len(picked) - 1, min(count, len(picked))).round().astype(int)]
+    cells = []
+    for r in picked:
+        x0, y0, x1, y1 = r.bbox
+        w = x1 - x0
+        a, b = int(max(0, y0 - 0.6 * w)), int(y1 + 0.6 * w)
+        c, d = int(max(0, x0 - 0.4 * w)), int(x1 + 0.4 * w)
+        pic = draw_result(images[r.frame], r, {ch.point for ch in r.feedback if ch.action != "kept"})[
+            a:b, c:d
+        ]
+        actions = ", ".join(f"{ch.point} {ch.action}" for ch in r.feedback if ch.action != "kept")
+        cells.append((f"{r.frame}: {actions}", pic))
+    return contact_sheet([cells[:3], cells[3:]], cell_height=200)
+
+
+def loop_cost(images, off, repeat: int) -> tuple[float, float]:
+    """Milliseconds per frame of the loop's check (median over frames, best of ``repeat``
+    runs) and of its set-up (rig, model, camera alignment) once."""
+    best, setup = np.inf, np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        loop = FeedbackLoop(images[0].shape[1], images[0].shape[0])
+        setup = min(setup, (time.perf_counter() - t0) * 1e3)
+        times = []
+        for image, result in zip(images, off, strict=True):
+            result = copy.deepcopy(result)
+            t0 = time.perf_counter()
+            loop.push(image, result)
+            times.append((time.perf_counter() - t0) * 1e3)
+        loop.finish()
+        checked = [t for t, r in zip(times, off, strict=True) if r.tracked][12:]  # after the neutral
+        best = min(best, float(np.median(checked)))
+    return best, setup
+
+
+def plot(rows: list[tuple[str, int, int]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    x = np.arange(len(rows))
+    ax.bar(x - 0.2, [r[1] for r in rows], 0.4, label="loop off", color="#999999")
+    ax.bar(x + 0.2, [r[2] for r in rows], 0.4, label="loop on", color="#cc33cc")
+    ax.set_xticks(x, [r[0] for r in rows])
+    ax.set_ylabel("points beyond 10 % of the mouth width")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", default=str(ROOT / "out" / "synthetic"))
+    ap.add_argument("--dev", default=str(ROOT.parent / "shared" / "data" / "dev"))
+    ap.add_argument("--out", default=str(ROOT / "out" / "bench"))
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    clips, dev, out = Path(args.clips), Path(args.dev), Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not (clips / "clean.mp4").exists():
+        sys.path.insert(0, str(ROOT / "scripts"))
+        from render_synthetic import render_clip
+
+        for condition in CONDITIONS.values():
+            render_clip(condition, clips)
+    lines = ["# The feedback loop: off against on", ""]
+
+    lines += [
+        "## Injected failures (on the clean render)",
+        "",
+        "Errors in % of the mouth width, every point scored (a hidden point still has a place).",
+        "",
+        "| failure | mean off | mean on | > 10 % off | > 10 % on | fewer | frames corrected |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    bars, pictures, total = [], [], [0, 0]
+    for failure in FAILURES:
+        video, truth_path = injected_clip(clips, failure)
+        truth = json.loads(truth_path.read_text())
+        images, off, on, _ = run(video)
+        e_off, e_on = errors(off, truth, skip_occluded=False), errors(on, truth, skip_occluded=False)
+        n_off, n_on = int(np.nansum(e_off > 10)), int(np.nansum(e_on > 10))
+        total[0] += n_off
+        total[1] += n_on
+        fewer = 100.0 * (1 - n_on / n_off) if n_off else 0.0
+        corrected = sum(r.status == "corrected" for r in on)
+        lines.append(
+            f"| {failure} | {np.nanmean(e_off):.2f} | {np.nanmean(e_on):.2f} | {n_off} | {n_on} | "
+            f"{fewer:.0f} % | {corrected} |"
+        )
+        bars.append((failure, n_off, n_on))
+        sheet = corrected_sheet(images, on)
+        if sheet is not None:
+            cv2.imwrite(str(out / f"feedback_{failure}.png"), sheet)
+            pictures.append(f"### {failure}\n\n![{failure}](feedback_{failure}.png)\n")
+    fewer = 100.0 * (1 - total[1] / total[0]) if total[0] else 0.0
+    verdict = "met" if fewer >= 40 else "NOT met"
+    lines += [
+        "",
+        f"All failures: {total[0]} -> {total[1]} points beyond 10 %, {fewer:.0f} % fewer "
+        f"(target ≥ 40 %: {verdict}).",
+        "",
+    ]
+    plot(bars, out / "feedback_failures.png")
+    lines += ["![points beyond 10 %](feedback_failures.png)", ""]
+
+    lines += [
+        "## Clean renders: never worse",
+        "",
+        "| condition | mean off | mean on | change | > 10 % off | > 10 % on | within 0.3 % |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name in CONDITIONS:
+        video, truth_path = clips / f"{name}.mp4", clips / f"{name}.truth.json"
+        if not video.exists():
+            continue
+        truth = json.loads(truth_path.read_text())
+        _, off, on, _ = run(video)
+        e_off, e_on = errors(off, truth), errors(on, truth)
+        change = np.nanmean(e_on) - np.nanmean(e_off)
+        lines.append(
+            f"| {name} | {np.nanmean(e_off):.2f} | {np.nanmean(e_on):.2f} | {change:+.2f} | "
+            f"{int(np.nansum(e_off > 10))} | {int(np.nansum(e_on > 10))} | "
+            f"{'yes' if change <= 0.3 else 'NO'} |"
+        )
+
+    if dev.is_dir():
+        lines += [
+            "",
+            "## Dev footage against the reference landmarker (dlib): never worse",
+            "",
+            "| clip | median off | median on | mean off | mean on | frames corrected | loop ms/frame "
+            "| set-up ms | notes |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for clip in DEV_CLIPS:
+            video = dev / clip
+            reference = dev / "reference" / f"{Path(clip).stem}.dlib68.json"
+            if not (video.exists() and reference.exists()):
+                continue
+            ref = json.loads(reference.read_text())
+            images, off, on, loop = run(video)
+            e_off, e_on = errors(off, ref), errors(on, ref)
+            cost, setup = loop_cost(images, off, args.repeat) if clip.startswith("grid") else (np.nan, np.nan)
+            notes = "; ".join(loop.describe().get("notes", [])) or "-"
+            lines.append(
+                f"| {clip} | {np.nanmedian(e_off):.2f} | {np.nanmedian(e_on):.2f} | "
+                f"{np.nanmean(e_off):.2f} | "
+                f"{np.nanmean(e_on):.2f} | {sum(r.status == 'corrected' for r in on)} | "
+                + (f"{cost:.2f}" if np.isfinite(cost) else "-")
+                + " | "
+                + (f"{setup:.0f}" if np.isfinite(setup) else "-")
+                + f" | {notes} |"
+            )
+        lines += [
+            "",
+            "Cost target: at most 1 ms per frame on the GRID clips "
+            "(median over the checked frames, one core).",
+        ]
+    else:
+        lines += ["", f"(dev footage not found at {dev}: real-footage rows skipped)"]
+    lines += ["", "## Corrected frames", ""] + pictures
+    report = "\n".join(lines) + "\n"
+    (out / "feedback.md").write_text(report)
+    print(report)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
