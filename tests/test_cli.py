@@ -82,6 +82,27 @@ def test_carphone_end_to_end(carphone_track, carphone):
         assert f["points"]["outer_upper"][1] <= f["points"]["outer_lower"][1]
 
 
+def test_carphone_feedback(carphone_track, carphone, tmp_path):
+    out, doc = carphone_track
+    loop = doc["feedback"]
+    assert loop["enabled"] and loop["camera"]["alignment_rms_px"] < 1.5 and loop["calibration_frames"][0] == 0
+    for f in doc["frames"]:
+        if f["status"] == "lost":
+            continue
+        assert [c["point"] for c in f["feedback"]] == list(POINT_NAMES)
+        changed = [c for c in f["feedback"] if c["action"] != "kept"]
+        assert (f["status"] == "corrected") == bool(changed)
+        for c in changed:
+            # A correction is a small move: never farther than the mouth is wide.
+            width = np.hypot(*np.subtract(f["points"]["corner_right"], f["points"]["corner_left"]))
+            assert np.hypot(*np.subtract(c["tracked"], f["points"][c["point"]])) < width
+    code, _, err = run_cli("track", carphone, "-o", tmp_path / "off.json", "--no-feedback", "-q")
+    assert code == 0, err
+    off = json.loads((tmp_path / "off.json").read_text())
+    assert off["feedback"] == {"enabled": False}
+    assert all(f["status"] != "corrected" and "feedback" not in f for f in off["frames"])
+
+
 def test_carphone_faps(carphone_track):
     out, doc = carphone_track
     cal = doc["calibration"]
@@ -214,6 +235,7 @@ def _bad_inputs(tmp: Path):
         "unwritable": ([good, "-o", tmp / "no_such_dir" / "t.json"], "does not exist"),
         "output is a folder": ([good, "-o", empty_dir], "is a folder"),
         "bad overlay type": ([good, "--overlay", tmp / "o.xyz"], "unknown overlay type"),
+        "bad feedback threshold": ([good, "--feedback-threshold", "0"], "--feedback-threshold"),
     }
 
 
@@ -231,6 +253,7 @@ def _bad_inputs(tmp: Path):
         "unwritable",
         "output is a folder",
         "bad overlay type",
+        "bad feedback threshold",
     ],
 )
 def test_bad_input_is_one_clear_line(case, tmp_path):
