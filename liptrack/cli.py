@@ -10,9 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from .atomic import OutputError, check_writable
+from .bake import bake
 from .calibration import CalibrationError
 from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
 from .fapfile import FapFileError, write_fap
@@ -20,6 +19,7 @@ from .faps import AnimationParams, add_faps, fap_stream
 from .feedback import FeedbackParams
 from .footage import FootageError, open_footage, sample_clip
 from .retarget import MappingError, load_mapping
+from .rig import RigError
 from .session import TrackOutputs, track_footage
 from .tracker import TRACKED, TrackerParams
 from .trackfile import TrackFileError, read_track, write_track
@@ -147,50 +147,50 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def cmd_demo(args) -> int:
-    """The README's main job: track the bundled sample clip and write pictures to look at."""
-    folder = Path(args.out)
-    folder.mkdir(parents=True, exist_ok=True)
-    footage = open_footage(sample_clip())
-    outputs = TrackOutputs(
-        json=folder / "carphone.track.json",
-        overlay=folder / "carphone_overlay.mp4",
-        sheet=folder / "carphone_stages.png",
-        fap=folder / "carphone.fap",
+def cmd_bake(args) -> int:
+    """Footage to animated rig files (USD, glTF, .fap, JSON, CSV) in one command."""
+    footage = open_footage(args.input, fps=args.fps)
+    face = _face_box(args.face, footage.path, footage.width, footage.height) if args.face else None
+    outs = args.out or [footage.path.stem + ".usdc"]
+    run = bake(
+        footage,
+        outs,
+        rig_path=args.rig,
+        animation=_animation(args),
+        feedback=_feedback(args),
+        tracker=TrackerParams(face=face),
+        overlay=args.overlay,
+        preview=args.preview,
+        progress=not args.quiet,
     )
-    run = track_footage(footage, TrackerParams(), outputs, progress=True)
-    print(_summary(run, outputs.json), file=sys.stderr)
-    rig_png = folder / "carphone_rig.png"
-    _write_rig_sheet(rig_png, footage, run)
-    for p in (outputs.overlay, outputs.sheet, outputs.fap, rig_png):
-        print(f"  wrote {p}", file=sys.stderr)
+    print(_summary(run.track, None), file=sys.stderr)
+    if run.track.warning:
+        print(f"liptrack: warning: {run.track.warning}", file=sys.stderr)
+    for path in run.written:
+        print(f"  wrote {path}", file=sys.stderr)
     return 0
 
 
-def _write_rig_sheet(path: Path, footage, run, count: int = 4) -> None:
-    """Footage next to the default rig posed with its weights, on telling frames: the
-    neutral, the widest jaw opening, the strongest smile and the middle of the clip."""
-    import cv2
-
-    from .atomic import atomic_path
-    from .overlay import rig_sheet
-    from .rig import load_rig
-
-    frames = run.document["frames"]
-    if not frames or "weights" not in frames[0]:
-        return
-    jaw = [f["faps"].get("3", 0) for f in frames]
-    smile = [f["faps"].get("59", 0) + f["faps"].get("60", 0) for f in frames]
-    chosen = sorted({0, int(np.argmax(jaw)), int(np.argmax(smile)), len(frames) // 2})[:count]
-    results = {r.frame: r for r in run.results}
-    picked = []
-    for frame in footage:
-        if frame.index in chosen:
-            picked.append(
-                (frame.index, frame.image, results.get(frame.index), frames[frame.index]["weights"])
-            )
-    with atomic_path(path) as tmp:
-        cv2.imwrite(tmp, rig_sheet(picked, load_rig()))
+def cmd_demo(args) -> int:
+    """The README's main job: bake the bundled sample clip onto the default rig, with
+    pictures to look at."""
+    folder = Path(args.out)
+    folder.mkdir(parents=True, exist_ok=True)
+    footage = open_footage(sample_clip())
+    stem = folder / "carphone"
+    outs = [stem.with_suffix(s) for s in (".usdc", ".glb", ".fap", ".csv")] + [folder / "carphone.track.json"]
+    run = bake(
+        footage,
+        outs,
+        overlay=folder / "carphone_overlay.mp4",
+        preview=folder / "carphone_rig.png",
+        stages=folder / "carphone_stages.png",
+        progress=True,
+    )
+    print(_summary(run.track, None), file=sys.stderr)
+    for path in run.written:
+        print(f"  wrote {path}", file=sys.stderr)
+    return 0
 
 
 def _animation_options(p: argparse.ArgumentParser) -> None:
@@ -268,7 +268,25 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--fap", metavar="OUT.fap", help="also write the FAP stream as a .fap file")
     _animation_options(c)
     c.set_defaults(func=cmd_calibrate)
-    d = sub.add_parser("demo", help="track the bundled carphone clip and write JSON, overlay and stages")
+    b = sub.add_parser("bake", help="track a video and write the animated rig: USD, glTF, .fap, JSON, CSV")
+    b.add_argument("input", help="video file or folder of images")
+    b.add_argument(
+        "--out",
+        action="append",
+        metavar="FILE",
+        help="output, by suffix: .usd .usda .usdc .glb .gltf .fap .json .csv (repeatable; "
+        "default INPUT_NAME.usdc here)",
+    )
+    b.add_argument("--rig", metavar="RIG.usd", help="the rig to animate (default: the default head)")
+    b.add_argument("--overlay", metavar="OUT.mp4", help="also draw the tracking over the footage")
+    b.add_argument("--preview", metavar="OUT.png", help="a few frames next to the posed rig")
+    b.add_argument("--face", metavar="X,Y,W,H", help="face box in pixels instead of the face detector")
+    b.add_argument("--fps", type=float, help="frame rate for image folders (default 25)")
+    _animation_options(b)
+    _feedback_options(b)
+    b.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    b.set_defaults(func=cmd_bake)
+    d = sub.add_parser("demo", help="bake the bundled carphone clip: USD, GLB, .fap, overlay, preview")
     d.add_argument("--out", default="out/demo", help="folder for the outputs (default out/demo)")
     d.set_defaults(func=cmd_demo)
     return parser
@@ -289,6 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         FapFileError,
         CalibrationError,
         MappingError,
+        RigError,
         ValueError,
     ) as exc:
         print(f"liptrack: {exc}", file=sys.stderr)

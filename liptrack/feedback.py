@@ -35,8 +35,9 @@ from .calibration import NEUTRAL_FRAMES, Calibration, CalibrationError, HeadPose
 from .camera import PinholeCamera, align_camera
 from .faps import FAP_NUMBERS, FAPS, faps_from_points
 from .kmeans import LIPS, KMeansParams, classify
-from .lipmodel import SAMPLES, LipModel, MeshCaster, RayCaster
+from .lipmodel import SAMPLES, LipModel, MeshCaster, ModelError, RayCaster
 from .lux import lux
+from .retarget import Mapping, default_rig_mapping
 from .rig import DEFAULT_RIG, Rig, load_rig
 from .tracker import PAPER_POINTS, POINT_NAMES, FrameResult
 
@@ -749,6 +750,7 @@ class FeedbackLoop:
     model: LipModel | None = None
     mirrored: bool = False
     frame_range: tuple[int, int] | None = None
+    mapping: Mapping | None = None  # FAPs to this rig's keys (default: the rig's own)
     caster: RayCaster | None = None
     feedback: LipFeedback | None = None
     note: str | None = None  # why frames went unchecked, if any did
@@ -757,7 +759,16 @@ class FeedbackLoop:
     def __post_init__(self):
         if self.model is None:
             self.rig = self.rig or load_rig(DEFAULT_RIG)
-            self.model = LipModel.from_rig(self.rig)
+            # The model moves with the table that drives this rig's keys: the one given if
+            # the rig has its keys, else the rig's own (its keys' reference magnitudes).
+            mapping = self.mapping
+            if mapping is None or any(n not in self.rig.shape_names for n in mapping.names):
+                mapping = default_rig_mapping(self.rig.references) if self.rig.references else None
+            if mapping is None:
+                raise ModelError(
+                    f"rig {self.rig.name!r}: no mapping table drives its shape keys, so the loop has no model"
+                )
+            self.model = LipModel.from_rig(self.rig, mapping)
         if self.caster is None:
             self.caster = MeshCaster(self.model.rig)
 

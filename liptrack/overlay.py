@@ -154,14 +154,12 @@ def rig_sheet(
 
     camera = front_camera(rig.points, width=round(height * 0.85), height=height, distance=0.55)
     triangles = rig.triangles()
+    colours = rig.colours if rig.colours is not None else np.full(rig.points.shape, 0.7)
     rows = []
     for index, image, result, weights in frames:
         shown = draw_result(image, result) if result is not None else image
         posed = render(
-            rig.pose({k: v for k, v in weights.items() if k in rig.shape_names}),
-            triangles,
-            rig.colours,
-            camera,
+            rig.pose({k: v for k, v in weights.items() if k in rig.shape_names}), triangles, colours, camera
         )
-        rows.append([(f"footage #{index}", shown), ("default rig", posed)])
+        rows.append([(f"footage #{index}", shown), (f"rig {rig.name}", posed)])
     return contact_sheet(rows, cell_height=height)

@@ -85,16 +85,15 @@ class Rig:
         return posed
 
     def triangles(self) -> np.ndarray:
-        """(T, 3) triangle fan of every face."""
-        tris = []
-        start = 0
-        for n in self.face_counts:
-            for j in range(1, n - 1):
-                tris.append(
-                    (self.face_indices[start], self.face_indices[start + j], self.face_indices[start + j + 1])
-                )
-            start += n
-        return np.array(tris, np.int32)
+        """(T, 3) triangle fan of every face, in face order."""
+        counts = self.face_counts.astype(np.int64)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        fans = np.maximum(counts - 2, 0)
+        first = np.repeat(starts, fans)
+        # The j-th fan triangle of a face: corners 0, j + 1, j + 2.
+        j = np.arange(fans.sum()) - np.repeat(np.cumsum(fans) - fans, fans)
+        idx = self.face_indices
+        return np.stack([idx[first], idx[first + j + 1], idx[first + j + 2]], axis=1).astype(np.int32)
 
 
 # -- USD ------------------------------------------------------------------------------

@@ -23,7 +23,9 @@ from .fapfile import write_fap
 from .faps import AnimationParams, add_faps, fap_stream
 from .feedback import FeedbackLoop, FeedbackParams
 from .footage import Footage
+from .lipmodel import ModelError
 from .overlay import draw_result, stage_images, stages_sheet
+from .retarget import Mapping, load_mapping
 from .tracker import FrameResult, Tracker, TrackerParams
 from .trackfile import track_document, write_track
 
@@ -146,16 +148,22 @@ def track_footage(
     interrupted = None
     bar = None
     loop = None
+    warnings: list[str] = []
     if feedback is not None and feedback.enabled and not stills:
         anim = animation or DEFAULT_ANIMATION
-        loop = FeedbackLoop(
-            footage.width,
-            footage.height,
-            feedback,
-            rig=rig,
-            mirrored=anim.mirrored,
-            frame_range=anim.frame_range,
-        )
+        mapping = anim.mapping if isinstance(anim.mapping, Mapping) else load_mapping(anim.mapping)
+        try:
+            loop = FeedbackLoop(
+                footage.width,
+                footage.height,
+                feedback,
+                rig=rig,
+                mirrored=anim.mirrored,
+                frame_range=anim.frame_range,
+                mapping=mapping,
+            )
+        except ModelError as exc:
+            warnings.append(f"no feedback loop: {exc}")
 
     def emit(image: np.ndarray, result: FrameResult) -> None:
         """Outputs of one finished frame (the loop may hold frames back until the neutral)."""
@@ -209,18 +217,18 @@ def track_footage(
     )
     if overlay is not None:
         overlay.close(ok=bool(frames_json))
-    warning = None
     if animation is not None and frames_json:
         try:
             add_faps(
                 document, animation.frame_range, animation.mirrored, animation.dynamics, animation.mapping
             )
         except CalibrationError as exc:
-            warning = f"no FAPs: {exc}"
+            warnings.append(f"no FAPs: {exc}")
     if outputs.fap is not None and "calibration" in document:
         write_fap(outputs.fap, fap_stream(document, footage.path.stem))
-    elif outputs.fap is not None and warning is None:
-        warning = "no FAPs: nothing was tracked"
+    elif outputs.fap is not None and not any(w.startswith("no FAPs") for w in warnings):
+        warnings.append("no FAPs: nothing was tracked")
+    warning = "; ".join(warnings) or None
     if outputs.json is not None:
         write_track(outputs.json, document)
     if outputs.sheet is not None and sheet:

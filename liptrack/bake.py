@@ -1,0 +1,166 @@
+"""Footage to animated rig files in one call: track, calibrate, convert, filter, correct
+through the feedback loop, and write USD, glTF, .fap, the track JSON and a CSV.
+
+Everything a bake will write is checked before any frame is tracked (known file types,
+writable folders, a rig with the keys the mapping drives), so a bad argument costs no
+time and leaves nothing behind. Frames are streamed; every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import OutputError, atomic_path, check_writable
+from .export import GLTF_SUFFIXES, USD_SUFFIXES, Animation, check_shapes, write_csv, write_gltf, write_usd
+from .faps import AnimationParams
+from .feedback import FeedbackParams
+from .footage import Footage
+from .retarget import Mapping, load_mapping
+from .rig import DEFAULT_RIG, Rig, RigError, load_rig
+from .session import TrackOutputs, TrackRun, check_overlay_path, track_footage
+from .tracker import TrackerParams
+
+#: Output types by suffix.
+KINDS = {**{s: "usd" for s in USD_SUFFIXES}, **{s: "gltf" for s in GLTF_SUFFIXES}, ".fap": "fap"}
+KINDS.update({".json": "json", ".csv": "csv"})
+
+
+@dataclass
+class BakeRun:
+    track: TrackRun
+    animation: Animation | None
+    written: list[Path] = field(default_factory=list)
+
+
+def output_kind(path: str | os.PathLike) -> str:
+    """The type of an output file from its suffix, or a clear error."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in KINDS:
+        known = ", ".join(sorted(KINDS))
+        raise OutputError(f"{path}: unknown output type '{suffix or '(none)'}' (use one of {known})")
+    return KINDS[suffix]
+
+
+def rig_and_mapping(rig_path: str | os.PathLike | None, mapping: Mapping | str | None) -> tuple[Rig, Mapping]:
+    """The rig to animate and the table that drives its keys, checked against each other.
+
+    The default rig uses its own table; another rig uses ``mapping`` (a built-in name,
+    a file, or a Mapping) and must have every key the table drives.
+    """
+    path = Path(rig_path) if rig_path else DEFAULT_RIG
+    rig = load_rig(path)
+    table = mapping if isinstance(mapping, Mapping) else load_mapping(mapping or "default")
+    check_shapes(rig, Animation(table.names, np.zeros((0, len(table.names))), 25.0), str(path))
+    return rig, table
+
+
+def bake(
+    footage: Footage,
+    outputs: list[str | os.PathLike],
+    rig_path: str | os.PathLike | None = None,
+    animation: AnimationParams | None = None,
+    feedback: FeedbackParams | None = None,
+    tracker: TrackerParams | None = None,
+    overlay: str | os.PathLike | None = None,
+    preview: str | os.PathLike | None = None,
+    stages: str | os.PathLike | None = None,
+    progress: bool = False,
+    cancel: Callable[[], bool] | None = None,
+) -> BakeRun:
+    """Track ``footage`` and write every file of ``outputs`` (their suffixes say what).
+
+    ``animation`` (calibration range, mirroring, dynamics, mapping) defaults to
+    AnimationParams(); ``overlay`` is the tracking drawn over the footage; ``preview``
+    a picture of a few frames next to the rig posed with their weights; ``stages`` a
+    contact sheet of the analysis stages (the paper's figures 2-5).
+    """
+    animation = animation or AnimationParams()
+    feedback = FeedbackParams() if feedback is None else feedback
+    kinds = [(Path(p), output_kind(p)) for p in outputs]
+    for path, _ in kinds:
+        check_writable(path)
+    if overlay is not None:
+        check_overlay_path(overlay)
+    for picture in (preview, stages):
+        if picture is not None:
+            check_writable(picture)
+    rig, table = rig_and_mapping(rig_path, animation.mapping)
+    animation = AnimationParams(animation.frame_range, animation.mirrored, animation.dynamics, table)
+    by_kind = {k: p for p, k in kinds}
+    track = track_footage(
+        footage,
+        tracker,
+        TrackOutputs(
+            json=by_kind.get("json"),
+            overlay=Path(overlay) if overlay else None,
+            fap=by_kind.get("fap"),
+            sheet=Path(stages) if stages else None,
+        ),
+        progress=progress,
+        cancel=cancel,
+        animation=animation,
+        feedback=feedback,
+        rig=rig,
+    )
+    written = [p for p, k in kinds if k in ("json", "fap") and p.exists()]
+    written += [Path(p) for p in (overlay, stages) if p is not None and Path(p).exists()]
+    if "calibration" not in track.document:
+        return BakeRun(track, None, written)
+    anim = Animation.from_document(track.document)
+    steps = [(p, k) for p, k in kinds if k in ("usd", "gltf", "csv")]
+    bar = None
+    if progress and steps:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(steps), file=sys.stderr, unit="file", desc="writing", leave=False)
+    for path, kind in steps:
+        if kind == "usd":
+            write_usd(path, rig, anim)
+        elif kind == "gltf":
+            write_gltf(path, rig, anim)
+        else:
+            write_csv(path, track.document)
+        written.append(path)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    if preview is not None:
+        write_preview(preview, footage, track, rig)
+        written.append(Path(preview))
+    return BakeRun(track, anim, written)
+
+
+def write_preview(path: str | os.PathLike, footage: Footage, run: TrackRun, rig: Rig, count: int = 4) -> None:
+    """Footage next to the rig posed with that frame's weights, on telling frames: the
+    neutral, the widest jaw opening, the strongest smile and the middle of the clip."""
+    import cv2
+
+    from .overlay import rig_sheet
+
+    frames = run.document["frames"]
+    if not frames or "weights" not in frames[0]:
+        return
+    jaw = [f.get("faps", {}).get("3", 0) for f in frames]
+    smile = [f.get("faps", {}).get("59", 0) + f.get("faps", {}).get("60", 0) for f in frames]
+    chosen = sorted({0, int(np.argmax(jaw)), int(np.argmax(smile)), len(frames) // 2})[:count]
+    results = {r.frame: r for r in run.results}
+    picked = []
+    for frame in footage:
+        if frame.index in chosen:
+            picked.append(
+                (frame.index, frame.image, results.get(frame.index), frames[frame.index]["weights"])
+            )
+        if frame.index >= chosen[-1]:
+            break
+    with atomic_path(path) as tmp:
+        cv2.imwrite(tmp, rig_sheet(picked, rig))
+
+
+__all__ = ["BakeRun", "KINDS", "bake", "output_kind", "rig_and_mapping", "write_preview", "RigError"]
