@@ -82,9 +82,7 @@ def bake(
     """
     animation = animation or AnimationParams()
     feedback = FeedbackParams() if feedback is None else feedback
-    kinds = [(Path(p), output_kind(p)) for p in outputs]
-    for path, _ in kinds:
-        check_writable(path)
+    kinds = [(check_writable(p), output_kind(p)) for p in outputs]
     if overlay is not None:
         check_overlay_path(overlay)
     for picture in (preview, stages):
