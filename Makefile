@@ -23,6 +23,7 @@ test: $(VENV)/.installed
 bench: $(VENV)/.installed
 	$(PY) scripts/benchmark_tracker.py
 	$(PY) scripts/benchmark_faps.py
+	$(PY) scripts/benchmark_bake.py
 
 bench-synthetic: $(VENV)/.installed
 	$(PY) scripts/benchmark_synthetic.py

@@ -283,3 +283,15 @@ def test_blender_imports_the_animation(baked, tmp_path, kind):
         # The importer takes the stage's frame range (its rate stays in the stage's
         # timeCodesPerSecond, checked above: Blender leaves the scene's own).
         assert got["scene"] == [0, anim.frame_count - 1]
+
+
+def test_the_bake_never_imports_bpy(carphone, tmp_path):
+    code = (
+        "import sys\n"
+        "from liptrack.cli import main\n"
+        f"assert main(['bake', {str(carphone)!r}, '--out', {str(tmp_path / 'a.usdc')!r}, '--out', "
+        f"{str(tmp_path / 'a.glb')!r}, '-q']) == 0\n"
+        "assert 'bpy' not in sys.modules, 'the bake imported bpy'\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-1000:]
