@@ -105,10 +105,13 @@ def bake(
         animation=animation,
         feedback=feedback,
         rig=rig,
+        reraise=False,  # a Ctrl-C still writes the animation of the frames done
     )
     written = [p for p, k in kinds if k in ("json", "fap") and p.exists()]
     written += [Path(p) for p in (overlay, stages) if p is not None and Path(p).exists()]
     if "calibration" not in track.document:
+        if track.interrupted:
+            raise KeyboardInterrupt
         return BakeRun(track, None, written)
     anim = Animation.from_document(track.document)
     steps = [(p, k) for p, k in kinds if k in ("usd", "gltf", "csv")]
@@ -132,6 +135,8 @@ def bake(
     if preview is not None:
         write_preview(preview, footage, track, rig)
         written.append(Path(preview))
+    if track.interrupted:
+        raise KeyboardInterrupt
     return BakeRun(track, anim, written)
 
 

@@ -52,6 +52,7 @@ class TrackRun:
     results: list[FrameResult] = field(default_factory=list)
     cancelled: bool = False
     warning: str | None = None
+    interrupted: bool = False  # cancelled by Ctrl-C (re-raised unless asked not to)
 
 
 class _OverlayWriter:
@@ -107,11 +108,14 @@ def track_footage(
     animation: AnimationParams | None = DEFAULT_ANIMATION,
     feedback: FeedbackParams | None = DEFAULT_FEEDBACK,
     rig=None,
+    reraise: bool = True,
 ) -> TrackRun:
     """Track every frame of ``footage`` and write the requested outputs.
 
     ``on_frame`` sees each result as it comes; ``cancel`` returning True stops the
-    run, which then writes what was done. Ctrl-C does the same and re-raises.
+    run, which then writes what was done. Ctrl-C does the same and re-raises (unless
+    ``reraise`` is False: then ``TrackRun.interrupted`` says so, for a caller that has
+    more to write before it stops).
     ``stills``: the images are unrelated photos, so no state is carried between them.
     ``animation``: calibrate on the track and add FAPs (see faps.add_faps); None skips it.
     ``feedback``: the loop that checks every frame against the 3-D model (``rig``, the
@@ -234,9 +238,9 @@ def track_footage(
     if outputs.sheet is not None and sheet:
         with atomic_path(outputs.sheet) as tmp:
             cv2.imwrite(tmp, stages_sheet(sheet))
-    if interrupted is not None:
+    if interrupted is not None and reraise:
         raise interrupted
-    return TrackRun(document, results, cancelled, warning)
+    return TrackRun(document, results, cancelled, warning, interrupted is not None)
 
 
 def _write_stages(folder: Path, result: FrameResult) -> None:

@@ -295,3 +295,22 @@ def test_the_bake_never_imports_bpy(carphone, tmp_path):
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-1000:]
+
+
+def test_a_cancelled_bake_keeps_the_frames_done(carphone, tmp_path):
+    calls = []
+
+    def cancel():  # asked before each frame: stop after 40
+        calls.append(1)
+        return len(calls) > 40
+
+    run = bake(
+        open_footage(carphone), [tmp_path / "c.usdc", tmp_path / "c.glb", tmp_path / "c.json"], cancel=cancel
+    )
+    assert run.track.cancelled and run.animation.frame_count == 40
+    from pxr import Usd
+
+    assert Usd.Stage.Open(str(tmp_path / "c.usdc")).GetEndTimeCode() == 39
+    times, _ = gltf_weights(*read_glb(tmp_path / "c.glb"))
+    assert len(times) == 40
+    assert json.loads((tmp_path / "c.json").read_text())["cancelled"] is True
