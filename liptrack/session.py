@@ -109,8 +109,11 @@ def track_footage(
     feedback: FeedbackParams | None = DEFAULT_FEEDBACK,
     rig=None,
     reraise: bool = True,
+    model=None,
+    caster=None,
 ) -> TrackRun:
-    """Track every frame of ``footage`` and write the requested outputs.
+    """Track every frame of ``footage`` and write the requested outputs (a TrackJob run
+    to the end in one go).
 
     ``on_frame`` sees each result as it comes; ``cancel`` returning True stops the
     run, which then writes what was done. Ctrl-C does the same and re-raises (unless
@@ -120,10 +123,78 @@ def track_footage(
     ``animation``: calibrate on the track and add FAPs (see faps.add_faps); None skips it.
     ``feedback``: the loop that checks every frame against the 3-D model (``rig``, the
     default rig when None) and corrects bad points (see feedback.py); None or
-    ``enabled=False`` turns it off, and it is off for ``stills``.
+    ``enabled=False`` turns it off, and it is off for ``stills``; ``model`` and ``caster``
+    give the loop its lip model and ray caster (Blender passes its own).
     When nothing can be calibrated (no tracked frame), the track has no FAPs and
     ``TrackRun.warning`` says why.
     """
+    job = TrackJob(
+        footage, params, outputs, progress, on_frame, cancel, stills, animation, feedback, rig, model, caster
+    )
+    try:
+        while not job.done:
+            job.step()
+    except KeyboardInterrupt:
+        # Caught between frames: stop, write what was done, then stop the caller too.
+        job.cancel()
+        while not job.done:
+            job.step()
+        job.result.cancelled = job.result.interrupted = True
+        if reraise:
+            raise
+    if job.result.interrupted and reraise:
+        raise KeyboardInterrupt
+    return job.result
+
+
+class TrackJob:
+    """A tracking run taken a slice of time at a time, for a UI that must stay responsive
+    (Blender's modal operator): ``step(seconds)`` tracks frames for about that long,
+    ``cancel()`` makes the next step finish with the frames done, ``done`` and ``result``
+    (a TrackRun) tell when it is over, ``frames_done`` / ``frame_count`` how far it is.
+    The same loop runs the command line (track_footage), scripts and Blender."""
+
+    def __init__(self, footage: Footage, *args):
+        self.frame_count = footage.frame_count
+        self.frames_done = 0
+        self.done = False
+        self.result: TrackRun | None = None
+        self._cancelled = False
+        self._steps = _track_steps(footage, *args, lambda: self._cancelled)
+
+    def cancel(self) -> None:
+        self._cancelled = True
+
+    def step(self, seconds: float = 0.05) -> None:
+        import time
+
+        end = time.perf_counter() + seconds
+        try:
+            while not self.done:
+                self.frames_done = next(self._steps)
+                if time.perf_counter() >= end:
+                    return
+        except StopIteration as stop:
+            self.done, self.result = True, stop.value
+
+
+def _track_steps(
+    footage: Footage,
+    params,
+    outputs,
+    progress,
+    on_frame,
+    cancel,
+    stills,
+    animation,
+    feedback,
+    rig,
+    model,
+    caster,
+    stopped,
+):
+    """The tracking loop as a generator: yields the number of frames done after each
+    frame, returns the TrackRun (see track_footage for the arguments)."""
     outputs = outputs or TrackOutputs()
     for p in (outputs.json, outputs.sheet, outputs.fap):
         if p is not None and p.parent != outputs.debug:
@@ -162,9 +233,11 @@ def track_footage(
                 footage.height,
                 feedback,
                 rig=rig,
+                model=model,
                 mirrored=anim.mirrored,
                 frame_range=anim.frame_range,
                 mapping=mapping,
+                caster=caster,
             )
         except ModelError as exc:
             warnings.append(f"no feedback loop: {exc}")
@@ -190,8 +263,8 @@ def track_footage(
 
         bar = tqdm(total=footage.frame_count, file=sys.stderr, unit="frame", desc="tracking", leave=False)
     try:
-        for frame in footage:
-            if cancel is not None and cancel():
+        for count, frame in enumerate(footage):
+            if stopped() or (cancel is not None and cancel()):
                 cancelled = True
                 break
             if stills:
@@ -202,6 +275,7 @@ def track_footage(
                 emit(image, done)
             if bar is not None:
                 bar.update(1)
+            yield count + 1
     except KeyboardInterrupt as exc:
         cancelled, interrupted = True, exc
     finally:
@@ -238,8 +312,6 @@ def track_footage(
     if outputs.sheet is not None and sheet:
         with atomic_path(outputs.sheet) as tmp:
             cv2.imwrite(tmp, stages_sheet(sheet))
-    if interrupted is not None and reraise:
-        raise interrupted
     return TrackRun(document, results, cancelled, warning, interrupted is not None)
 
 
