@@ -1,0 +1,49 @@
+"""What the panels show and the operators read: one PropertyGroup on the scene."""
+
+import bpy
+
+MAPPINGS = [
+    ("DEFAULT", "Default rig", "The default head's keys: a key per FAP direction"),
+    ("ARKIT", "ARKit-style", "jawOpen, mouthSmileLeft ...: for rigs named the ARKit way"),
+    ("CUSTOM", "Custom table", "A liptrack.mapping/1 JSON table for the target's own keys"),
+]
+
+
+class LiptrackSettings(bpy.types.PropertyGroup):
+    clip: bpy.props.PointerProperty(name="Movie Clip", type=bpy.types.MovieClip)
+    target: bpy.props.PointerProperty(
+        name="Face",
+        type=bpy.types.Object,
+        description="The mesh whose shape keys are baked (and ray cast by the feedback loop)",
+        poll=lambda self, obj: obj.type == "MESH",
+    )
+    mapping: bpy.props.EnumProperty(name="Mapping", items=MAPPINGS, default="DEFAULT")
+    mapping_file: bpy.props.StringProperty(name="Table", subtype="FILE_PATH")
+    calibration_start: bpy.props.IntProperty(
+        name="Neutral from",
+        default=-1,
+        min=-1,
+        description="First neutral (closed mouth) frame; -1: automatic",
+    )
+    calibration_end: bpy.props.IntProperty(name="to", default=-1, min=-1)
+    time_constant: bpy.props.FloatProperty(
+        name="Time constant", default=0.03, min=0.0, max=1.0, unit="TIME_ABSOLUTE"
+    )
+    damping: bpy.props.FloatProperty(name="Damping", default=0.8, min=0.05, max=5.0)
+    gains: bpy.props.StringProperty(
+        name="Gains", description="Per-channel gain, e.g. fap03_open_jaw=1.2, jawOpen=0.9"
+    )
+    mirrored: bpy.props.BoolProperty(name="Mirrored (selfie)", default=False)
+    feedback: bpy.props.BoolProperty(name="Feedback loop", default=True)
+    threshold: bpy.props.FloatProperty(name="Threshold (MNS)", default=0.25, min=0.01, max=5.0)
+    status: bpy.props.StringProperty(name="Status", default="")
+
+
+def register():
+    bpy.utils.register_class(LiptrackSettings)
+    bpy.types.Scene.liptrack = bpy.props.PointerProperty(type=LiptrackSettings)
+
+
+def unregister():
+    del bpy.types.Scene.liptrack
+    bpy.utils.unregister_class(LiptrackSettings)
