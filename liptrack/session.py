@@ -160,7 +160,11 @@ class TrackJob:
         self.done = False
         self.result: TrackRun | None = None
         self._cancelled = False
-        self._steps = _track_steps(footage, *args, lambda: self._cancelled)
+        self.limit = 0  # > 0: stop after this many frames, as a cancel would
+        self._steps = _track_steps(footage, *args, self._stopped)
+
+    def _stopped(self) -> bool:
+        return self._cancelled or bool(self.limit and self.frames_done >= self.limit)
 
     def cancel(self) -> None:
         self._cancelled = True

@@ -21,6 +21,7 @@ face's own left, -Y forward (the face looks toward -Y), +Z up; metres.
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -577,6 +578,18 @@ def main(argv: list[str]) -> int:
     write_rig(out, rig)
     write_mapping(
         out.with_suffix("").with_suffix(".map.json") if argv else MAP_OUT, default_rig_mapping(rig.references)
+    )
+    # Beside the USD for importers that drop the mesh's custom data (Blender's): the feature
+    # points and reference magnitudes the Blender extension puts back on the imported mesh.
+    out.with_suffix("").with_suffix(".rig.json").write_text(
+        json.dumps(
+            {
+                "featurePoints": {k: int(v) for k, v in rig.feature_points.items()},
+                "references": {k: float(v) for k, v in rig.references.items()},
+            },
+            indent=1,
+        )
+        + "\n"
     )
     fapu = rig.fapu
     print(

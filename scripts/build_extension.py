@@ -82,8 +82,6 @@ def opencv_wheel(platform: str, cache: Path) -> Path:
 
 
 def stage(out: Path, platforms: list[str]) -> Path:
-    from liptrack.rig import load_rig
-
     staging = out / "extension" / "liptrack"
     if staging.exists():
         shutil.rmtree(staging)
@@ -92,13 +90,8 @@ def stage(out: Path, platforms: list[str]) -> Path:
     )
     rigs = staging / "rigs"
     rigs.mkdir()
-    for name in ("default_head.usdc", "default_head.map.json", "arkit.map.json"):
+    for name in ("default_head.usdc", "default_head.rig.json", "default_head.map.json", "arkit.map.json"):
         shutil.copy2(ROOT / "rigs" / name, rigs / name)
-    rig = load_rig(ROOT / "rigs" / "default_head.usdc")
-    # Blender's USD importer drops the mesh's custom data: the feature points travel beside it.
-    (rigs / "default_head.rig.json").write_text(
-        json.dumps({"featurePoints": rig.feature_points, "references": rig.references}, indent=1)
-    )
     wheels = staging / "wheels"
     wheels.mkdir()
     _pip("wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT))
@@ -124,8 +117,7 @@ def build(out: Path, platforms: list[str]) -> list[Path]:
     for old in before:
         old.unlink()
     args = [sys.executable, str(tool), "build", "--source-dir", str(staging), "--output-dir", str(out)]
-    if len(platforms) > 1:
-        args.append("--split-platforms")
+    args.append("--split-platforms")  # zips named by platform, even for one
     proc = subprocess.run(args, capture_output=True, text=True)
     if proc.returncode:
         raise BuildError(f"blender_ext build failed: {proc.stdout[-800:]} {proc.stderr[-800:]}")

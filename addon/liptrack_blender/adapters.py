@@ -16,7 +16,8 @@ from liptrack.retarget import load_mapping
 from liptrack.rig import Material, Rig
 
 HERE = Path(__file__).resolve().parent
-RIGS = HERE / "rigs"
+# The built extension carries the rig's files; run from the source tree, they are the repo's.
+RIGS = HERE / "rigs" if (HERE / "rigs").is_dir() else HERE.parents[1] / "rigs"
 DEFAULT_RIG = RIGS / "default_head.usdc"
 MAPPING_FILES = {"DEFAULT": RIGS / "default_head.map.json", "ARKIT": RIGS / "arkit.map.json"}
 #: Custom properties the add-rig operator puts on the default head (USD import drops them).
@@ -187,6 +188,12 @@ def scene_frame(clip, scene, index: int) -> float:
     return clip.frame_start + (index - clip.frame_offset) * scene_fps / clip_fps
 
 
+def clip_frame(clip, index: int) -> int:
+    """The Clip Editor's frame of footage frame ``index``: the editor shows the clip frame by
+    frame from ``frame_start`` (after ``frame_offset`` skipped frames), whatever its rate."""
+    return clip.frame_start + index - clip.frame_offset
+
+
 def footage_path(clip) -> Path:
     if clip is None:
         raise AddonError("choose a Movie Clip")
@@ -241,6 +248,8 @@ def bake_weights(obj, document: dict, clip, scene) -> int:
     action = bpy.data.actions.new(f"{obj.name} liptrack")
     key.animation_data_create()
     key.animation_data.action = action
+    if key.animation_data.action_slot is None:
+        key.animation_data.action_slot = action.slots.new(id_type="KEY", name=key.name)
     times = np.array([scene_frame(clip, scene, f["frame"]) for f in frames], np.float32)
     values = np.array([[f["weights"][n] for n in names] for f in frames], np.float32)
     bag = anim_utils.action_ensure_channelbag_for_slot(action, key.animation_data.action_slot)
@@ -270,7 +279,7 @@ def clear_animation(obj) -> None:
 # -- 2D tracks on the clip ---------------------------------------------------------------------
 
 
-def write_tracks(clip, document: dict, scene) -> int:
+def write_tracks(clip, document: dict) -> int:
     """One 2D track per control point, a marker on every frame that has the point."""
     from liptrack.tracker import POINT_NAMES
 
@@ -284,17 +293,13 @@ def write_tracks(clip, document: dict, scene) -> int:
         first = next((f for f in document["frames"] if f.get("points")), None)
         if first is None:
             continue
-        track = tracks.new(
-            name=f"liptrack {name}", frame=int(round(scene_frame(clip, scene, first["frame"])))
-        )
+        track = tracks.new(name=f"liptrack {name}", frame=clip_frame(clip, first["frame"]))
         for f in document["frames"]:
             if not f.get("points"):
                 continue
             x, y = f["points"][name]
             # Normalised, origin at the bottom left (the track file's is the top left).
-            track.markers.insert_frame(
-                int(round(scene_frame(clip, scene, f["frame"]))), co=(x / width, 1 - y / height)
-            )
+            track.markers.insert_frame(clip_frame(clip, f["frame"]), co=(x / width, 1 - y / height))
             count += 1
     return count
 

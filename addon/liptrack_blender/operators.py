@@ -64,6 +64,10 @@ class LIPTRACK_OT_track(bpy.types.Operator, _Reporting):
     bl_idname = "liptrack.track"
     bl_label = "Track Clip"
 
+    frames: bpy.props.IntProperty(
+        name="Frames", default=0, min=0, description="Stop after this many frames (0: the whole clip)"
+    )
+
     _job = None
     _timer = None
     _clip = None
@@ -86,6 +90,7 @@ class LIPTRACK_OT_track(bpy.types.Operator, _Reporting):
             caster = adapters.BVHCaster(target)
         args = (None, TrackOutputs(), False, None, None, False, animation, feedback, rig, model, caster)
         self._job = TrackJob(footage, *args)
+        self._job.limit = self.frames  # stops as ESC does, keeping the frames done
         self._clip = clip
         settings.status = f"tracking {clip.name}: 0/{footage.frame_count}"
 
@@ -107,7 +112,7 @@ class LIPTRACK_OT_track(bpy.types.Operator, _Reporting):
         def work(context):
             self._start(context)
             while not self._job.done:
-                self._job.step(1.0)
+                self._job.step(0.2)
             self._finish(context)
             return {"FINISHED"}
 
@@ -263,7 +268,7 @@ class LIPTRACK_OT_write_tracks(bpy.types.Operator, _Reporting):
     def execute(self, context):
         def work(context):
             settings = _settings(context)
-            count = adapters.write_tracks(settings.clip, adapters.load_document(settings.clip), context.scene)
+            count = adapters.write_tracks(settings.clip, adapters.load_document(settings.clip))
             self.report({"INFO"}, f"{count} markers on {settings.clip.name}")
             return {"FINISHED"}
 
