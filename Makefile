@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= out/demo
 
-.PHONY: demo test bench bench-synthetic lint clean
+.PHONY: demo test bench bench-synthetic extension lint clean
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
@@ -24,6 +24,7 @@ bench: $(VENV)/.installed
 	$(PY) scripts/benchmark_tracker.py
 	$(PY) scripts/benchmark_faps.py
 	$(PY) scripts/benchmark_bake.py
+	$(PY) scripts/benchmark_blender.py
 
 bench-synthetic: $(VENV)/.installed
 	$(PY) scripts/benchmark_synthetic.py
@@ -31,3 +32,8 @@ bench-synthetic: $(VENV)/.installed
 
 clean:
 	rm -rf $(VENV) out
+
+# The Blender extension: one zip per platform (linux-x64, windows-x64, macos-arm64, macos-x64)
+# in build/, each validated by Blender's own extension tool.
+extension: $(VENV)/.installed
+	$(PY) scripts/build_extension.py
