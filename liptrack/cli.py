@@ -171,6 +171,73 @@ def cmd_bake(args) -> int:
     return 0
 
 
+def _address(text: str, default_port: int) -> tuple[str, int]:
+    host, _, port = text.rpartition(":") if ":" in text else (text, "", str(default_port))
+    try:
+        return host or "127.0.0.1", int(port)
+    except ValueError:
+        raise UsageError(f"{text!r}: expected HOST:PORT, e.g. 127.0.0.1:{default_port}") from None
+
+
+def cmd_live(args) -> int:
+    """Track a camera or a video and stream its FAPs to a receiver."""
+    import numpy as np
+
+    from .live import CameraFrames, send
+
+    if (args.camera is None) == (args.video is None):
+        raise UsageError("give --camera N or --video FILE")
+    frames = CameraFrames(args.camera) if args.camera is not None else open_footage(args.video)
+    address = _address(args.to, LIVE_PORT)
+    animation = _animation(args)
+    stats = send(
+        frames,
+        address,
+        realtime=args.realtime or args.camera is not None,
+        limit=args.frames or 0,
+        params=_feedback(args),
+        mirrored=animation.mirrored,
+        frame_range=animation.frame_range,
+    )
+    work = np.array(stats["work_ms"]) if stats["work_ms"] else np.zeros(1)
+    print(
+        f"liptrack live: {stats['frames']} frames to {address[0]}:{address[1]}, "
+        f"{stats['bit_rate'] / 1000:.2f} kbit/s in all (FAP frames {stats['fap_bit_rate'] / 1000:.2f}), "
+        f"{stats['answered']} ROI requests answered; tracking {np.median(work):.1f} ms a frame (median)",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def cmd_receive(args) -> int:
+    """Receive a FAP stream, check it, ask back for ROIs, and record it."""
+    import numpy as np
+
+    from .live import Receiver, receive, write_takes
+
+    for path in (args.out, args.usd):
+        if path:
+            check_writable(path)
+    receiver = Receiver(port=args.port, host=args.host, check=not args.no_check)
+    print(f"liptrack receive: listening on {args.host}:{receiver.port}", file=sys.stderr)
+    receive(receiver, seconds=args.seconds, idle=args.idle)
+    written = write_takes(receiver, fap=args.out, usd=args.usd)
+    for take in receiver.takes:
+        latency = np.array(list(take.latency_ms.values())) if take.latency_ms else np.zeros(1)
+        print(
+            f"  take {take.session:08x}: {len(take.frames)} frames (up to #{take.highest}), "
+            f"{take.duplicates} duplicates, {len(take.corrected)} corrected by ROI answers, "
+            f"latency {np.median(latency):.1f} ms median",
+            file=sys.stderr,
+        )
+    for path in written:
+        print(f"  wrote {path}", file=sys.stderr)
+    return 0
+
+
+LIVE_PORT = 9817
+
+
 def cmd_demo(args) -> int:
     """The README's main job: bake the bundled sample clip onto the default rig, with
     pictures to look at."""
@@ -286,6 +353,24 @@ def build_parser() -> argparse.ArgumentParser:
     _feedback_options(b)
     b.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     b.set_defaults(func=cmd_bake)
+    lv = sub.add_parser("live", help="track a camera or a video and stream FAPs to a receiver (UDP)")
+    lv.add_argument("--camera", type=int, metavar="N", help="camera number (OpenCV)")
+    lv.add_argument("--video", metavar="FILE", help="a video instead of a camera")
+    lv.add_argument("--realtime", action="store_true", help="replay the video at its frame rate")
+    lv.add_argument("--to", default=f"127.0.0.1:{LIVE_PORT}", metavar="HOST:PORT", help="the receiver")
+    lv.add_argument("--frames", type=int, help="stop after this many frames")
+    _animation_options(lv)
+    _feedback_options(lv)
+    lv.set_defaults(func=cmd_live)
+    rv = sub.add_parser("receive", help="receive a FAP stream, check it, ask for ROIs, record .fap/USD")
+    rv.add_argument("--port", type=int, default=LIVE_PORT)
+    rv.add_argument("--host", default="127.0.0.1", help="address to listen on (0.0.0.0: every interface)")
+    rv.add_argument("--out", metavar="TAKE.fap", help="record each take as .fap")
+    rv.add_argument("--usd", metavar="TAKE.usdc", help="record each take on the default rig as USD")
+    rv.add_argument("--seconds", type=float, help="stop after this long (default: when the stream stops)")
+    rv.add_argument("--idle", type=float, default=3.0, help="a stream silent this long has ended")
+    rv.add_argument("--no-check", action="store_true", help="do not check frames nor ask for ROIs")
+    rv.set_defaults(func=cmd_receive)
     d = sub.add_parser("demo", help="bake the bundled carphone clip: USD, GLB, .fap, overlay, preview")
     d.add_argument("--out", default="out/demo", help="folder for the outputs (default out/demo)")
     d.set_defaults(func=cmd_demo)

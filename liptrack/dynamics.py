@@ -115,3 +115,28 @@ def filter_channels(values: np.ndarray, fps: float, params: DynamicsParams = Dyn
         )
         y[i] = pos
     return y
+
+
+class StreamFilter:
+    """The second-order filter of filter_channels one frame at a time, for live streams
+    (no median of three: it would cost a frame of latency)."""
+
+    def __init__(self, fps: float, params: DynamicsParams = DynamicsParams()):
+        self.params = params
+        self._phi, self._gamma = (
+            _zoh(fps, params.time_constant, params.damping) if params.time_constant > 0 else (None, None)
+        )
+        self._pos = self._vel = None
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, float)
+        if self._phi is None:
+            return x.copy()
+        if self._pos is None:  # at rest on the first value
+            self._pos, self._vel = x.copy(), np.zeros_like(x)
+        phi, gamma = self._phi, self._gamma
+        self._pos, self._vel = (
+            phi[0, 0] * self._pos + phi[0, 1] * self._vel + gamma[0] * x,
+            phi[1, 0] * self._pos + phi[1, 1] * self._vel + gamma[1] * x,
+        )
+        return self._pos.copy()

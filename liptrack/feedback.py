@@ -338,8 +338,9 @@ class LipFeedback:
 
     # -- the check ------------------------------------------------------------------
 
-    def fit(self, result: FrameResult, pose: HeadPose) -> ModelFit:
-        """The model that best explains the tracked contours of ``result``."""
+    def fit(self, result: FrameResult, pose: HeadPose, forced: tuple[str, ...] = ()) -> ModelFit:
+        """The model that best explains the tracked contours of ``result``; ``forced``
+        points are taken as bad whatever they measure (a distant receiver asked)."""
         p = self.params
         curves = _curves(result)
         sizes = np.cumsum([len(c) for c in curves])
@@ -469,8 +470,10 @@ class LipFeedback:
         hypotheses, incidence = self._hypotheses
         everything = np.ones((1, len(b)))
         step, _ = rows.solve(everything)
-        chosen: tuple[str, ...] = ()
-        if rows.misfit(step, everything, p.row_cap)[0] >= p.exclusion_cost or not plausible(step)[0]:
+        chosen: tuple[str, ...] = tuple(forced)
+        if forced:
+            pass
+        elif rows.misfit(step, everything, p.row_cap)[0] >= p.exclusion_cost or not plausible(step)[0]:
             group_rows = np.array([groups[n] for n in GROUPS], float)
             keep = (incidence @ group_rows == 0).astype(float)
             steps, _ = rows.solve(keep)
@@ -520,9 +523,13 @@ class LipFeedback:
         # A point is bad when it is out, far enough from the model to matter and well
         # beyond the spread of the prediction, and the model without the points out is
         # still a mouth.
-        if not plausible(steps[:1])[0]:
+        if not plausible(steps[:1])[0] and not forced:
             bad = []
-        bad = [n for n in bad if distance[n] > limits[n] and distance[n] > p.significance * spread[n]]
+        bad = [
+            n
+            for n in bad
+            if n in forced or (distance[n] > limits[n] and distance[n] > p.significance * spread[n])
+        ]
         if bad:
             # Where the model puts the bad points: its curves evaluated exactly (the fit may
             # have crossed a key's switch from one side to the other), and judged again.
@@ -531,15 +538,21 @@ class LipFeedback:
             for n in bad:
                 predicted[n] = points[n]
                 distance[n] = _distance(n, measured[index[n]], points[n]) / self.mns
-            bad = [n for n in bad if distance[n] > limits[n]]
+            bad = [n for n in bad if n in forced or distance[n] > limits[n]]
         return ModelFit(u0 + steps[0], trust, points, predicted, measured, distance, limits, bad)
 
-    def check(self, image: np.ndarray, result: FrameResult) -> list[PointCheck]:
+    def recheck(self, image: np.ndarray, result: FrameResult, names: list[str]) -> list[PointCheck]:
+        """Re-process ``names`` in ``result`` (a receiver's ROI request): re-segmented in a
+        zoomed region, else replaced by the model's; the report of those points."""
+        report = self.check(image, result, forced=tuple(n for n in POINT_NAMES if n in names))
+        return [c for c in report if c.point in names]
+
+    def check(self, image: np.ndarray, result: FrameResult, forced: tuple[str, ...] = ()) -> list[PointCheck]:
         """Check ``result`` against the model; correct its points in place. Returns the
         per-point report (every control point, in POINT_NAMES order)."""
         p = self.params
         pose = head_pose(_frame_dict(result), self.calibration)
-        fit = self.fit(result, pose)
+        fit = self.fit(result, pose, forced)
         names = list(POINT_NAMES)
         model_frame = from_neutral(pose, np.array([[fit.predicted[n] for n in names]]))[0]
         report = []

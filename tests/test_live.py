@@ -1,0 +1,213 @@
+"""The live link on loopback, deterministic from a video file: the wire format, frames sent
+equal frames recorded, loss / reordering / duplicates, restarts, a slow receiver, and the
+ROI round trip."""
+
+import socket
+import threading
+
+import numpy as np
+import pytest
+
+from liptrack.fapfile import read_fap
+from liptrack.faps import FAP_NUMBERS
+from liptrack.footage import open_footage
+from liptrack.live import (
+    FAP_BYTES,
+    FAP_ORDER,
+    STEPS,
+    Receiver,
+    Sender,
+    decode_answer,
+    decode_fap,
+    decode_hello,
+    decode_roi,
+    encode_answer,
+    encode_fap,
+    encode_hello,
+    encode_roi,
+    write_takes,
+)
+
+
+def test_wire_format_round_trips():
+    faps = {4: -37.0, 5: 120.0, 51: -10.0, 52: -410.0, 53: 95.0, 54: -140.0, 59: 31.0, 60: -1000.0}
+    packet = encode_fap(11, 5000, -17.0, faps)
+    assert len(packet) == FAP_BYTES == 9  # 72 bits: 1,800 bit/s at 25 fps
+    session, frame, offset, values = decode_fap(packet)
+    assert (session, frame) == (11, 5000 % 4096) and abs(offset - -17.0) <= 1.0  # 2 ms units
+    for n in FAP_ORDER:
+        expected = np.clip(faps[n], -32 * STEPS[n], 31 * STEPS[n])
+        assert abs(values[n] - expected) <= STEPS[n] / 2
+    # The FAPs not on the wire follow from those that are.
+    assert values[3] == -values[52] and values[6] == values[53] and values[13] == values[60]
+    assert sorted(values) == sorted(FAP_NUMBERS)
+    assert decode_hello(encode_hello(7, 25.0, 123456789))[0] == 7
+    assert decode_roi(encode_roi(7, 42, ["outer_lower", "inner_lower"])) == (
+        7,
+        42,
+        ["outer_lower", "inner_lower"],
+    )
+    session, frame, points, values = decode_answer(
+        encode_answer(7, 42, [("outer_lower", "replaced", 10.5, 20.25)], faps)
+    )
+    assert (session, frame, points) == (7, 42, [("outer_lower", "replaced", 10.5, 20.25)]) and values[
+        52
+    ] == -410
+
+
+class LossyChannel:
+    """A UDP relay between sender and receiver that drops, swaps and repeats packets
+    (seeded: the same on every run), and relays the receiver's ROI requests back."""
+
+    def __init__(self, target_port: int, drop=0.1, swap=0.1, repeat=0.05, seed=0):
+        self.rng = np.random.default_rng(seed)
+        self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.socket.bind(("127.0.0.1", 0))
+        self.socket.settimeout(0.05)
+        self.port = self.socket.getsockname()[1]
+        self.target = ("127.0.0.1", target_port)
+        self.drop, self.swap, self.repeat = drop, swap, repeat
+        self.dropped: list[bytes] = []
+        self.held = None
+        self.sender = None
+        self.running = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while self.running:
+            try:
+                packet, address = self.socket.recvfrom(2048)
+            except TimeoutError:
+                continue
+            if address == self.target:  # the receiver's ROI request: back to the sender
+                self.socket.sendto(packet, self.sender)
+                continue
+            self.sender = address
+            if len(packet) == FAP_BYTES and self.rng.random() < self.drop:
+                self.dropped.append(packet)
+                continue
+            if len(packet) == FAP_BYTES and self.held is None and self.rng.random() < self.swap:
+                self.held = packet  # goes out after the next one
+                continue
+            self.socket.sendto(packet, self.target)
+            if len(packet) == FAP_BYTES and self.rng.random() < self.repeat:
+                self.socket.sendto(packet, self.target)
+            if self.held is not None:
+                self.socket.sendto(self.held, self.target)
+                self.held = None
+
+    def close(self):
+        self.running = False
+        self.thread.join()
+
+
+def _stream(video, port, limit=0, receiver=None, every=1, **loop):
+    footage = open_footage(video)
+    sender = Sender(("127.0.0.1", port), footage.fps, footage.width, footage.height, keep=1000, **loop)
+    sent = {}
+    for frame in footage:
+        if limit and frame.index >= limit:
+            break
+        sender.push(frame.image, frame.index)
+        if receiver is not None and frame.index % every == 0:
+            receiver.poll()
+    sender.finish()
+    for f, held in sender.held.items():
+        sent[f] = held.faps
+    return sender, sent
+
+
+def _drain(receiver, sender=None, rounds=40):
+    import time
+
+    for _ in range(rounds):
+        receiver.poll()
+        if sender is not None:
+            sender.poll()
+        time.sleep(0.005)
+
+
+def _quantised(faps):
+    return decode_fap(encode_fap(0, 0, 0, faps))[3]
+
+
+def test_frames_sent_are_the_frames_recorded(carphone, tmp_path):
+    receiver = Receiver(check=False)
+    sender, sent = _stream(carphone, receiver.port, receiver=receiver)
+    _drain(receiver)
+    take = receiver.take
+    assert len(receiver.takes) == 1 and take.session == sender.session
+    assert sorted(take.frames) == list(range(120)) and take.duplicates == 0
+    for f, faps in sent.items():
+        assert take.frames[f] == _quantised(faps), f
+    assert sender.answered == 0  # nothing was asked: the receiver does not check
+    written = write_takes(receiver, fap=tmp_path / "take.fap", usd=tmp_path / "take.usdc")
+    stream = read_fap(written[0])
+    assert stream.frame_count == 120 and stream.values[60, 2] == take.frames[60][3]
+    assert written[1].exists()
+
+
+def test_loss_reordering_and_duplicates(carphone):
+    receiver = Receiver(check=False)
+    channel = LossyChannel(receiver.port)
+    try:
+        sender, sent = _stream(carphone, channel.port, receiver=receiver)
+        _drain(receiver)
+    finally:
+        channel.close()
+    take = receiver.take
+    lost = {decode_fap(p)[1] for p in channel.dropped}
+    assert lost and take.duplicates > 0
+    assert set(take.frames) == set(range(120)) - lost  # every frame that arrived, none other
+    for f in take.frames:
+        assert take.frames[f] == _quantised(sent[f])  # in its own slot, despite the reordering
+
+
+def test_sender_restart_starts_a_new_take_and_a_late_receiver_catches_up(carphone):
+    receiver = Receiver(check=False)
+    _stream(carphone, receiver.port, limit=30, receiver=receiver)
+    _stream(carphone, receiver.port, limit=30, receiver=receiver)
+    _drain(receiver)
+    assert len(receiver.takes) == 2 and all(len(t.frames) == 30 for t in receiver.takes)
+    # A receiver that starts late gets the stream from the next HELLO on; packets before it
+    # wait in a bounded queue rather than being read with the wrong session.
+    late = Receiver(check=False, queue=8)
+    footage = open_footage(carphone)
+    sender = Sender(("127.0.0.1", late.port), footage.fps, footage.width, footage.height)
+    sender.sent = 1  # as if the HELLO had gone out before this receiver was listening
+    for frame in footage:
+        if frame.index >= 20:
+            break
+        sender.push(frame.image, frame.index)
+    sender.finish()
+    late.poll()
+    assert late.take is None and len(late.pending) == 8  # no HELLO yet: held, bounded
+    sender._send(encode_hello(sender.session, sender.fps, sender.start_us))
+    _drain(late)
+    assert late.take is not None and len(late.take.frames) == 8  # the newest that were held
+
+
+def test_slow_receiver_shows_the_newest_and_records_all(carphone):
+    receiver = Receiver(check=False)
+    sender, sent = _stream(carphone, receiver.port, receiver=None)  # it reads only at the end
+    receiver.poll(budget=10_000)
+    _drain(receiver)
+    assert receiver.newest[0] == 119  # the one to show
+    assert len(receiver.take.frames) == 120  # the socket kept every packet for the recording
+
+
+def test_roi_round_trip_changes_the_corrected_points(carphone):
+    receiver = Receiver(check=True)
+    sender, _ = _stream(carphone, receiver.port, receiver=receiver)
+    _drain(receiver, sender, rounds=100)
+    take = receiver.take
+    assert receiver.requested and sender.answered == len(take.corrected) > 0
+    changed = 0
+    for frame, points in take.corrected.items():
+        held = sender.held[frame]
+        for name, action, x, y in points:
+            assert action in ("kept", "resegmented", "replaced")
+            assert (x, y) == pytest.approx(held.result.points[name], abs=1e-3)
+            changed += action != "kept"
+    assert changed > 0  # re-processing moved points
