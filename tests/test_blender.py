@@ -64,6 +64,20 @@ for i, path in enumerate(clips):
     result["clips"].append({"name": clip.name, "frame_start": clip.frame_start, "frames": clip.frame_duration,
                             "fps": fps, "document": doc, "curves": curves, "shown": shown,
                             "tracks": tracks, "bake_s": bake_s, "camera": scene.camera.name})
+# Live link: refused in background mode (no timers), one line; the FAPs of a frame drive the keys.
+try:
+    bpy.ops.liptrack.live_link()
+    result["live_in_background"] = False
+except RuntimeError as exc:  # an operator's ERROR report reaches Python as this
+    result["live_in_background"] = "needs Blender's interface" in str(exc)
+from bl_ext.user_default.liptrack import adapters as live_adapters
+table = live_adapters.mapping(settings)
+live_faps = {3: 300, 52: -300, 53: 120, 54: 120, 59: 40, 60: 40}
+live_adapters.apply_faps(head, live_faps, table)
+from liptrack.faps import FAP_NUMBERS
+row = [[live_faps.get(n, 0) for n in FAP_NUMBERS]]
+expected = dict(zip(table.names, table.apply(row, FAP_NUMBERS)[0].tolist()))
+result["live_keys"] = [[head.data.shape_keys.key_blocks[n].value, expected[n]] for n in table.names]
 # The neutral from chosen frames.
 settings.calibration_start, settings.calibration_end = 2, 6
 assert bpy.ops.liptrack.calibrate() == {"FINISHED"}
@@ -183,6 +197,14 @@ def test_two_d_tracks_follow_the_control_points(in_blender):
 def test_cancelled_tracking_keeps_the_frames_done(in_blender):
     result, _ = in_blender
     assert result["partial"] == [25, True]
+
+
+def test_live_link_drives_the_keys_and_needs_the_interface(in_blender):
+    result, _ = in_blender
+    assert result["live_in_background"]
+    got, expected = np.array(result["live_keys"]).T
+    np.testing.assert_allclose(got, expected, atol=1e-6)
+    assert expected.max() > 0.2
 
 
 def test_calibrate_operator_takes_the_chosen_frames(in_blender):

@@ -330,3 +330,18 @@ def camera_object(rig_obj, camera, clip, scene, name: str = "Liptrack camera"):
     background.clip = clip
     scene.camera = obj
     return obj
+
+
+# -- live link -----------------------------------------------------------------------------------
+
+
+def apply_faps(obj, faps: dict, table) -> None:
+    """Shape-key values of ``obj`` from one frame's FAPs through the mapping ``table``."""
+    from liptrack.faps import FAP_NUMBERS
+
+    blocks = obj.data.shape_keys.key_blocks
+    values = table.apply(np.array([[faps.get(n, 0) for n in FAP_NUMBERS]], float), FAP_NUMBERS)[0]
+    for name, value in zip(table.names, values.tolist(), strict=True):
+        block = blocks.get(name)
+        if block is not None:
+            block.value = value

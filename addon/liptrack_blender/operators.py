@@ -294,6 +294,66 @@ class LIPTRACK_OT_camera(bpy.types.Operator, _Reporting):
         return self.run(context, work)
 
 
+class LIPTRACK_OT_live_link(bpy.types.Operator, _Reporting):
+    """Drive the face's shape keys from a live FAP stream (liptrack live); again to stop"""
+
+    bl_idname = "liptrack.live_link"
+    bl_label = "Live Link"
+
+    def execute(self, context):
+        def work(context):
+            settings = _settings(context)
+            if _live["receiver"] is not None:
+                stop_live(settings)
+                self.report({"INFO"}, "live link stopped")
+                return {"FINISHED"}
+            if bpy.app.background:
+                raise AddonError(
+                    "the live link needs Blender's interface (timers do not run in background mode)"
+                )
+            from liptrack.live import Receiver
+
+            target = _target(settings)
+            _live.update(receiver=Receiver(port=settings.live_port, host="0.0.0.0"), target=target.name)
+            _live["mapping"] = adapters.mapping(settings)
+            settings.live = True
+            bpy.app.timers.register(_live_tick, first_interval=0.01)
+            self.report({"INFO"}, f"live link: listening on port {settings.live_port}")
+            return {"FINISHED"}
+
+        return self.run(context, work)
+
+
+_live: dict = {"receiver": None, "target": None, "mapping": None, "shown": None}
+
+
+def _live_tick():
+    """Timer: read what arrived, show the newest frame (a slow UI skips frames, the
+    receiver still holds every one); keeps running while the link is on."""
+    receiver = _live["receiver"]
+    if receiver is None:
+        return None
+    receiver.poll()
+    obj = bpy.data.objects.get(_live["target"])
+    if obj is not None and receiver.newest is not None and receiver.newest[0] != _live["shown"]:
+        frame, faps = receiver.newest
+        adapters.apply_faps(obj, faps, _live["mapping"])
+        _live["shown"] = frame
+        bpy.context.scene.liptrack.status = f"live: frame {frame}"
+    return 1 / 60
+
+
+def stop_live(settings=None):
+    receiver = _live["receiver"]
+    if receiver is not None:
+        receiver.socket.close()
+    _live.update(receiver=None, target=None, mapping=None, shown=None)
+    if bpy.app.timers.is_registered(_live_tick):
+        bpy.app.timers.unregister(_live_tick)
+    if settings is not None:
+        settings.live = False
+
+
 CLASSES = (
     LIPTRACK_OT_add_rig,
     LIPTRACK_OT_track,
@@ -303,6 +363,7 @@ CLASSES = (
     LIPTRACK_OT_export,
     LIPTRACK_OT_write_tracks,
     LIPTRACK_OT_camera,
+    LIPTRACK_OT_live_link,
 )
 
 
@@ -312,5 +373,6 @@ def register():
 
 
 def unregister():
+    stop_live()
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

@@ -37,6 +37,9 @@ def _draw(layout, context):
     row = col.row(align=True)
     row.operator("liptrack.write_tracks")
     row.operator("liptrack.camera", icon="CAMERA_DATA")
+    row = col.row(align=True)
+    row.prop(s, "live_port")
+    row.operator("liptrack.live_link", text="Stop Live Link" if s.live else "Live Link", icon="LINKED")
     if s.status:
         col.label(text=s.status)
 

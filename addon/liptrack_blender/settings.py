@@ -37,6 +37,8 @@ class LiptrackSettings(bpy.types.PropertyGroup):
     feedback: bpy.props.BoolProperty(name="Feedback loop", default=True)
     threshold: bpy.props.FloatProperty(name="Threshold (MNS)", default=0.25, min=0.01, max=5.0)
     status: bpy.props.StringProperty(name="Status", default="")
+    live_port: bpy.props.IntProperty(name="Port", default=9817, min=1024, max=65535)
+    live: bpy.props.BoolProperty(name="Live", default=False, description="The live link is receiving")
 
 
 def register():
