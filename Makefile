@@ -25,6 +25,7 @@ bench: $(VENV)/.installed
 	$(PY) scripts/benchmark_faps.py
 	$(PY) scripts/benchmark_bake.py
 	$(PY) scripts/benchmark_blender.py
+	$(PY) scripts/benchmark_live.py
 
 bench-synthetic: $(VENV)/.installed
 	$(PY) scripts/benchmark_synthetic.py

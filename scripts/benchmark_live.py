@@ -1,0 +1,96 @@
+"""The live link on loopback: bandwidth, end-to-end latency, and whether the tracker keeps up.
+
+    python scripts/benchmark_live.py [--dev ../shared/data/dev] [--out out/bench]
+
+A receiver in its own thread; the sender replays a clip at its frame rate (as a camera
+would deliver it). Latency is from a frame's capture (before tracking) to its arrival at
+the receiver; the first frames wait for the neutral calibration (the loop holds them) and
+are reported apart. Tracking cost per frame (tracker + feedback loop + FAPs + sending) is
+measured without pacing, one core. Targets: under 2 kbit/s, under one frame period
+(40 ms at 25 fps), and keeping up with a 30 fps camera with headroom. Writes out/bench/live.md.
+"""
+
+from __future__ import annotations
+
+import os
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from liptrack.footage import open_footage, sample_clip  # noqa: E402
+from liptrack.live import Receiver, receive, send  # noqa: E402
+
+
+def session(video: Path, realtime: bool):
+    receiver = Receiver()
+    thread = threading.Thread(target=receive, args=(receiver,), kwargs={"idle": 1.0}, daemon=True)
+    thread.start()
+    stats = send(open_footage(video), ("127.0.0.1", receiver.port), realtime=realtime)
+    thread.join(timeout=10)
+    return stats, receiver
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dev", default=str(ROOT.parent / "shared" / "data" / "dev"))
+    ap.add_argument("--out", default=str(ROOT / "out" / "bench"))
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    clips = [Path(args.dev) / "grid_bbaf2n.mpg", Path(args.dev) / "grid_lbax4n.mpg", sample_clip()]
+    lines = [
+        "# Live link on loopback",
+        "",
+        "| clip | fps | frames recorded | FAP stream | all bytes sent | ROI answers "
+        "| latency median / p95 / max (after the neutral) | first frames (held for the neutral) "
+        "| tracking ms p50 / p95 | max fps, one core |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for video in clips:
+        if not video.exists():
+            continue
+        stats, receiver = session(video, realtime=True)
+        take = receiver.take
+        latency = np.array([take.latency_ms[f] for f in sorted(take.latency_ms)])
+        # Frames held for the neutral are sent together once it is known: the latency of
+        # the first ones is the hold; from then on each frame goes out as it is tracked.
+        first_fast = int(np.argmax(latency < 40)) if (latency < 40).any() else len(latency)
+        after = latency[first_fast:]
+        fast_stats, _ = session(video, realtime=False)
+        work = np.array(fast_stats["work_ms"])
+        fps = open_footage(video).fps
+        seconds = stats["frames"] / fps
+        hello_rate = stats["bytes"] * 8 / seconds
+        lines.append(
+            f"| {video.name} | {fps:.2f} | {len(take.frames)}/{stats['frames']} | "
+            f"{stats['fap_bit_rate'] / 1000:.2f} kbit/s | {hello_rate / 1000:.2f} kbit/s | "
+            f"{stats['answered']} | "
+            f"{np.median(after):.1f} / {np.percentile(after, 95):.1f} / {after.max():.1f} ms | "
+            f"{first_fast} frames, up to {latency[:first_fast].max() if first_fast else 0:.0f} ms | "
+            f"{np.median(work):.1f} / {np.percentile(work, 95):.1f} | {1000 / np.mean(work):.0f} |"
+        )
+    lines += [
+        "",
+        "Targets: stream under 2 kbit/s at 25 fps (the 9-byte FAP frame: 1.8 kbit/s; HELLO every 100 "
+        "frames adds 0.07); latency under one frame period (40 ms at 25 fps) once the neutral is known; "
+        "a 30 fps camera needs under 33 ms a frame on one core.",
+        'The "with HELLO" column counts every byte the sender sent, ROI answers included.',
+    ]
+    report = "\n".join(lines) + "\n"
+    (out / "live.md").write_text(report)
+    print(report)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
