@@ -187,8 +187,8 @@ def cmd_live(args) -> int:
 
     if (args.camera is None) == (args.video is None):
         raise UsageError("give --camera N or --video FILE")
-    frames = CameraFrames(args.camera) if args.camera is not None else open_footage(args.video)
     address = _address(args.to, LIVE_PORT)
+    frames = CameraFrames(args.camera) if args.camera is not None else open_footage(args.video)
     animation = _animation(args)
     stats = send(
         frames,

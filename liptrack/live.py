@@ -411,6 +411,8 @@ class CameraFrames:
     def __init__(self, index: int):
         import cv2
 
+        # OpenCV's own messages about absent devices would add lines to ours.
+        cv2.setLogLevel(0)  # silent
         self.capture = cv2.VideoCapture(index)
         if not self.capture.isOpened():
             raise OSError(f"camera {index}: cannot be opened")

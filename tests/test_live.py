@@ -211,3 +211,21 @@ def test_roi_round_trip_changes_the_corrected_points(carphone):
             assert (x, y) == pytest.approx(held.result.points[name], abs=1e-3)
             changed += action != "kept"
     assert changed > 0  # re-processing moved points
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["live"], "--camera N or --video FILE"),
+        (["live", "--video", "/no/such.mp4"], "no such file"),
+        (["live", "--camera", "57", "--frames", "1"], "camera 57: cannot be opened"),
+        (["live", "--video", "x.mp4", "--to", "host:port"], "expected HOST:PORT"),
+        (["receive", "--out", "/no/such/dir/take.fap"], "does not exist"),
+    ],
+)
+def test_live_commands_fail_in_one_line(args, message, capsys):
+    from liptrack.cli import main
+
+    assert main(args) != 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("liptrack: ") and message in lines[0], lines
