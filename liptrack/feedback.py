@@ -262,6 +262,28 @@ class LipFeedback:
                 "contour is doubtful, so only the four outer points are corrected".format(*ratio)
             )
         self._hypotheses = _hypotheses(self.checked)
+        self._priors = self._make_priors()
+
+    def _make_priors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows of the priors (A, b, sigma in pixels): the neutral lip thickness (upper,
+        lower), left-right symmetry of the corners, a weak pull to the rest pose (which
+        keeps every coordinate defined)."""
+        p, nu = self.params, self.neutral_u
+        prior_a = np.zeros((12, 8))
+        prior_b = np.zeros(12)
+        prior_a[0, [6, 4]] = (1, -1)  # upper lip thickness
+        prior_b[0] = nu[6] - nu[4]
+        prior_a[1, [5, 7]] = (1, -1)  # lower lip thickness
+        prior_b[1] = nu[5] - nu[7]
+        prior_a[2, [1, 3]] = (1, -1)  # both corners raised alike
+        prior_b[2] = nu[1] - nu[3]
+        prior_a[3, [0, 2]] = (1, 1)  # both corners stretched alike (mirror image)
+        prior_b[3] = nu[0] + nu[2]
+        prior_a[4:] = np.eye(8)
+        prior_b[4:] = nu
+        thickness = p.thickness_sigma * self.thickness_scale
+        prior_s = np.array([thickness] * 2 + [p.symmetry_sigma] * 2 + [p.rest_sigma] * 8) * self.mns
+        return prior_a, prior_b, np.maximum(prior_s, 2 * p.min_sigma)  # a difference of two points
 
     # -- the model ------------------------------------------------------------------
 
@@ -355,52 +377,27 @@ class LipFeedback:
         trust_inner = 0.5 + 0.5 * max(1.0 - min(1.0, openness / p.wide_open), float(protrusion))
         trust = {"outer": trust_outer, "inner": trust_inner}
 
-        # Rows: the interior snake points of each curve, then the corners.
-        xs, ys, ts, curve_of, sigma = [], [], [], [], []
-        for k, c in enumerate(tracked):
-            t = (c[:, 0] - c[0, 0]) / max(1e-6, c[-1, 0] - c[0, 0])
-            keep = (t > p.end_margin) & (t < 1 - p.end_margin)
-            xs.append(c[keep, 0])
-            ys.append(c[keep, 1])
-            ts.append(t[keep])
-            curve_of.append(np.full(keep.sum(), k))
-            s = p.point_sigma / (trust_outer if k < 2 else trust_inner)
-            sigma.append(np.full(keep.sum(), s))
-        # Same order as _padded(...)[select] below: curve by curve.
-        xs, ys, ts = np.concatenate(xs), np.concatenate(ys), np.concatenate(ts)
+        # Rows: the interior snake points of each curve (all four have the snake's length),
+        # then the corners.
+        snake = np.stack(tracked)  # (4, n, 2)
+        span = np.maximum(snake[:, -1:, 0] - snake[:, :1, 0], 1e-6)
+        t_all = (snake[..., 0] - snake[:, :1, 0]) / span
+        inside = (t_all > p.end_margin) & (t_all < 1 - p.end_margin)
+        curve_of = np.nonzero(inside)[0]  # curve by curve: the order of queries[select]
+        xs, ys, ts = snake[..., 0][inside], snake[..., 1][inside], t_all[inside]
         # Spreads in pixels, never under min_sigma: a small mouth's points are no finer.
-        curve_of = np.concatenate(curve_of)
-        sigma = np.maximum(np.concatenate(sigma) * self.mns, p.min_sigma)
+        trust_of = np.array([trust_outer, trust_outer, trust_inner, trust_inner])
+        sigma = np.maximum(p.point_sigma / trust_of[curve_of] * self.mns, p.min_sigma)
         corner_sigma = max(p.point_sigma * self.mns, p.min_sigma)
         n_points = len(xs)
         n_measured = n_points + 4
-        # Priors: the neutral lip thickness (upper, lower), left-right symmetry of the
-        # corners, the rest pose.
-        nu = self.neutral_u
-        prior_a = np.zeros((12, 8))
-        prior_b = np.zeros(12)
-        prior_a[0, [6, 4]] = (1, -1)  # upper lip thickness
-        prior_b[0] = nu[6] - nu[4]
-        prior_a[1, [5, 7]] = (1, -1)  # lower lip thickness
-        prior_b[1] = nu[5] - nu[7]
-        prior_a[2, [1, 3]] = (1, -1)  # both corners raised alike
-        prior_b[2] = nu[1] - nu[3]
-        prior_a[3, [0, 2]] = (1, 1)  # both corners stretched alike (mirror image)
-        prior_b[3] = nu[0] + nu[2]
-        prior_a[4:] = np.eye(8)  # a weak pull to the rest pose keeps every coordinate defined
-        prior_b[4:] = nu
-        thickness = p.thickness_sigma * self.thickness_scale
-        prior_s = np.array([thickness] * 2 + [p.symmetry_sigma] * 2 + [p.rest_sigma] * 8) * self.mns
-        prior_s = np.maximum(prior_s, 2 * p.min_sigma)  # a difference of two points
+        prior_a, prior_b, prior_s = self._priors
 
         x_mid = 0.5 * (measured[0, 0] + measured[1, 0])
-        # One linearisation at the measured coordinates (central differences, so the
-        # FAPs' two-sided keys are averaged at neutral; the model is nearly linear over a
-        # frame's motion), then iteratively reweighted least squares (Huber).
-        # The snake points of each curve, and (last column) the mouth's middle.
-        queries = np.concatenate([_padded([xs[curve_of == k] for k in range(4)]), np.full((4, 1), x_mid)], 1)
-        select = ~np.isnan(queries)
-        select[:, -1] = False
+        # One linearisation at the measured coordinates (the model is nearly linear over a
+        # frame's motion): the snake points' abscissae, and (last column) the mouth's middle.
+        queries = np.concatenate([np.where(inside, snake[..., 0], np.nan), np.full((4, 1), x_mid)], 1)
+        select = np.concatenate([inside, np.zeros((4, 1), bool)], 1)
         base, d_base = self.linearised(u0)
         at, d_at = _interp_linearised(base, d_base, queries)
         model_y, jac = at[select], d_at[select]  # (n_points,), (n_points, 8)
@@ -916,14 +913,6 @@ def _model_points(curves: np.ndarray, x_mid: float) -> np.ndarray:
     out[:, 1] = 0.5 * (curves[:, 0, -1] + curves[:, 1, -1])
     out[:, 2:, 0] = x_mid
     out[:, 2:, 1] = _interp_curves(curves, np.full((4, 1), x_mid))[:, :, 0]
-    return out
-
-
-def _padded(rows: list[np.ndarray]) -> np.ndarray:
-    """(len(rows), longest) array of the rows, NaN after each row's end."""
-    out = np.full((len(rows), max(1, max(len(r) for r in rows))), np.nan)
-    for i, r in enumerate(rows):
-        out[i, : len(r)] = r
     return out
 
 
