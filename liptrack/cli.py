@@ -15,10 +15,10 @@ from .bake import bake
 from .calibration import CalibrationError
 from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
 from .fapfile import FapFileError, write_fap
-from .faps import AnimationParams, add_faps, fap_stream
+from .faps import AnimationParams, fap_stream, recalibrate
 from .feedback import FeedbackParams
 from .footage import FootageError, open_footage, sample_clip
-from .retarget import MappingError, load_mapping
+from .retarget import MappingError, load_mapping, parse_gains
 from .rig import RigError
 from .session import TrackOutputs, track_footage
 from .tracker import TRACKED, TrackerParams
@@ -57,13 +57,7 @@ def _animation(args) -> AnimationParams:
     if args.time_constant < 0 or not 0 < args.damping <= 5:
         raise UsageError("--time-constant must be >= 0 seconds and --damping in (0, 5]")
     mapping = load_mapping(args.mapping)
-    gains = {}
-    for item in args.gain or []:
-        name, _, value = item.partition("=")
-        try:
-            gains[name] = float(value)
-        except ValueError:
-            raise UsageError(f"--gain {item!r}: expected CHANNEL=NUMBER, e.g. jawOpen=1.2") from None
+    gains = parse_gains(args.gain)
     if gains:
         mapping = mapping.with_gain(gains)
     return AnimationParams(
@@ -124,17 +118,12 @@ def cmd_track(args) -> int:
 def cmd_calibrate(args) -> int:
     """Recompute the calibration and FAPs of an existing track from a chosen frame range."""
     document = read_track(args.track)
-    for key in ("calibration", "dynamics", "mirrored", "faps_supported", "mapping"):
-        document.pop(key, None)
-    for frame in document["frames"]:
-        for key in ("faps", "faps_raw", "weights"):
-            frame.pop(key, None)
     animation = _animation(args)
     out = Path(args.output) if args.output else Path(args.track)
     check_writable(out)
     if args.fap:
         check_writable(args.fap)
-    add_faps(document, animation.frame_range, animation.mirrored, animation.dynamics, animation.mapping)
+    recalibrate(document, animation)
     if args.fap:
         write_fap(args.fap, fap_stream(document, Path(document.get("source", "liptrack")).stem))
     write_track(out, document)

@@ -193,6 +193,18 @@ def add_faps(
     return filtered
 
 
+def recalibrate(document: dict, animation: AnimationParams) -> np.ndarray:
+    """Calibrate a track again (another neutral range, mapping or filter): what add_faps
+    added is taken off, then added anew. Returns the filtered FAPs."""
+    for key in ("calibration", "dynamics", "mirrored", "faps_supported", "mapping"):
+        document.pop(key, None)
+    for frame in document["frames"]:
+        for key in ("faps", "faps_raw", "weights"):
+            frame.pop(key, None)
+    a = animation
+    return add_faps(document, a.frame_range, a.mirrored, a.dynamics, a.mapping)
+
+
 def fap_stream(document: dict, name: str | None = None) -> FapStream:
     """The document's filtered FAPs as a .fap stream (every frame, supported FAPs masked)."""
     values = np.zeros((len(document["frames"]), FAP_COUNT), np.int32)

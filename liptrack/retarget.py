@@ -111,6 +111,20 @@ class Mapping:
         }
 
 
+def parse_gains(items) -> dict[str, float]:
+    """Per-channel gains from texts ``CHANNEL=GAIN`` (a list, or one comma-separated text)."""
+    if isinstance(items, str):
+        items = items.split(",")
+    gains = {}
+    for item in filter(None, (i.strip() for i in items or [])):
+        name, _, value = item.partition("=")
+        try:
+            gains[name.strip()] = float(value)
+        except ValueError:
+            raise MappingError(f"gain {item!r}: expected CHANNEL=NUMBER, e.g. jawOpen=1.2") from None
+    return gains
+
+
 def write_mapping(path: str | os.PathLike, mapping: Mapping) -> None:
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
         json.dump(mapping.to_json(), f, indent=1)

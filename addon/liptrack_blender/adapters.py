@@ -12,7 +12,7 @@ import numpy as np
 from liptrack.dynamics import DynamicsParams
 from liptrack.faps import AnimationParams
 from liptrack.feedback import FeedbackParams
-from liptrack.retarget import load_mapping
+from liptrack.retarget import load_mapping, parse_gains
 from liptrack.rig import Material, Rig
 
 HERE = Path(__file__).resolve().parent
@@ -39,13 +39,7 @@ def mapping(settings):
         table = load_mapping(path)
     else:
         table = load_mapping(MAPPING_FILES[settings.mapping])
-    gains = {}
-    for item in filter(None, (s.strip() for s in settings.gains.split(","))):
-        name, _, value = item.partition("=")
-        try:
-            gains[name.strip()] = float(value)
-        except ValueError:
-            raise AddonError(f"gain {item!r}: expected CHANNEL=NUMBER") from None
+    gains = parse_gains(settings.gains)
     return table.with_gain(gains) if gains else table
 
 

@@ -8,8 +8,26 @@ from pathlib import Path
 import bpy
 from bpy_extras.io_utils import ExportHelper
 
+from liptrack.calibration import CalibrationError
+from liptrack.footage import FootageError
+from liptrack.lipmodel import ModelError
+from liptrack.retarget import MappingError
+from liptrack.rig import RigError
+
 from . import adapters
 from .adapters import AddonError
+
+#: What a user can cause (a missing file, a rig without the keys ...): one line, no traceback.
+USER_ERRORS = (
+    AddonError,
+    CalibrationError,
+    FootageError,
+    MappingError,
+    ModelError,
+    RigError,
+    OSError,
+    ValueError,
+)
 
 
 def _settings(context):
@@ -28,7 +46,7 @@ class _Reporting:
     def run(self, context, work):
         try:
             return work(context)
-        except (AddonError, OSError, ValueError, KeyError) as exc:
+        except USER_ERRORS as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
 
@@ -166,17 +184,11 @@ class LIPTRACK_OT_calibrate(bpy.types.Operator, _Reporting):
 
     def execute(self, context):
         def work(context):
-            from liptrack.faps import add_faps
+            from liptrack.faps import recalibrate
 
             settings = _settings(context)
             document = adapters.load_document(settings.clip)
-            for key in ("calibration", "dynamics", "mirrored", "faps_supported", "mapping"):
-                document.pop(key, None)
-            for frame in document["frames"]:
-                for key in ("faps", "faps_raw", "weights"):
-                    frame.pop(key, None)
-            a = adapters.animation_params(settings)
-            add_faps(document, a.frame_range, a.mirrored, a.dynamics, a.mapping)
+            recalibrate(document, adapters.animation_params(settings))
             adapters.store_document(settings.clip, document)
             first, last = document["calibration"]["frames"]
             self.report({"INFO"}, f"neutral: frames {first}-{last}")
