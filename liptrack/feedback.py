@@ -12,9 +12,13 @@ After the neutral frames have calibrated the face, each tracked frame goes throu
    observation sets how much each contour is trusted: the outer one when the mouth is
    wide open, the inner one when it is closed or protruded. The neutral's own shape is
    learnt at calibration, so the model starts exactly on the speaker's mouth.
-3. **Error measure**: per control point, its distance to the model's (vertical for the
-   mid-lip points, as in the paper; both axes for the corners), in MNS.
-4. **Correction**: a point beyond the threshold is re-segmented in a zoomed region of
+3. **Error measure**: per control point, its distance to where the model fitted without
+   it puts it (vertical for the mid-lip points, as in the paper; both axes for the
+   corners), in MNS. Which points are out is decided first, as the fewest whose removal
+   makes the rest agree with the model (a chi-square test of each hypothesis), so that
+   one bad point does not make its neighbours look bad.
+4. **Correction**: a point beyond the threshold (and well beyond the spread of the
+   model's prediction) is re-segmented in a zoomed region of
    interest, with tuning parameters chosen from what is there (a highlight, a beard,
    teeth or a dark gap: the model's ray cast and the pixels tell); the re-run is
    accepted when it agrees with the model, the tracked point kept when the re-run
@@ -73,7 +77,8 @@ class FeedbackParams:
     min_sigma: float = 0.5  # pixels
     thickness_sigma: float = 0.15
     #: Neutral lip thickness within these multiples of the model's is believed; outside,
-    #: the thickness sigma is multiplied by loose_thickness.
+    #: the thickness sigma is multiplied by loose_thickness and only the paper's four
+    #: outer points are corrected (the neutral's inner contour was likely missed).
     plausible_thickness: tuple[float, float] = (0.6, 1.67)
     loose_thickness: float = 4.0
     symmetry_sigma: float = 0.2
