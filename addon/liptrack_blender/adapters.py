@@ -124,15 +124,19 @@ def rig_from_object(obj) -> Rig:
 
 class BVHCaster:
     """The core's RayCaster on the evaluated mesh: the shape keys set to the weights, a
-    BVH tree of the result, rays in object space; the key values are put back after."""
+    BVH tree of the result, rays in object space; the key values are put back after.
+    The tree of the last weights is kept: a frame's bad points share one pose."""
 
     def __init__(self, obj):
         self.obj = obj
+        self._pose = None  # (weights, tree, polygon of each triangle, material of each polygon)
 
-    def cast(self, weights, origins, directions):
-        from mathutils import Vector
+    def _tree(self, weights):
         from mathutils.bvhtree import BVHTree
 
+        key = tuple(sorted((k, round(float(v), 6)) for k, v in weights.items()))
+        if self._pose is not None and self._pose[0] == key:
+            return self._pose[1:]
         blocks = self.obj.data.shape_keys.key_blocks
         saved = {b.name: b.value for b in blocks}
         try:
@@ -145,28 +149,34 @@ class BVHCaster:
             tree = BVHTree.FromObject(evaluated, depsgraph)
             mesh = evaluated.to_mesh()
             try:
-                triangle_polygon = (
-                    [t.polygon_index for t in mesh.loop_triangles] if len(mesh.loop_triangles) else None
-                )
-                hits = np.full((len(origins), 3), np.nan)
-                parts = [None] * len(origins)
-                for r, (o, d) in enumerate(zip(origins, directions, strict=True)):
-                    location, _, index, _ = tree.ray_cast(Vector(o), Vector(d))
-                    if location is None:
-                        continue
-                    hits[r] = tuple(location)
-                    polygon = index if triangle_polygon is None else triangle_polygon[index]
-                    slot = (
-                        self.obj.material_slots[mesh.polygons[polygon].material_index]
-                        if self.obj.material_slots
-                        else None
-                    )
-                    parts[r] = slot.material.name.split(".")[0] if slot and slot.material else "mesh"
+                mesh.calc_loop_triangles()
+                triangle_polygon = np.empty(len(mesh.loop_triangles), np.int32)
+                mesh.loop_triangles.foreach_get("polygon_index", triangle_polygon)
+                polygon_material = np.empty(len(mesh.polygons), np.int32)
+                mesh.polygons.foreach_get("material_index", polygon_material)
             finally:
                 evaluated.to_mesh_clear()
         finally:
             for b in blocks:
                 b.value = saved[b.name]
+        self._pose = (key, tree, triangle_polygon, polygon_material)
+        return self._pose[1:]
+
+    def cast(self, weights, origins, directions):
+        from mathutils import Vector
+
+        tree, triangle_polygon, polygon_material = self._tree(weights)
+        slots = self.obj.material_slots
+        hits = np.full((len(origins), 3), np.nan)
+        parts = [None] * len(origins)
+        for r, (o, d) in enumerate(zip(origins, directions, strict=True)):
+            location, _, index, _ = tree.ray_cast(Vector(o), Vector(d))
+            if location is None:
+                continue
+            hits[r] = tuple(location)
+            polygon = triangle_polygon[index] if len(triangle_polygon) else index
+            slot = slots[polygon_material[polygon]] if slots else None
+            parts[r] = slot.material.name.split(".")[0] if slot and slot.material else "mesh"
         return hits, parts
 
 
@@ -205,8 +215,13 @@ def _text_name(clip) -> str:
 
 
 def store_document(clip, document: dict) -> None:
+    """The track as a text block of the .blend, a frame per line (Blender's text editor
+    takes seconds over one line of hundreds of kilobytes, milliseconds over short ones)."""
     text = bpy.data.texts.get(_text_name(clip)) or bpy.data.texts.new(_text_name(clip))
-    text.from_string(json.dumps(document, separators=(",", ":")))
+    head = {k: v for k, v in document.items() if k != "frames"}
+    frames = ",\n".join(json.dumps(f, separators=(",", ":")) for f in document["frames"])
+    body = json.dumps(head, separators=(",", ":"))[:-1] + (',"frames":[\n' if head else '{"frames":[\n')
+    text.from_string(body + frames + "\n]}")
 
 
 def load_document(clip) -> dict:
