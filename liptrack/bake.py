@@ -17,7 +17,16 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import OutputError, atomic_path, check_writable
-from .export import GLTF_SUFFIXES, USD_SUFFIXES, Animation, check_shapes, write_csv, write_gltf, write_usd
+from .export import (
+    GLTF_SUFFIXES,
+    USD_SUFFIXES,
+    Animation,
+    check_shapes,
+    sublayer,
+    write_csv,
+    write_gltf,
+    write_usd,
+)
 from .faps import AnimationParams
 from .feedback import FeedbackParams
 from .footage import Footage
@@ -83,6 +92,9 @@ def bake(
     animation = animation or AnimationParams()
     feedback = FeedbackParams() if feedback is None else feedback
     kinds = [(check_writable(p), output_kind(p)) for p in outputs]
+    for path, _ in kinds:
+        if path.suffix.lower() == ".usda":  # its rig goes in a binary sublayer beside it
+            check_writable(sublayer(path))
     if overlay is not None:
         check_overlay_path(overlay)
     for picture in (preview, stages):
@@ -123,6 +135,8 @@ def bake(
     for path, kind in steps:
         if kind == "usd":
             write_usd(path, rig, anim)
+            if path.suffix.lower() == ".usda":
+                written.append(sublayer(path))
         elif kind == "gltf":
             write_gltf(path, rig, anim)
         else:

@@ -72,34 +72,67 @@ def check_shapes(rig: Rig, animation: Animation, source: str = "rig") -> None:
 
 
 def write_usd(path: str | os.PathLike, rig: Rig, animation: Animation) -> None:
-    """The rig and its animation as a USD file (.usd / .usda / .usdc), atomically."""
-    from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+    """The rig and its animation as USD, atomically: one file for .usd and .usdc; for
+    .usda the animation in text over the rig in a binary sublayer NAME.rig.usdc beside
+    it (the usual USD layering: a text file of the whole 16k-vertex mesh would be 2.5 MB
+    that nobody reads, and slower to write than everything else together)."""
+    from pxr import Usd, UsdGeom
 
     check_shapes(rig, animation)
+    path = Path(path)
+    if path.suffix.lower() == ".usda":
+        rig_path = sublayer(path)
+        with atomic_path(rig_path) as tmp:
+            stage = Usd.Stage.CreateNew(tmp)
+            build_stage(rig, stage)
+            stage.GetRootLayer().Save()
     with atomic_path(path) as tmp:
-        # The temporary name keeps the suffix, which picks the file format.
+        # The temporary name keeps the suffix, which picks the file format; it sits beside
+        # the final one, so the sublayer's relative path resolves.
         stage = Usd.Stage.CreateNew(tmp)
-        root, skeleton, _ = build_stage(rig, stage)
-        anim = UsdSkel.Animation.Define(stage, root.GetPath().AppendChild("Speech"))
-        anim.CreateJointsAttr(Vt.TokenArray(["root"]))
-        anim.CreateBlendShapesAttr(Vt.TokenArray(animation.names))
-        weights = anim.CreateBlendShapeWeightsAttr()
-        # Samples straight into the layer, notifications batched: three times faster than
-        # setting the attribute frame by frame.
-        layer, attr = stage.GetRootLayer(), weights.GetPath()
-        rows = np.ascontiguousarray(animation.weights, np.float32)
-        with Sdf.ChangeBlock():
-            for frame, row in enumerate(rows):
-                layer.SetTimeSample(attr, float(frame), Vt.FloatArray.FromNumpy(row))
-        UsdSkel.BindingAPI(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
-        stage.SetTimeCodesPerSecond(animation.fps)
-        stage.SetFramesPerSecond(animation.fps)
-        stage.SetStartTimeCode(0)
-        stage.SetEndTimeCode(max(0, animation.frame_count - 1))
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
-        stage.GetRootLayer().documentation = "Lip animation baked by liptrack"
-        stage.GetRootLayer().customLayerData = {"liptrack": {"frames": animation.frame_count}}
+        if path.suffix.lower() == ".usda":
+            stage.GetRootLayer().subLayerPaths.append("./" + rig_path.name)
+            root_path = "/" + stage.GetPseudoRoot().GetChildren()[0].GetName()
+            skeleton = stage.GetPrimAtPath(root_path + "/Skeleton")
+            UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+            stage.SetDefaultPrim(stage.GetPrimAtPath(root_path))
+        else:
+            root, skeleton, _ = build_stage(rig, stage)
+            root_path, skeleton = str(root.GetPath()), skeleton.GetPrim()
+        _author_animation(stage, root_path, skeleton, animation)
         stage.GetRootLayer().Save()
+
+
+def sublayer(path: str | os.PathLike) -> Path:
+    """The binary sublayer that holds the rig of a .usda export: NAME.rig.usdc beside it."""
+    path = Path(path)
+    return path.with_name(path.stem + ".rig.usdc")
+
+
+def _author_animation(stage, root_path: str, skeleton, animation: Animation) -> None:
+    """A SkelAnimation of the weights at every frame, bound to the skeleton, and the
+    stage's time and axis metadata."""
+    from pxr import Sdf, UsdGeom, UsdSkel, Vt
+
+    anim = UsdSkel.Animation.Define(stage, root_path + "/Speech")
+    anim.CreateJointsAttr(Vt.TokenArray(["root"]))
+    anim.CreateBlendShapesAttr(Vt.TokenArray(animation.names))
+    weights = anim.CreateBlendShapeWeightsAttr()
+    # Samples straight into the layer, notifications batched: three times faster than
+    # setting the attribute frame by frame.
+    layer, attr = stage.GetRootLayer(), weights.GetPath()
+    rows = np.ascontiguousarray(animation.weights, np.float32)
+    with Sdf.ChangeBlock():
+        for frame, row in enumerate(rows):
+            layer.SetTimeSample(attr, float(frame), Vt.FloatArray.FromNumpy(row))
+    UsdSkel.BindingAPI(skeleton).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    stage.SetTimeCodesPerSecond(animation.fps)
+    stage.SetFramesPerSecond(animation.fps)
+    stage.SetStartTimeCode(0)
+    stage.SetEndTimeCode(max(0, animation.frame_count - 1))
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    layer.documentation = "Lip animation baked by liptrack"
+    layer.customLayerData = {"liptrack": {"frames": animation.frame_count}}
 
 
 # -- glTF -----------------------------------------------------------------------------------

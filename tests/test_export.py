@@ -57,6 +57,10 @@ def test_bake_writes_every_file(baked, carphone):
     run, files, out = baked
     assert all(p.exists() and p.stat().st_size > 0 for p in files.values())
     assert (out / "preview.png").exists()
+    # .usda: the animation as text over the rig in a binary sublayer beside it.
+    text = files["usda"].read_text()
+    assert text.startswith("#usda") and "@./carphone.rig.usdc@" in text and "SkelAnimation" in text
+    assert (out / "carphone.rig.usdc").stat().st_size > files["usda"].stat().st_size
     assert not list(out.glob(".*part*"))  # no temporary left
     footage = open_footage(carphone)
     assert run.animation.frame_count == footage.frame_count and run.animation.fps == pytest.approx(
@@ -249,7 +253,7 @@ print(json.dumps({"curves": curves, "fps": scene.render.fps / scene.render.fps_b
 """
 
 
-@pytest.mark.parametrize("kind", ["usdc", "glb"])
+@pytest.mark.parametrize("kind", ["usdc", "usda", "glb"])
 def test_blender_imports_the_animation(baked, tmp_path, kind):
     pytest.importorskip("bpy", reason="the Blender check needs the bpy module (pip install '.[test]')")
     run, files, _ = baked
@@ -261,7 +265,7 @@ def test_blender_imports_the_animation(baked, tmp_path, kind):
             sys.executable,
             str(script),
             str(files[kind]),
-            "usd" if kind == "usdc" else "gltf",
+            "gltf" if kind == "glb" else "usd",
             str(anim.fps),
             str(anim.frame_count),
         ],
@@ -273,13 +277,13 @@ def test_blender_imports_the_animation(baked, tmp_path, kind):
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     # Every frame's value, and the keys one footage frame apart at the scene's rate (USD:
     # time codes are frames at the stage's rate; glTF: seconds, placed at the scene's).
-    rate = anim.fps if kind == "usdc" else got["fps"]
+    rate = got["fps"] if kind == "glb" else anim.fps
     for k, name in enumerate(anim.names):
         co = np.array(got["curves"][name]).reshape(-1, 2)
         assert len(co) == anim.frame_count, name
         np.testing.assert_allclose(co[:, 1], anim.weights[:, k], atol=1e-4, err_msg=name)
         np.testing.assert_allclose(np.diff(co[:, 0]), rate / anim.fps, rtol=1e-3, err_msg=name)
-    if kind == "usdc":
+    if kind != "glb":
         # The importer takes the stage's frame range (its rate stays in the stage's
         # timeCodesPerSecond, checked above: Blender leaves the scene's own).
         assert got["scene"] == [0, anim.frame_count - 1]
