@@ -279,13 +279,18 @@ class Take:
     duplicates: int = 0
     highest: int = -1
 
-    def unwrap(self, frame12: int) -> int:
-        """The full frame number of a 12-bit one: the nearest to the highest seen."""
-        if self.highest < 0:
+    def unwrap(self, frame12: int, arrived: float | None = None) -> int:
+        """The full frame number of a 12-bit one: the nearest to the highest seen, or for
+        the first (a receiver that joined late) to the frame the stream's clock says."""
+        if self.highest >= 0:
+            near = self.highest
+        elif arrived is not None:
+            near = max(0, round((arrived - self.start_us / 1e6) * self.fps))
+        else:
             return frame12
-        base = self.highest - (self.highest & 0xFFF)
-        candidates = [base - 4096 + frame12, base + frame12, base + 4096 + frame12]
-        return min(candidates, key=lambda c: abs(c - self.highest))
+        base = near - (near & 0xFFF)
+        candidates = [c for c in (base - 4096 + frame12, base + frame12, base + 4096 + frame12) if c >= 0]
+        return min(candidates, key=lambda c: abs(c - near))
 
     def fap_stream(self, name: str) -> FapStream:
         """The frames that arrived, in order, as a .fap stream (missing frames hold the last)."""
@@ -362,7 +367,7 @@ class Receiver:
                 keep.append((packet, arrived))  # its HELLO has not come yet
                 continue
             _, frame12, offset, faps = decode_fap(packet)
-            frame = take.unwrap(frame12)
+            frame = take.unwrap(frame12, arrived)
             if frame in take.frames:
                 take.duplicates += 1
                 continue

@@ -229,3 +229,13 @@ def test_live_commands_fail_in_one_line(args, message, capsys):
     assert main(args) != 0
     lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("liptrack: ") and message in lines[0], lines
+
+
+def test_a_late_receiver_numbers_frames_by_the_stream_clock():
+    from liptrack.live import Take
+
+    take = Take(session=1, fps=25.0, start_us=0)
+    # Frame 5000 arrives (5000 mod 4096 = 904 on the wire) 200 s into the stream.
+    assert take.unwrap(904, arrived=200.0) == 5000
+    take.highest = 5000
+    assert take.unwrap(5001 & 0xFFF) == 5001 and take.unwrap(4095) == 4095  # a late one from before
