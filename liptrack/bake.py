@@ -31,7 +31,7 @@ from .faps import AnimationParams
 from .feedback import FeedbackParams
 from .footage import Footage
 from .retarget import Mapping, load_mapping
-from .rig import DEFAULT_RIG, Rig, RigError, load_rig
+from .rig import DEFAULT_RIG, Rig, load_rig
 from .session import TrackOutputs, TrackRun, check_overlay_path, track_footage
 from .tracker import TrackerParams
 
@@ -178,6 +178,3 @@ def write_preview(path: str | os.PathLike, footage: Footage, run: TrackRun, rig:
             break
     with atomic_path(path) as tmp:
         cv2.imwrite(tmp, rig_sheet(picked, rig))
-
-
-__all__ = ["BakeRun", "KINDS", "bake", "output_kind", "rig_and_mapping", "write_preview", "RigError"]

@@ -66,6 +66,11 @@ def _gap(frame: dict) -> float:
     return (p["inner_lower"][1] - p["inner_upper"][1]) / max(width, 1e-6)
 
 
+def closed(frame: dict) -> bool:
+    """The mouth of a track-file entry is closed (its inner gap under CLOSED_GAP)."""
+    return _gap(frame) <= CLOSED_GAP
+
+
 def _roll(points: dict) -> float:
     (x0, y0), (x1, y1) = points["corner_left"], points["corner_right"]
     return float(np.arctan2(y1 - y0, x1 - x0))
@@ -94,7 +99,7 @@ def neutral_frames(frames: list[dict], limit: int = NEUTRAL_FRAMES) -> list[dict
     tracked = [f for f in frames if f.get("status") in TRACKED]
     chosen = []
     for f in tracked:
-        if _gap(f) <= CLOSED_GAP:
+        if closed(f):
             chosen.append(f)
             if len(chosen) == limit:
                 break
@@ -123,7 +128,7 @@ def calibrate(frames: list[dict], frame_range: tuple[int, int] | None = None) ->
         mw0=mw0,
         mns0=MNS_PER_MW * mw0,
         frames=(int(used[0]["frame"]), int(used[-1]["frame"])),
-        closed=all(_gap(f) <= CLOSED_GAP for f in used),
+        closed=all(closed(f) for f in used),
         face=tuple(np.median(faces, axis=0).tolist()) if len(faces) == len(used) else None,
         roll0=float(np.median([_roll(f["points"]) for f in used])),
     )
@@ -141,6 +146,14 @@ class HeadPose:
     centre0: np.ndarray  # the neutral face centre
     scale: np.ndarray
     roll: np.ndarray  # radians, relative to neutral
+
+    def from_neutral(self, points: np.ndarray) -> np.ndarray:
+        """Inverse of to_neutral: neutral-frame pixels (F, N, 2) to the frames'."""
+        c, s = np.cos(self.roll)[:, None], np.sin(self.roll)[:, None]
+        d = np.asarray(points, float) - self.centre0[:, None, :]
+        x, y = d[..., 0], d[..., 1]
+        rotated = np.stack([c * x - s * y, s * x + c * y], axis=-1)
+        return rotated * self.scale[:, None, None] + self.centre[:, None, :]
 
     def to_neutral(self, points: np.ndarray) -> np.ndarray:
         """Points (F, N, 2) of the frames mapped into the neutral frame's pixels."""

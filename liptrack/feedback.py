@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from .calibration import NEUTRAL_FRAMES, Calibration, CalibrationError, HeadPose, calibrate, head_pose
+from .calibration import NEUTRAL_FRAMES, Calibration, CalibrationError, HeadPose, calibrate, closed, head_pose
 from .camera import PinholeCamera, align_camera
 from .faps import FAP_NUMBERS, FAPS, faps_from_points
 from .kmeans import LIPS, KMeansParams, classify
@@ -153,29 +153,10 @@ class FrameCamera:
 
     def project(self, points: np.ndarray) -> np.ndarray:
         pix, _ = self.camera.project(points)
-        return from_neutral(self.pose, pix[None])[0]
+        return self.pose.from_neutral(pix[None])[0]
 
     def rays(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.camera.rays(self.pose.to_neutral(np.asarray(pixels, float)[None])[0])
-
-
-def from_neutral(pose: HeadPose, points: np.ndarray) -> np.ndarray:
-    """Inverse of HeadPose.to_neutral: neutral-frame pixels (F, N, 2) to the frames'."""
-    c, s = np.cos(pose.roll)[:, None], np.sin(pose.roll)[:, None]
-    d = np.asarray(points, float) - pose.centre0[:, None, :]
-    x, y = d[..., 0], d[..., 1]
-    rotated = np.stack([c * x - s * y, s * x + c * y], axis=-1)
-    return rotated * pose.scale[:, None, None] + pose.centre[:, None, :]
-
-
-def _frame_dict(result: FrameResult) -> dict:
-    """What calibration needs of a result (its track-file entry, without the contours)."""
-    out = {"frame": result.frame, "status": "tracked", "points": result.points}
-    if result.face is not None:
-        out["face"] = list(result.face)
-    if result.face_geometry is not None:
-        out["head"] = list(result.face_geometry)
-    return out
 
 
 def _curves(result: FrameResult) -> list[np.ndarray]:
@@ -239,7 +220,7 @@ class LipFeedback:
         self.shape = np.zeros((4, SAMPLES))
         rows = []
         for result in neutral:
-            pose = head_pose(_frame_dict(result), calibration)
+            pose = head_pose(result.summary(), calibration)
             curves = [pose.to_neutral(c[None])[0] for c in _curves(result)]
             rows.append(
                 [np.interp(base[k, :, 0], c[:, 0], c[:, 1]) - base[k, :, 1] for k, c in enumerate(curves)]
@@ -553,10 +534,10 @@ class LipFeedback:
         """Check ``result`` against the model; correct its points in place. Returns the
         per-point report (every control point, in POINT_NAMES order)."""
         p = self.params
-        pose = head_pose(_frame_dict(result), self.calibration)
+        pose = head_pose(result.summary(), self.calibration)
         fit = self.fit(result, pose, forced)
         names = list(POINT_NAMES)
-        model_frame = from_neutral(pose, np.array([[fit.predicted[n] for n in names]]))[0]
+        model_frame = pose.from_neutral(np.array([[fit.predicted[n] for n in names]]))[0]
         report = []
         weights = None
         for i, name in enumerate(names):
@@ -808,6 +789,8 @@ class FeedbackLoop:
         if self.feedback is not None:
             cam = self.feedback.camera
             out["camera"] = {
+                "width": cam.width,
+                "height": cam.height,
                 "focal_px": round(cam.focal, 2),
                 "position": [round(float(v), 5) for v in cam.position],
                 "rotation": [[round(float(v), 6) for v in row] for row in cam.rotation],
@@ -831,17 +814,17 @@ class FeedbackLoop:
         tracked = [r for _, r in self._waiting if r.tracked]
         if self.frame_range is not None:
             return self._waiting[-1][1].frame >= self.frame_range[1]
-        closed = [_closed(r) for r in tracked]
-        if sum(closed) >= NEUTRAL_FRAMES:
+        shut = [closed(r.summary()) for r in tracked]
+        if sum(shut) >= NEUTRAL_FRAMES:
             return True
         # The first open mouth after closed ones ends the neutral (calibration.neutral_frames).
-        return any(closed) and not closed[-1] if closed else False
+        return any(shut) and not shut[-1]
 
     def _release(self) -> list[tuple[np.ndarray, FrameResult]]:
         waiting, self._waiting = self._waiting, []
         tracked = [r for _, r in waiting if r.tracked]
         try:
-            calibration = calibrate([_frame_dict(r) for r in tracked], self.frame_range)
+            calibration = calibrate([r.summary() for r in tracked], self.frame_range)
         except CalibrationError as exc:
             self.note = f"feedback off until a neutral is seen: {exc}"
             return waiting
@@ -956,11 +939,3 @@ def _interp_curves(curves: np.ndarray, x: np.ndarray) -> np.ndarray:
     f0, f1 = fp[:, k, idx - 1], fp[:, k, idx]
     t = (x - x0) / np.where(x1 == x0, 1e-9, x1 - x0)
     return f0 + t * (f1 - f0)
-
-
-def _closed(result: FrameResult) -> bool:
-    from .calibration import CLOSED_GAP
-
-    p = result.points
-    width = np.hypot(*np.subtract(p["corner_right"], p["corner_left"]))
-    return (p["inner_lower"][1] - p["inner_upper"][1]) / max(width, 1e-6) <= CLOSED_GAP

@@ -41,6 +41,7 @@ from .calibration import head_pose
 from .dynamics import DynamicsParams, StreamFilter
 from .fapfile import FAP_COUNT, FapStream
 from .faps import FAP_NUMBERS, points_to_faps
+from .feedback import ACTIONS
 from .tracker import POINT_NAMES
 
 #: The FAPs on the wire, and the FAPU per step of each (52 moves most: the jaw).
@@ -50,7 +51,6 @@ HELLO_EVERY = 100  # frames (4 s at 25 fps: 74 bit/s of the budget)
 OFFSET_UNIT_MS = 2.0
 FAP_BYTES = 9
 HELLO, ROI, ANSWER = b"LTH1", b"LTR1", b"LTA1"
-ACTIONS = ("kept", "resegmented", "replaced")
 
 
 class ProtocolError(ValueError):
@@ -149,9 +149,8 @@ class Animator:
         self.last = {n: 0.0 for n in FAP_NUMBERS}
 
     def raw(self, result, calibration) -> dict[int, float]:
-        frame = {"points": result.points, "face": result.face, "head": result.face_geometry}
-        frame = {k: v for k, v in frame.items() if v is not None}
-        return points_to_faps(result.points, calibration, head_pose(frame, calibration), self.mirrored)
+        pose = head_pose(result.summary(), calibration)
+        return points_to_faps(result.points, calibration, pose, self.mirrored)
 
     def __call__(self, result, calibration) -> tuple[dict[int, float], dict | None]:
         """The frame's filtered FAPs (a lost frame holds the last pose), and its raw ones."""

@@ -134,6 +134,15 @@ class FrameResult:
         (x0, y0), (x1, y1) = self.points["corner_left"], self.points["corner_right"]
         return float(np.hypot(x1 - x0, y1 - y0))
 
+    def summary(self) -> dict:
+        """The frame's track-file entry without contours: what calibration and head poses read."""
+        out = {"frame": self.frame, "status": self.status, "points": self.points}
+        if self.face is not None:
+            out["face"] = list(self.face)
+        if self.face_geometry is not None:
+            out["head"] = list(self.face_geometry)
+        return out
+
     def to_json(self) -> dict:
         """The frame's entry in the ``liptrack.track/1`` layout."""
         out: dict = {"frame": self.frame, "time": round(self.time, 6), "status": self.status}

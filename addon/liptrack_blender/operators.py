@@ -115,8 +115,6 @@ class LIPTRACK_OT_track(bpy.types.Operator, _Reporting):
     def _finish(self, context):
         run = self._job.result
         document = run.document
-        if self._clip is not None and "feedback" in document and document["feedback"].get("camera"):
-            document["feedback"]["camera"].update(width=document["width"], height=document["height"])
         adapters.store_document(self._clip, document)
         done = len(document["frames"])
         tracked = sum(f["status"] != "lost" for f in document["frames"])
