@@ -14,8 +14,10 @@ import numpy as np
 
 Box = tuple[int, int, int, int]  # x, y, w, h in frame pixels
 
-#: Frames are scaled down to at most this width for detection (speed).
-DETECTION_WIDTH = 320
+#: Frames are scaled down to at most these widths for detection, coarse first (a face
+#: that fills a good part of the frame is found there in half the time); the finer
+#: pass runs only when the coarse one finds nothing (a small face in a wide shot).
+DETECTION_WIDTHS = (160, 320)
 #: Re-detection near a known face scales it to about this width (pixels).
 RECHECK_WIDTH = 72
 
@@ -49,35 +51,41 @@ def detect_face(bgr: np.ndarray, previous: Box | None = None) -> Box | None:
     """
     h, w = bgr.shape[:2]
     if previous is None:
-        scale = min(1.0, DETECTION_WIDTH / float(w))
-        x0 = y0 = 0
-        crop = bgr
-        min_side, max_side = None, None
+        for width in DETECTION_WIDTHS:
+            found = _detect_in(bgr, 0, 0, min(1.0, width / float(w)))
+            if found:
+                return max(found, key=lambda b: b[2] * b[3])
+            if width >= w:
+                break
+        return None
+    px, py, pw, ph = previous
+    x0, y0 = max(0, px - pw // 2), max(0, py - ph // 2)
+    crop = bgr[y0 : min(h, py + ph + ph // 2), x0 : min(w, px + pw + pw // 2)]
+    scale = min(1.0, RECHECK_WIDTH / float(pw))
+    if scale < 1.0:
+        sides = (int(0.6 * RECHECK_WIDTH), int(1.6 * RECHECK_WIDTH))
     else:
-        px, py, pw, ph = previous
-        x0, y0 = max(0, px - pw // 2), max(0, py - ph // 2)
-        crop = bgr[y0 : min(h, py + ph + ph // 2), x0 : min(w, px + pw + pw // 2)]
-        scale = min(1.0, RECHECK_WIDTH / float(pw))
-        min_side, max_side = int(0.6 * RECHECK_WIDTH), int(1.6 * RECHECK_WIDTH)
+        sides = (int(0.6 * previous[2]), int(1.6 * previous[2]))
+    boxes = _detect_in(crop, x0, y0, scale, *sides)
+    if not boxes:
+        return previous
+    best = max(boxes, key=lambda b: overlap(b, previous))
+    return best if overlap(best, previous) > 0.3 else previous
+
+
+def _detect_in(crop: np.ndarray, x0: int, y0: int, scale: float, min_side=None, max_side=None) -> list[Box]:
+    """Faces in ``crop`` (which sits at x0, y0 in the frame) searched at ``scale``, as
+    frame boxes. Without ``min_side``, faces down to 15 % of the crop's shorter side."""
     grey = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
     if scale < 1.0:
         size = (max(1, round(crop.shape[1] * scale)), max(1, round(crop.shape[0] * scale)))
         grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
     if min_side is None:
         min_side = max(24, int(0.15 * min(grey.shape)))
-    elif scale >= 1.0:
-        min_side, max_side = int(0.6 * previous[2]), int(1.6 * previous[2])
-    faces = _detect(grey, min_side, max_side)
-    if not faces:
-        return None if previous is None else previous
-    boxes = [
+    return [
         (round(x / scale) + x0, round(y / scale) + y0, round(fw / scale), round(fh / scale))
-        for x, y, fw, fh in faces
+        for x, y, fw, fh in _detect(grey, min_side, max_side)
     ]
-    if previous is None:
-        return max(boxes, key=lambda b: b[2] * b[3])
-    best = max(boxes, key=lambda b: overlap(b, previous))
-    return best if overlap(best, previous) > 0.3 else previous
 
 
 def overlap(a: Box, b: Box) -> float:

@@ -90,17 +90,23 @@ def classify(
     from the hue histogram.
     """
     mean, deviation = hue_features(hue, params.neighbourhood)
-    mi = np.clip(mean + 0.5, 0, 255).astype(np.int32)
-    di = np.clip(deviation + 0.5, 0, _DEV_BINS - 1).astype(np.int32)
-    bins, pixel_bin, counts = np.unique(mi * _DEV_BINS + di, return_inverse=True, return_counts=True)
-    features = (bins // _DEV_BINS, bins % _DEV_BINS, counts.astype(np.float64))
+    # Both features lie in 0..255 (the deviation is capped at the last bin).
+    keys = (mean + 0.5).astype(np.int32) * _DEV_BINS + np.minimum(deviation + 0.5, _DEV_BINS - 1).astype(
+        np.int32
+    )
+    counts = np.bincount(keys.ravel(), minlength=256 * _DEV_BINS)
+    bins = (counts > 0).nonzero()[0]
+    weight = counts[bins].astype(np.float64)
+    features = (bins // _DEV_BINS, bins % _DEV_BINS, weight)
+    table = np.empty(counts.size, np.uint8)  # bin -> class, read by every pixel
     if centres is not None:
         bin_labels, new = _lloyd(features, np.array(centres, np.float32), params)
-        labels = bin_labels[pixel_bin].reshape(hue.shape)
-        if (labels == LIPS).mean() <= params.max_lip_fraction:
-            return labels, new
+        if weight[bin_labels == LIPS].sum() <= params.max_lip_fraction * hue.size:
+            table[bins] = bin_labels
+            return table[keys], new
     bin_labels, new = _lloyd(features, initial_centres(hue, params), params)
-    return bin_labels[pixel_bin].reshape(hue.shape), new
+    table[bins] = bin_labels
+    return table[keys], new
 
 
 def _lloyd(features, centres: np.ndarray, params: KMeansParams):
@@ -112,14 +118,18 @@ def _lloyd(features, centres: np.ndarray, params: KMeansParams):
     m = m.astype(np.float64)
     w = float(params.deviation_weight)
     d = d_raw * w
+    # Squared distances through |x - c|^2 = |x|^2 - 2 x.c + |c|^2 (|x|^2 is the same for
+    # every class), and the class sums through one product with the one-hot labels:
+    # a few array operations per iteration on these few hundred bins.
+    x = np.stack([m, d], axis=1)
+    sums_of = np.stack([weight, m * weight, d * weight], axis=1)
+    classes = np.arange(3)
     centres = centres.astype(np.float64)
-    labels = np.zeros(m.shape, np.uint8)
+    labels = np.zeros(m.shape, np.intp)
     for _ in range(params.iterations):
-        dist = (m[None, :] - centres[:, 0:1]) ** 2 + (d[None, :] - centres[:, 1:2] * w) ** 2
-        labels = np.argmin(dist, axis=0).astype(np.uint8)
-        counts = np.bincount(labels, weights=weight, minlength=3)
-        sum_m = np.bincount(labels, weights=m * weight, minlength=3)
-        sum_d = np.bincount(labels, weights=d * weight, minlength=3)
+        scaled = centres * (1.0, w)
+        labels = (x @ (-2.0 * scaled.T) + (scaled * scaled).sum(axis=1)).argmin(axis=1)
+        counts, sum_m, sum_d = ((labels[None, :] == classes[:, None]) @ sums_of).T
         new = centres.copy()
         present = counts > 0
         new[present, 0] = sum_m[present] / counts[present]

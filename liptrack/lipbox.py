@@ -145,17 +145,23 @@ def follow_mouth(
     around = np.arange(-2, 3)
     xs = np.clip(pts[:, 0, None, None] + around[None, None, :], 0, w - 1)
     ys = np.clip(pts[:, 1, None, None] + around[None, :, None], 0, h - 1)
-    keep: set[int] = set(np.unique(labels[ys, xs]).tolist())
+    keep = np.bincount(labels[ys, xs].ravel(), minlength=n) > 0
     bx0, by0, bx1, by1 = link_box
     x, y, bw, bh, area = (stats[:, i] for i in range(5))
     ix = np.clip(np.minimum(x + bw - 1, bx1) - np.maximum(x, bx0) + 1, 0, None)
     iy = np.clip(np.minimum(y + bh - 1, by1) - np.maximum(y, by0) + 1, 0, None)
-    inside = (area >= min_area) & (ix * iy >= 0.6 * bw * bh)
-    keep.update(np.nonzero(inside)[0].tolist())
-    keep.discard(0)
-    if not keep:
+    keep |= (area >= min_area) & (ix * iy >= 0.6 * bw * bh)
+    keep[0] = False  # the background label
+    if not keep.any() or area[keep].sum() < min_area:
         return None
-    return _region(np.isin(labels, list(keep)), None, min_area)
+    # The box is the union of the kept components' boxes (from their statistics).
+    box = (
+        int(x[keep].min()),
+        int(y[keep].min()),
+        int((x + bw)[keep].max() - 1),
+        int((y + bh)[keep].max() - 1),
+    )
+    return LipRegion(box=box, mask=keep[labels], peak=None)
 
 
 def _facing_lip(labels: np.ndarray, stats: np.ndarray, mouth: np.ndarray) -> set[int]:

@@ -10,8 +10,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+# An 11-pixel window costs half a 15-pixel one and, measured on the dev clips, tracks
+# as well (the pyramid's two levels take the larger moves).
 _LK = dict(
-    winSize=(15, 15),
+    winSize=(11, 11),
     maxLevel=2,
     criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03),
 )
@@ -39,7 +41,10 @@ def rigid_shift(old: np.ndarray, new: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Median displacement (2,) of the points tracked well; zero when none was."""
     if not ok.any():
         return np.zeros(2, np.float32)
-    return np.median(new[ok] - old[ok], axis=0).astype(np.float32)
+    # np.median by hand: its generic machinery costs more than sorting a few points.
+    d = np.sort(new[ok] - old[ok], axis=0)
+    k = len(d)
+    return (0.5 * (d[(k - 1) // 2] + d[k // 2])).astype(np.float32)
 
 
 class HeadTracker:

@@ -218,22 +218,29 @@ def initial_outer(
     last lip row of the mouth component (NaN where the column has none).
     """
     xs = np.linspace(left[0], right[0], n)
-    curves = []
-    for profile in (top_profile, bottom_profile):
-        cx = np.arange(len(profile)) + profile_x0
-        ok = np.isfinite(profile)
-        # Corners weigh in as fixed points of the cubic.
-        px = np.concatenate([cx[ok], [left[0], right[0]] * 3])
-        py = np.concatenate([profile[ok], [left[1], right[1]] * 3])
-        if ok.sum() >= 4:
-            # Least-squares cubic, centred and scaled for conditioning.
-            c, half = 0.5 * (left[0] + right[0]), max(1.0, 0.5 * (right[0] - left[0]))
-            coef = np.linalg.lstsq(np.vander((px - c) / half, 4), py, rcond=None)[0]
-            y = np.vander((xs - c) / half, 4) @ coef
-        else:
-            y = np.interp(xs, [left[0], right[0]], [left[1], right[1]])
+    # Least-squares cubics, centred and scaled for conditioning, through the normal
+    # equations (4 x 4; both lips at once when they cover the same columns, as they do
+    # when both come from the same lip map). The corners weigh in as fixed points.
+    c, half = 0.5 * (left[0] + right[0]), max(1.0, 0.5 * (right[0] - left[0]))
+    at_xs = np.vander((xs - c) / half, 4)
+    corners_x, corners_y = [left[0], right[0]] * 3, [left[1], right[1]] * 3
+    cx = np.arange(len(top_profile)) + profile_x0
+
+    def fit(ok, profiles):
+        if ok.sum() < 4:
+            return [np.interp(xs, [left[0], right[0]], [left[1], right[1]]) for _ in profiles]
+        a = np.vander((np.concatenate([cx[ok], corners_x]) - c) / half, 4)
+        b = np.stack([np.concatenate([p[ok], corners_y]) for p in profiles], axis=1)
+        coef = np.linalg.solve(a.T @ a, a.T @ b)
+        return list((at_xs @ coef).T)
+
+    ok_top, ok_bottom = np.isfinite(top_profile), np.isfinite(bottom_profile)
+    if np.array_equal(ok_top, ok_bottom):
+        curves = fit(ok_top, (top_profile, bottom_profile))
+    else:
+        curves = fit(ok_top, (top_profile,)) + fit(ok_bottom, (bottom_profile,))
+    for y in curves:
         y[0], y[-1] = left[1], right[1]
-        curves.append(y)
     upper, lower = curves
     lower = np.maximum(lower, upper)
     return Contour(xs, upper, lower)
