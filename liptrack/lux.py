@@ -4,6 +4,10 @@
     U = 256 (L+1)/(R+1)   if R > L and L >= lambda               (Eq. 2)
         255               otherwise
 
+Written out, the hue of Eq. 2 is 256 ((G+1)/(R+1))^0.6 ((B+1)/(R+1))^0.1: green and
+blue against red. The chain uses it with blue's share moved onto green,
+256 ((G+1)/(R+1))^0.7 (see HUE_BLUE_WEIGHT); L and the branches are Eq. 1 and 2's.
+
 U is low on lips (red chromaticity), higher on skin, and saturated at 255 on
 non-reddish pixels (background, teeth) and on very dark ones (mouth cavity,
 nostrils). This runs on every pixel of every frame, so both are built from
@@ -23,6 +27,24 @@ LOG_R = (0.3 * np.log1p(_LEVELS)).astype(np.float32)
 LOG_G = (0.6 * np.log1p(_LEVELS)).astype(np.float32)
 LOG_B = (0.1 * np.log1p(_LEVELS)).astype(np.float32)
 LOG_R_FULL = np.log1p(_LEVELS).astype(np.float32)
+
+#: Blue's exponent in the hue, 256 ((G+1)/(R+1))^(0.7 - w) ((B+1)/(R+1))^w. Eq. 2 has
+#: w = 0.1 (PAPER_BLUE_WEIGHT): a bluer pixel looks more like skin. Pale and purplish
+#: lips are bluer than the warm skin around them, so that term works against them;
+#: measured with w = 0 against 0.1 (median / mean error, % of mouth width): tpsmm clip
+#: 19.3 -> 14.4 (no more locks on the nostrils), GRID 4.52 -> 4.30 and 4.87 -> 4.86,
+#: synthetic clean 3.93 -> 3.41 and side light 8.43 -> 7.33, photos 4.53 -> 4.78 (one
+#: photo 6.9 -> 7.5). A negative w (blue counted for the lips) loses that photo (19 %).
+HUE_BLUE_WEIGHT = 0.0
+PAPER_BLUE_WEIGHT = 0.1
+
+
+def _hue_tables(blue_weight: float):
+    logs = np.log1p(_LEVELS)
+    return tuple(t.astype(np.float32) for t in ((0.7 - blue_weight) * logs, blue_weight * logs, 0.7 * logs))
+
+
+_HUE_TABLES = {HUE_BLUE_WEIGHT: _hue_tables(HUE_BLUE_WEIGHT)}
 
 #: Fraction of the local mean luminance below which a pixel counts as "very dark"
 #: (lambda = LAMBDA_FRACTION * mean L around it). The paper gives no value; 0.35 puts
@@ -57,11 +79,15 @@ def local_lambda(luminance: np.ndarray) -> np.ndarray:
     return np.clip(LAMBDA_FRACTION * local, LAMBDA_MIN, LAMBDA_MAX)
 
 
-def lux(bgr: np.ndarray, dark_threshold: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+def lux(
+    bgr: np.ndarray, dark_threshold: float | None = None, blue_weight: float = HUE_BLUE_WEIGHT
+) -> tuple[np.ndarray, np.ndarray, float]:
     """L (Eq. 1) and U (Eq. 2) of a BGR uint8 image.
 
     Returns ``(L, U, lambda)``: two float32 (H, W) maps and the dark threshold used:
     ``dark_threshold`` when given, else :func:`local_lambda` (its mean is returned).
+    ``blue_weight``: blue's exponent in the hue (HUE_BLUE_WEIGHT; PAPER_BLUE_WEIGHT
+    gives Eq. 2 exactly).
     """
     if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
         raise ValueError(f"lux needs a BGR uint8 image (H, W, 3), got {bgr.dtype} {bgr.shape}")
@@ -69,7 +95,13 @@ def lux(bgr: np.ndarray, dark_threshold: float | None = None) -> tuple[np.ndarra
     log_l1 = LOG_R[r] + LOG_G[g] + LOG_B[b]
     luminance = np.expm1(log_l1)
     lam = local_lambda(luminance) if dark_threshold is None else float(dark_threshold)
-    hue = 256.0 * np.exp(log_l1 - LOG_R_FULL[r])
+    if blue_weight not in _HUE_TABLES:
+        _HUE_TABLES[blue_weight] = _hue_tables(blue_weight)
+    log_g, log_b, log_r = _HUE_TABLES[blue_weight]
+    log_hue = log_g[g] - log_r[r]
+    if blue_weight:
+        log_hue += log_b[b]
+    hue = 256.0 * np.exp(log_hue)
     hue[(r <= luminance) | (luminance < lam)] = 255.0
     np.minimum(hue, 255.0, out=hue)
     return luminance, hue, float(np.mean(lam))

@@ -10,13 +10,16 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-# An 11-pixel window costs half a 15-pixel one and, measured on the dev clips, tracks
-# as well (the pyramid's two levels take the larger moves).
 _LK = dict(
-    winSize=(11, 11),
+    winSize=(15, 15),
     maxLevel=2,
     criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03),
 )
+#: The lips' contour points: an 11-pixel window costs half a 15-pixel one and, measured
+#: on the dev clips, the synthetic bench (lamp switch included) follows them as well. The
+#: head's features keep the larger window: with 11 pixels a lamp switched on mid-clip
+#: throws the head pose off (FAP errors x 10 on the synthetic lamp_switch clip).
+_LIPS_LK = dict(_LK, winSize=(11, 11))
 
 
 def track_points(
@@ -30,8 +33,8 @@ def track_points(
     if len(points) == 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, bool)
     p0 = points.astype(np.float32).reshape(-1, 1, 2)
-    p1, st1, err = cv2.calcOpticalFlowPyrLK(previous_grey, grey, p0, None, **_LK)
-    back, st2, _ = cv2.calcOpticalFlowPyrLK(grey, previous_grey, p1, None, **_LK)
+    p1, st1, err = cv2.calcOpticalFlowPyrLK(previous_grey, grey, p0, None, **_LIPS_LK)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(grey, previous_grey, p1, None, **_LIPS_LK)
     fb = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
     ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < 1.0) & (err.ravel() < max_error)
     return p1.reshape(-1, 2), ok

@@ -1,13 +1,25 @@
 import numpy as np
 import pytest
 
-from liptrack.lux import LAMBDA_MAX, LAMBDA_MIN, default_lambda, lux, lux_luminance
+from liptrack.lux import (
+    LAMBDA_MAX,
+    LAMBDA_MIN,
+    PAPER_BLUE_WEIGHT,
+    default_lambda,
+    lux,
+    lux_luminance,
+)
 
 
 def by_hand(r, g, b):
     """Eq. 1 and the first branch of Eq. 2 written out."""
     L = (r + 1) ** 0.3 * (g + 1) ** 0.6 * (b + 1) ** 0.1 - 1
     return L, 256 * (L + 1) / (r + 1)
+
+
+def chain_hue(r, g, b):
+    """The hue the chain uses by default: Eq. 2 with blue's exponent moved onto green."""
+    return 256 * ((g + 1) / (r + 1)) ** 0.7
 
 
 def pixel(r, g, b):
@@ -17,15 +29,28 @@ def pixel(r, g, b):
 @pytest.mark.parametrize("rgb", [(200, 150, 120), (180, 100, 100), (255, 200, 180), (120, 60, 50)])
 def test_reddish_colours_match_the_equations(rgb):
     L_hand, U_hand = by_hand(*rgb)
-    L, U, _ = lux(pixel(*rgb), dark_threshold=5)
+    L, U, _ = lux(pixel(*rgb), dark_threshold=5, blue_weight=PAPER_BLUE_WEIGHT)
     assert L[0, 0] == pytest.approx(L_hand, rel=1e-5)
     assert U[0, 0] == pytest.approx(U_hand, rel=1e-5)
+    L, U, _ = lux(pixel(*rgb), dark_threshold=5)
+    assert L[0, 0] == pytest.approx(L_hand, rel=1e-5)
+    assert U[0, 0] == pytest.approx(chain_hue(*rgb), rel=1e-5)
 
 
 def test_lips_are_lower_in_hue_than_skin():
-    _, u_skin = by_hand(200, 150, 120)
-    _, u_lip = by_hand(180, 100, 100)
-    assert u_lip < u_skin - 20
+    for hue in (lambda *c: by_hand(*c)[1], chain_hue):
+        assert hue(180, 100, 100) < hue(200, 150, 120) - 20
+
+
+def test_bluish_lips_stand_out_from_warm_skin_without_the_blue_term():
+    """Pale, purplish lips against warm skin (as on the tpsmm clip): blue counted as in
+    Eq. 2 narrows the gap; the chain's hue leaves blue out."""
+    skin, lip = (205, 150, 125), (190, 130, 135)
+    _, u_skin = by_hand(*skin)
+    _, u_lip = by_hand(*lip)
+    assert chain_hue(*skin) - chain_hue(*lip) > u_skin - u_lip
+    _, U, _ = lux(np.concatenate([pixel(*skin), pixel(*lip)], axis=1), dark_threshold=5)
+    assert U[0, 0] - U[0, 1] == pytest.approx(chain_hue(*skin) - chain_hue(*lip), rel=1e-4)
 
 
 @pytest.mark.parametrize("rgb", [(100, 150, 200), (128, 128, 128), (0, 255, 0), (250, 250, 250)])
@@ -75,7 +100,7 @@ def test_every_colour_agrees_with_a_direct_computation():
     b, g, r = (img[..., i].astype(np.float64) for i in range(3))
     L_ref = (r + 1) ** 0.3 * (g + 1) ** 0.6 * (b + 1) ** 0.1 - 1
     U_ref = np.where((r > L_ref) & (L_ref >= 30), np.minimum(255, 256 * (L_ref + 1) / (r + 1)), 255)
-    L, U, _ = lux(img, dark_threshold=30)
+    L, U, _ = lux(img, dark_threshold=30, blue_weight=PAPER_BLUE_WEIGHT)
     np.testing.assert_allclose(lux_luminance(img), L_ref, rtol=1e-4, atol=1e-3)
     # Pixels within float error of a branch boundary may fall either way.
     clear = (np.abs(r - L_ref) > 1e-2) & (np.abs(L_ref - 30) > 1e-2)
