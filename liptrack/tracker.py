@@ -446,37 +446,40 @@ class Tracker:
             stages.initial_outer, stages.outer = outer0, outer
             stages.initial_inner, stages.inner = inner0, inner
 
-        # Control points at the mouth's middle abscissa, mapped to frame pixels.
+        # Control points at the mouth's middle abscissa; everything is mapped to frame
+        # pixels in one go: points, both polygons, the box corners.
         x_mid = 0.5 * (outer.xs[0] + outer.xs[-1])
         ou, ol = outer.at(x_mid)
         iu, il = inner.at(x_mid)
-        work_pts = {
-            "corner_left": (outer.xs[0], outer.upper[0]),
-            "corner_right": (outer.xs[-1], outer.upper[-1]),
-            "outer_upper": (x_mid, ou),
-            "outer_lower": (x_mid, ol),
-            "inner_upper": (x_mid, iu),
-            "inner_lower": (x_mid, il),
-        }
-        points = {}
-        for name, (x, y) in work_pts.items():
-            fx, fy = to_frame(x, y)
-            points[name] = (float(fx), float(fy))
-        op = outer.polygon()
-        ip = inner.polygon()
-        ox, oy = to_frame(op[:, 0], op[:, 1])
-        ix, iy = to_frame(ip[:, 0], ip[:, 1])
-        bx0, by0 = to_frame(region.box[0], region.box[1])
-        bx1, by1 = to_frame(region.box[2], region.box[3])
-        if not all(np.isfinite(v).all() for v in (ox, oy, ix, iy)):
+        work_pts = np.array(
+            [
+                (outer.xs[0], outer.upper[0]),
+                (outer.xs[-1], outer.upper[-1]),
+                (x_mid, ou),
+                (x_mid, ol),
+                (x_mid, iu),
+                (x_mid, il),
+                (region.box[0], region.box[1]),
+                (region.box[2], region.box[3]),
+            ]
+        )
+        op, ip = outer.polygon(), inner.polygon()
+        every = np.concatenate([work_pts, op, ip])
+        fx, fy = to_frame(every[:, 0], every[:, 1])
+        mapped = np.stack([fx, fy], axis=1)
+        if not np.isfinite(mapped).all():
             result.reason = "snake diverged"
             return
+        points = {
+            name: (float(x), float(y)) for name, (x, y) in zip(POINT_NAMES, mapped[:6].tolist(), strict=True)
+        }
+        (bx0, by0), (bx1, by1) = mapped[6:8].tolist()
         result.status = "tracked"
         result.centres = self._centres
         result.points = points
-        result.outer = np.stack([ox, oy], axis=1)
-        result.inner = np.stack([ix, iy], axis=1)
-        result.bbox = (float(bx0), float(by0), float(bx1), float(by1))
+        result.outer = mapped[8 : 8 + len(op)]
+        result.inner = mapped[8 + len(op) :]
+        result.bbox = (bx0, by0, bx1, by1)
         self._box = result.bbox
         # Points for Lucas-Kanade in the next frame: corners and outer contour samples,
         # and the window around the mouth that both frames will be cropped to.
