@@ -29,7 +29,10 @@ class KMeansParams:
     #: at least `min_lip_offset` hue levels: lips are redder, so lower in U.
     lip_offset_fraction: float = 0.5
     min_lip_offset: float = 8.0
-    iterations: int = 6
+    #: Lloyd iterations per frame. Warm-started from the previous frame, the centres keep
+    #: converging over frames; measured, 3 instead of 6 changes no median on the dev clips
+    #: by more than 0.2 % of the mouth width (tpsmm 14.4 -> 14.2, photos 4.8 -> 4.6).
+    iterations: int = 3
     #: Where the lip/face decision boundary sits between the two centres (0 = at the
     #: lip centre, 0.5 = plain nearest centre). The lip class is a few percent of the
     #: pixels, so the midpoint takes in the darker tail of the much larger skin class;

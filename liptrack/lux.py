@@ -39,12 +39,13 @@ HUE_BLUE_WEIGHT = 0.0
 PAPER_BLUE_WEIGHT = 0.1
 
 
-def _hue_tables(blue_weight: float):
-    logs = np.log1p(_LEVELS)
-    return tuple(t.astype(np.float32) for t in ((0.7 - blue_weight) * logs, blue_weight * logs, 0.7 * logs))
+_LOG1P = np.log1p(_LEVELS).astype(np.float32)
 
 
-_HUE_TABLES = {HUE_BLUE_WEIGHT: _hue_tables(HUE_BLUE_WEIGHT)}
+def _log_weights(blue_weight: float) -> np.ndarray:
+    """(2, 3) weights of log(B+1), log(G+1), log(R+1) in log(L+1) (Eq. 1) and log(U/256)."""
+    return np.array([[0.1, 0.6, 0.3], [blue_weight, 0.7 - blue_weight, -0.7]], np.float32)
+
 
 #: Fraction of the local mean luminance below which a pixel counts as "very dark"
 #: (lambda = LAMBDA_FRACTION * mean L around it). The paper gives no value; 0.35 puts
@@ -74,8 +75,18 @@ def default_lambda(luminance: np.ndarray) -> float:
 
 def local_lambda(luminance: np.ndarray) -> np.ndarray:
     """Dark threshold lambda per pixel: LAMBDA_FRACTION of the local mean luminance, bounded."""
-    sigma = max(2.0, LAMBDA_SPAN * luminance.shape[1])
-    local = cv2.GaussianBlur(luminance, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+    h, w = luminance.shape
+    sigma = max(2.0, LAMBDA_SPAN * w)
+    # The mean is smooth on the scale of sigma: blurred at a quarter of the resolution
+    # and interpolated back it is the same to a fraction of a level, for a sixteenth of
+    # the cost of the full-size blur (the costliest step of LUX otherwise).
+    step = int(min(4, sigma // 2, h // 4, w // 4)) or 1
+    if step > 1:
+        small = cv2.resize(luminance, (max(1, w // step), max(1, h // step)), interpolation=cv2.INTER_AREA)
+        small = cv2.GaussianBlur(small, (0, 0), sigma / step, borderType=cv2.BORDER_REPLICATE)
+        local = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+    else:
+        local = cv2.GaussianBlur(luminance, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
     return np.clip(LAMBDA_FRACTION * local, LAMBDA_MIN, LAMBDA_MAX)
 
 
@@ -91,18 +102,14 @@ def lux(
     """
     if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
         raise ValueError(f"lux needs a BGR uint8 image (H, W, 3), got {bgr.dtype} {bgr.shape}")
-    b, g, r = bgr[..., 0], bgr[..., 1], bgr[..., 2]
-    log_l1 = LOG_R[r] + LOG_G[g] + LOG_B[b]
-    luminance = np.expm1(log_l1)
+    # One table look-up of log(c+1) for the three channels and one weighted sum per
+    # output (OpenCV, on the whole image at once): log(L+1) and log(U/256).
+    logs = cv2.transform(cv2.LUT(bgr, _LOG1P), _log_weights(blue_weight))
+    exps = cv2.exp(logs)
+    luminance = exps[..., 0] - 1.0
+    hue = exps[..., 1] * 256.0
     lam = local_lambda(luminance) if dark_threshold is None else float(dark_threshold)
-    if blue_weight not in _HUE_TABLES:
-        _HUE_TABLES[blue_weight] = _hue_tables(blue_weight)
-    log_g, log_b, log_r = _HUE_TABLES[blue_weight]
-    log_hue = log_g[g] - log_r[r]
-    if blue_weight:
-        log_hue += log_b[b]
-    hue = 256.0 * np.exp(log_hue)
-    hue[(r <= luminance) | (luminance < lam)] = 255.0
+    hue[(bgr[..., 2] <= luminance) | (luminance < lam)] = 255.0
     np.minimum(hue, 255.0, out=hue)
     return luminance, hue, float(np.mean(lam))
 

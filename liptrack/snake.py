@@ -45,8 +45,10 @@ class SnakeParams:
     #: Gaussian smoothing of the potential (pixels): the capture range.
     smoothing: float = 1.5
     #: Few iterations: the start from the lip map is within a few pixels, and measured
-    #: on the dev data more iterations let the curves creep along weak edges.
-    iterations: int = 12
+    #: on the dev data more iterations let the curves creep along weak edges (12 -> 9:
+    #: GRID medians equal, photos 4.6 -> 4.5 %, synthetic clean 3.38 -> 3.35 %; 6 loses
+    #: on GRID lbax4n, 4.9 -> 5.1 %).
+    iterations: int = 9
     tolerance: float = 0.15
     #: Inner contour: horizontal shrink about the mouth centre.
     inner_width_scale: float = 0.9
