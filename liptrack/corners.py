@@ -73,14 +73,16 @@ def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps
     while b + 1 < h and line[b + 1, x]:
         b += 1
     best = (float(x), 0.5 * (a + b))
-    for _ in range(max_steps):
+    # The columns ahead as Python lists: the walk reads a few cells per column, which
+    # costs less in plain Python than one numpy call does.
+    cols = [c for c in range(x + outward, x + outward * (max_steps + 1), outward) if 0 <= c < w]
+    for column in line[:, cols].T.tolist():
         x += outward
-        if not 0 <= x < w:
+        lo = max(0, a - 1)
+        touching = [r for r in range(lo, min(h, b + 2)) if column[r]]
+        if not touching:
             break
-        touching = np.nonzero(line[max(0, a - 1) : b + 2, x])[0] + max(0, a - 1)
-        if touching.size == 0:
-            break
-        na, nb = int(touching.min()), int(touching.max())
+        na, nb = touching[0], touching[-1]
         if (nb - na) > (b - a) + 2:
             break
         a, b = na, nb

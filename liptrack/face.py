@@ -18,8 +18,11 @@ Box = tuple[int, int, int, int]  # x, y, w, h in frame pixels
 #: that fills a good part of the frame is found there in half the time); the finer
 #: pass runs only when the coarse one finds nothing (a small face in a wide shot).
 DETECTION_WIDTHS = (160, 320)
-#: Re-detection near a known face scales it to about this width (pixels).
+#: Re-detection near a known face scales it to about this width (pixels), and looks for
+#: faces from 3/4 to 4/3 of it (the size a speaker's face keeps over the few seconds
+#: between checks; each scale of the cascade costs about a millisecond).
 RECHECK_WIDTH = 72
+RECHECK_SIZES = (0.75, 1.33)
 
 
 @lru_cache(maxsize=1)
@@ -63,9 +66,9 @@ def detect_face(bgr: np.ndarray, previous: Box | None = None) -> Box | None:
     crop = bgr[y0 : min(h, py + ph + ph // 2), x0 : min(w, px + pw + pw // 2)]
     scale = min(1.0, RECHECK_WIDTH / float(pw))
     if scale < 1.0:
-        sides = (int(0.6 * RECHECK_WIDTH), int(1.6 * RECHECK_WIDTH))
+        sides = (int(RECHECK_SIZES[0] * RECHECK_WIDTH), int(RECHECK_SIZES[1] * RECHECK_WIDTH))
     else:
-        sides = (int(0.6 * previous[2]), int(1.6 * previous[2]))
+        sides = (int(RECHECK_SIZES[0] * previous[2]), int(RECHECK_SIZES[1] * previous[2]))
     boxes = _detect_in(crop, x0, y0, scale, *sides)
     if not boxes:
         return previous

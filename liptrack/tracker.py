@@ -522,8 +522,10 @@ def _corners_and_profiles(mask: np.ndarray, box):
     bottom = np.where(has, h - 1 - np.argmax(sub[::-1], axis=0), np.nan).astype(np.float64)
     # Corner ordinates: the middle of the lip pixels in the two outermost columns.
     k = max(1, (x1 - x0 + 1) // 20)
-    left_y = float(np.nanmean(0.5 * (top[: k + 1] + bottom[: k + 1])))
-    right_y = float(np.nanmean(0.5 * (top[-k - 1 :] + bottom[-k - 1 :])))
+    middle = 0.5 * (top + bottom)
+    # (The box's end columns have lip pixels, so neither mean is empty.)
+    ends = middle[: k + 1], middle[-k - 1 :]
+    left_y, right_y = (float(v[np.isfinite(v)].mean()) for v in ends)
     return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
 
 
@@ -554,4 +556,7 @@ def _lip_thickness(mask: np.ndarray, outer: Contour, luminance: np.ndarray) -> t
     lows = np.where(has_gap, last_gap, bottom - darkest)[bottom - top >= 2]
     if ups.size == 0:
         return 0.0, 0.0
-    return float(np.median(ups)), float(np.median(lows))
+    # Medians by sorting: np.median's generic machinery costs more than the sort.
+    ups, lows = np.sort(ups), np.sort(lows)
+    n = ups.size
+    return 0.5 * float(ups[(n - 1) // 2] + ups[n // 2]), 0.5 * float(lows[(n - 1) // 2] + lows[n // 2])
