@@ -93,14 +93,15 @@ def classify(
     from the hue histogram.
     """
     mean, deviation = hue_features(hue, params.neighbourhood)
-    # Both features lie in 0..255 (the deviation is capped at the last bin).
-    keys = (mean + 0.5).astype(np.int32) * _DEV_BINS + np.minimum(deviation + 0.5, _DEV_BINS - 1).astype(
-        np.int32
-    )
-    counts = np.bincount(keys.ravel(), minlength=256 * _DEV_BINS)
+    # Both features lie in 0..255 (the deviation is capped at the last bin); the keys
+    # start at the lowest mean present, so the histogram spans only the hues there are.
+    levels = (mean + 0.5).astype(np.int32)
+    low = int(levels.min())
+    keys = (levels - low) * _DEV_BINS + np.minimum(deviation + 0.5, _DEV_BINS - 1).astype(np.int32)
+    counts = np.bincount(keys.ravel())
     bins = (counts > 0).nonzero()[0]
     weight = counts[bins].astype(np.float64)
-    features = (bins // _DEV_BINS, bins % _DEV_BINS, weight)
+    features = (bins // _DEV_BINS + low, bins % _DEV_BINS, weight)
     table = np.empty(counts.size, np.uint8)  # bin -> class, read by every pixel
     if centres is not None:
         bin_labels, new = _lloyd(features, np.array(centres, np.float32), params)
@@ -126,26 +127,26 @@ def _lloyd(features, centres: np.ndarray, params: KMeansParams):
     # a few array operations per iteration on these few hundred bins.
     x = np.stack([m, d], axis=1)
     sums_of = np.stack([weight, m * weight, d * weight], axis=1)
-    classes = np.arange(3)
-    centres = centres.astype(np.float64)
+    classes = np.arange(3)[:, None]
+    # Centres in the same scaled space as the features; `unscale` brings them back.
+    unscale = np.array([1.0, 1.0 / w])
+    c = centres.astype(np.float64) * (1.0, w)
     labels = np.zeros(m.shape, np.intp)
     for _ in range(params.iterations):
-        scaled = centres * (1.0, w)
-        labels = (x @ (-2.0 * scaled.T) + (scaled * scaled).sum(axis=1)).argmin(axis=1)
-        counts, sum_m, sum_d = ((labels[None, :] == classes[:, None]) @ sums_of).T
-        new = centres.copy()
-        present = counts > 0
-        new[present, 0] = sum_m[present] / counts[present]
-        new[present, 1] = sum_d[present] / counts[present] / w
+        labels = (x @ (-2.0 * c.T) + (c * c).sum(axis=1)).argmin(axis=1)
+        stats = (labels == classes) @ sums_of  # per class: weight, weighted sums of m, d
+        counts = stats[:, :1]
+        new = np.where(counts > 0, stats[:, 1:] / np.maximum(counts, 1.0), c)
         # The background centre stays at the saturated hue: every non-reddish or very
         # dark pixel has U = 255 exactly (Eq. 2), so that class is known a priori. A
         # free centre would, in a tight region with no real background, split the
         # skin or the lips into two classes instead.
         new[BACKGROUND] = (255.0, 0.0)
-        done = float(np.abs(new - centres).max()) < 0.05
-        centres = new
+        done = float((np.abs(new - c) * unscale).max()) < 0.05
+        c = new
         if done:
             break
+    centres = c * unscale
     # Keep the semantic order: lips have the lowest hue, background the highest.
     order = np.argsort(centres[:, 0], kind="stable")
     remap = np.empty(3, np.uint8)

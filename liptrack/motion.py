@@ -20,6 +20,7 @@ _LK = dict(
 #: head's features keep the larger window: with 11 pixels a lamp switched on mid-clip
 #: throws the head pose off (FAP errors x 10 on the synthetic lamp_switch clip).
 _LIPS_LK = dict(_LK, winSize=(11, 11))
+_HALF_LK = dict(_LK, maxLevel=1)
 
 
 def track_points(
@@ -120,7 +121,11 @@ class HeadTracker:
         scale, shift = (0.5, -0.25) if self.half else (1.0, 0.0)
         # Forward only: RANSAC below throws out the points a backward check would.
         p1, status, _ = cv2.calcOpticalFlowPyrLK(
-            self.grey, grey, ((self.points - offset) * scale + shift).reshape(-1, 1, 2), None, **_LK
+            self.grey,
+            grey,
+            ((self.points - offset) * scale + shift).reshape(-1, 1, 2),
+            None,
+            **(_HALF_LK if self.half else _LK),
         )
         new = (p1.reshape(-1, 2) - shift) / scale + offset
         ok = status.ravel() == 1
