@@ -93,15 +93,20 @@ def gradient_maps(hue: np.ndarray, luminance: np.ndarray, smoothing: float):
     return out[0][0], out[1][0], out[1][1]
 
 
-def _force_columns(potential: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    """-dP/dy at the snake's abscissae: (H, n) columns, sampled by linear interpolation in x."""
-    h, w = potential.shape
-    x = np.clip(xs, 0, w - 1.001)
-    x0 = np.floor(x).astype(int)
+def _force_columns(potentials: tuple[np.ndarray, np.ndarray], xs: np.ndarray) -> np.ndarray:
+    """-dP/dy of both curves' potentials at the snake's abscissae, side by side: (H, 2n)
+    columns, sampled by linear interpolation in x."""
+    h, w = potentials[0].shape
+    x = np.core.umath.clip(xs, 0.0, w - 1.001)
+    x0 = x.astype(np.intp)
     fx = (x - x0).astype(np.float32)
-    cols = potential[:, x0] * (1 - fx) + potential[:, x0 + 1] * fx
-    force = np.zeros_like(cols)
-    force[1:-1] = (cols[:-2] - cols[2:]) * 0.5
+    both = np.stack(potentials)  # (2, H, W)
+    cols = both[:, :, x0] * (1 - fx) + both[:, :, x0 + 1] * fx  # (2, H, n)
+    cols = cols.transpose(1, 0, 2).reshape(h, -1)
+    force = np.empty_like(cols)
+    force[0] = force[-1] = 0.0
+    np.subtract(cols[:-2], cols[2:], out=force[1:-1])
+    force[1:-1] *= 0.5
     return force
 
 
@@ -127,17 +132,23 @@ def converge_pair(
     n = len(xs)
     inv = _pair_inverse(n, params.elasticity, params.curvature, params.step)
     # Force columns side by side, (H, 2n), read through flat indices.
-    columns = np.concatenate([_force_columns(potentials[0], xs), _force_columns(potentials[1], xs)], axis=1)
+    columns = _force_columns(potentials, xs)
     rows, width = columns.shape
     flat = columns.ravel()
+    # The step from each row to the next, for the linear interpolation in y (the last
+    # row's is never read: y stays below rows - 1).
+    slope = np.concatenate([flat[width:] - flat[:-width], np.zeros(width, flat.dtype)])
     index = np.arange(2 * n)
     top = rows - 1.001
     pull = params.centre_pull if centre_pull is None else centre_pull
     y = np.concatenate([upper, lower]).astype(np.float64)
+    # new = inv @ rhs with rhs = (step - pull) y + f + pull centre_y, except at the four
+    # fixed ends, where rhs holds the ends themselves: their columns of inv are zeroed
+    # and their part, with the centre pull's, is one constant.
     ends_at = [0, n - 1, n, 2 * n - 1]
-    ends = y[ends_at].copy()
-    # The constant part of the right-hand side: the centre pull's offset.
-    bias = pull * centre_y
+    inv_free = inv.copy()
+    inv_free[:, ends_at] = 0.0
+    constant = inv_free.sum(axis=1) * (pull * centre_y) + inv[:, ends_at] @ y[ends_at]
     keep = params.step - pull
     it = 0
     # Raw ufuncs in this loop: the numpy wrappers (np.clip, ndarray.max) cost more than
@@ -147,13 +158,9 @@ def converge_pair(
     for it in range(1, params.iterations + 1):  # noqa: B007 (returned: iterations used)
         yc = clip(y, 0.0, top)
         y0 = yc.astype(np.intp)
-        fy = yc - y0
         at = y0 * width + index
-        f0 = flat.take(at)
-        f = f0 + (flat.take(at + width) - f0) * fy
-        rhs = keep * y + f + bias
-        rhs[ends_at] = ends
-        new = inv @ rhs
+        f = flat.take(at) + slope.take(at) * (yc - y0)
+        new = inv_free @ (keep * y + f) + constant
         up, lo = new[:n], new[n:]
         if floor is not None:
             maximum(up, floor, out=up)
@@ -206,6 +213,21 @@ def edge_potentials(hue_dy: np.ndarray, lum_dy: np.ndarray, lum: np.ndarray, par
     return outer_upper, outer_lower, inner_upper, inner_lower
 
 
+_POWERS = np.arange(3, -1, -1)
+
+
+def _cubic_terms(t: np.ndarray) -> np.ndarray:
+    """(len(t), 4) rows t^3, t^2, t, 1 (np.vander's layout, without its overhead)."""
+    return np.power.outer(t, _POWERS)
+
+
+def _spaced(start: float, stop: float, n: int) -> np.ndarray:
+    """np.linspace(start, stop, n), computed as it does, without its overhead."""
+    out = np.arange(n) * ((stop - start) / (n - 1)) + start
+    out[-1] = stop
+    return out
+
+
 def initial_outer(
     left: tuple[float, float],
     right: tuple[float, float],
@@ -219,21 +241,21 @@ def initial_outer(
     ``top_profile`` / ``bottom_profile``: per column from ``profile_x0``, the first and
     last lip row of the mouth component (NaN where the column has none).
     """
-    xs = np.linspace(left[0], right[0], n)
+    xs = _spaced(left[0], right[0], n)
     # Least-squares cubics, centred and scaled for conditioning, through the normal
     # equations (4 x 4; both lips at once when they cover the same columns, as they do
     # when both come from the same lip map). The corners weigh in as fixed points.
     c, half = 0.5 * (left[0] + right[0]), max(1.0, 0.5 * (right[0] - left[0]))
-    at_xs = np.vander((xs - c) / half, 4)
+    at_xs = _cubic_terms((xs - c) / half)
     corners_x, corners_y = [left[0], right[0]] * 3, [left[1], right[1]] * 3
     cx = np.arange(len(top_profile)) + profile_x0
 
     def fit(ok, profiles):
         if ok.sum() < 4:
             return [np.interp(xs, [left[0], right[0]], [left[1], right[1]]) for _ in profiles]
-        a = np.vander((np.concatenate([cx[ok], corners_x]) - c) / half, 4)
+        a = _cubic_terms((np.concatenate([cx[ok], corners_x]) - c) / half)
         b = np.stack([np.concatenate([p[ok], corners_y]) for p in profiles], axis=1)
-        coef = np.linalg.solve(a.T @ a, a.T @ b)
+        _, coef = cv2.solve(a.T @ a, a.T @ b, flags=cv2.DECOMP_CHOLESKY)
         return list((at_xs @ coef).T)
 
     ok_top, ok_bottom = np.isfinite(top_profile), np.isfinite(bottom_profile)

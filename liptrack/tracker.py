@@ -12,6 +12,7 @@ working resolution, and results are mapped back to input-frame pixels.
 
 from __future__ import annotations
 
+import math
 import time as _time
 from dataclasses import dataclass, field
 
@@ -292,10 +293,11 @@ class Tracker:
             self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
             return
         cx, cy, w, h, roll = self._face_geom
-        ncx, ncy = matrix @ np.array([cx, cy, 1.0])
-        scale = float(np.sqrt(abs(np.linalg.det(matrix[:, :2]))))
-        roll += float(np.arctan2(matrix[1, 0], matrix[0, 0]))
-        self._face_geom = (float(ncx), float(ncy), w * scale, h * scale, roll)
+        # A similarity [[a, -b, tx], [b, a, ty]]: scale sqrt(a^2 + b^2), rotation atan2(b, a).
+        (a, nb, tx), (b, a2, ty) = matrix.tolist()
+        scale = math.sqrt(abs(a * a2 - nb * b))
+        roll += math.atan2(b, a)
+        self._face_geom = (a * cx + nb * cy + tx, b * cx + a2 * cy + ty, w * scale, h * scale, roll)
 
     def _lk_window(self, shape) -> Box | None:
         """The window Lucas-Kanade works in: the last mouth box with a mouth width around it."""
