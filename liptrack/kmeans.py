@@ -125,8 +125,11 @@ def _lloyd(features, centres: np.ndarray, params: KMeansParams):
     # Squared distances through |x - c|^2 = |x|^2 - 2 x.c + |c|^2 (|x|^2 is the same for
     # every class), and the class sums through one product with the one-hot labels:
     # a few array operations per iteration on these few hundred bins.
-    x = np.stack([m, d], axis=1)
-    sums_of = np.stack([weight, m * weight, d * weight], axis=1)
+    x = np.empty((len(m), 2))
+    x[:, 0], x[:, 1] = m, d
+    sums_of = np.empty((len(m), 3))
+    sums_of[:, 0] = weight
+    np.multiply(x, weight[:, None], out=sums_of[:, 1:])
     classes = np.arange(3)[:, None]
     # Centres in the same scaled space as the features; `unscale` brings them back.
     unscale = np.array([1.0, 1.0 / w])

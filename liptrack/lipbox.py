@@ -143,13 +143,14 @@ def follow_mouth(
     pts = np.round(linked_points).astype(int)
     pts = pts[(pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)]
     around = np.arange(-2, 3)
-    xs = np.clip(pts[:, 0, None, None] + around[None, None, :], 0, w - 1)
-    ys = np.clip(pts[:, 1, None, None] + around[None, :, None], 0, h - 1)
+    clip = np.core.umath.clip  # the ufunc: np.clip's wrapper costs more than the work here
+    xs = clip(pts[:, 0, None, None] + around[None, None, :], 0, w - 1)
+    ys = clip(pts[:, 1, None, None] + around[None, :, None], 0, h - 1)
     keep = np.bincount(labels[ys, xs].ravel(), minlength=n) > 0
     bx0, by0, bx1, by1 = link_box
     x, y, bw, bh, area = (stats[:, i] for i in range(5))
-    ix = np.clip(np.minimum(x + bw - 1, bx1) - np.maximum(x, bx0) + 1, 0, None)
-    iy = np.clip(np.minimum(y + bh - 1, by1) - np.maximum(y, by0) + 1, 0, None)
+    ix = np.maximum(np.minimum(x + bw - 1, bx1) - np.maximum(x, bx0) + 1, 0)
+    iy = np.maximum(np.minimum(y + bh - 1, by1) - np.maximum(y, by0) + 1, 0)
     keep |= (area >= min_area) & (ix * iy >= 0.6 * bw * bh)
     keep[0] = False  # the background label
     if not keep.any() or area[keep].sum() < min_area:

@@ -87,7 +87,7 @@ def local_lambda(luminance: np.ndarray) -> np.ndarray:
         local = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
     else:
         local = cv2.GaussianBlur(luminance, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
-    return np.clip(LAMBDA_FRACTION * local, LAMBDA_MIN, LAMBDA_MAX)
+    return np.core.umath.clip(LAMBDA_FRACTION * local, LAMBDA_MIN, LAMBDA_MAX)
 
 
 def lux(
@@ -111,7 +111,7 @@ def lux(
     lam = local_lambda(luminance) if dark_threshold is None else float(dark_threshold)
     hue[(bgr[..., 2] <= luminance) | (luminance < lam)] = 255.0
     np.minimum(hue, 255.0, out=hue)
-    return luminance, hue, float(np.mean(lam))
+    return luminance, hue, (cv2.mean(lam)[0] if isinstance(lam, np.ndarray) else lam)
 
 
 def is_colour(bgr: np.ndarray) -> bool:

@@ -184,9 +184,11 @@ class Contour:
 
     def polygon(self) -> np.ndarray:
         """Closed polygon (2n - 2, 2): upper curve left to right, then lower right to left."""
-        top = np.stack([self.xs, self.upper], axis=1)
-        bottom = np.stack([self.xs[::-1], self.lower[::-1]], axis=1)[1:-1]
-        return np.concatenate([top, bottom])
+        n = len(self.xs)
+        out = np.empty((2 * n - 2, 2))
+        out[:n, 0], out[:n, 1] = self.xs, self.upper
+        out[n:, 0], out[n:, 1] = self.xs[-2:0:-1], self.lower[-2:0:-1]
+        return out
 
     def at(self, x: float) -> tuple[float, float]:
         """Upper and lower ordinates at abscissa x (linear interpolation)."""

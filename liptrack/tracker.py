@@ -500,7 +500,7 @@ class Tracker:
             return f"lip region too small ({bw} px wide)"
         if bw < 0.8 * bh:
             return "lip region is not a mouth (taller than wide)"
-        if lip.mean() > 0.6:
+        if cv2.countNonZero(lip.view(np.uint8)) > 0.6 * lip.size:
             return "lip class covers most of the search area (no contrast between lips and skin)"
         if self._face is not None:
             fx, fy, fw, fh = self._face
@@ -544,8 +544,9 @@ def _lip_thickness(mask: np.ndarray, outer: Contour, luminance: np.ndarray) -> t
     cols = np.arange(int(np.ceil(xs[0] + third)), int(xs[-1] - third) + 1)
     if cols.size == 0:
         return 0.0, 0.0
-    top = np.clip(np.round(np.interp(cols, xs, outer.upper)), 0, h - 1).astype(int)
-    bottom = np.clip(np.round(np.interp(cols, xs, outer.lower)), 0, h - 1).astype(int)
+    clip = np.core.umath.clip  # the ufunc: np.clip's wrapper costs more than the work here
+    top = clip(np.round(np.interp(cols, xs, outer.upper)), 0, h - 1).astype(int)
+    bottom = clip(np.round(np.interp(cols, xs, outer.lower)), 0, h - 1).astype(int)
     rows = np.arange(h)[:, None]
     inside = (rows >= top) & (rows <= bottom)
     gap = inside & ~mask[:, cols]
