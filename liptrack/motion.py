@@ -36,8 +36,8 @@ def track_points(
     p0 = points.astype(np.float32).reshape(-1, 1, 2)
     p1, st1, err = cv2.calcOpticalFlowPyrLK(previous_grey, grey, p0, None, **_LIPS_LK)
     back, st2, _ = cv2.calcOpticalFlowPyrLK(grey, previous_grey, p1, None, **_LIPS_LK)
-    fb = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
-    ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < 1.0) & (err.ravel() < max_error)
+    fb2 = np.square(back - p0).sum(axis=2).ravel()  # squared forward-backward distance
+    ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb2 < 1.0) & (err.ravel() < max_error)
     return p1.reshape(-1, 2), ok
 
 
