@@ -76,10 +76,14 @@ def initial_centres(hue: np.ndarray, params: KMeansParams = KMeansParams()) -> n
     return np.array([[lip, 4.0], [face, 2.0], [255.0, 0.0]], np.float32)
 
 
-#: Features are quantised to whole hue levels; k-means then runs on the occupied
-#: bins of the 2-D histogram (a few hundred, weighted by their counts) instead of
-#: on every pixel, with the same result up to that quantisation.
-_DEV_BINS = 128
+#: Features are quantised (the mean of U to MEAN_STEP levels, the deviation to DEV_STEP);
+#: k-means then runs on the occupied bins of the 2-D histogram (a few hundred,
+#: weighted by their counts) instead of on every pixel, with the same result up to that
+#: quantisation. The lip and face centres lie tens of levels apart; measured, steps of
+#: 1 and 4 instead of 1 and 1 change no dev or synthetic figure by more than 0.1 % of
+#: the mouth width and take a quarter off the classification.
+MEAN_STEP, DEV_STEP = 1, 4
+_DEV_BINS = 128 // DEV_STEP
 
 
 def classify(
@@ -95,13 +99,15 @@ def classify(
     mean, deviation = hue_features(hue, params.neighbourhood)
     # Both features lie in 0..255 (the deviation is capped at the last bin); the keys
     # start at the lowest mean present, so the histogram spans only the hues there are.
-    levels = (mean + 0.5).astype(np.int32)
+    levels = (mean * (1.0 / MEAN_STEP) + 0.5).astype(np.int32)
     low = int(levels.min())
-    keys = (levels - low) * _DEV_BINS + np.minimum(deviation + 0.5, _DEV_BINS - 1).astype(np.int32)
+    keys = (levels - low) * _DEV_BINS + np.minimum(deviation * (1.0 / DEV_STEP) + 0.5, _DEV_BINS - 1).astype(
+        np.int32
+    )
     counts = np.bincount(keys.ravel())
     bins = (counts > 0).nonzero()[0]
     weight = counts[bins].astype(np.float64)
-    features = (bins // _DEV_BINS + low, bins % _DEV_BINS, weight)
+    features = ((bins // _DEV_BINS + low) * float(MEAN_STEP), (bins % _DEV_BINS) * float(DEV_STEP), weight)
     table = np.empty(counts.size, np.uint8)  # bin -> class, read by every pixel
     if centres is not None:
         bin_labels, new = _lloyd(features, np.array(centres, np.float32), params)
