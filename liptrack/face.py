@@ -14,10 +14,11 @@ import numpy as np
 
 Box = tuple[int, int, int, int]  # x, y, w, h in frame pixels
 
-#: Frames are scaled down to at most these widths for detection, coarse first (a face
-#: that fills a good part of the frame is found there in half the time); the finer
-#: pass runs only when the coarse one finds nothing (a small face in a wide shot).
-DETECTION_WIDTHS = (160, 320)
+#: Detection passes: the frame scaled down to at most this width, and the smallest face
+#: looked for as a fraction of its shorter side. Coarse first (a face that fills a good
+#: part of the frame, as a talking head does, is found there in a third of the time);
+#: the finer pass runs only when the coarse one finds nothing (a small face in a wide shot).
+DETECTION_PASSES = ((160, 0.25), (320, 0.15))
 #: Re-detection near a known face scales it to about this width (pixels), and looks for
 #: faces from 3/4 to 4/3 of it (the size a speaker's face keeps over the few seconds
 #: between checks; each scale of the cascade costs about a millisecond).
@@ -54,8 +55,9 @@ def detect_face(bgr: np.ndarray, previous: Box | None = None) -> Box | None:
     """
     h, w = bgr.shape[:2]
     if previous is None:
-        for width in DETECTION_WIDTHS:
-            found = _detect_in(bgr, 0, 0, min(1.0, width / float(w)))
+        for width, smallest in DETECTION_PASSES:
+            scale = min(1.0, width / float(w))
+            found = _detect_in(bgr, 0, 0, scale, max(24, int(smallest * scale * min(h, w))))
             if found:
                 return max(found, key=lambda b: b[2] * b[3])
             if width >= w:
@@ -76,15 +78,13 @@ def detect_face(bgr: np.ndarray, previous: Box | None = None) -> Box | None:
     return best if overlap(best, previous) > 0.3 else previous
 
 
-def _detect_in(crop: np.ndarray, x0: int, y0: int, scale: float, min_side=None, max_side=None) -> list[Box]:
-    """Faces in ``crop`` (which sits at x0, y0 in the frame) searched at ``scale``, as
-    frame boxes. Without ``min_side``, faces down to 15 % of the crop's shorter side."""
+def _detect_in(crop: np.ndarray, x0: int, y0: int, scale: float, min_side: int, max_side=None) -> list[Box]:
+    """Faces in ``crop`` (which sits at x0, y0 in the frame) searched at ``scale``, from
+    ``min_side`` to ``max_side`` pixels at that scale, as frame boxes."""
     grey = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
     if scale < 1.0:
         size = (max(1, round(crop.shape[1] * scale)), max(1, round(crop.shape[0] * scale)))
         grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
-    if min_side is None:
-        min_side = max(24, int(0.15 * min(grey.shape)))
     return [
         (round(x / scale) + x0, round(y / scale) + y0, round(fw / scale), round(fh / scale))
         for x, y, fw, fh in _detect(grey, min_side, max_side)
