@@ -24,6 +24,7 @@ DETECTION_PASSES = ((160, 0.25), (320, 0.15))
 #: between checks; each scale of the cascade costs about a millisecond).
 RECHECK_WIDTH = 72
 RECHECK_SIZES = (0.75, 1.33)
+RECHECK_NEAR = (0.9, 1.12)
 
 
 @lru_cache(maxsize=1)
@@ -67,15 +68,16 @@ def detect_face(bgr: np.ndarray, previous: Box | None = None) -> Box | None:
     x0, y0 = max(0, px - pw // 2), max(0, py - ph // 2)
     crop = bgr[y0 : min(h, py + ph + ph // 2), x0 : min(w, px + pw + pw // 2)]
     scale = min(1.0, RECHECK_WIDTH / float(pw))
-    if scale < 1.0:
-        sides = (int(RECHECK_SIZES[0] * RECHECK_WIDTH), int(RECHECK_SIZES[1] * RECHECK_WIDTH))
-    else:
-        sides = (int(RECHECK_SIZES[0] * previous[2]), int(RECHECK_SIZES[1] * previous[2]))
-    boxes = _detect_in(crop, x0, y0, scale, *sides)
-    if not boxes:
-        return previous
-    best = max(boxes, key=lambda b: overlap(b, previous))
-    return best if overlap(best, previous) > 0.3 else previous
+    side = RECHECK_WIDTH if scale < 1.0 else pw
+    # Most re-checks find the face at the size it had: those few scales first, the whole
+    # range only when they find nothing.
+    for low, high in (RECHECK_NEAR, RECHECK_SIZES):
+        boxes = _detect_in(crop, x0, y0, scale, int(low * side), int(high * side))
+        if boxes:
+            best = max(boxes, key=lambda b: overlap(b, previous))
+            if overlap(best, previous) > 0.3:
+                return best
+    return previous
 
 
 def _detect_in(crop: np.ndarray, x0: int, y0: int, scale: float, min_side: int, max_side=None) -> list[Box]:

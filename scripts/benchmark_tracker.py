@@ -110,7 +110,8 @@ def main() -> int:
     lines = [
         "# Tracker benchmark",
         "",
-        f"One core (cv2.setNumThreads(1), one BLAS thread); {args.repeat} runs over frames decoded beforehand.",
+        f"One core (cv2.setNumThreads(1), one BLAS thread); {args.repeat} runs over frames decoded",
+        "beforehand.",
         "Stages and `chain`: the best run. `chain, per-frame best`: the mean over frames of each frame's",
         "fastest run, which leaves out most of what other tenants of a shared machine take (there the",
         "same code varies by 20-50 % between runs). Target: at most 2 ms per frame on the GRID clips.",
@@ -119,7 +120,9 @@ def main() -> int:
     lines += [
         "## Speed (ms per frame)",
         "",
-        "| clip | size | decode | " + " | ".join(STAGES) + " | chain | chain, per-frame best | chain fps | lost |",
+        "| clip | size | decode | "
+        + " | ".join(STAGES)
+        + " | chain | chain, per-frame best | chain fps | lost |",
         "|---" * (len(STAGES) + 7) + "|",
     ]
     clips = [sample_clip()] + ([dev / c for c in CLIPS if (dev / c).exists()] if dev.is_dir() else [])
