@@ -20,7 +20,6 @@ _LK = dict(
 #: head's features keep the larger window: with 11 pixels a lamp switched on mid-clip
 #: throws the head pose off (FAP errors x 10 on the synthetic lamp_switch clip).
 _LIPS_LK = dict(_LK, winSize=(11, 11))
-_HALF_LK = dict(_LK, maxLevel=1)
 
 
 def track_points(
@@ -59,20 +58,18 @@ class HeadTracker:
     #: The part of the face box searched for features: above the mouth.
     REGION = (0.15, 0.15, 0.85, 0.62)  # x0, y0, x1, y1 as fractions of the face box
 
-    #: Faces at least this wide (pixels) are followed at half resolution: the pyramid of
-    #: the window is most of the cost, and the eye and nose corners stay sharp there.
-    HALF_FROM = 100
+    #: (At half resolution the head tracker costs half as much, but its head pose moves
+    #: the feedback loop's camera less exactly: on the tpsmm clip the loop went from
+    #: 14.2 -> 12.2 % to 14.2 -> 16.6 %. It stays at full resolution.)
 
     def __init__(self):
         self.points: np.ndarray | None = None
         self.window: tuple[int, int, int, int] | None = None
         self.grey: np.ndarray | None = None
-        self.half = False
 
     def _grey(self, bgr: np.ndarray) -> np.ndarray:
         x0, y0, x1, y1 = self.window
-        grey = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
-        return cv2.pyrDown(grey) if self.half else grey
+        return cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
 
     def seed(self, bgr: np.ndarray, face: tuple[float, float, float, float]) -> bool:
         """Pick features inside ``face`` (x, y, w, h); False when too few are found."""
@@ -104,7 +101,6 @@ class HeadTracker:
         x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
         x1, y1 = min(w, int(hi[0]) + 1), min(h, int(hi[1]) + 1)
         self.window = (x0, y0, x1, y1)
-        self.half = fw >= self.HALF_FROM
         self.grey = self._grey(bgr)
         self.points = points
         return True
@@ -117,17 +113,11 @@ class HeadTracker:
         x0, y0, _, _ = self.window
         grey = self._grey(bgr)
         offset = np.array([x0, y0], np.float32)
-        # pyrDown's pixel centres: full-resolution x maps to (x + 0.5) / 2 - 0.5.
-        scale, shift = (0.5, -0.25) if self.half else (1.0, 0.0)
         # Forward only: RANSAC below throws out the points a backward check would.
         p1, status, _ = cv2.calcOpticalFlowPyrLK(
-            self.grey,
-            grey,
-            ((self.points - offset) * scale + shift).reshape(-1, 1, 2),
-            None,
-            **(_HALF_LK if self.half else _LK),
+            self.grey, grey, (self.points - offset).reshape(-1, 1, 2), None, **_LK
         )
-        new = (p1.reshape(-1, 2) - shift) / scale + offset
+        new = p1.reshape(-1, 2) + offset
         ok = status.ravel() == 1
         if ok.sum() < 5:
             self.points = None
