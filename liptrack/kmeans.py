@@ -43,12 +43,31 @@ class KMeansParams:
     #: A warm start is abandoned (centres re-initialised from the histogram) when it
     #: ends with more than this fraction of lip pixels: the classes have drifted.
     max_lip_fraction: float = 0.35
+    #: Face pixels that still lean toward the lips: mean U below this fraction of the way
+    #: from the lip centre to the face centre (0.5 would be the plain nearest centre).
+    #: The lip box takes them in beside the lip corners, where lip hue fades (lipbox.
+    #: extend_corners).
+    lip_like_boundary: float = 0.6
+
+
+def hue_mean(hue: np.ndarray, neighbourhood: int = 5) -> np.ndarray:
+    """Neighbourhood mean of U (float32), the first k-means feature."""
+    k = int(neighbourhood) | 1
+    return cv2.blur(hue, (k, k), borderType=cv2.BORDER_REPLICATE)
+
+
+def lip_like(hue: np.ndarray, classes: np.ndarray, centres: np.ndarray, params: KMeansParams) -> np.ndarray:
+    """Boolean map of face-class pixels whose mean U is within ``lip_like_boundary`` of
+    the way from the lip centre to the face centre: faded lip, not clearly skin."""
+    lips, face = float(centres[LIPS, 0]), float(centres[FACE, 0])
+    limit = lips + params.lip_like_boundary * (face - lips)
+    return (classes == FACE) & (hue_mean(hue, params.neighbourhood) < limit)
 
 
 def hue_features(hue: np.ndarray, neighbourhood: int = 5) -> tuple[np.ndarray, np.ndarray]:
     """Neighbourhood mean of U and the largest |U - mean| in the neighbourhood (float32 maps)."""
     k = int(neighbourhood) | 1
-    mean = cv2.blur(hue, (k, k), borderType=cv2.BORDER_REPLICATE)
+    mean = hue_mean(hue, k)
     kernel = np.ones((k, k), np.uint8)
     high = cv2.dilate(hue, kernel, borderType=cv2.BORDER_REPLICATE) - mean
     low = mean - cv2.erode(hue, kernel, borderType=cv2.BORDER_REPLICATE)

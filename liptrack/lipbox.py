@@ -165,6 +165,40 @@ def follow_mouth(
     return LipRegion(box=box, mask=keep[labels], peak=None)
 
 
+#: How far beside the lip box the corners may extend into lip-like pixels, as a fraction
+#: of the box's width (see extend_corners).
+CORNER_REACH = 0.2
+
+
+def extend_corners(region: LipRegion, lip_like: np.ndarray, reach: float = CORNER_REACH) -> LipRegion:
+    """The mouth grown sideways into lip-like pixels (kmeans.lip_like) connected to it.
+
+    Lip hue fades toward the corners (and a corner in shade loses more of it), so the
+    lip class stops short of them. Beside the box, within its rows and at most ``reach``
+    of its width out, pixels that lean toward the lips and touch the mouth are taken in;
+    above, below and between the lips nothing changes (philtrum, chin, the opening).
+    """
+    x0, y0, x1, y1 = region.box
+    w = lip_like.shape[1]
+    ext = int(np.ceil(reach * (x1 - x0 + 1)))
+    # Only the box's rows can change, and no mouth pixel lies outside them: the
+    # components are found in that band, from ext left of the box to ext right of it.
+    bx0, bx1 = max(0, x0 - ext), min(w, x1 + 1 + ext)
+    mouth = region.mask[y0 : y1 + 1, bx0:bx1]
+    band = lip_like[y0 : y1 + 1, bx0:bx1].copy()
+    band[:, x0 - bx0 : x1 + 1 - bx0] = False
+    if not band.any():
+        return region
+    n, labels, stats, _ = _components(mouth | band)
+    keep = np.bincount(labels[mouth], minlength=n) > 0
+    keep[0] = False
+    mask = region.mask.copy()
+    mask[y0 : y1 + 1, bx0:bx1] |= keep[labels]
+    left = int(stats[keep, 0].min()) + bx0
+    right = int((stats[keep, 0] + stats[keep, 2]).max()) - 1 + bx0
+    return LipRegion(box=(min(x0, left), y0, max(x1, right), y1), mask=mask, peak=region.peak)
+
+
 def _facing_lip(labels: np.ndarray, stats: np.ndarray, mouth: np.ndarray) -> set[int]:
     """Without tracked points (a first frame, a still), the other lip of an open mouth:
     the largest component right above, and the largest right below, the mouth that

@@ -21,8 +21,8 @@ import numpy as np
 
 from . import face as face_framing
 from .corners import refine_corners
-from .kmeans import FACE, LIPS, KMeansParams, classify
-from .lipbox import LipRegion, MFilterParams, follow_mouth, locate_mouth, m_filter
+from .kmeans import FACE, LIPS, KMeansParams, classify, lip_like
+from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
 from .motion import HeadTracker, rigid_shift, track_points
 from .snake import (
@@ -415,6 +415,8 @@ class Tracker:
         else:
             m = m_filter(lip, p.m_filter)
             region = locate_mouth(lip, m)
+        if region is not None:
+            region = extend_corners(region, lip_like(hue, classes, self._centres, p.kmeans))
         t4 = _time.perf_counter()
         timings["lipbox"] = (t4 - t3) * 1e3
         if stages:

@@ -60,3 +60,30 @@ def test_no_lip_pixels_gives_none():
     lip = np.zeros((10, 10), bool)
     assert locate_mouth(lip, m_filter(lip)) is None
     assert follow_mouth(lip, np.array([[5.0, 5.0]]), (2, 2, 8, 8)) is None
+
+
+def test_corners_extend_sideways_into_faded_lip_only():
+    """The lip class stops short of the corners; lip-like pixels beside the box, in its
+    rows and touching the mouth, are taken in. Lip-like skin above the mouth, a patch
+    beside it that does not touch it and anything beyond the reach stay out."""
+    from liptrack.lipbox import LipRegion, extend_corners
+
+    lip = ellipse(np.zeros((60, 120), np.uint8), (60, 30), (24, 8)).astype(bool)
+    ys, xs = np.nonzero(lip)
+    region = LipRegion(box=(int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())), mask=lip, peak=None)
+    x0, y0, x1, y1 = region.box
+    like = np.zeros_like(lip)
+    like[28:33, x1 + 1 : x1 + 8] = True  # faded right corner, touching the mouth
+    like[28:32, x0 - 4 : x0 + 2] = True  # faded left corner, touching it
+    like[y0 - 6 : y0 - 2, 50:70] = True  # philtrum above: outside the box's rows
+    like[20:22, x0 - 8 : x0 - 6] = True  # a patch beside, not touching the mouth
+    like[29:31, x1 + 8 : x1 + 40] = True  # a long streak: only the reach is taken
+    grown = extend_corners(region, like, reach=0.2)
+    reach = int(np.ceil(0.2 * (x1 - x0 + 1)))
+    assert grown.box[0] == x0 - 4 and grown.box[1:3] == (y0, min(x1 + reach, 119))
+    assert grown.box[3] == y1
+    assert not grown.mask[y0 - 6 : y0 - 2].any()  # the philtrum stayed out
+    assert not grown.mask[20:22, x0 - 8 : x0 - 6].any()
+    assert grown.mask[lip].all()  # nothing of the mouth is lost
+    # Nothing lip-like beside the mouth: the region comes back unchanged.
+    assert extend_corners(region, np.zeros_like(lip)) is region
