@@ -89,6 +89,11 @@ class FeedbackParams:
     end_margin: float = 0.1
     #: Openness (inner gap / mouth width) above which the mouth counts as wide open.
     wide_open: float = 0.2
+    #: A lip tracked thinner than this fraction of its neutral thickness means the inner
+    #: contour lies on the outer one (an inner snake that slid onto the lip's edge: a real
+    #: lip keeps some thickness); that frame's inner points get the least trust, so they
+    #: cannot pull the model onto the outer points.
+    pressed_thickness: float = 0.25
     #: Focal length of the aligned camera in pixels (None: camera.NORMAL_FOCAL).
     focal: float | None = None
     #: What leaving a point out must gain in misfit (chi-square) to be believed, and
@@ -235,7 +240,8 @@ class LipFeedback:
         rig = _model_points(base[None], x_mid)[0, :, 1]  # POINT_NAMES order
         rig_thickness = np.array([rig[4] - rig[2], rig[3] - rig[5]])
         nu = self.neutral_u
-        ratio = np.array([nu[6] - nu[4], nu[5] - nu[7]]) / np.maximum(rig_thickness, 1e-6)
+        self.neutral_thickness = np.array([nu[6] - nu[4], nu[5] - nu[7]])  # upper, lower lip
+        ratio = self.neutral_thickness / np.maximum(rig_thickness, 1e-6)
         lo, hi = params.plausible_thickness
         self.thickness_scale = 1.0
         self.checked = list(POINT_NAMES)  # the points the loop may correct
@@ -361,6 +367,9 @@ class LipFeedback:
         protrusion = np.clip((1.0 - width / self.calibration.mw0) / 0.15, 0.0, 1.0)
         trust_outer = 0.5 + 0.5 * min(1.0, openness / p.wide_open)
         trust_inner = 0.5 + 0.5 * max(1.0 - min(1.0, openness / p.wide_open), float(protrusion))
+        thickness = np.array([u0[6] - u0[4], u0[5] - u0[7]])
+        if (thickness < p.pressed_thickness * self.neutral_thickness).any():
+            trust_inner = 0.5
         trust = {"outer": trust_outer, "inner": trust_inner}
 
         # Rows: the interior snake points of each curve (all four have the snake's length),
