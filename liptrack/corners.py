@@ -95,19 +95,24 @@ def refine_corners(
     box: tuple[int, int, int, int],
     left: tuple[float, float],
     right: tuple[float, float],
-    skin_luminance: float,
+    skin_luminance: tuple[float, float],
 ) -> tuple[tuple[float, float], tuple[float, float]]:
     """Corners moved to the ends of the dark line through the mouth.
 
     From each lip-map corner the line is followed outward (see :func:`_walk`) for at
     most MAX_EXTENSION of the mouth width; a corner where no line is found stays.
+    ``skin_luminance``: the skin's luminance on the left and on the right of the mouth.
+    Each side's line is thresholded against its own side's skin: under side light (or a
+    head turned from the light) the shaded cheek is darker than the skin's mean and,
+    against the mean, would count as part of the line.
     """
-    line = dark_line(luminance, box, skin_luminance)
-    if line is None:
-        return left, right
     steps = int(np.ceil(MAX_EXTENSION * (box[2] - box[0] + 1)))
+    lines: dict[float, np.ndarray | None] = {}
     out = []
-    for corner, outward in ((left, -1), (right, +1)):
-        found = _walk(line, corner, outward, steps)
+    for corner, outward, skin in ((left, -1, skin_luminance[0]), (right, +1, skin_luminance[1])):
+        if skin not in lines:
+            lines[skin] = dark_line(luminance, box, skin)
+        line = lines[skin]
+        found = _walk(line, corner, outward, steps) if line is not None else None
         out.append(found if found is not None else corner)
     return out[0], out[1]
