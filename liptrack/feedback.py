@@ -81,6 +81,11 @@ class FeedbackParams:
     #: outer points are corrected (the neutral's inner contour was likely missed).
     plausible_thickness: tuple[float, float] = (0.6, 1.67)
     loose_thickness: float = 4.0
+    #: ... and outside these, the neutral is no model of this speaker's lips at all (a lip
+    #: of no thickness: the inner contour sat on the outer one): the loop checks and
+    #: reports but corrects nothing (measured on the tpsmm clip, whose neutral upper lip
+    #: has no thickness: with corrections 8.1 -> 10.6 %).
+    usable_thickness: tuple[float, float] = (0.3, 3.0)
     symmetry_sigma: float = 0.2
     #: A weak pull toward the neutral (so a coordinate whose rows are all out stays defined).
     rest_sigma: float = 1.0
@@ -246,7 +251,15 @@ class LipFeedback:
         self.thickness_scale = 1.0
         self.checked = list(POINT_NAMES)  # the points the loop may correct
         self.notes: list[str] = []
-        if not ((ratio >= lo) & (ratio <= hi)).all():
+        ulo, uhi = params.usable_thickness
+        if not ((ratio >= ulo) & (ratio <= uhi)).all():
+            self.thickness_scale = params.loose_thickness
+            self.checked = []
+            self.notes.append(
+                "the neutral's lips are {:.1f} and {:.1f} times as thick as the model's: the neutral "
+                "is no model of these lips, so no point is corrected".format(*ratio)
+            )
+        elif not ((ratio >= lo) & (ratio <= hi)).all():
             self.thickness_scale = params.loose_thickness
             self.checked = list(PAPER_POINTS)
             self.notes.append(
