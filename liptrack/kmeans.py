@@ -56,12 +56,26 @@ def hue_mean(hue: np.ndarray, neighbourhood: int = 5) -> np.ndarray:
     return cv2.blur(hue, (k, k), borderType=cv2.BORDER_REPLICATE)
 
 
-def lip_like(hue: np.ndarray, classes: np.ndarray, centres: np.ndarray, params: KMeansParams) -> np.ndarray:
-    """Boolean map of face-class pixels whose mean U is within ``lip_like_boundary`` of
-    the way from the lip centre to the face centre: faded lip, not clearly skin."""
+def lip_like(
+    hue: np.ndarray,
+    classes: np.ndarray,
+    centres: np.ndarray,
+    params: KMeansParams,
+    window: tuple[slice, slice] = (slice(None), slice(None)),
+) -> np.ndarray:
+    """Boolean map, over ``window`` (rows, columns) of the image, of the face-class pixels
+    whose mean U is within ``lip_like_boundary`` of the way from the lip centre to the
+    face centre: faded lip, not clearly skin."""
     lips, face = float(centres[LIPS, 0]), float(centres[FACE, 0])
     limit = lips + params.lip_like_boundary * (face - lips)
-    return (classes == FACE) & (hue_mean(hue, params.neighbourhood) < limit)
+    rows, cols = (range(*s.indices(n)) for s, n in zip(window, hue.shape, strict=True))
+    # The neighbourhood mean over the window and a margin of half a neighbourhood: the
+    # same values as over the whole image.
+    r = (int(params.neighbourhood) | 1) // 2
+    y0, x0 = max(0, rows.start - r), max(0, cols.start - r)
+    mean = hue_mean(hue[y0 : rows.stop + r, x0 : cols.stop + r], params.neighbourhood)
+    inner = mean[rows.start - y0 : rows.stop - y0, cols.start - x0 : cols.stop - x0]
+    return (classes[window] == FACE) & (inner < limit)
 
 
 def hue_features(hue: np.ndarray, neighbourhood: int = 5) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,7 @@ the two lips have split into two regions (an open [a]).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -170,8 +171,11 @@ def follow_mouth(
 CORNER_REACH = 0.2
 
 
-def extend_corners(region: LipRegion, lip_like: np.ndarray, reach: float = CORNER_REACH) -> LipRegion:
-    """The mouth grown sideways into lip-like pixels (kmeans.lip_like) connected to it.
+def extend_corners(
+    region: LipRegion, lip_like: Callable[[tuple[slice, slice]], np.ndarray], reach: float = CORNER_REACH
+) -> LipRegion:
+    """The mouth grown sideways into lip-like pixels connected to it; ``lip_like`` gives
+    the lip-like pixels of a window (rows, columns) of the image (see kmeans.lip_like).
 
     Lip hue fades toward the corners (and a corner in shade loses more of it), so the
     lip class stops short of them. Beside the box, within its rows and at most ``reach``
@@ -179,13 +183,13 @@ def extend_corners(region: LipRegion, lip_like: np.ndarray, reach: float = CORNE
     above, below and between the lips nothing changes (philtrum, chin, the opening).
     """
     x0, y0, x1, y1 = region.box
-    w = lip_like.shape[1]
+    w = region.mask.shape[1]
     ext = int(np.ceil(reach * (x1 - x0 + 1)))
     # Only the box's rows can change, and no mouth pixel lies outside them: the
     # components are found in that band, from ext left of the box to ext right of it.
     bx0, bx1 = max(0, x0 - ext), min(w, x1 + 1 + ext)
     mouth = region.mask[y0 : y1 + 1, bx0:bx1]
-    band = lip_like[y0 : y1 + 1, bx0:bx1].copy()
+    band = lip_like((slice(y0, y1 + 1), slice(bx0, bx1)))
     band[:, x0 - bx0 : x1 + 1 - bx0] = False
     if not band.any():
         return region

@@ -416,7 +416,8 @@ class Tracker:
             m = m_filter(lip, p.m_filter)
             region = locate_mouth(lip, m)
         if region is not None:
-            region = extend_corners(region, lip_like(hue, classes, self._centres, p.kmeans))
+            centres = self._centres
+            region = extend_corners(region, lambda window: lip_like(hue, classes, centres, p.kmeans, window))
         t4 = _time.perf_counter()
         timings["lipbox"] = (t4 - t3) * 1e3
         if stages:

@@ -78,7 +78,7 @@ def test_corners_extend_sideways_into_faded_lip_only():
     like[y0 - 6 : y0 - 2, 50:70] = True  # philtrum above: outside the box's rows
     like[20:22, x0 - 8 : x0 - 6] = True  # a patch beside, not touching the mouth
     like[29:31, x1 + 8 : x1 + 40] = True  # a long streak: only the reach is taken
-    grown = extend_corners(region, like, reach=0.2)
+    grown = extend_corners(region, lambda window: like[window].copy(), reach=0.2)
     reach = int(np.ceil(0.2 * (x1 - x0 + 1)))
     assert grown.box[0] == x0 - 4 and grown.box[1:3] == (y0, min(x1 + reach, 119))
     assert grown.box[3] == y1
@@ -86,4 +86,4 @@ def test_corners_extend_sideways_into_faded_lip_only():
     assert not grown.mask[20:22, x0 - 8 : x0 - 6].any()
     assert grown.mask[lip].all()  # nothing of the mouth is lost
     # Nothing lip-like beside the mouth: the region comes back unchanged.
-    assert extend_corners(region, np.zeros_like(lip)) is region
+    assert extend_corners(region, lambda window: np.zeros_like(lip)[window]) is region
