@@ -181,6 +181,65 @@ def test_a_point_that_cannot_be_found_again_is_replaced_by_the_model(checked):
     assert point_errors(bad.points, true)["outer_lower"] < 8.0
 
 
+def _inner_on_outer(result, lip: str):
+    """A copy of ``result`` whose inner contour lies on the outer contour's ``lip`` edge
+    ("upper" or "lower"): an inner snake that slid onto the lip's edge."""
+    bad = copy.deepcopy(result)
+    outer, inner = bad.outer, bad.inner
+    n = (len(outer) + 2) // 2  # points of one outer curve; the lower curve runs back
+    edge = outer[:n] if lip == "upper" else np.concatenate([outer[:1], outer[n:][::-1], outer[n - 1 : n]])
+    xs = np.sort(edge[:, 0])
+    ys = np.interp(inner[:, 0], xs, edge[np.argsort(edge[:, 0]), 1])
+    inner[:, 1] = ys
+    x, _ = bad.points["inner_upper"]
+    y = float(np.interp(x, xs, edge[np.argsort(edge[:, 0]), 1]))
+    bad.points["inner_upper"] = bad.points["inner_lower"] = (x, y)
+    return bad
+
+
+def test_an_inner_contour_on_the_lower_lip_gets_the_least_trust(checked):
+    """The inner snake slid onto the lower lip's outer edge (its lower lip has no thickness
+    left): its points get the least trust, so they cannot pull the model, and the good
+    outer points stay. The same closed mouth with its real inner contour is trusted fully
+    (a closed mouth's inner line is its best-measured part)."""
+    from liptrack.calibration import head_pose
+
+    images, truth, looped, plain, loop = checked
+    frame = len(images) - 1
+    lips = loop.feedback
+    good = plain[frame]
+    bad = _inner_on_outer(good, "lower")
+    assert lips.fit(good, head_pose(good.summary(), lips.calibration)).trust["inner"] == 1.0
+    assert lips.fit(bad, head_pose(bad.summary(), lips.calibration)).trust["inner"] == 0.5
+    report = {c.point: c for c in lips.check(images[frame], bad)}
+    for name in ("corner_left", "corner_right", "outer_upper", "outer_lower"):
+        assert report[name].action == "kept", report[name]
+
+
+def test_a_neutral_without_lip_thickness_corrects_nothing(rendered):
+    """A neutral whose inner contour lay on the outer upper lip (a lip of no thickness) is no
+    model of the speaker's lips: the loop checks, notes why, and corrects nothing."""
+    video, _ = rendered
+    footage = open_footage(video)
+    tracker = Tracker(fps=footage.fps)
+    loop = FeedbackLoop(footage.width, footage.height)
+    out, last = [], None
+    for frame in footage:
+        result = tracker.track(frame.image, frame.index, frame.time)
+        if frame.index < 12:  # the neutral's frames
+            result = _inner_on_outer(result, "upper")
+        last = (frame.image, copy.deepcopy(result))
+        out += loop.push(frame.image, result)
+    out += loop.finish()
+    assert loop.feedback.checked == []
+    assert any("no point is corrected" in note for note in loop.feedback.notes)
+    assert all(r.status == "tracked" for _, r in out)
+    image, result = last
+    width = np.hypot(*np.subtract(result.points["corner_right"], result.points["corner_left"]))
+    report = loop.feedback.check(image, _pushed(result, "outer_lower", 0.3 * width))
+    assert all(c.action == "kept" for c in report)
+
+
 def test_corrected_frames_in_the_track_file(rendered, tmp_path):
     video, truth_path = rendered
     truth = json.loads(truth_path.read_text())
