@@ -90,6 +90,19 @@ def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps
     return best
 
 
+def side_skin(luminance: np.ndarray, skin: np.ndarray, box: tuple[int, int, int, int]) -> tuple[float, float]:
+    """Mean luminance of the ``skin`` pixels (a boolean map) left and right of the box's
+    middle: the whole skin's where a side has none, the whole region's without skin."""
+    skin = skin.view(np.uint8)
+    whole = cv2.mean(luminance, skin)[0] if skin.any() else float(luminance.mean())
+    middle = (box[0] + box[2] + 1) // 2
+    sides = []
+    for cols in (slice(0, middle), slice(middle, None)):
+        part = skin[:, cols]
+        sides.append(cv2.mean(luminance[:, cols], part)[0] if part.any() else whole)
+    return sides[0], sides[1]
+
+
 def refine_corners(
     luminance: np.ndarray,
     box: tuple[int, int, int, int],

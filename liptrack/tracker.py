@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from . import face as face_framing
-from .corners import refine_corners
+from .corners import refine_corners, side_skin
 from .kmeans import FACE, LIPS, KMeansParams, classify, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
@@ -432,9 +432,8 @@ class Tracker:
 
         # Outer snake from the box and the lip map.
         left, right, top, bottom, x_start = _corners_and_profiles(region.mask, region.box)
-        left, right = refine_corners(
-            luminance, region.box, left, right, _side_skin(luminance, classes, region.box)
-        )
+        skin = side_skin(luminance, classes == FACE, region.box)
+        left, right = refine_corners(luminance, region.box, left, right, skin)
         outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip)
         maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
         centre_y = 0.5 * (region.box[1] + region.box[3])
@@ -515,19 +514,6 @@ class Tracker:
             if not (fx + 0.15 * fw <= cx <= fx + 0.85 * fw and fy + 0.5 * fh <= cy <= fy + 1.1 * fh):
                 return "lip region outside the lower face"
         return None
-
-
-def _side_skin(luminance: np.ndarray, classes: np.ndarray, box) -> tuple[float, float]:
-    """Mean luminance of the skin left and right of the mouth's middle (the whole skin's
-    where a side has none, the whole region's where there is no skin)."""
-    skin = (classes == FACE).view(np.uint8)
-    whole = cv2.mean(luminance, skin)[0] if skin.any() else float(luminance.mean())
-    middle = (box[0] + box[2] + 1) // 2
-    sides = []
-    for cols in (slice(0, middle), slice(middle, None)):
-        part = skin[:, cols]
-        sides.append(cv2.mean(luminance[:, cols], part)[0] if part.any() else whole)
-    return sides[0], sides[1]
 
 
 def _corners_and_profiles(mask: np.ndarray, box):
