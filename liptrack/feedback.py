@@ -43,17 +43,8 @@ from .lipmodel import SAMPLES, LipModel, MeshCaster, ModelError, RayCaster
 from .lux import lux
 from .retarget import Mapping, default_rig_mapping
 from .rig import DEFAULT_RIG, Rig, load_rig
-from .tracker import PAPER_POINTS, POINT_NAMES, FrameResult
+from .tracker import FEATURE_POINTS, PAPER_POINTS, POINT_NAMES, FrameResult
 
-#: Control point -> the rig feature point it is, for ordinary (non-mirrored) footage.
-FEATURE_OF = {
-    "corner_left": "8.4",
-    "corner_right": "8.3",
-    "outer_upper": "8.1",
-    "outer_lower": "8.2",
-    "inner_upper": "2.2",
-    "inner_lower": "2.3",
-}
 #: The curve each mid-lip point lies on (index into lipmodel.CURVES).
 CURVE_OF = {"outer_upper": 0, "outer_lower": 1, "inner_upper": 2, "inner_lower": 3}
 ACTIONS = ("kept", "resegmented", "replaced")
@@ -197,7 +188,7 @@ class LipFeedback:
         self.model, self.calibration, self.params, self.mirrored = model, calibration, params, mirrored
         self.caster = caster
         # In mirrored footage the image's left corner is the face's left (8.3).
-        feature = dict(FEATURE_OF)
+        feature = dict(FEATURE_POINTS)
         if mirrored:
             feature["corner_left"], feature["corner_right"] = "8.3", "8.4"
         # Aligned on the paper's four points: a closed mouth's inner points are the least

@@ -10,23 +10,19 @@ blue against red. The chain uses it with blue's share moved onto green,
 
 U is low on lips (red chromaticity), higher on skin, and saturated at 255 on
 non-reddish pixels (background, teeth) and on very dark ones (mouth cavity,
-nostrils). This runs on every pixel of every frame, so both are built from
-per-channel lookup tables: log(L+1) is a weighted sum of three table entries,
-and U = 256 exp(log(L+1) - log(R+1)).
+nostrils). This runs on every pixel of every frame, so both come from one lookup
+table: log(L+1) and log(U/256) are weighted sums of log(B+1), log(G+1), log(R+1).
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
-# Per-channel tables of the weighted logarithms in Eq. 1 (float32: the precision
-# the rest of the chain uses).
-_LEVELS = np.arange(256, dtype=np.float64)
-LOG_R = (0.3 * np.log1p(_LEVELS)).astype(np.float32)
-LOG_G = (0.6 * np.log1p(_LEVELS)).astype(np.float32)
-LOG_B = (0.1 * np.log1p(_LEVELS)).astype(np.float32)
-LOG_R_FULL = np.log1p(_LEVELS).astype(np.float32)
+# log(c+1) of every channel level (float32: the precision the rest of the chain uses).
+_LOG1P = np.log1p(np.arange(256, dtype=np.float64)).astype(np.float32)
 
 #: Blue's exponent in the hue, 256 ((G+1)/(R+1))^(0.7 - w) ((B+1)/(R+1))^w. Eq. 2 has
 #: w = 0.1 (PAPER_BLUE_WEIGHT): a bluer pixel looks more like skin. Pale and purplish
@@ -39,12 +35,17 @@ HUE_BLUE_WEIGHT = 0.0
 PAPER_BLUE_WEIGHT = 0.1
 
 
-_LOG1P = np.log1p(_LEVELS).astype(np.float32)
-
-
+@lru_cache(maxsize=8)
 def _log_weights(blue_weight: float) -> np.ndarray:
     """(2, 3) weights of log(B+1), log(G+1), log(R+1) in log(L+1) (Eq. 1) and log(U/256)."""
     return np.array([[0.1, 0.6, 0.3], [blue_weight, 0.7 - blue_weight, -0.7]], np.float32)
+
+
+def _logs(bgr: np.ndarray, blue_weight: float) -> np.ndarray:
+    """log(L+1) and log(U/256) before Eq. 2's branches, (H, W, 2) float32: one table
+    look-up of the three channels and one weighted sum per output (OpenCV, on the whole
+    image at once)."""
+    return cv2.transform(cv2.LUT(bgr, _LOG1P), _log_weights(blue_weight))
 
 
 #: Fraction of the local mean luminance below which a pixel counts as "very dark"
@@ -64,8 +65,7 @@ LAMBDA_SPAN = 1.0 / 6.0
 
 def lux_luminance(bgr: np.ndarray) -> np.ndarray:
     """L of Eq. 1 for a BGR uint8 image (H, W, 3); float32 (H, W) in 0..255."""
-    b, g, r = bgr[..., 0], bgr[..., 1], bgr[..., 2]
-    return np.expm1(LOG_R[r] + LOG_G[g] + LOG_B[b])
+    return cv2.exp(_logs(bgr, HUE_BLUE_WEIGHT))[..., 0] - 1.0
 
 
 def default_lambda(luminance: np.ndarray) -> float:
@@ -102,10 +102,7 @@ def lux(
     """
     if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
         raise ValueError(f"lux needs a BGR uint8 image (H, W, 3), got {bgr.dtype} {bgr.shape}")
-    # One table look-up of log(c+1) for the three channels and one weighted sum per
-    # output (OpenCV, on the whole image at once): log(L+1) and log(U/256).
-    logs = cv2.transform(cv2.LUT(bgr, _LOG1P), _log_weights(blue_weight))
-    exps = cv2.exp(logs)
+    exps = cv2.exp(_logs(bgr, float(blue_weight)))
     luminance = exps[..., 0] - 1.0
     hue = exps[..., 1] * 256.0
     lam = local_lambda(luminance) if dark_threshold is None else float(dark_threshold)

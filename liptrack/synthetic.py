@@ -18,19 +18,8 @@ from .camera import PinholeCamera, front_camera
 from .faps import FAP_NUMBERS
 from .retarget import load_mapping
 from .rig import Rig
-from .tracker import POINT_NAMES
+from .tracker import FEATURE_POINTS, POINT_NAMES
 from .trackfile import track_document
-
-#: Tracker control point -> MPEG-4 feature point, for non-mirrored footage of a face that
-#: looks at the camera (the face's left, +X, on the image's right).
-CONTROL_POINTS = {
-    "corner_left": "8.4",
-    "corner_right": "8.3",
-    "outer_upper": "8.1",
-    "outer_lower": "8.2",
-    "inner_upper": "2.2",
-    "inner_lower": "2.3",
-}
 
 WIDTH, HEIGHT, FPS = 360, 288, 25.0
 
@@ -200,7 +189,7 @@ class SyntheticClip:
         numbers = sequence_numbers()
         for i in range(len(self.faps)):
             world = self.posed_world(i)
-            ids = [self.rig.feature_points[CONTROL_POINTS[n]] for n in POINT_NAMES]
+            ids = [self.rig.feature_points[FEATURE_POINTS[n]] for n in POINT_NAMES]
             pix, depth = self.camera.project(world[ids])
             # Occlusion: a ray from the camera to the point meets the mesh well before it.
             mesh = trimesh.Trimesh(world, triangles, process=False)

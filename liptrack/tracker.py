@@ -41,6 +41,16 @@ from .snake import (
 POINT_NAMES = ("corner_left", "corner_right", "outer_upper", "outer_lower", "inner_upper", "inner_lower")
 #: The paper's four control points (left and right corners, upper and lower lip).
 PAPER_POINTS = ("corner_left", "corner_right", "outer_upper", "outer_lower")
+#: Control point -> the MPEG-4 feature point it is, for non-mirrored footage of a face that
+#: looks at the camera (the face's left, +X, on the image's right).
+FEATURE_POINTS = {
+    "corner_left": "8.4",
+    "corner_right": "8.3",
+    "outer_upper": "8.1",
+    "outer_lower": "8.2",
+    "inner_upper": "2.2",
+    "inner_lower": "2.3",
+}
 
 #: Frame statuses that carry points.
 TRACKED = ("tracked", "corrected")

@@ -15,8 +15,8 @@ from liptrack.lipmodel import CURVES, SAMPLES, LipModel, MeshCaster
 from liptrack.metrics import point_errors
 from liptrack.rig import Rig, load_rig
 from liptrack.session import track_footage
-from liptrack.synthetic import CONTROL_POINTS, FAILURES, inject_failure, render_camera
-from liptrack.tracker import POINT_NAMES, Tracker
+from liptrack.synthetic import FAILURES, inject_failure, render_camera
+from liptrack.tracker import FEATURE_POINTS, POINT_NAMES, Tracker
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def rig():
 
 def test_align_camera_finds_the_render_camera(rig):
     camera = render_camera(rig)
-    model = np.array([rig.feature(CONTROL_POINTS[n]) for n in POINT_NAMES])
+    model = np.array([rig.feature(FEATURE_POINTS[n]) for n in POINT_NAMES])
     image, _ = camera.project(model)
     found, rms = align_camera(model, image, camera.width, camera.height, focal=camera.focal)
     assert rms < 1e-6 and np.allclose(found.position, camera.position, atol=1e-6)

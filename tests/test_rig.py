@@ -12,7 +12,7 @@ from liptrack.camera import front_camera
 from liptrack.faps import FAP_NUMBERS, corner_names, points_to_faps
 from liptrack.retarget import load_mapping
 from liptrack.rig import DEFAULT_RIG, load_rig
-from liptrack.synthetic import CONTROL_POINTS as CONTROL
+from liptrack.tracker import FEATURE_POINTS as CONTROL
 from liptrack.tracker import POINT_NAMES
 
 
