@@ -23,9 +23,8 @@ from .export import (
     Animation,
     check_shapes,
     sublayer,
+    write_animation,
     write_csv,
-    write_gltf,
-    write_usd,
 )
 from .faps import AnimationParams
 from .feedback import FeedbackParams
@@ -133,15 +132,11 @@ def bake(
 
         bar = tqdm(total=len(steps), file=sys.stderr, unit="file", desc="writing", leave=False)
     for path, kind in steps:
-        if kind == "usd":
-            write_usd(path, rig, anim)
-            if path.suffix.lower() == ".usda":
-                written.append(sublayer(path))
-        elif kind == "gltf":
-            write_gltf(path, rig, anim)
-        else:
+        if kind == "csv":
             write_csv(path, track.document)
-        written.append(path)
+            written.append(path)
+        else:
+            written += write_animation(path, rig, anim)
         if bar is not None:
             bar.update(1)
     if bar is not None:

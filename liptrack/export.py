@@ -103,6 +103,21 @@ def write_usd(path: str | os.PathLike, rig: Rig, animation: Animation) -> None:
         stage.GetRootLayer().Save()
 
 
+def write_animation(path: str | os.PathLike, rig: Rig, animation: Animation) -> list[Path]:
+    """``rig`` animated by ``animation`` as USD or glTF, as the suffix of ``path`` says
+    (USD_SUFFIXES, GLTF_SUFFIXES). Returns the files written: a .usda's rig goes in a
+    binary sublayer beside it."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix in USD_SUFFIXES:
+        write_usd(path, rig, animation)
+        return [sublayer(path), path] if suffix == ".usda" else [path]
+    if suffix in GLTF_SUFFIXES:
+        write_gltf(path, rig, animation)
+        return [path]
+    raise ValueError(f"{path}: not a USD or glTF file name")
+
+
 def sublayer(path: str | os.PathLike) -> Path:
     """The binary sublayer that holds the rig of a .usda export: NAME.rig.usdc beside it."""
     path = Path(path)

@@ -241,7 +241,7 @@ class LIPTRACK_OT_export(bpy.types.Operator, ExportHelper, _Reporting):
 
     def execute(self, context):
         def work(context):
-            from liptrack.export import USD_SUFFIXES, Animation, write_gltf, write_usd
+            from liptrack.export import GLTF_SUFFIXES, USD_SUFFIXES, Animation, write_animation
             from liptrack.fapfile import write_fap
             from liptrack.faps import fap_stream
 
@@ -251,13 +251,10 @@ class LIPTRACK_OT_export(bpy.types.Operator, ExportHelper, _Reporting):
             suffix = path.suffix.lower()
             if suffix == ".fap":
                 write_fap(path, fap_stream(document, Path(document["source"]).stem))
-            elif suffix in (".glb", ".gltf") or suffix in USD_SUFFIXES:
+            elif suffix in GLTF_SUFFIXES or suffix in USD_SUFFIXES:
+                # (USD needs usd-core's pxr next to Blender.)
                 rig = adapters.rig_from_object(_target(settings))
-                animation = Animation.from_document(document)
-                if suffix in USD_SUFFIXES:
-                    write_usd(path, rig, animation)  # needs usd-core's pxr next to Blender
-                else:
-                    write_gltf(path, rig, animation)
+                write_animation(path, rig, Animation.from_document(document))
             else:
                 raise AddonError(
                     f"{path}: unknown export type '{suffix}' (use .usd, .usda, .usdc, .glb, .gltf, .fap)"
