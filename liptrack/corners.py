@@ -17,22 +17,30 @@ import numpy as np
 MAX_EXTENSION = 0.25
 
 
+def _search_window(luminance: np.ndarray, box: tuple[int, int, int, int]):
+    """The smoothed luminance where the dark line is searched, the box's rows and a
+    little beyond its sides, with its origin (x, y) in the image."""
+    h, w = luminance.shape
+    x0, y0, x1, y1 = box
+    ext = int(np.ceil(MAX_EXTENSION * (x1 - x0 + 1)))
+    sx0, sx1 = max(0, x0 - ext), min(w - 1, x1 + ext)
+    sy0, sy1 = max(0, y0 - 1), min(h - 1, y1 + 1)
+    return cv2.GaussianBlur(luminance[sy0 : sy1 + 1, sx0 : sx1 + 1], (0, 0), 0.7), (sx0, sy0)
+
+
 def dark_line(
-    luminance: np.ndarray, box: tuple[int, int, int, int], skin_luminance: float
+    luminance: np.ndarray, box: tuple[int, int, int, int], skin_luminance: float, window=None
 ) -> np.ndarray | None:
     """Boolean mask of the dark region through the middle of the mouth, or None.
 
     The threshold is halfway between the darkest point of the mouth's middle
     columns (the line between closed lips, or the cavity) and the skin. The region
-    is searched in the box's rows and a little beyond its sides.
+    is searched in the box's rows and a little beyond its sides (``window``: that
+    search window from :func:`_search_window`, when the caller has it already).
     """
-    h, w = luminance.shape
-    x0, y0, x1, y1 = box
+    window, (sx0, sy0) = window or _search_window(luminance, box)
+    x0, _, x1, _ = box
     bw = x1 - x0 + 1
-    ext = int(np.ceil(MAX_EXTENSION * bw))
-    sx0, sx1 = max(0, x0 - ext), min(w - 1, x1 + ext)
-    sy0, sy1 = max(0, y0 - 1), min(h - 1, y1 + 1)
-    window = cv2.GaussianBlur(luminance[sy0 : sy1 + 1, sx0 : sx1 + 1], (0, 0), 0.7)
     mid0, mid1 = x0 + bw // 3 - sx0, x1 - bw // 3 - sx0
     middle = window[:, mid0 : mid1 + 1]
     if middle.size == 0:
@@ -47,7 +55,8 @@ def dark_line(
     if seed == 0:
         return None
     out = np.zeros(luminance.shape, bool)
-    out[sy0 : sy1 + 1, sx0 : sx1 + 1] = labels == seed
+    wh, ww = window.shape
+    out[sy0 : sy0 + wh, sx0 : sx0 + ww] = labels == seed
     return out
 
 
@@ -121,10 +130,11 @@ def refine_corners(
     """
     steps = int(np.ceil(MAX_EXTENSION * (box[2] - box[0] + 1)))
     lines: dict[float, np.ndarray | None] = {}
+    window = _search_window(luminance, box)  # the same for both sides
     out = []
     for corner, outward, skin in ((left, -1, skin_luminance[0]), (right, +1, skin_luminance[1])):
         if skin not in lines:
-            lines[skin] = dark_line(luminance, box, skin)
+            lines[skin] = dark_line(luminance, box, skin, window)
         line = lines[skin]
         found = _walk(line, corner, outward, steps) if line is not None else None
         out.append(found if found is not None else corner)

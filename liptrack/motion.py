@@ -18,8 +18,11 @@ _LK = dict(
 #: The lips' contour points: an 11-pixel window costs half a 15-pixel one and, measured
 #: on the dev clips, the synthetic bench (lamp switch included) follows them as well. The
 #: head's features keep the larger window: with 11 pixels a lamp switched on mid-clip
-#: throws the head pose off (FAP errors x 10 on the synthetic lamp_switch clip).
-_LIPS_LK = dict(_LK, winSize=(11, 11))
+#: throws the head pose off (FAP errors x 10 on the synthetic lamp_switch clip). Two
+#: pyramid levels are enough for the lips' motion between frames (the GRID clips and the
+#: synthetic bench track identically with three; tpsmm median 8.15 -> 8.09 %; one level
+#: loses on tpsmm, mean 9.3 -> 9.6 %).
+_LIPS_LK = dict(_LK, winSize=(11, 11), maxLevel=1)
 
 
 def track_points(
@@ -81,19 +84,22 @@ class HeadTracker:
         if x1 - x0 < 16 or y1 - y0 < 16:
             self.points = None
             return False
-        grey = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
         rx0, ry0, rx1, ry1 = self.REGION
+        ax0, ay0 = max(x0, int(fx + rx0 * fw)), max(y0, int(fy + ry0 * fh))
+        ax1, ay1 = min(x1, max(ax0, int(fx + rx1 * fw))), min(y1, max(ay0, int(fy + ry1 * fh)))
+        # Corners are looked for in that part only, but the crop keeps a few pixels around it:
+        # the corner measure there reads its 3 x 3 derivatives, as it would in the whole face.
+        cx0, cy0 = max(x0, ax0 - 4), max(y0, ay0 - 4)
+        grey = cv2.cvtColor(bgr[cy0 : min(y1, ay1 + 4), cx0 : min(x1, ax1 + 4)], cv2.COLOR_BGR2GRAY)
         mask = np.zeros_like(grey)
-        ax0, ay0 = int(fx + rx0 * fw) - x0, int(fy + ry0 * fh) - y0
-        ax1, ay1 = int(fx + rx1 * fw) - x0, int(fy + ry1 * fh) - y0
-        mask[max(0, ay0) : max(0, ay1), max(0, ax0) : max(0, ax1)] = 255
+        mask[ay0 - cy0 : ay1 - cy0, ax0 - cx0 : ax1 - cx0] = 255
         found = cv2.goodFeaturesToTrack(
             grey, maxCorners=24, qualityLevel=0.01, minDistance=max(3, int(fw / 16)), mask=mask
         )
         if found is None or len(found) < 6:
             self.points = None
             return False
-        points = found.reshape(-1, 2) + np.array([x0, y0], np.float32)
+        points = found.reshape(-1, 2) + np.array([cx0, cy0], np.float32)
         # Work in a window around the features with room for the head to move (a third of
         # the face): the whole face would make every pyramid dearer for nothing.
         pad = 0.35 * fw

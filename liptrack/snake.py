@@ -25,6 +25,10 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+#: np.interp without its wrapper (which only picks the complex or the real version): a few
+#: microseconds a call, and the chain interpolates a dozen times a frame.
+interp = np.core.multiarray.interp
+
 
 @dataclass(frozen=True)
 class SnakeParams:
@@ -67,12 +71,19 @@ def _system_inverse(n: int, elasticity: float, curvature: float, step: float) ->
 
 
 @lru_cache(maxsize=32)
-def _pair_inverse(n: int, elasticity: float, curvature: float, step: float) -> np.ndarray:
-    """Block-diagonal inverse for the two curves of a contour, solved together."""
+def _pair_system(n: int, elasticity: float, curvature: float, step: float):
+    """The two curves of a contour solved together: the block-diagonal inverse with the
+    columns of the four fixed ends zeroed, its row sums, and those ends' columns.
+
+    One iteration is then new = free @ rhs + row_sums * (pull * centre) + ends @ y_ends:
+    the fixed ends' part and the centre pull's are constant over the iterations."""
     inv = _system_inverse(n, elasticity, curvature, step)
-    out = np.zeros((2 * n, 2 * n))
-    out[:n, :n] = out[n:, n:] = inv
-    return out
+    pair = np.zeros((2 * n, 2 * n))
+    pair[:n, :n] = pair[n:, n:] = inv
+    ends_at = [0, n - 1, n, 2 * n - 1]
+    ends = pair[:, ends_at].copy()
+    pair[:, ends_at] = 0.0
+    return pair, pair.sum(axis=1), ends, ends_at
 
 
 def gradient_maps(hue: np.ndarray, luminance: np.ndarray, smoothing: float):
@@ -93,15 +104,14 @@ def gradient_maps(hue: np.ndarray, luminance: np.ndarray, smoothing: float):
     return out[0][0], out[1][0], out[1][1]
 
 
-def _force_columns(potentials: tuple[np.ndarray, np.ndarray], xs: np.ndarray) -> np.ndarray:
-    """-dP/dy of both curves' potentials at the snake's abscissae, side by side: (H, 2n)
-    columns, sampled by linear interpolation in x."""
-    h, w = potentials[0].shape
+def _force_columns(potentials: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """-dP/dy of both curves' potentials ((2, H, W), one map per curve) at the snake's
+    abscissae, side by side: (H, 2n) columns, sampled by linear interpolation in x."""
+    _, h, w = potentials.shape
     x = np.core.umath.clip(xs, 0.0, w - 1.001)
     x0 = x.astype(np.intp)
     fx = (x - x0).astype(np.float32)
-    both = np.stack(potentials)  # (2, H, W)
-    cols = both[:, :, x0] * (1 - fx) + both[:, :, x0 + 1] * fx  # (2, H, n)
+    cols = potentials[:, :, x0] * (1 - fx) + potentials[:, :, x0 + 1] * fx  # (2, H, n)
     cols = cols.transpose(1, 0, 2).reshape(h, -1)
     force = np.empty_like(cols)
     force[0] = force[-1] = 0.0
@@ -114,7 +124,7 @@ def converge_pair(
     upper: np.ndarray,
     lower: np.ndarray,
     xs: np.ndarray,
-    potentials: tuple[np.ndarray, np.ndarray],
+    potentials: np.ndarray,
     centre_y: float,
     params: SnakeParams,
     floor: np.ndarray | None = None,
@@ -125,12 +135,12 @@ def converge_pair(
     of their potentials, both at once (one block-diagonal system).
 
     ``upper``, ``lower`` (n,) initial ordinates, ends fixed; ``xs`` (n,) abscissae;
-    ``potentials`` one map per curve. The lower curve never rises above the upper one,
+    ``potentials`` (2, H, W), one map per curve. The lower curve never rises above the upper one,
     and both stay between ``floor`` and ``ceiling`` (n,) when given (the outer contour,
     for the inner one). Returns (upper, lower, iterations).
     """
     n = len(xs)
-    inv = _pair_inverse(n, params.elasticity, params.curvature, params.step)
+    free, row_sums, ends, ends_at = _pair_system(n, params.elasticity, params.curvature, params.step)
     # Force columns side by side, (H, 2n), read through flat indices.
     columns = _force_columns(potentials, xs)
     rows, width = columns.shape
@@ -142,13 +152,8 @@ def converge_pair(
     top = rows - 1.001
     pull = params.centre_pull if centre_pull is None else centre_pull
     y = np.concatenate([upper, lower]).astype(np.float64)
-    # new = inv @ rhs with rhs = (step - pull) y + f + pull centre_y, except at the four
-    # fixed ends, where rhs holds the ends themselves: their columns of inv are zeroed
-    # and their part, with the centre pull's, is one constant.
-    ends_at = [0, n - 1, n, 2 * n - 1]
-    inv_free = inv.copy()
-    inv_free[:, ends_at] = 0.0
-    constant = inv_free.sum(axis=1) * (pull * centre_y) + inv[:, ends_at] @ y[ends_at]
+    # new = free @ rhs + constant with rhs = (step - pull) y + f: see _pair_system.
+    constant = row_sums * (pull * centre_y) + ends @ y[ends_at]
     keep = params.step - pull
     it = 0
     # Raw ufuncs in this loop: the numpy wrappers (np.clip, ndarray.max) cost more than
@@ -160,7 +165,7 @@ def converge_pair(
         y0 = yc.astype(np.intp)
         at = y0 * width + index
         f = flat.take(at) + slope.take(at) * (yc - y0)
-        new = inv_free @ (keep * y + f) + constant
+        new = free @ (keep * y + f) + constant
         up, lo = new[:n], new[n:]
         if floor is not None:
             maximum(up, floor, out=up)
@@ -192,7 +197,7 @@ class Contour:
 
     def at(self, x: float) -> tuple[float, float]:
         """Upper and lower ordinates at abscissa x (linear interpolation)."""
-        return float(np.interp(x, self.xs, self.upper)), float(np.interp(x, self.xs, self.lower))
+        return float(interp(x, self.xs, self.upper)), float(interp(x, self.xs, self.lower))
 
 
 def edge_potentials(hue_dy: np.ndarray, lum_dy: np.ndarray, lum: np.ndarray, params: SnakeParams):
@@ -206,13 +211,19 @@ def edge_potentials(hue_dy: np.ndarray, lum_dy: np.ndarray, lum: np.ndarray, par
     inner contours are drawn into dark areas (the cavity, the line where closed lips meet).
     """
     wu, wl = params.hue_weight, params.luminance_weight
-    mag_l = np.abs(lum_dy)
-    outer_upper = wu * hue_dy + wl * lum_dy
-    outer_lower = -wu * hue_dy - wl * mag_l
     wi = params.inner_luminance_weight
-    inner_upper = -wu * hue_dy + wi * lum
-    inner_lower = wu * hue_dy + wi * lum
-    return outer_upper, outer_lower, inner_upper, inner_lower
+    # One (4, H, W) array: each contour's two maps are then one (2, H, W) slice, which
+    # the force sampling reads in one gather.
+    maps = np.empty((4, *hue_dy.shape), np.float32)
+    outer_upper, outer_lower, inner_upper, inner_lower = maps
+    np.multiply(hue_dy, wu, out=outer_upper)
+    outer_upper += wl * lum_dy
+    np.multiply(hue_dy, -wu, out=outer_lower)
+    outer_lower -= wl * np.abs(lum_dy)
+    np.multiply(lum, wi, out=inner_lower)
+    np.subtract(inner_lower, wu * hue_dy, out=inner_upper)
+    inner_lower += wu * hue_dy
+    return maps
 
 
 _POWERS = np.arange(3, -1, -1)
@@ -254,7 +265,7 @@ def initial_outer(
 
     def fit(ok, profiles):
         if ok.sum() < 4:
-            return [np.interp(xs, [left[0], right[0]], [left[1], right[1]]) for _ in profiles]
+            return [interp(xs, [left[0], right[0]], [left[1], right[1]]) for _ in profiles]
         a = _cubic_terms((np.concatenate([cx[ok], corners_x]) - c) / half)
         b = np.stack([np.concatenate([p[ok], corners_y]) for p in profiles], axis=1)
         _, coef = cv2.solve(a.T @ a, a.T @ b, flags=cv2.DECOMP_CHOLESKY)
@@ -273,7 +284,7 @@ def initial_outer(
 
 
 def converge_outer(contour: Contour, maps, centre_y: float, params: SnakeParams) -> tuple[Contour, int]:
-    """Converge the outer snake; ``maps`` are the four potentials from :func:`edge_potentials`."""
+    """Converge the outer snake; ``maps`` are the (4, H, W) potentials from :func:`edge_potentials`."""
     up, lo, it = converge_pair(contour.upper, contour.lower, contour.xs, maps[:2], centre_y, params)
     return Contour(contour.xs, up, lo), it
 
@@ -285,8 +296,8 @@ def initial_inner(
     and moved in from each outer curve by the measured lip thickness, tapering to the corners."""
     cx = 0.5 * (outer.xs[0] + outer.xs[-1])
     xs = cx + (outer.xs - cx) * params.inner_width_scale
-    up_o = np.interp(xs, outer.xs, outer.upper)
-    lo_o = np.interp(xs, outer.xs, outer.lower)
+    up_o = interp(xs, outer.xs, outer.upper)
+    lo_o = interp(xs, outer.xs, outer.lower)
     t = (xs - cx) / max(1e-6, 0.5 * (outer.xs[-1] - outer.xs[0]))
     taper = 1.0 - t**2
     upper = up_o + upper_thickness * taper
@@ -304,8 +315,8 @@ def converge_inner(
     inner: Contour, outer: Contour, maps, centre_y: float, params: SnakeParams
 ) -> tuple[Contour, int]:
     """Converge the inner snake between the outer curves, upper never below lower."""
-    up_o = np.interp(inner.xs, outer.xs, outer.upper)
-    lo_o = np.interp(inner.xs, outer.xs, outer.lower)
+    up_o = interp(inner.xs, outer.xs, outer.upper)
+    lo_o = interp(inner.xs, outer.xs, outer.lower)
     up, lo, it = converge_pair(
         inner.upper, inner.lower, inner.xs, maps[2:], centre_y, params, up_o, lo_o, centre_pull=0.0
     )

@@ -34,6 +34,7 @@ from .snake import (
     gradient_maps,
     initial_inner,
     initial_outer,
+    interp,
 )
 
 #: The six control points, in the order of the track file. Image left and right:
@@ -539,7 +540,7 @@ def _corners_and_profiles(mask: np.ndarray, box):
     middle = 0.5 * (top + bottom)
     # (The box's end columns have lip pixels, so neither mean is empty.)
     ends = middle[: k + 1], middle[-k - 1 :]
-    left_y, right_y = (float(v[np.isfinite(v)].mean()) for v in ends)
+    left_y, right_y = (float(v.sum() / v.size) for v in (e[np.isfinite(e)] for e in ends))
     return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
 
 
@@ -557,8 +558,8 @@ def _lip_thickness(mask: np.ndarray, outer: Contour, luminance: np.ndarray) -> t
     if cols.size == 0:
         return 0.0, 0.0
     clip = np.core.umath.clip  # the ufunc: np.clip's wrapper costs more than the work here
-    top = clip(np.round(np.interp(cols, xs, outer.upper)), 0, h - 1).astype(int)
-    bottom = clip(np.round(np.interp(cols, xs, outer.lower)), 0, h - 1).astype(int)
+    top = clip(np.rint(interp(cols, xs, outer.upper)), 0, h - 1).astype(int)
+    bottom = clip(np.rint(interp(cols, xs, outer.lower)), 0, h - 1).astype(int)
     rows = np.arange(h)[:, None]
     inside = (rows >= top) & (rows <= bottom)
     gap = inside & ~mask[:, cols]
