@@ -16,9 +16,11 @@ Box = tuple[int, int, int, int]  # x, y, w, h in frame pixels
 
 #: Detection passes: the frame scaled down to at most this width, and the smallest face
 #: looked for as a fraction of its shorter side. Coarse first (a face that fills a good
-#: part of the frame, as a talking head does, is found there in a third of the time);
-#: the finer pass runs only when the coarse one finds nothing (a small face in a wide shot).
-DETECTION_PASSES = ((160, 0.25), (320, 0.15))
+#: part of the frame, as a talking head does, is found there in a third of the time:
+#: every dev clip, photo and render has a face of 0.4-0.6 of the frame's height, and
+#: 0.35 instead of 0.25 finds the same boxes 0.5-3 ms sooner); the finer pass runs only
+#: when the coarse one finds nothing (a small face in a wide shot).
+DETECTION_PASSES = ((160, 0.35), (320, 0.15))
 #: Re-detection near a known face scales it to about this width (pixels), and looks for
 #: faces from 3/4 to 4/3 of it (the size a speaker's face keeps over the few seconds
 #: between checks; each scale of the cascade costs about a millisecond).

@@ -51,12 +51,25 @@ def m_filter(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.nda
     q = np.where(lip, cols - start_idx, 0)
     grow = np.power(a, q)
     shrink = np.where(lip, 1.0 / grow, 0.0)
+    grow[~lip] = 0.0
+    # C[s - 1] for every pixel's run start s (C[-1] = 0): index start - 1 in a row padded
+    # with a leading zero.
+    before = start_idx + (np.arange(h) * (w + 1))[:, None]
+    # The upper neighbours' weights, for np.convolve over the previous row padded by one
+    # pixel each side (convolve flips its kernel: upper right first).
+    upper = np.array([params.upper_right, params.up, params.upper_left])
+    padded = np.zeros((h, w + 1))
     prev = np.zeros(w + 2)
-    for r in range(h):
-        c = 1.0 + params.up * prev[1:-1] + params.upper_left * prev[:-2] + params.upper_right * prev[2:]
-        cum = np.cumsum(c * shrink[r])
-        base = np.where(start_idx[r] > 0, cum[start_idx[r] - 1], 0.0)
-        row = np.where(lip[r], grow[r] * (cum - base), 0.0)
+    last = -2
+    # Rows without lip pixels stay zero, and so does the next row's upper neighbourhood.
+    for r in np.flatnonzero(lip.any(axis=1)).tolist():
+        if r != last + 1:
+            prev[:] = 0.0
+        last = r
+        c = np.convolve(prev, upper, "valid") + 1.0
+        cum = padded[r]
+        np.cumsum(c * shrink[r], out=cum[1:])
+        row = grow[r] * (cum[1:] - padded.ravel().take(before[r]))
         out[r] = row
         prev[1:-1] = row
     return out.astype(np.float32)

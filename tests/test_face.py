@@ -21,7 +21,7 @@ def test_the_carphone_face_is_found_where_it_is(carphone):
 
 def test_a_small_face_in_a_wide_frame_is_found_by_the_finer_pass(carphone):
     """The same face pasted into a frame over twice as large: about a fifth of the frame's
-    height, below the coarse pass's quarter, so only the 320-pixel pass finds it, at the
+    height, below the coarse pass's smallest face, so only the 320-pixel pass finds it, at the
     same place."""
     image = first_frame(carphone)
     big = detect_face(image)

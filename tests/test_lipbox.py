@@ -14,6 +14,9 @@ def test_vectorised_filter_equals_eq3_pixel_by_pixel():
     for density in (0.3, 0.6, 0.9):
         lip = rng.random((23, 31)) < density
         np.testing.assert_allclose(m_filter(lip), m_filter_reference(lip), rtol=1e-5)
+        # Rows without lip pixels (skipped by the row scan) between and after lip rows.
+        lip[[0, 5, 6, 12, 22]] = False
+        np.testing.assert_allclose(m_filter(lip), m_filter_reference(lip), rtol=1e-5)
 
 
 def test_non_lip_pixels_are_zero_and_isolated_pixels_one():
