@@ -215,14 +215,10 @@ def edge_potentials(hue_dy: np.ndarray, lum_dy: np.ndarray, lum: np.ndarray, par
     # One (4, H, W) array: each contour's two maps are then one (2, H, W) slice, which
     # the force sampling reads in one gather.
     maps = np.empty((4, *hue_dy.shape), np.float32)
-    outer_upper, outer_lower, inner_upper, inner_lower = maps
-    np.multiply(hue_dy, wu, out=outer_upper)
-    outer_upper += wl * lum_dy
-    np.multiply(hue_dy, -wu, out=outer_lower)
-    outer_lower -= wl * np.abs(lum_dy)
-    np.multiply(lum, wi, out=inner_lower)
-    np.subtract(inner_lower, wu * hue_dy, out=inner_upper)
-    inner_lower += wu * hue_dy
+    maps[0] = wu * hue_dy + wl * lum_dy  # outer, upper curve
+    maps[1] = -wu * hue_dy - wl * np.abs(lum_dy)  # outer, lower curve
+    maps[2] = -wu * hue_dy + wi * lum  # inner, upper curve
+    maps[3] = wu * hue_dy + wi * lum  # inner, lower curve
     return maps
 
 
