@@ -91,17 +91,20 @@ def gradient_maps(hue: np.ndarray, luminance: np.ndarray, smoothing: float):
     and the smoothed luminance in the same scale as its derivative (its valleys attract
     the inner contour)."""
     sigma = max(0.5, float(smoothing))
-    out = []
-    for image in (hue, luminance):
+
+    def scaled(image):
         smooth = cv2.GaussianBlur(image, (0, 0), sigma)
-        g = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        g = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3, scale=1.0 / 8.0)
         # Normalised by the 99th percentile of |g| (on every other pixel, for speed), so
         # hue and luminance weigh as their weights say whatever the contrast.
         sample = np.abs(g[::2, ::2]).ravel()
-        scale = float(np.partition(sample, int(0.99 * (sample.size - 1)))[int(0.99 * (sample.size - 1))])
-        scale += 1e-3
-        out.append((g / scale, smooth / scale))
-    return out[0][0], out[1][0], out[1][1]
+        k = int(0.99 * (sample.size - 1))
+        scale = float(np.partition(sample, k)[k]) + 1e-3
+        return g / scale, smooth, scale
+
+    hue_dy, _, _ = scaled(hue)
+    lum_dy, lum_smooth, lum_scale = scaled(luminance)
+    return hue_dy, lum_dy, lum_smooth / lum_scale
 
 
 def _force_columns(potentials: np.ndarray, xs: np.ndarray) -> np.ndarray:
