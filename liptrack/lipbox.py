@@ -59,6 +59,7 @@ def m_filter(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.nda
     # pixel each side (convolve flips its kernel: upper right first).
     upper = np.array([params.upper_right, params.up, params.upper_left])
     padded = np.zeros((h, w + 1))
+    flat = padded.ravel()
     prev = np.zeros(w + 2)
     last = -2
     # Rows without lip pixels stay zero, and so does the next row's upper neighbourhood.
@@ -69,7 +70,7 @@ def m_filter(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.nda
         c = np.convolve(prev, upper, "valid") + 1.0
         cum = padded[r]
         np.cumsum(c * shrink[r], out=cum[1:])
-        row = grow[r] * (cum[1:] - padded.ravel().take(before[r]))
+        row = grow[r] * (cum[1:] - flat.take(before[r]))
         out[r] = row
         prev[1:-1] = row
     return out.astype(np.float32)

@@ -540,7 +540,7 @@ def _corners_and_profiles(mask: np.ndarray, box):
     middle = 0.5 * (top + bottom)
     # (The box's end columns have lip pixels, so neither mean is empty.)
     ends = middle[: k + 1], middle[-k - 1 :]
-    left_y, right_y = (float(v.sum() / v.size) for v in (e[np.isfinite(e)] for e in ends))
+    left_y, right_y = (float(v[np.isfinite(v)].mean()) for v in ends)
     return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
 
 
