@@ -40,7 +40,10 @@ def atomic_path(path: str | os.PathLike) -> Iterator[str]:
     container from it.
     """
     path = check_writable(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".part{path.suffix}", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".part{path.suffix}", dir=path.parent)
+    except OSError as exc:  # a folder that refuses files although its permissions allow them
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from exc
     os.close(fd)
     # mkstemp makes the file private; give it the permissions a plain open() would.
     umask = os.umask(0)
@@ -48,8 +51,15 @@ def atomic_path(path: str | os.PathLike) -> Iterator[str]:
     os.chmod(tmp, 0o666 & ~umask)
     try:
         yield tmp
-        os.replace(tmp, path)
-    except BaseException:
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from exc
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename == tmp:
+            # Writing the temporary file failed (a full disk): named after the output, not
+            # the temporary file the user never asked for.
+            raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from exc
         raise

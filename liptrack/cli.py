@@ -7,6 +7,7 @@ never a traceback; outputs are written atomically, so none is left half-written.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -369,6 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # FFmpeg, inside OpenCV, writes its own lines about damaged frames; the command line
+    # reports input problems itself, one line each. (Set the variable to see FFmpeg's.)
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     try:
         return args.func(args)
     except UsageError as exc:

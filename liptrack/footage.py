@@ -45,6 +45,11 @@ def _check_image(image: np.ndarray, path: str) -> None:
         raise FootageError(
             f"{path}: frames are {image.shape[1]}x{image.shape[0]} pixels, smaller than {MIN_SIDE}"
         )
+    if int((image.max(axis=(0, 1)).astype(int) - image.min(axis=(0, 1))).max()) <= 2:
+        # One flat colour: what a truncated or damaged file decodes to (not "greyscale").
+        raise FootageError(
+            f"{path}: the picture is blank (one flat colour); is the file damaged or cut short?"
+        )
     if not is_colour(image):
         raise FootageError(f"{path}: the footage is greyscale; LUX hue needs colour footage")
 

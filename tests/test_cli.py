@@ -215,8 +215,18 @@ def _bad_inputs(tmp: Path):
     empty = tmp / "empty.mp4"
     empty.write_bytes(b"")
     grey = tmp / "grey.mp4"
-    g = np.full((120, 160), 128, np.uint8)
+    g = np.tile(np.linspace(40, 220, 160).astype(np.uint8), (120, 1))  # grey content, not flat
     write_video(grey, [cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)] * 5)
+    # A video cut short: FFmpeg decodes its first frame as one flat colour (and logs the damage).
+    whole = tmp / "whole.mpg"
+    rng = np.random.default_rng(0)
+    writer = cv2.VideoWriter(str(whole), cv2.VideoWriter_fourcc(*"PIM1"), 25, (160, 128))
+    for _ in range(5):
+        writer.write((rng.random((128, 160, 3)) * 255).astype(np.uint8))
+    writer.release()
+    truncated = tmp / "truncated.mpg"
+    truncated.write_bytes(whole.read_bytes()[:1000])
+    whole.unlink()
     tiny = tmp / "tiny.png"
     cv2.imwrite(str(tiny), np.full((40, 50, 3), (90, 120, 200), np.uint8))
     good = tmp / "good.png"
@@ -228,6 +238,7 @@ def _bad_inputs(tmp: Path):
         "corrupt": ([corrupt], "not a readable video"),
         "no frames": ([empty], "video"),
         "greyscale": ([grey], "greyscale"),
+        "truncated": ([truncated], "blank (one flat colour); is the file damaged or cut short?"),
         "tiny": ([tiny], "smaller than 64"),
         "empty folder": ([empty_dir], "no image files"),
         "face outside": ([good, "--face", "300,250,100,100"], "outside"),
@@ -246,6 +257,7 @@ def _bad_inputs(tmp: Path):
         "corrupt",
         "no frames",
         "greyscale",
+        "truncated",
         "tiny",
         "empty folder",
         "face outside",
@@ -267,6 +279,18 @@ def test_bad_input_is_one_clear_line(case, tmp_path):
     assert len(lines) == 1 and lines[0].startswith("liptrack: ") and message in lines[0], stderr
     # The file is named, and nothing (not even a partial output) was written.
     assert set(tmp_path.rglob("*")) == before
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc (refuses new files)")
+def test_an_output_folder_that_refuses_files_is_named(tmp_path):
+    """/proc passes the permission check for root but creates no file: the one line names the
+    output asked for, not the temporary file beside it."""
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), drawn_mouth()[0])
+    code, _, stderr = run_cli("track", good, "-o", "/proc/t.json", "-q", cwd=tmp_path)
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert code != 0 and len(lines) == 1, stderr
+    assert lines[0].startswith("liptrack: /proc/t.json: "), stderr
 
 
 def test_no_face_found_searches_the_whole_frame(tmp_path):
