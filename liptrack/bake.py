@@ -165,7 +165,7 @@ def write_preview(path: str | os.PathLike, footage: Footage, run: TrackRun, rig:
     results = {r.frame: r for r in run.results}
     picked = []
     for frame in footage:
-        if frame.index in chosen:
+        if frame.index in chosen and frame.image is not None:  # (None: an unreadable picture)
             picked.append(
                 (frame.index, frame.image, results.get(frame.index), frames[frame.index]["weights"])
             )

@@ -34,8 +34,11 @@ class FootageError(Exception):
 class Frame:
     index: int
     time: float  # seconds from the first frame
-    image: np.ndarray  # BGR uint8 (H, W, 3)
+    image: np.ndarray | None  # BGR uint8 (H, W, 3); None for an unreadable picture of a folder
     source: str | None = None  # the image file, for a folder of images
+    #: Why ``image`` is None: a folder's picture that cannot be read is a lost frame, not
+    #: the end of the run.
+    problem: str | None = None
 
 
 def _check_image(image: np.ndarray, path: str) -> None:
@@ -111,7 +114,13 @@ class Footage:
     def __iter__(self) -> Iterator[Frame]:
         if self.images is not None:
             for i, p in enumerate(self.images):
-                yield Frame(i, i / self.fps, _read_image(p), p.name if self.kind == "folder" else None)
+                source = p.name if self.kind == "folder" else None
+                try:
+                    yield Frame(i, i / self.fps, _read_image(p), source)
+                except FootageError as exc:
+                    if self.kind != "folder":
+                        raise
+                    yield Frame(i, i / self.fps, None, source, problem=str(exc).removeprefix(f"{p}: "))
             return
         capture = cv2.VideoCapture(str(self.path))
         try:

@@ -60,6 +60,7 @@ class _OverlayWriter:
 
     def __init__(self, path: Path, fps: float, size: tuple[int, int]):
         self.path = path
+        self.size = tuple(size)
         self.is_video = path.suffix.lower() in VIDEO_SUFFIXES
         self._stack = contextlib.ExitStack()
         self._tmp = self._stack.enter_context(atomic_path(path))
@@ -73,6 +74,10 @@ class _OverlayWriter:
 
     def add(self, image: np.ndarray) -> None:
         if self._writer is not None:
+            # A folder's pictures may differ in size; a video's frames may not (OpenCV drops
+            # a frame of another size without a word), so each is fitted into the first's.
+            if image.shape[1::-1] != self.size:
+                image = _letterbox(image, self.size)
             self._writer.write(image)
         elif not self._written:
             if not cv2.imwrite(self._tmp, image):
@@ -86,6 +91,17 @@ class _OverlayWriter:
             self._stack.close()
         else:
             self._stack.__exit__(RuntimeError, RuntimeError("cancelled"), None)
+
+
+def _letterbox(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``image`` scaled to fit ``size`` (width, height), centred on black."""
+    w, h = size
+    scale = min(w / image.shape[1], h / image.shape[0])
+    fw, fh = max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale))
+    out = np.zeros((h, w, 3), np.uint8)
+    x0, y0 = (w - fw) // 2, (h - fh) // 2
+    out[y0 : y0 + fh, x0 : x0 + fw] = cv2.resize(image, (fw, fh), interpolation=cv2.INTER_AREA)
+    return out
 
 
 def check_overlay_path(path: str | os.PathLike) -> Path:
@@ -228,6 +244,7 @@ def _track_steps(
     bar = None
     loop = None
     warnings: list[str] = []
+    unreadable: list[str] = []
     if feedback is not None and feedback.enabled and not stills:
         anim = animation or DEFAULT_ANIMATION
         mapping = anim.mapping if isinstance(anim.mapping, Mapping) else load_mapping(anim.mapping)
@@ -273,8 +290,14 @@ def _track_steps(
                 break
             if stills:
                 tracker.reset()
-            result = tracker.track(frame.image, frame.index, frame.time, frame.source)
-            ready = loop.push(frame.image, result) if loop is not None else [(frame.image, result)]
+            image = frame.image
+            if image is None:  # a folder's picture that cannot be read: lost, the run goes on
+                result = FrameResult(frame.index, frame.time, "lost", frame.problem, source=frame.source)
+                image = np.zeros((footage.height, footage.width, 3), np.uint8)
+                unreadable.append(frame.source)
+            else:
+                result = tracker.track(image, frame.index, frame.time, frame.source)
+            ready = loop.push(image, result) if loop is not None else [(image, result)]
             for image, done in ready:
                 emit(image, done)
             if bar is not None:
@@ -310,6 +333,10 @@ def _track_steps(
         write_fap(outputs.fap, fap_stream(document, footage.path.stem))
     elif outputs.fap is not None and not any(w.startswith("no FAPs") for w in warnings):
         warnings.append("no FAPs: nothing was tracked")
+    if unreadable:
+        n = len(unreadable)
+        shown = ", ".join(unreadable[:3]) + (f" and {n - 3} more" if n > 3 else "")
+        warnings.append(f"{n} unreadable picture{'s' if n > 1 else ''} kept as lost frames: {shown}")
     warning = "; ".join(warnings) or None
     if outputs.json is not None:
         write_track(outputs.json, document)

@@ -209,6 +209,30 @@ def test_image_and_folder_input(tmp_path):
     assert all(f["status"] == "tracked" for f in many["frames"])
 
 
+def test_an_unreadable_picture_in_a_folder_is_a_lost_frame(tmp_path):
+    """One damaged file among a folder's pictures costs that frame, not the run; and a picture
+    of another size still gets its frame in the overlay video (fitted into the first's size)."""
+    folder = tmp_path / "shots"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "00.png"), drawn_mouth()[0])
+    (folder / "01.png").write_bytes(b"not a picture")
+    cv2.imwrite(str(folder / "02.png"), cv2.resize(drawn_mouth(seed=2)[0], (270, 216)))
+    code, _, stderr = run_cli(
+        "track", folder, "-o", tmp_path / "t.json", "--overlay", tmp_path / "o.mp4", "-q", cwd=tmp_path
+    )
+    assert code == 0, stderr
+    assert "1 unreadable picture kept as lost frames: 01.png" in stderr
+    frames = json.loads((tmp_path / "t.json").read_text())["frames"]
+    assert [f["source"] for f in frames] == ["00.png", "01.png", "02.png"]
+    assert frames[1]["status"] == "lost" and frames[1]["reason"].startswith("not a readable image")
+    assert frames[0]["status"] == "tracked"
+    capture = cv2.VideoCapture(str(tmp_path / "o.mp4"))
+    count = 0
+    while capture.read()[0]:
+        count += 1
+    assert count == 3
+
+
 def _bad_inputs(tmp: Path):
     corrupt = tmp / "corrupt.mp4"
     corrupt.write_bytes(b"\x00\x00\x00\x18ftypmp42" + bytes(range(256)) * 20)
