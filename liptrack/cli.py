@@ -37,8 +37,13 @@ def _face_box(text: str, path: Path, width: int, height: int) -> tuple[int, int,
         x, y, w, h = (int(round(float(v))) for v in text.split(","))
     except ValueError:
         raise UsageError(f"--face {text!r}: expected X,Y,W,H in pixels, e.g. 80,60,160,160") from None
-    if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > width or y + h > height:
-        raise UsageError(f"--face {text}: the box is outside the {width}x{height} frames of {path}")
+    if w <= 0 or h <= 0:
+        raise UsageError(f"--face {text}: the box is empty (its width and height must be above 0)")
+    if x < 0 or y < 0 or x + w > width or y + h > height:
+        raise UsageError(
+            f"--face {text}: the box reaches outside the {width}x{height} frames of {path} "
+            f"(it must lie within x 0-{width}, y 0-{height})"
+        )
     return (x, y, w, h)
 
 
