@@ -265,10 +265,16 @@ class Tracker:
 
     @staticmethod
     def _check_frame(bgr) -> str | None:
-        if not isinstance(bgr, np.ndarray) or bgr.dtype != np.uint8:
-            return "frame is not an 8-bit image"
+        if not isinstance(bgr, np.ndarray):
+            return f"frame is a {type(bgr).__name__}, not an image array"
+        if bgr.dtype != np.uint8:
+            return f"frame is {bgr.dtype}; the tracker takes 8-bit BGR (uint8, 0-255)"
+        if bgr.ndim == 2 or (bgr.ndim == 3 and bgr.shape[2] == 1):
+            return "frame is greyscale (LUX needs colour)"
+        if bgr.ndim == 3 and bgr.shape[2] == 4:
+            return "frame has 4 channels; the tracker takes 3-channel BGR (without alpha: frame[..., :3])"
         if bgr.ndim != 3 or bgr.shape[2] != 3:
-            return "frame is not a 3-channel colour image (LUX needs colour)"
+            return f"frame has shape {bgr.shape}; the tracker takes (height, width, 3) BGR"
         if min(bgr.shape[:2]) < MIN_FRAME_SIDE:
             return f"frame is smaller than {MIN_FRAME_SIDE} pixels"
         return None

@@ -80,8 +80,10 @@ def test_tracking_follows_a_moving_mouth_and_reacquires_after_loss():
     [
         (np.zeros((100, 100), np.uint8), "colour"),
         (np.zeros((40, 40, 3), np.uint8), "smaller than 64"),
-        (np.zeros((100, 100, 3), np.float32), "8-bit"),
-        (None, "8-bit"),
+        (np.zeros((100, 100, 3), np.float32), "float32; the tracker takes 8-bit BGR"),
+        (None, "not an image array"),
+        (np.zeros((100, 100, 4), np.uint8), "without alpha: frame[..., :3]"),
+        (np.zeros((2, 100, 100, 3), np.uint8), "takes (height, width, 3) BGR"),
         (np.full((100, 100, 3), 128, np.uint8), "greyscale"),
     ],
 )
