@@ -1,4 +1,4 @@
-"""Command line: ``liptrack track``, ``liptrack calibrate`` and ``liptrack demo``.
+"""Command line: lip tracking, FAPs and the animated rig from footage of a speaking face.
 
 Every error a user can cause is one line on stderr and a non-zero exit status,
 never a traceback; outputs are written atomically, so none is left half-written.
@@ -303,7 +303,7 @@ def _feedback_options(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="liptrack", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="liptrack", description=__doc__.splitlines()[0].replace("``", ""))
     sub = parser.add_subparsers(dest="command", required=True)
     t = sub.add_parser("track", help="track the lips in a video, an image or a folder of images")
     t.add_argument("input", help="video file, image file, or folder of images")
