@@ -7,6 +7,8 @@ regions (an open [a]), and predict where to look in the next frame.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -111,6 +113,19 @@ class HeadTracker:
         self.points = points
         return True
 
+    #: The most a head scales or rolls between two frames. Measured, real head motion stays
+    #: far below (at most 0.5 % and 2.7 % a frame on the synthetic head-motion render and the
+    #: tpsmm clip); a larger step is the features failing, as under a lamp switched on mid-shot,
+    #: which breaks Lucas-Kanade's constant brightness.
+    MAX_SCALE_STEP = 0.04
+    MAX_ROLL_STEP = 0.06  # radians
+
+    @classmethod
+    def _plausible(cls, matrix: np.ndarray) -> bool:
+        (a, _, _), (b, _, _) = matrix.tolist()  # [[a, -b, tx], [b, a, ty]]
+        scale, roll = math.hypot(a, b), math.atan2(b, a)
+        return abs(scale - 1.0) <= cls.MAX_SCALE_STEP and abs(roll) <= cls.MAX_ROLL_STEP
+
     def update(self, bgr: np.ndarray) -> np.ndarray | None:
         """The 2x3 similarity from the last frame to this one (frame pixels), or None when
         the features are lost (seed again)."""
@@ -132,7 +147,7 @@ class HeadTracker:
         matrix, inliers = cv2.estimateAffinePartial2D(
             self.points[ok], new[ok], method=cv2.RANSAC, ransacReprojThreshold=1.0
         )
-        if matrix is None:
+        if matrix is None or not self._plausible(matrix):
             self.points = None
             return None
         keep = ok.copy()

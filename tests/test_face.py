@@ -1,10 +1,12 @@
 """Face framing on real footage: the coarse detection pass, the fine one for small faces,
-and the re-check near a known face."""
+the re-check near a known face, and the head tracker between detections."""
 
+import cv2
 import numpy as np
 
 from liptrack.face import DETECTION_PASSES, _detect_in, detect_face, overlap
 from liptrack.footage import open_footage
+from liptrack.motion import HeadTracker
 
 
 def first_frame(path):
@@ -43,3 +45,26 @@ def test_a_recheck_keeps_the_known_face_when_nothing_is_there(carphone):
     assert detect_face(blank, face) == face
     again = detect_face(image, face)
     assert overlap(again, face) > 0.7
+
+
+def _scaled_about(image, centre, scale):
+    matrix = cv2.getRotationMatrix2D(centre, 0.0, scale)
+    return cv2.warpAffine(image, matrix, image.shape[1::-1], borderMode=cv2.BORDER_REFLECT)
+
+
+def test_the_head_tracker_follows_a_small_zoom_but_not_a_jump(carphone):
+    """Real footage zoomed about the face: 1.5 % from one frame to the next is head motion and
+    is measured; 8 % is no head (a lamp switched on, a cut: the features fail) and the
+    tracker gives no motion, to be seeded again, rather than a wrong head pose."""
+    image = first_frame(carphone)
+    face = detect_face(image)
+    centre = (face[0] + face[2] / 2, face[1] + face[3] / 2)
+    for zoom, followed in ((1.015, True), (1.08, False)):
+        head = HeadTracker()
+        assert head.seed(image, face)
+        matrix = head.update(_scaled_about(image, centre, zoom))
+        if followed:
+            assert matrix is not None
+            assert abs(float(np.hypot(matrix[0, 0], matrix[1, 0])) - zoom) < 0.005
+        else:
+            assert matrix is None and head.points is None
