@@ -33,9 +33,16 @@ RECHECK_NEAR = (0.9, 1.12)
 COARSE_STEP = 1.2
 
 
+#: Of OpenCV's frontal-face Haar cascades, the one with tree-shaped stages: measured against
+#: the default one on every dev clip, photo and render, it finds the same faces 1.7 times as
+#: fast (4.3-4.7 against 7.2-8.3 ms for a first search on GRID) and also the side-lit render's
+#: face, which the default misses; medians on the dev clips and photos equal or within 0.03 %.
+CASCADE = "haarcascade_frontalface_alt2.xml"
+
+
 @lru_cache(maxsize=1)
 def _cascade() -> cv2.CascadeClassifier:
-    path = cv2.data.haarcascades + "haarcascade_frontalface_default.xml"
+    path = cv2.data.haarcascades + CASCADE
     cascade = cv2.CascadeClassifier(path)
     if cascade.empty():
         raise RuntimeError(f"OpenCV's face cascade could not be loaded from {path}")
