@@ -84,6 +84,11 @@ class TrackerParams:
     #: The face detector runs again every this many frames (0: only after a loss), so a
     #: mouth box that drifted off the mouth is caught by the position check.
     redetect_every: int = 50
+    #: A head rolled by more than this (degrees, as the head tracker measures it from the
+    #: shot's upright first detection) has its mouth analysed in a region turned level with
+    #: it: the snakes move vertically, so a tilted mouth would bend their curves (see
+    #: Tracker._turned_region).
+    turn_above: float = 2.0
     #: Largest plausible mouth box, as fractions of the face box's width and height
     #: (a mouth is about 0.35-0.5 of the cascade's box wide, and under 0.4 of it tall
     #: wide open).
@@ -210,6 +215,9 @@ class Tracker:
         self._scale: float | None = None
         self._centres: np.ndarray | None = None
         self._box: tuple[float, float, float, float] | None = None  # last mouth box, frame px
+        # The last mouth's width and height along and across its level (frame px), for a
+        # turned analysis region.
+        self._mouth_size: tuple[float, float] | None = None
         self._lk_points: np.ndarray | None = None
         self._grey: tuple[Box, np.ndarray] | None = None  # LK window and its grey crop
         self._shape: tuple[int, int] | None = None
@@ -281,6 +289,7 @@ class Tracker:
 
     def _lose(self) -> None:
         self._box = None
+        self._mouth_size = None
         self._centres = None
         self._lk_points = None
         self._face_searched = False if self.params.face is None else True
@@ -324,6 +333,44 @@ class Tracker:
         bw = x1 - x0 + 1
         box = (int(x0 - bw), int(y0 - bw), int(3 * bw), int(y1 - y0 + 1 + 2 * bw))
         return face_framing.clip_box(box, shape)
+
+    def _turned_region(self, bgr: np.ndarray, scale: float, tilt: float):
+        """The region of interest turned by ``tilt`` (radians) to bring the mouth level, at the
+        working scale: the image (warped in one OpenCV call, as the level region is cropped and
+        resized), the maps between frame and working pixels, and the link box (the last mouth's
+        own extent about the region's centre, where the last mouth box is).
+
+        Margins are those of the level region (TrackerParams.roi_margin_*), along and across
+        the mouth. The mouth's centre is the centre of the last box, moved by Lucas-Kanade.
+        """
+        p = self.params
+        x0, y0, x1, y1 = self._box
+        cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+        bw, bh = self._mouth_size
+        least = p.min_roi_margin / scale
+        mx, my = max(least, p.roi_margin_x * bw), max(least, p.roi_margin_y * bw)
+        size = (max(8, round((bw + 2 * mx) * scale)), max(8, round((bh + 2 * my) * scale)))
+        cu, cv = 0.5 * (size[0] - 1), 0.5 * (size[1] - 1)
+        # The centre on the frame's pixel grid as the region's centre sits on its own: turned
+        # by a small angle the region then resamples the frame no more than it must.
+        cx, cy = round(cx - cu) + cu, round(cy - cv) + cv
+        c, s = math.cos(tilt), math.sin(tilt)
+        # frame -> work: turn by -tilt about the mouth's centre, scale, centre in the region.
+        a, b = scale * c, scale * s
+        matrix = np.array([[a, b, cu - a * cx - b * cy], [-b, a, cv + b * cx - a * cy]])
+        image = cv2.warpAffine(bgr, matrix, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+        def to_work(x, y):
+            x, y = np.asarray(x) - cx, np.asarray(y) - cy
+            return cu + a * x + b * y, cv - b * x + a * y
+
+        def to_frame(u, v):
+            u, v = (np.asarray(u) - cu) / scale, (np.asarray(v) - cv) / scale
+            return cx + c * u - s * v, cy + s * u + c * v
+
+        hw, hh = 0.5 * (bw * scale - 1), 0.5 * (bh * scale - 1)
+        link_box = (int(cu - hw), int(cv - hh), int(np.ceil(cu + hw)), int(np.ceil(cv + hh)))
+        return image, to_frame, to_work, link_box
 
     def _framing(self, bgr: np.ndarray) -> tuple[Box, float]:
         """Region of interest (frame pixels) and working scale for this frame."""
@@ -388,20 +435,35 @@ class Tracker:
         if self._face_geom is not None and self.params.face is None:
             cx, cy, w, h, roll = self._face_geom
             result.face_geometry = (cx, cy, w, h, roll)
-        rx, ry, rw, rh = roi
-        crop = bgr[ry : ry + rh, rx : rx + rw]
-        if scale != 1.0:
-            size = (max(8, round(rw * scale)), max(8, round(rh * scale)))
-            image = cv2.resize(crop, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+        # The mouth's tilt: the head's roll (the lips' own corners are far noisier, and a
+        # region turned by their tilt would feed its errors back into the next tilt).
+        tilt = self._face_geom[4] if self._face_geom is not None else 0.0
+        if self._box is not None and self._mouth_size is not None and abs(tilt) > math.radians(p.turn_above):
+            image, to_frame, to_work, link_box = self._turned_region(bgr, scale, tilt)
+            sx = scale
         else:
-            image = crop
-        sx, sy = image.shape[1] / rw, image.shape[0] / rh
+            rx, ry, rw, rh = roi
+            crop = bgr[ry : ry + rh, rx : rx + rw]
+            if scale != 1.0:
+                size = (max(8, round(rw * scale)), max(8, round(rh * scale)))
+                image = cv2.resize(
+                    crop, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+                )
+            else:
+                image = crop
+            sx, sy = image.shape[1] / rw, image.shape[0] / rh
 
-        def to_frame(x, y):
-            return (np.asarray(x) + 0.5) / sx - 0.5 + rx, (np.asarray(y) + 0.5) / sy - 0.5 + ry
+            def to_frame(x, y):
+                return (np.asarray(x) + 0.5) / sx - 0.5 + rx, (np.asarray(y) + 0.5) / sy - 0.5 + ry
 
-        def to_work(x, y):
-            return (np.asarray(x) - rx + 0.5) * sx - 0.5, (np.asarray(y) - ry + 0.5) * sy - 0.5
+            def to_work(x, y):
+                return (np.asarray(x) - rx + 0.5) * sx - 0.5, (np.asarray(y) - ry + 0.5) * sy - 0.5
+
+            link_box = None
+            if self._box is not None:
+                bx0, by0 = to_work(self._box[0], self._box[1])
+                bx1, by1 = to_work(self._box[2], self._box[3])
+                link_box = (int(bx0), int(by0), int(np.ceil(bx1)), int(np.ceil(by1)))
 
         t1 = _time.perf_counter()
         timings["framing"] = (t1 - t0) * 1e3
@@ -425,9 +487,6 @@ class Tracker:
         m = None
         if links is not None and len(links) >= 3:
             lx, ly = to_work(links[:, 0], links[:, 1])
-            bx0, by0 = to_work(self._box[0], self._box[1])
-            bx1, by1 = to_work(self._box[2], self._box[3])
-            link_box = (int(bx0), int(by0), int(np.ceil(bx1)), int(np.ceil(by1)))
             region = follow_mouth(lip, np.stack([lx, ly], axis=1), link_box)
         else:
             m = m_filter(lip, p.m_filter)
@@ -482,6 +541,8 @@ class Tracker:
                 (x_mid, il),
                 (region.box[0], region.box[1]),
                 (region.box[2], region.box[3]),
+                (region.box[2], region.box[1]),
+                (region.box[0], region.box[3]),
             ]
         )
         op, ip = outer.polygon(), inner.polygon()
@@ -494,14 +555,19 @@ class Tracker:
         points = {
             name: (float(x), float(y)) for name, (x, y) in zip(POINT_NAMES, mapped[:6].tolist(), strict=True)
         }
-        (bx0, by0), (bx1, by1) = mapped[6:8].tolist()
+        # The box in frame pixels: the bounds of the region box's four corners (the same two
+        # corners for a level region, the box around the turned one otherwise).
+        corners = mapped[6:10]
+        (bx0, by0), (bx1, by1) = corners.min(axis=0).tolist(), corners.max(axis=0).tolist()
         result.status = "tracked"
         result.centres = self._centres
         result.points = points
-        result.outer = mapped[8 : 8 + len(op)]
-        result.inner = mapped[8 + len(op) :]
+        result.outer = mapped[10 : 10 + len(op)]
+        result.inner = mapped[10 + len(op) :]
         result.bbox = (bx0, by0, bx1, by1)
         self._box = result.bbox
+        x0, y0, x1, y1 = region.box
+        self._mouth_size = ((x1 - x0 + 1) / sx, (y1 - y0 + 1) / sx)
         # Points for Lucas-Kanade in the next frame: corners and outer contour samples,
         # and the window around the mouth that both frames will be cropped to.
         step = max(1, len(result.outer) // 8)

@@ -1,9 +1,11 @@
 """The whole chain and the snakes on drawn mouths with known contours."""
 
+import cv2
 import numpy as np
 import pytest
 from conftest import drawn_mouth
 
+from liptrack.footage import open_footage
 from liptrack.lux import lux
 from liptrack.snake import SnakeParams, converge_outer, edge_potentials, gradient_maps, initial_outer
 from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams
@@ -102,3 +104,46 @@ def test_json_entry_layout():
     assert len(entry["outer"]) == 30 and len(entry["inner"]) == 30
     x0, y0, x1, y1 = entry["bbox"]
     assert x0 < x1 and y0 < y1
+
+
+def test_a_rolling_head_is_tracked_in_a_region_turned_level(carphone):
+    """The carphone clip's first 60 frames turned progressively by up to 20 degrees about the
+    frame's centre: tracked again, its points should be the unturned clip's, turned. The
+    snakes move vertically only, so analysed level (turned by the head's roll) they stay
+    close; left tilted (turning switched off) they drift as the roll grows."""
+    frames = [f.image for f in open_footage(carphone)][:60]
+    h, w = frames[0].shape[:2]
+    turns = [cv2.getRotationMatrix2D((w / 2, h / 2), 20.0 * i / 59, 1.0) for i in range(60)]
+    turned_clip = [
+        cv2.warpAffine(f, m, (w, h), borderMode=cv2.BORDER_REFLECT)
+        for f, m in zip(frames, turns, strict=True)
+    ]
+    tracker = Tracker()
+    expected = []
+    for i, (f, m) in enumerate(zip(frames, turns, strict=True)):
+        r = tracker.track(f, i)
+        assert r.tracked
+        expected.append({n: m @ np.array([*r.points[n], 1.0]) for n in POINT_NAMES})
+
+    def distances(params):
+        tracker, out = Tracker(params), []
+        for i, (f, want) in enumerate(zip(turned_clip, expected, strict=True)):
+            r = tracker.track(f, i)
+            assert r.tracked
+            width = np.linalg.norm(want["corner_right"] - want["corner_left"])
+            out.append(
+                100
+                * np.mean([np.linalg.norm(np.subtract(r.points[n], want[n])) for n in POINT_NAMES])
+                / width
+            )
+        return np.array(out), tracker
+
+    level, tracker = distances(TrackerParams())
+    assert abs(np.degrees(tracker._face_geom[4]) + 20) < 6  # the head tracker measured the roll
+    tilted, _ = distances(TrackerParams(turn_above=90.0))
+    last = slice(40, 60)  # rolled 13-20 degrees
+    assert np.median(level[last]) < 5.0
+    assert np.median(level[last]) < 0.7 * np.median(tilted[last]), (
+        np.median(level[last]),
+        np.median(tilted[last]),
+    )
