@@ -66,22 +66,6 @@ def time_clip(path: Path, repeat: int):
     return frames, results, decode_ms, total, float(fastest.mean() * 1e3), stages
 
 
-def machine_reference(rounds: int = 7) -> float:
-    """Milliseconds for a fixed piece of work of the kind the chain does (4,000 numpy operations
-    on 32 numbers, 400 OpenCV blurs of a 60 x 60 map), the best of ``rounds``: the same on every
-    machine, so reports from different days say whether the code or the machine changed."""
-    small, image = np.ones(32), np.ones((60, 60), np.float32)
-    best = np.inf
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(2000):
-            np.maximum(small + small, small)
-        for _ in range(400):
-            cv2.GaussianBlur(image, (0, 0), 1.5)
-        best = min(best, time.perf_counter() - t0)
-    return best * 1e3
-
-
 def worst_frames_sheet(frames, results, errors, reference, count=6):
     order = np.argsort(-np.nan_to_num(errors, nan=1e9))[:count]
     row = []
@@ -133,7 +117,6 @@ def main() -> int:
         "same code varies by 20-50 % between runs). Target: at most 2 ms per frame on the GRID clips.",
         "",
     ]
-    reference_ms = [machine_reference()]
     lines += [
         "## Speed (ms per frame)",
         "",
@@ -172,12 +155,6 @@ def main() -> int:
             cv2.imwrite(
                 str(out / f"worst_{path.stem}.png"), worst_frames_sheet(frames, results, per_frame, reference)
             )
-    reference_ms.append(machine_reference())
-    lines += [
-        "",
-        f"Machine reference (fixed work, see `machine_reference`): {reference_ms[0]:.2f} ms before the clips "
-        f"and {reference_ms[1]:.2f} after them; on a shared machine the chain's times move with it.",
-    ]
     if accuracy:
         lines += [
             "",
