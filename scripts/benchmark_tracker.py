@@ -6,7 +6,9 @@ Reports, per clip, the milliseconds per frame of every stage and the frames per
 second of the whole chain (decoding timed separately), the six-point error on the
 annotated photos in percent of the mouth width, and on the clips the median
 distance to the reference landmarker in the same unit, with a plot of the error
-per frame and a contact sheet of the worst frames. Writes out/bench/report.md.
+per frame and a contact sheet of the worst frames, and that distance again on the clips
+turned by a growing head roll, with and without the turned analysis region. Writes
+out/bench/report.md.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 from liptrack.footage import open_footage, sample_clip  # noqa: E402
 from liptrack.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
 from liptrack.overlay import contact_sheet, draw_result  # noqa: E402
-from liptrack.tracker import POINT_NAMES, STAGES, TRACKED, Tracker  # noqa: E402
+from liptrack.tracker import POINT_NAMES, STAGES, TRACKED, Tracker, TrackerParams  # noqa: E402
 
 CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")
 
@@ -64,6 +66,30 @@ def time_clip(path: Path, repeat: int):
     total, results = best
     stages = {s: float(np.mean([r.timings.get(s, 0.0) for r in results])) for s in STAGES}
     return frames, results, decode_ms, total, float(fastest.mean() * 1e3), stages
+
+
+#: Head roll robustness: each dev clip turned about the frame's centre by an angle growing
+#: from 0 to these (degrees) over the clip, the reference's points turned with it.
+ROLL_RAMPS = (25.0, -25.0)
+
+
+def rolled_errors(frames, reference, degrees: float, params: TrackerParams) -> float:
+    """Median point distance (% of mouth width) on ``frames`` rolled by a ramp to ``degrees``."""
+    h, w = frames[0].image.shape[:2]
+    last = max(1, len(frames) - 1)
+    turns = [cv2.getRotationMatrix2D((w / 2, h / 2), degrees * i / last, 1.0) for i in range(len(frames))]
+    tracker = Tracker(params)
+    track = [
+        tracker.track(cv2.warpAffine(f.image, m, (w, h), borderMode=cv2.BORDER_REFLECT), f.index).to_json()
+        for f, m in zip(frames, turns, strict=True)
+    ]
+    rolled = {"frames": []}
+    for f in reference["frames"]:
+        if f.get("points") and f["frame"] < len(turns):
+            m = turns[f["frame"]]
+            pts = {n: (m @ np.array([x, y, 1.0])).tolist() for n, (x, y) in f["points"].items()}
+            rolled["frames"].append({**f, "points": pts})
+    return float(np.nanmedian(compare_tracks({"frames": track}, rolled)["errors"]))
 
 
 def worst_frames_sheet(frames, results, errors, reference, count=6):
@@ -128,7 +154,7 @@ def main() -> int:
     clips = [sample_clip()] + ([dev / c for c in CLIPS if (dev / c).exists()] if dev.is_dir() else [])
     if not dev.is_dir():
         print(f"note: {dev} is absent; only the carphone clip is measured", file=sys.stderr)
-    accuracy, series = [], {}
+    accuracy, series, rolls = [], {}, []
     for path in clips:
         frames, results, decode_ms, total, undisturbed, stages = time_clip(path, args.repeat)
         h, w = frames[0].image.shape[:2]
@@ -155,6 +181,19 @@ def main() -> int:
             cv2.imwrite(
                 str(out / f"worst_{path.stem}.png"), worst_frames_sheet(frames, results, per_frame, reference)
             )
+            level_only = TrackerParams(turn_above=90.0)
+            rolls.append(
+                (
+                    path.name,
+                    [
+                        (
+                            rolled_errors(frames, reference, d, TrackerParams()),
+                            rolled_errors(frames, reference, d, level_only),
+                        )
+                        for d in ROLL_RAMPS
+                    ],
+                )
+            )
     if accuracy:
         lines += [
             "",
@@ -167,6 +206,18 @@ def main() -> int:
             lines.append(
                 f"| {name} | {med:.1f} | " + " | ".join(f"{v:.1f}" for v in per_point) + f" | {lost} |"
             )
+        lines += [
+            "",
+            "## A rolling head (median distance, % of mouth width)",
+            "",
+            "Each clip turned about the frame's centre by a roll growing over the clip to the angle given, "
+            "tracked with the region turned level with the head's roll (the default) and without.",
+            "",
+            "| clip | " + " | ".join(f"to {d:+.0f} deg: turned / level" for d in ROLL_RAMPS) + " |",
+            "|---" * (len(ROLL_RAMPS) + 1) + "|",
+        ]
+        for name, pairs in rolls:
+            lines.append(f"| {name} | " + " | ".join(f"{a:.1f} / {b:.1f}" for a, b in pairs) + " |")
         plot_errors(out / "error_per_frame.png", series)
         lines += ["", "![error per frame](error_per_frame.png)", ""]
         lines += [f"![worst frames of {n}](worst_{Path(n).stem}.png)" for n, *_ in accuracy]
