@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -103,8 +104,8 @@ class TrackerParams:
 class Stages:
     """Intermediate results of one frame, in working pixels (for --debug pictures)."""
 
-    roi: Box
-    scale: float
+    #: Working pixels (x, y arrays) -> frame pixels, for a level or a turned region.
+    to_frame: Callable
     image: np.ndarray
     hue: np.ndarray
     classes: np.ndarray | None = None
@@ -334,21 +335,27 @@ class Tracker:
         box = (int(x0 - bw), int(y0 - bw), int(3 * bw), int(y1 - y0 + 1 + 2 * bw))
         return face_framing.clip_box(box, shape)
 
+    def _roi_margins(self, mouth_width: float, scale: float) -> tuple[float, float]:
+        """The region of interest's margins beside and above/below the mouth (frame px), level
+        or turned: fractions of the mouth's width, and at least ``min_roi_margin`` working pixels
+        (a small mouth still needs some skin around it for the hue histogram)."""
+        p = self.params
+        least = p.min_roi_margin / scale
+        return max(least, p.roi_margin_x * mouth_width), max(least, p.roi_margin_y * mouth_width)
+
     def _turned_region(self, bgr: np.ndarray, scale: float, tilt: float):
         """The region of interest turned by ``tilt`` (radians) to bring the mouth level, at the
         working scale: the image (warped in one OpenCV call, as the level region is cropped and
         resized), the maps between frame and working pixels, and the link box (the last mouth's
         own extent about the region's centre, where the last mouth box is).
 
-        Margins are those of the level region (TrackerParams.roi_margin_*), along and across
-        the mouth. The mouth's centre is the centre of the last box, moved by Lucas-Kanade.
+        Margins are those of the level region (_roi_margins), along and across the mouth. The
+        mouth's centre is the centre of the last box, moved by Lucas-Kanade.
         """
-        p = self.params
         x0, y0, x1, y1 = self._box
         cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
         bw, bh = self._mouth_size
-        least = p.min_roi_margin / scale
-        mx, my = max(least, p.roi_margin_x * bw), max(least, p.roi_margin_y * bw)
+        mx, my = self._roi_margins(bw, scale)
         size = (max(8, round((bw + 2 * mx) * scale)), max(8, round((bh + 2 * my) * scale)))
         cu, cv = 0.5 * (size[0] - 1), 0.5 * (size[1] - 1)
         # The centre on the frame's pixel grid as the region's centre sits on its own: turned
@@ -390,10 +397,7 @@ class Tracker:
         if self._box is not None:
             x0, y0, x1, y1 = self._box
             bw = x1 - x0 + 1
-            # A small mouth still needs some skin around it for the hue histogram.
-            least = self.params.min_roi_margin / self._scale
-            mx = max(least, self.params.roi_margin_x * bw)
-            my = max(least, self.params.roi_margin_y * bw)
+            mx, my = self._roi_margins(bw, self._scale)
             roi = (round(x0 - mx), round(y0 - my), round(bw + 2 * mx), round(y1 - y0 + 1 + 2 * my))
         elif self._face is not None:
             roi = face_framing.mouth_search_region(self._face, bgr.shape)
@@ -471,7 +475,7 @@ class Tracker:
         luminance, hue, _lam = lux(image, p.dark_threshold)
         t2 = _time.perf_counter()
         timings["lux"] = (t2 - t1) * 1e3
-        stages = Stages(roi=roi, scale=sx, image=image, hue=hue) if self.debug else None
+        stages = Stages(to_frame=to_frame, image=image, hue=hue) if self.debug else None
         result.stages = stages
 
         classes, self._centres = classify(hue, self._centres, p.kmeans)
