@@ -99,6 +99,48 @@ def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps
     return best
 
 
+#: A commissure often ends in a small shadow, a pocket beyond the faint line that leads
+#: to it (a smile's corner on the lit side, where the lip hue and the line between the
+#: lips fade before the mouth ends). The pocket must be this much darker than the
+#: faintest part of the way to it (levels of L), along a valley: a row darker by
+#: VALLEY_DEPTH than the rows VALLEY_REACH above and below it.
+POCKET_DEPTH = 20.0
+VALLEY_DEPTH = 6.0
+VALLEY_REACH = 3
+
+
+def _pocket(smooth: np.ndarray, corner: tuple[float, float], outward: int, max_steps: int):
+    """The deepest dip of the luminance valley running outward from ``corner`` in the
+    smoothed search window (the point most below the faintest point before it), when it
+    is a pocket (POCKET_DEPTH below), or None.
+
+    Column by column the valley's row moves by at most one; the valley ends where it is
+    no longer VALLEY_DEPTH deeper than the rows VALLEY_REACH above and below.
+    """
+    h, w = smooth.shape
+    x, y = int(round(corner[0])), int(round(corner[1]))
+    k = VALLEY_REACH
+    if not (0 <= x < w and k <= y < h - k) or max_steps <= 0:
+        return None
+    faintest = float(smooth[y, x])
+    best, depth = None, 0.0
+    # Plain Python over the columns ahead as lists, as in _walk: a few cells per column.
+    cols = [c for c in range(x + outward, x + outward * (max_steps + 1), outward) if 0 <= c < w]
+    for column in smooth[:, cols].T.tolist():
+        x += outward
+        lo, hi = max(k, y - 1), min(h - k - 1, y + 1)
+        y, value = lo, column[lo]
+        for r in range(lo + 1, hi + 1):
+            if column[r] < value:
+                y, value = r, column[r]
+        if min(column[y - k], column[y + k]) - value < VALLEY_DEPTH:
+            break
+        faintest = max(faintest, value)
+        if faintest - value > depth:
+            best, depth = (float(x), float(y)), faintest - value
+    return best if depth >= POCKET_DEPTH else None
+
+
 def side_skin(luminance: np.ndarray, skin: np.ndarray, box: tuple[int, int, int, int]) -> tuple[float, float]:
     """Mean luminance of the ``skin`` pixels (a boolean map) left and right of the box's
     middle: the whole skin's where a side has none, the whole region's without skin."""
@@ -122,7 +164,9 @@ def refine_corners(
     """Corners moved to the ends of the dark line through the mouth.
 
     From each lip-map corner the line is followed outward (see :func:`_walk`) for at
-    most MAX_EXTENSION of the mouth width; a corner where no line is found stays.
+    most MAX_EXTENSION of the mouth width; a corner where no line is found stays. From
+    there, a shadow pocket at the end of a fainter valley (see :func:`_pocket`), within
+    the same reach, is the corner.
     ``skin_luminance``: the skin's luminance on the left and on the right of the mouth.
     Each side's line is thresholded against its own side's skin: under side light (or a
     head turned from the light) the shaded cheek is darker than the skin's mean and,
@@ -137,5 +181,9 @@ def refine_corners(
             lines[skin] = dark_line(luminance, box, skin, window)
         line = lines[skin]
         found = _walk(line, corner, outward, steps) if line is not None else None
-        out.append(found if found is not None else corner)
+        found = found if found is not None else corner
+        smooth, (sx0, sy0) = window
+        used = int(abs(found[0] - corner[0]))
+        pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, steps - used)
+        out.append((pocket[0] + sx0, pocket[1] + sy0) if pocket is not None else found)
     return out[0], out[1]

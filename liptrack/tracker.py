@@ -206,6 +206,7 @@ class Tracker:
         # The face box in sub-pixels as the head moves it: centre x, y, width, height, roll.
         self._face_exact = self._face  # the search face box in sub-pixels
         self._lk_upper: np.ndarray | None = None  # which LK points are on the upper lip
+        self._lk_joins: np.ndarray | None = None  # which join lip components (not the corners)
         self._head = HeadTracker()
         self._face_geom: tuple[float, float, float, float, float] | None = None
         if self._face is not None:
@@ -431,7 +432,7 @@ class Tracker:
                 fx, fy, fw, fh = self._face_exact
                 self._face_exact = (fx + head[0], fy + head[1], fw, fh)
                 self._face = tuple(round(v) for v in self._face_exact)
-            links = new[ok]
+            links = new[ok & self._lk_joins]
         if not relock:
             self._follow_head(bgr)
         roi, scale = self._framing(bgr)
@@ -575,8 +576,13 @@ class Tracker:
         # Points for Lucas-Kanade in the next frame: corners and outer contour samples,
         # and the window around the mouth that both frames will be cropped to.
         step = max(1, len(result.outer) // 8)
-        self._lk_points = result.outer[::step].astype(np.float32)
-        self._lk_upper = np.arange(0, len(result.outer), step) < len(outer.xs)
+        taken = np.arange(0, len(result.outer), step)
+        self._lk_points = result.outer[taken].astype(np.float32)
+        self._lk_upper = taken < len(outer.xs)
+        # The corners move the box but join no lip component: one may sit in a commissure's
+        # shadow beside the lip map (corners._pocket), and joining what it touches would take
+        # that shadow and, through the next region, the folds beside it into the mouth.
+        self._lk_joins = (taken != 0) & (taken != len(outer.xs) - 1)
         window = self._lk_window(bgr.shape)
         if window is not None:
             wx, wy, ww, wh = window

@@ -38,3 +38,36 @@ def test_no_line_leaves_the_corners_where_they_were():
         (30.0, 30.0),
         (70.0, 30.0),
     )
+
+
+def smiling_corner(pocket: float):
+    """A closed mouth whose dark line (15) ends at x = 70, where the lip map ends too; beyond
+    it, on the lit side (skin 180), a faint valley (165, two rows) runs on to x = 76 and, for
+    a smile's corner, ends in a shadow pocket of luminance ``pocket`` at x = 77-78."""
+    lum = np.full((60, 100), 180.0, np.float32)
+    lum[25:37, 30:71] = 120.0  # the lips
+    lum[30:32, 30:71] = 15.0  # the line between them, as far as the lip map
+    lum[30:32, 71:77] = 165.0  # the faint valley beyond
+    lum[30:32, 77:79] = pocket
+    return lum, (30, 25, 70, 36), (30.0, 30.5), (70.0, 30.5)
+
+
+def test_a_shadow_pocket_at_the_end_of_a_faint_valley_is_the_corner():
+    lum, box, left, right = smiling_corner(pocket=110.0)
+    new_left, new_right = refine_corners(lum, box, left, right, (180.0, 180.0))
+    assert abs(new_right[0] - 78) <= 1 and abs(new_right[1] - 30.5) <= 1
+    assert new_left == (30.0, 30.5)  # the left side has no valley: unchanged
+
+
+def test_a_faint_valley_without_a_pocket_moves_no_corner():
+    """A crease that fades out (or a pocket hardly darker than the corner) is no corner."""
+    for pocket in (165.0, 150.0):
+        lum, box, left, right = smiling_corner(pocket)
+        assert refine_corners(lum, box, left, right, (180.0, 180.0))[1] == (70.0, 30.5)
+
+
+def test_a_shaded_cheek_is_no_pocket():
+    """Skin that darkens outward without a valley (side light) stops no corner walk in it."""
+    lum, box, left, right = smiling_corner(pocket=165.0)
+    lum[:, 72:] = np.linspace(170.0, 60.0, 28, dtype=np.float32)[None, :]
+    assert refine_corners(lum, box, left, right, (180.0, 180.0))[1] == (70.0, 30.5)
