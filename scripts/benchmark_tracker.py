@@ -7,8 +7,9 @@ second of the whole chain (decoding timed separately), the six-point error on th
 annotated photos in percent of the mouth width, and on the clips the median
 distance to the reference landmarker in the same unit, with a plot of the error
 per frame and a contact sheet of the worst frames, and that distance again on the clips
-turned by a growing head roll, with and without the turned analysis region. Writes
-out/bench/report.md.
+turned by a growing head roll, with and without the turned analysis region, and on the
+clips altered as a camera, a codec or the light would (size, exposure, colour cast, noise,
+compression, blur). Writes out/bench/report.md.
 """
 
 from __future__ import annotations
@@ -92,6 +93,49 @@ def rolled_errors(frames, reference, degrees: float, params: TrackerParams) -> f
     return float(np.nanmedian(compare_tracks({"frames": track}, rolled)["errors"]))
 
 
+def _jpeg(image: np.ndarray, quality: int) -> np.ndarray:
+    return cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1], cv2.IMREAD_COLOR)
+
+
+def _shifted(image: np.ndarray, bgr) -> np.ndarray:
+    return np.clip(image.astype(np.int16) + np.array(bgr, np.int16), 0, 255).astype(np.uint8)
+
+
+#: Harder footage: each dev clip altered as a camera, a codec or the light would, the
+#: reference's points scaled with the frame. (name, scale of the frame, alteration; noise
+#: from a seeded generator, so every run scores the same frames.)
+ALTERATIONS = (
+    ("half size", 0.5, lambda f, rng: cv2.resize(f, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)),
+    ("double size", 2.0, lambda f, rng: cv2.resize(f, None, fx=2.0, fy=2.0, interpolation=cv2.INTER_CUBIC)),
+    ("half exposure", 1.0, lambda f, rng: (f * 0.5).astype(np.uint8)),
+    ("gamma 0.6 (brighter)", 1.0, lambda f, rng: (255.0 * (f / 255.0) ** 0.6).astype(np.uint8)),
+    ("warm cast (R +20, B -20)", 1.0, lambda f, rng: _shifted(f, (-20, 0, 20))),
+    ("cool cast (R -15, B +25)", 1.0, lambda f, rng: _shifted(f, (25, 0, -15))),
+    (
+        "noise (sigma 8)",
+        1.0,
+        lambda f, rng: np.clip(f + rng.normal(0.0, 8.0, f.shape), 0, 255).astype(np.uint8),
+    ),
+    ("JPEG quality 20", 1.0, lambda f, rng: _jpeg(f, 20)),
+    ("blur (sigma 1.5)", 1.0, lambda f, rng: cv2.GaussianBlur(f, (0, 0), 1.5)),
+)
+
+
+def altered_errors(frames, reference, scale: float, alter) -> tuple[float, int]:
+    """Median point distance (% of mouth width) and lost frames on ``frames`` altered by
+    ``alter`` (the frame scaled by ``scale``)."""
+    rng = np.random.default_rng(0)
+    tracker = Tracker()
+    track = [tracker.track(alter(f.image, rng), f.index).to_json() for f in frames]
+    scaled = {"frames": []}
+    for f in reference["frames"]:
+        if f.get("points"):
+            pts = {n: [(x + 0.5) * scale - 0.5, (y + 0.5) * scale - 0.5] for n, (x, y) in f["points"].items()}
+            scaled["frames"].append({**f, "points": pts})
+    cmp = compare_tracks({"frames": track}, scaled)
+    return float(np.nanmedian(cmp["errors"])), len(cmp["lost"])
+
+
 def worst_frames_sheet(frames, results, errors, reference, count=6):
     order = np.argsort(-np.nan_to_num(errors, nan=1e9))[:count]
     row = []
@@ -154,7 +198,7 @@ def main() -> int:
     clips = [sample_clip()] + ([dev / c for c in CLIPS if (dev / c).exists()] if dev.is_dir() else [])
     if not dev.is_dir():
         print(f"note: {dev} is absent; only the carphone clip is measured", file=sys.stderr)
-    accuracy, series, rolls = [], {}, []
+    accuracy, series, rolls, altered = [], {}, [], []
     for path in clips:
         frames, results, decode_ms, total, undisturbed, stages = time_clip(path, args.repeat)
         h, w = frames[0].image.shape[:2]
@@ -180,6 +224,12 @@ def main() -> int:
             )
             cv2.imwrite(
                 str(out / f"worst_{path.stem}.png"), worst_frames_sheet(frames, results, per_frame, reference)
+            )
+            altered.append(
+                (
+                    path.name,
+                    [altered_errors(frames, reference, scale, alter) for _, scale, alter in ALTERATIONS],
+                )
             )
             level_only = TrackerParams(turn_above=90.0)
             rolls.append(
@@ -218,6 +268,21 @@ def main() -> int:
         ]
         for name, pairs in rolls:
             lines.append(f"| {name} | " + " | ".join(f"{a:.1f} / {b:.1f}" for a, b in pairs) + " |")
+        lines += [
+            "",
+            "## Harder footage (median distance, % of mouth width / lost frames)",
+            "",
+            "Each clip altered as a camera, a codec or the light would (the reference scaled with the "
+            "frame); `as is` from the table above.",
+            "",
+            "| alteration | " + " | ".join(name for name, *_ in altered) + " |",
+            "|---" * (len(altered) + 1) + "|",
+            "| as is | " + " | ".join(f"{med:.1f} / {lost}" for _, med, _, lost in accuracy) + " |",
+        ]
+        for i, (label, *_) in enumerate(ALTERATIONS):
+            lines.append(
+                f"| {label} | " + " | ".join(f"{errs[i][0]:.1f} / {errs[i][1]}" for _, errs in altered) + " |"
+            )
         plot_errors(out / "error_per_frame.png", series)
         lines += ["", "![error per frame](error_per_frame.png)", ""]
         lines += [f"![worst frames of {n}](worst_{Path(n).stem}.png)" for n, *_ in accuracy]
