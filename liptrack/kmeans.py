@@ -33,6 +33,15 @@ class KMeansParams:
     #: converging over frames; measured, 3 instead of 6 changes no median on the dev clips
     #: by more than 0.2 % of the mouth width (tpsmm 14.4 -> 14.2, photos 4.8 -> 4.6).
     iterations: int = 3
+    #: ... stopping sooner once no centre moves by more than this (hue levels; the lip and
+    #: face centres lie tens of levels apart). Warm-started, the centres have mostly
+    #: settled: measured against 0.05, 1.0 takes 1.6-1.8 iterations a frame instead of
+    #: 2.7-2.8 on the dev clips, with the same figures (GRID 3.87 / 5.05 -> 3.87 / 5.07 %,
+    #: tpsmm 6.60 -> 6.51, photos and the synthetic bench within 0.01) and the carphone
+    #: clip's neutral frames as still. (One iteration a frame instead: the centres
+    #: settle over the first frames of a shot, and the carphone neutral's FAPs move by
+    #: 166 FAPU, a pixel on its mouth.)
+    tolerance: float = 1.0
     #: Where the lip/face decision boundary sits between the two centres (0 = at the
     #: lip centre, 0.5 = plain nearest centre). The lip class is a few percent of the
     #: pixels, so the midpoint takes in the darker tail of the much larger skin class;
@@ -184,7 +193,7 @@ def _lloyd(features, centres: np.ndarray, params: KMeansParams):
         # free centre would, in a tight region with no real background, split the
         # skin or the lips into two classes instead.
         new[BACKGROUND] = (255.0, 0.0)
-        done = float((np.abs(new - c) * unscale).max()) < 0.05
+        done = float((np.abs(new - c) * unscale).max()) < params.tolerance
         c = new
         if done:
             break
