@@ -147,3 +147,22 @@ def test_a_rolling_head_is_tracked_in_a_region_turned_level(carphone):
         np.median(level[last]),
         np.median(tilted[last]),
     )
+
+
+def test_initial_outer_curves_leave_out_a_lip_maps_tail():
+    """A chin's tail in the lip map drags the lower profile down over a few columns; the
+    initial curve follows the lower lip instead (and a clean profile is fitted as it is)."""
+    n = 16
+    cols = np.arange(60)
+    t = (cols - 29.5) / 29.5
+    top = 40 - 8 * (1 - t**2)
+    bottom = 40 + 10 * (1 - t**2)
+    tail = bottom.copy()
+    tail[8:14] += 12  # the tail, in 6 of the 60 columns
+    left, right = (0.0, 40.0), (59.0, 40.0)
+    clean = initial_outer(left, right, top, bottom, 0, n)
+    tailed = initial_outer(left, right, top, tail, 0, n)
+    true_lower = 40 + 10 * (1 - ((clean.xs - 29.5) / 29.5) ** 2)
+    assert np.abs(clean.lower - true_lower).max() < 0.1
+    assert np.abs(tailed.lower - true_lower).max() < 0.5
+    np.testing.assert_allclose(tailed.upper, clean.upper)
