@@ -175,6 +175,7 @@ def refine_corners(
     steps = int(np.ceil(MAX_EXTENSION * (box[2] - box[0] + 1)))
     lines: dict[float, np.ndarray | None] = {}
     window = _search_window(luminance, box)  # the same for both sides
+    smooth, (sx0, sy0) = window
     out = []
     for corner, outward, skin in ((left, -1, skin_luminance[0]), (right, +1, skin_luminance[1])):
         if skin not in lines:
@@ -182,7 +183,6 @@ def refine_corners(
         line = lines[skin]
         found = _walk(line, corner, outward, steps) if line is not None else None
         found = found if found is not None else corner
-        smooth, (sx0, sy0) = window
         used = int(abs(found[0] - corner[0]))
         pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, steps - used)
         out.append((pocket[0] + sx0, pocket[1] + sy0) if pocket is not None else found)
