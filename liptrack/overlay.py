@@ -24,15 +24,29 @@ def _pts(xy: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(xy) * (1 << _SHIFT)).astype(np.int32).reshape(-1, 1, 2)
 
 
-def draw_result(image: np.ndarray, result: FrameResult, corrected: set[str] | None = None) -> np.ndarray:
+def draw_result(
+    image: np.ndarray,
+    result: FrameResult,
+    corrected: set[str] | None = None,
+    view: tuple[float, float, float] | None = None,
+) -> np.ndarray:
     """A copy of ``image`` with the face box, lip box, contours and control points drawn;
     points the feedback loop corrected (``corrected``) in magenta, with a ring where the
-    tracker had them."""
+    tracker had them. ``view`` (x0, y0, scale): ``image`` is the frame's part from (x0, y0)
+    enlarged by ``scale`` (see mouth_closeup), and everything is drawn at its place there."""
     out = image.copy()
     thick = max(1, round(min(out.shape[:2]) / 300))
+    ox, oy, scale = view or (0.0, 0.0, 1.0)
+
+    def at(xy) -> np.ndarray:
+        # Frame pixels to the picture's (pixel centres kept on pixel centres), in OpenCV's
+        # sub-pixel units.
+        return _pts((np.asarray(xy, np.float64) + 0.5 - (ox, oy)) * scale - 0.5)
+
     if result.face:
         x, y, w, h = result.face
-        cv2.rectangle(out, (x, y), (x + w, y + h), FACE_COLOUR, thick)
+        corner_a, corner_b = at([x, y])[0, 0], at([x + w, y + h])[0, 0]
+        cv2.rectangle(out, corner_a, corner_b, FACE_COLOUR, thick, cv2.LINE_AA, _SHIFT)
     if not result.tracked:
         cv2.putText(
             out,
@@ -46,19 +60,53 @@ def draw_result(image: np.ndarray, result: FrameResult, corrected: set[str] | No
         )
         return out
     x0, y0, x1, y1 = result.bbox
-    cv2.rectangle(out, _pts([x0, y0])[0, 0], _pts([x1, y1])[0, 0], BOX_COLOUR, thick, cv2.LINE_AA, _SHIFT)
-    cv2.polylines(out, [_pts(result.outer)], True, OUTER_COLOUR, thick, cv2.LINE_AA, _SHIFT)
-    cv2.polylines(out, [_pts(result.inner)], True, INNER_COLOUR, thick, cv2.LINE_AA, _SHIFT)
+    cv2.rectangle(out, at([x0, y0])[0, 0], at([x1, y1])[0, 0], BOX_COLOUR, thick, cv2.LINE_AA, _SHIFT)
+    cv2.polylines(out, [at(result.outer)], True, OUTER_COLOUR, thick, cv2.LINE_AA, _SHIFT)
+    cv2.polylines(out, [at(result.inner)], True, INNER_COLOUR, thick, cv2.LINE_AA, _SHIFT)
     corrected = corrected or set()
     for check in result.feedback or ():
         if check.tracked is not None:
             # Where the tracker had a corrected point: a ring, joined to the correction.
-            a, b = _pts(check.tracked)[0, 0], _pts(result.points[check.point])[0, 0]
+            a, b = at(check.tracked)[0, 0], at(result.points[check.point])[0, 0]
             cv2.line(out, a, b, CORRECTED_COLOUR, 1, cv2.LINE_AA, _SHIFT)
             cv2.circle(out, a, (thick + 1) << _SHIFT, CORRECTED_COLOUR, 1, cv2.LINE_AA, _SHIFT)
     for name, xy in result.points.items():
         colour = CORRECTED_COLOUR if name in corrected else POINT_COLOUR
-        cv2.circle(out, _pts(xy)[0, 0], (thick + 1) << _SHIFT, colour, -1, cv2.LINE_AA, _SHIFT)
+        cv2.circle(out, at(xy)[0, 0], (thick + 1) << _SHIFT, colour, -1, cv2.LINE_AA, _SHIFT)
+    return out
+
+
+def mouth_closeup(
+    image: np.ndarray,
+    result: FrameResult,
+    truth: dict[str, tuple[float, float]] | None = None,
+    corrected: set[str] | None = None,
+    height: int = 200,
+) -> np.ndarray:
+    """The mouth enlarged to ``height`` pixels with the result drawn on it (thin lines on the
+    enlarged picture, not an enlarged drawing), and ``truth`` points (name -> (x, y), frame
+    pixels) as white crosses: for the worst-frame and correction sheets. Centred on the lip
+    box, or on the truth when the frame is lost; a frame with neither is shown whole."""
+    if result.tracked:
+        x0, y0, x1, y1 = result.bbox
+    elif truth:
+        xs, ys = zip(*truth.values(), strict=True)
+        x0, y0, x1, y1 = min(xs), min(ys), max(xs), max(ys)
+    else:
+        return draw_result(image, result, corrected)
+    # Four by three, the mouth's width and as much again around it.
+    half_w = max(12.0, x1 - x0)
+    half_h = 0.75 * half_w
+    ox, oy = 0.5 * (x0 + x1) - half_w, 0.5 * (y0 + y1) - half_h
+    scale = height / (2 * half_h)
+    to_picture = np.array([[scale, 0.0, (0.5 - ox) * scale - 0.5], [0.0, scale, (0.5 - oy) * scale - 0.5]])
+    size = (round(2 * half_w * scale), height)
+    pic = cv2.warpAffine(image, to_picture, size, flags=cv2.INTER_CUBIC, borderValue=(40, 40, 40))
+    out = draw_result(pic, result, corrected, view=(ox, oy, scale))
+    for x, y in (truth or {}).values():
+        u, v = (x + 0.5 - ox) * scale - 0.5, (y + 0.5 - oy) * scale - 0.5
+        cross = (round(u), round(v))
+        cv2.drawMarker(out, cross, (255, 255, 255), cv2.MARKER_TILTED_CROSS, 12, 1, cv2.LINE_AA)
     return out
 
 

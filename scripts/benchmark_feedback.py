@@ -42,7 +42,7 @@ from liptrack.atomic import atomic_path  # noqa: E402
 from liptrack.feedback import FeedbackLoop  # noqa: E402
 from liptrack.footage import open_footage  # noqa: E402
 from liptrack.metrics import point_errors  # noqa: E402
-from liptrack.overlay import contact_sheet, draw_result  # noqa: E402
+from liptrack.overlay import contact_sheet, mouth_closeup  # noqa: E402
 from liptrack.synthetic import CONDITIONS, FAILURES, inject_failure  # noqa: E402
 from liptrack.tracker import POINT_NAMES, Tracker  # noqa: E402
 
@@ -102,13 +102,9 @@ def corrected_sheet(images, results, count=6) -> np.ndarray | None:
     picked = [picked[i] for i in np.linspace(0, len(picked) - 1, min(count, len(picked))).round().astype(int)]
     cells = []
     for r in picked:
-        x0, y0, x1, y1 = r.bbox
-        w = x1 - x0
-        a, b = int(max(0, y0 - 0.6 * w)), int(y1 + 0.6 * w)
-        c, d = int(max(0, x0 - 0.4 * w)), int(x1 + 0.4 * w)
-        pic = draw_result(images[r.frame], r, {ch.point for ch in r.feedback if ch.action != "kept"})[
-            a:b, c:d
-        ]
+        pic = mouth_closeup(
+            images[r.frame], r, corrected={ch.point for ch in r.feedback if ch.action != "kept"}
+        )
         actions = ", ".join(f"{ch.point} {ch.action}" for ch in r.feedback if ch.action != "kept")
         cells.append((f"{r.frame}: {actions}", pic))
     return contact_sheet([cells[:3], cells[3:]], cell_height=200)

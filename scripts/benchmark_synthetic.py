@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 from liptrack.footage import open_footage  # noqa: E402
 from liptrack.lux import lux  # noqa: E402
 from liptrack.metrics import compare_tracks, read_pts  # noqa: E402
-from liptrack.overlay import contact_sheet, draw_result  # noqa: E402
+from liptrack.overlay import contact_sheet, mouth_closeup  # noqa: E402
 from liptrack.session import track_footage  # noqa: E402
 from liptrack.synthetic import CONDITIONS  # noqa: E402
 from liptrack.tracker import POINT_NAMES  # noqa: E402
@@ -60,14 +60,9 @@ def worst_frames(video: Path, run, truth, errors, count=4) -> np.ndarray:
     images = {f.index: f.image for f in open_footage(video) if f.index in set(order.tolist())}
     cells = []
     for i in order:
-        img = draw_result(images[i], run.results[i])
-        for x, y in truth["frames"][i]["points"].values():
-            cv2.drawMarker(img, (round(x), round(y)), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 5, 1)
-        cy = int(np.mean([p[1] for p in truth["frames"][i]["points"].values()]))
-        cx = int(np.mean([p[0] for p in truth["frames"][i]["points"].values()]))
-        crop = img[max(0, cy - 45) : cy + 45, max(0, cx - 60) : cx + 60]
-        cells.append((f"#{i} {per_frame[i]:.1f}%", crop))
-    return contact_sheet([cells], cell_height=150)
+        closeup = mouth_closeup(images[i], run.results[i], truth["frames"][i]["points"])
+        cells.append((f"#{i} {per_frame[i]:.1f}%", closeup))
+    return contact_sheet([cells], cell_height=200)
 
 
 def hue_stats(image: np.ndarray, lips: np.ndarray, skin: np.ndarray, cavity: np.ndarray | None):

@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 
 from liptrack.footage import open_footage, sample_clip  # noqa: E402
 from liptrack.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
-from liptrack.overlay import contact_sheet, draw_result  # noqa: E402
+from liptrack.overlay import contact_sheet, mouth_closeup  # noqa: E402
 from liptrack.tracker import POINT_NAMES, STAGES, TRACKED, Tracker, TrackerParams  # noqa: E402
 
 CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")
@@ -140,12 +140,9 @@ def worst_frames_sheet(frames, results, errors, reference, count=6):
     order = np.argsort(-np.nan_to_num(errors, nan=1e9))[:count]
     row = []
     for i in order:
-        img = draw_result(frames[i].image, results[i])
         ref = reference["frames"][i]
-        if ref.get("status") in TRACKED:
-            for x, y in ref["points"].values():
-                cv2.drawMarker(img, (round(x), round(y)), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 6, 1)
-        row.append((f"#{i} {errors[i]:.1f}%", img))
+        truth = ref["points"] if ref.get("status") in TRACKED else None
+        row.append((f"#{i} {errors[i]:.1f}%", mouth_closeup(frames[i].image, results[i], truth)))
     return contact_sheet([row[:3], row[3:]], cell_height=200)
 
 
@@ -308,13 +305,9 @@ def main() -> int:
             lines.append(
                 f"| {p.name} | {means[-1]:.1f} | " + " | ".join(f"{e[n]:.1f}" for n in POINT_NAMES) + " |"
             )
-            img = draw_result(image, result)
-            for x, y in truth.values():
-                cv2.drawMarker(img, (round(x), round(y)), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 14, 2)
-            x0, y0, x1, y1 = result.bbox
-            cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, 60)
-            crop = img[max(0, int(cy - half)) : int(cy + half), max(0, int(cx - half)) : int(cx + half)]
-            cells.append((f"{p.stem[-12:]} {means[-1]:.1f}%", crop))
+            cells.append(
+                (f"{p.stem[-12:]} {means[-1]:.1f}%", mouth_closeup(image, result, truth, height=240))
+            )
         if means:
             lines.append(f"| **all photos** | **{np.mean(means):.1f}** |" + " |" * 6)
         if cells:

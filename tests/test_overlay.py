@@ -1,0 +1,56 @@
+"""Pictures for people: the overlay drawn at its place, in the frame and in a close-up."""
+
+import numpy as np
+from conftest import drawn_mouth
+
+from liptrack.overlay import draw_result, mouth_closeup
+from liptrack.tracker import Tracker, TrackerParams
+
+FACE = (100, 60, 160, 180)
+
+
+def _red(pixel) -> bool:
+    b, g, r = (int(v) for v in pixel)
+    return r > 180 and g < 90 and b < 90
+
+
+def _white(pixel) -> bool:
+    return min(int(v) for v in pixel) > 220
+
+
+def _around(picture, u, v):
+    return picture[round(v) - 1 : round(v) + 2, round(u) - 1 : round(u) + 2].reshape(-1, 3)
+
+
+def test_the_close_up_draws_each_point_where_the_frame_has_it():
+    img, truth = drawn_mouth()
+    result = Tracker(TrackerParams(face=FACE)).track(img)
+    assert result.tracked, result.reason
+    whole = draw_result(img, result)
+    for x, y in result.points.values():
+        assert _red(whole[round(y), round(x)])
+    # The close-up: four by three around the lip box, its width and as much again.
+    up = mouth_closeup(img, result, height=240)
+    assert up.shape == (240, 320, 3)
+    x0, y0, x1, y1 = result.bbox
+    half = x1 - x0
+    scale = 240 / (1.5 * half)
+    ox, oy = 0.5 * (x0 + x1) - half, 0.5 * (y0 + y1) - 0.75 * half
+
+    def mapped(x, y):
+        return (x + 0.5 - ox) * scale - 0.5, (y + 0.5 - oy) * scale - 0.5
+
+    for name, (x, y) in result.points.items():
+        assert any(_red(p) for p in _around(up, *mapped(x, y))), name
+    # The truth's points as white crosses at their places.
+    crossed = mouth_closeup(img, result, truth, height=240)
+    for name, (x, y) in truth.items():
+        assert any(_white(p) for p in _around(crossed, *mapped(x, y))), name
+
+
+def test_a_lost_frame_closes_up_on_the_truth_or_shows_the_whole_frame():
+    img, truth = drawn_mouth()
+    lost = Tracker(TrackerParams(face=FACE)).track(np.full_like(img, 128))
+    assert not lost.tracked
+    assert mouth_closeup(img, lost, truth, height=120).shape[0] == 120
+    assert mouth_closeup(img, lost).shape == img.shape
