@@ -104,9 +104,8 @@ def mouth_closeup(
     pic = cv2.warpAffine(image, to_picture, size, flags=cv2.INTER_CUBIC, borderValue=(40, 40, 40))
     out = draw_result(pic, result, corrected, view=(ox, oy, scale))
     for x, y in (truth or {}).values():
-        u, v = (x + 0.5 - ox) * scale - 0.5, (y + 0.5 - oy) * scale - 0.5
-        cross = (round(u), round(v))
-        cv2.drawMarker(out, cross, (255, 255, 255), cv2.MARKER_TILTED_CROSS, 12, 1, cv2.LINE_AA)
+        u, v = to_picture @ (x, y, 1.0)
+        cv2.drawMarker(out, (round(u), round(v)), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 12, 1)
     return out
 
 
