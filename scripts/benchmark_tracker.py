@@ -74,23 +74,32 @@ def time_clip(path: Path, repeat: int):
 ROLL_RAMPS = (25.0, -25.0)
 
 
+def _scored(frames, reference, alter, moves, params: TrackerParams) -> tuple[float, int]:
+    """Median point distance (% of mouth width) and lost frames of the tracker on ``frames``
+    altered by ``alter(index, image)``, against the reference's points moved with them by
+    ``moves[index]`` (a 2x3 affine map)."""
+    tracker = Tracker(params)
+    track = [tracker.track(alter(f.index, f.image), f.index).to_json() for f in frames]
+    moved = {"frames": []}
+    for f in reference["frames"]:
+        if f.get("points") and f["frame"] < len(moves):
+            m = moves[f["frame"]]
+            pts = {n: (m @ np.array([x, y, 1.0])).tolist() for n, (x, y) in f["points"].items()}
+            moved["frames"].append({**f, "points": pts})
+    cmp = compare_tracks({"frames": track}, moved)
+    return float(np.nanmedian(cmp["errors"])), len(cmp["lost"])
+
+
 def rolled_errors(frames, reference, degrees: float, params: TrackerParams) -> float:
     """Median point distance (% of mouth width) on ``frames`` rolled by a ramp to ``degrees``."""
     h, w = frames[0].image.shape[:2]
     last = max(1, len(frames) - 1)
     turns = [cv2.getRotationMatrix2D((w / 2, h / 2), degrees * i / last, 1.0) for i in range(len(frames))]
-    tracker = Tracker(params)
-    track = [
-        tracker.track(cv2.warpAffine(f.image, m, (w, h), borderMode=cv2.BORDER_REFLECT), f.index).to_json()
-        for f, m in zip(frames, turns, strict=True)
-    ]
-    rolled = {"frames": []}
-    for f in reference["frames"]:
-        if f.get("points") and f["frame"] < len(turns):
-            m = turns[f["frame"]]
-            pts = {n: (m @ np.array([x, y, 1.0])).tolist() for n, (x, y) in f["points"].items()}
-            rolled["frames"].append({**f, "points": pts})
-    return float(np.nanmedian(compare_tracks({"frames": track}, rolled)["errors"]))
+
+    def roll(index, image):
+        return cv2.warpAffine(image, turns[index], (w, h), borderMode=cv2.BORDER_REFLECT)
+
+    return _scored(frames, reference, roll, turns, params)[0]
 
 
 def _jpeg(image: np.ndarray, quality: int) -> np.ndarray:
@@ -123,17 +132,12 @@ ALTERATIONS = (
 
 def altered_errors(frames, reference, scale: float, alter) -> tuple[float, int]:
     """Median point distance (% of mouth width) and lost frames on ``frames`` altered by
-    ``alter`` (the frame scaled by ``scale``)."""
+    ``alter`` (the frame scaled by ``scale``: pixel centres stay on pixel centres)."""
     rng = np.random.default_rng(0)
-    tracker = Tracker()
-    track = [tracker.track(alter(f.image, rng), f.index).to_json() for f in frames]
-    scaled = {"frames": []}
-    for f in reference["frames"]:
-        if f.get("points"):
-            pts = {n: [(x + 0.5) * scale - 0.5, (y + 0.5) * scale - 0.5] for n, (x, y) in f["points"].items()}
-            scaled["frames"].append({**f, "points": pts})
-    cmp = compare_tracks({"frames": track}, scaled)
-    return float(np.nanmedian(cmp["errors"])), len(cmp["lost"])
+    offset = 0.5 * scale - 0.5
+    scaling = np.array([[scale, 0.0, offset], [0.0, scale, offset]])
+    moves = [scaling] * len(frames)
+    return _scored(frames, reference, lambda _, image: alter(image, rng), moves, TrackerParams())
 
 
 def worst_frames_sheet(frames, results, errors, reference, count=6):
