@@ -522,7 +522,7 @@ class Tracker:
         t5 = _time.perf_counter()
         timings["outer_snake"] = (t5 - t4) * 1e3
 
-        up_t, lo_t = _lip_thickness(region.mask, outer, luminance)
+        up_t, lo_t = _lip_thickness(region.mask, outer, luminance, hue, float(self._centres[FACE, 0]))
         inner0 = initial_inner(outer, up_t, lo_t, p.snake)
         inner, _ = converge_inner(inner0, outer, maps, centre_y, p.snake)
         t6 = _time.perf_counter()
@@ -626,12 +626,17 @@ def _corners_and_profiles(mask: np.ndarray, box):
     return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
 
 
-def _lip_thickness(mask: np.ndarray, outer: Contour, luminance: np.ndarray) -> tuple[float, float]:
+def _lip_thickness(
+    mask: np.ndarray, outer: Contour, luminance: np.ndarray, hue: np.ndarray, skin_hue: float
+) -> tuple[float, float]:
     """Upper and lower lip thickness (pixels) in the middle third of the mouth.
 
     Along each column, the lip run down from the outer upper contour and up from
-    the outer lower contour. A column with no gap in the lip map (a closed mouth)
-    splits at its darkest row, where the lips meet.
+    the outer lower contour, when the gap between them in the lip map is an opening:
+    it holds a pixel darker than the column's lip pixels (the cavity) or of a hue
+    beyond the skin's (``skin_hue``, the face class's centre: teeth). A column with no
+    gap, or whose gap is neither (a pale lip that the lip map leaves out), is a closed
+    mouth and splits at its darkest row, where the lips meet.
     """
     h = mask.shape[0]
     xs = outer.xs
@@ -645,11 +650,17 @@ def _lip_thickness(mask: np.ndarray, outer: Contour, luminance: np.ndarray) -> t
     rows = np.arange(h)[:, None]
     inside = (rows >= top) & (rows <= bottom)
     gap = inside & ~mask[:, cols]
-    has_gap = gap.any(axis=0)
     first_gap = np.argmax(gap, axis=0) - top
     last_gap = bottom - (h - 1 - np.argmax(gap[::-1], axis=0))
+    lum = luminance[:, cols]
     strict = (rows > top) & (rows < bottom)
-    darkest = np.argmin(np.where(strict, luminance[:, cols], np.inf), axis=0)
+    darkest = np.argmin(np.where(strict, lum, np.inf), axis=0)
+    # Only an opening counts as a gap: a pale lower lip left out of the lip map is a gap
+    # of skin hue and lip brightness (tpsmm frames 150-166: the inner contour started
+    # on the outer lower curve and stayed there, its lower point 11 % off).
+    lip = inside & mask[:, cols]
+    lip_lum = (lum * lip).sum(axis=0) / np.maximum(1, lip.sum(axis=0))
+    has_gap = (gap & ((hue[:, cols] > skin_hue) | (lum < lip_lum))).any(axis=0)
     ups = np.where(has_gap, first_gap, darkest - top)[bottom - top >= 2]
     lows = np.where(has_gap, last_gap, bottom - darkest)[bottom - top >= 2]
     if ups.size == 0:

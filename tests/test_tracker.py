@@ -7,8 +7,8 @@ from conftest import drawn_mouth
 
 from liptrack.footage import open_footage
 from liptrack.lux import lux
-from liptrack.snake import SnakeParams, converge_outer, edge_potentials, gradient_maps, initial_outer
-from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams
+from liptrack.snake import Contour, SnakeParams, converge_outer, edge_potentials, gradient_maps, initial_outer
+from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams, _lip_thickness
 
 FACE = (100, 60, 160, 180)
 
@@ -166,3 +166,26 @@ def test_initial_outer_curves_leave_out_a_lip_maps_tail():
     assert np.abs(clean.lower - true_lower).max() < 0.1
     assert np.abs(tailed.lower - true_lower).max() < 0.5
     np.testing.assert_allclose(tailed.upper, clean.upper)
+
+
+@pytest.mark.parametrize(
+    "gap_luminance, gap_hue, expected",
+    [
+        (150.0, 195.0, (5.0, 15.0)),  # a pale lower lip: closed, split at the lip line
+        (40.0, 190.0, (11.0, 5.0)),  # the mouth cavity: darker than the lips
+        (200.0, 235.0, (11.0, 5.0)),  # teeth: a hue beyond the skin's
+    ],
+)
+def test_lip_thickness_counts_only_an_opening_as_a_gap(gap_luminance, gap_hue, expected):
+    """Outer curves at rows 10 and 30; the lip map holds rows 10-20 (the upper lip and the
+    dark line at row 15 where the lips meet) and 26-30, leaving rows 21-25 out."""
+    h, w = 40, 60
+    xs = np.linspace(0.0, w - 1.0, 16)
+    outer = Contour(xs, np.full(16, 10.0), np.full(16, 30.0))
+    mask = np.zeros((h, w), bool)
+    mask[10:21] = mask[26:31] = True
+    luminance = np.full((h, w), 120.0, np.float32)
+    luminance[15] = 60.0
+    hue = np.full((h, w), 170.0, np.float32)
+    luminance[21:26], hue[21:26] = gap_luminance, gap_hue
+    assert _lip_thickness(mask, outer, luminance, hue, skin_hue=200.0) == expected
