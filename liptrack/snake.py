@@ -320,6 +320,15 @@ def converge_outer(contour: Contour, maps, centre_y: float, params: SnakeParams)
     return Contour(contour.xs, up, lo), it
 
 
+def lift_outer_upper(contour: Contour, lift: float, maps, centre_y: float, params: SnakeParams) -> Contour:
+    """The outer upper curve moved up by ``lift`` pixels in the middle, tapering to the fixed
+    corners, and converged again; the lower curve stays as it is."""
+    t = (contour.xs - contour.xs[0]) * (2.0 / max(1e-6, contour.xs[-1] - contour.xs[0])) - 1.0
+    start = Contour(contour.xs, contour.upper - lift * (1.0 - t * t), contour.lower)
+    moved, _ = converge_outer(start, maps, centre_y, params)
+    return Contour(contour.xs, np.minimum(moved.upper, contour.lower), contour.lower)
+
+
 def initial_inner(
     outer: Contour, upper_thickness: float, lower_thickness: float, params: SnakeParams
 ) -> Contour:

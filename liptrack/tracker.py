@@ -36,6 +36,7 @@ from .snake import (
     initial_inner,
     initial_outer,
     interp,
+    lift_outer_upper,
 )
 
 #: The six control points, in the order of the track file. Image left and right:
@@ -519,10 +520,14 @@ class Tracker:
         maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
         centre_y = 0.5 * (region.box[1] + region.box[3])
         outer, _ = converge_outer(outer0, maps, centre_y, p.snake)
+        skin_hue = float(self._centres[FACE, 0])
+        teeth = _teeth_above(outer, region.mask, luminance, hue, skin_hue)
+        if teeth > 0:
+            outer = lift_outer_upper(outer, teeth + UPPER_LIP_ABOVE_TEETH, maps, centre_y, p.snake)
         t5 = _time.perf_counter()
         timings["outer_snake"] = (t5 - t4) * 1e3
 
-        up_t, lo_t = _lip_thickness(region.mask, outer, luminance, hue, float(self._centres[FACE, 0]))
+        up_t, lo_t = _lip_thickness(region.mask, outer, luminance, hue, skin_hue)
         inner0 = initial_inner(outer, up_t, lo_t, p.snake)
         inner, _ = converge_inner(inner0, outer, maps, centre_y, p.snake)
         t6 = _time.perf_counter()
@@ -626,6 +631,56 @@ def _corners_and_profiles(mask: np.ndarray, box):
     return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
 
 
+def _middle_third(outer: Contour, mask: np.ndarray, luminance: np.ndarray):
+    """The columns of the mouth's middle third, the outer curves' rows there, a (H, 1) row
+    index, and per column the lip pixels between the curves and their mean luminance."""
+    h = mask.shape[0]
+    xs = outer.xs
+    third = (xs[-1] - xs[0]) / 3
+    cols = np.arange(int(np.ceil(xs[0] + third)), int(xs[-1] - third) + 1)
+    clip = np.core.umath.clip  # the ufunc: np.clip's wrapper costs more than the work here
+    top = clip(np.rint(interp(cols, xs, outer.upper)), 0, h - 1).astype(int)
+    bottom = clip(np.rint(interp(cols, xs, outer.lower)), 0, h - 1).astype(int)
+    rows = np.arange(h)[:, None]
+    lip = (rows >= top) & (rows <= bottom) & mask[:, cols]
+    lip_lum = (luminance[:, cols] * lip).sum(axis=0) / np.maximum(1, lip.sum(axis=0))
+    return cols, top, bottom, rows, lip, lip_lum
+
+
+#: Teeth: pixels brighter than the lips and of a hue this many levels beyond the skin's
+#: (the face class's centre). A pale upper lip over the teeth has the skin's hue, so the
+#: lip map leaves it out and the outer upper curve settles on the teeth's lower edge
+#: (tpsmm's smiles, frames 24-34: 20 % of the mouth width off).
+TEETH_HUE_MARGIN = 5.0
+#: Teeth this close above the outer upper curve (rows) count as lying outside it ...
+TEETH_REACH = 3
+#: ... and the curve starts again this many rows above them (the upper lip), measured on
+#: tpsmm: 1 row 6.11 %, 2: 5.94, 3: 5.90, 4: 5.90, 5: 6.02 (from 6.10 without).
+UPPER_LIP_ABOVE_TEETH = 3.0
+
+
+def _teeth_above(
+    outer: Contour, mask: np.ndarray, luminance: np.ndarray, hue: np.ndarray, skin_hue: float
+) -> float:
+    """How far teeth reach above the outer upper curve (rows; the median over the middle
+    third's columns), when in most of those columns they lie right above it: 0 otherwise.
+
+    Teeth are never outside the lips, so such a curve is on their lower edge."""
+    cols, top, _, rows, _, lip_lum = _middle_third(outer, mask, luminance)
+    if cols.size == 0:
+        return 0.0
+    teeth = (hue[:, cols] > skin_hue + TEETH_HUE_MARGIN) & (luminance[:, cols] > lip_lum)
+    # The teeth row nearest above the curve, within reach, and the top of their run.
+    start = np.where(teeth & (rows < top) & (rows >= top - TEETH_REACH), rows, -1).max(axis=0)
+    found = start >= 0
+    if 2 * int(np.count_nonzero(found)) <= cols.size:
+        return 0.0
+    run_top = np.where(~teeth & (rows < start), rows, -1).max(axis=0) + 1
+    heights = np.sort((top - run_top)[found])
+    n = heights.size
+    return 0.5 * float(heights[(n - 1) // 2] + heights[n // 2])
+
+
 def _lip_thickness(
     mask: np.ndarray, outer: Contour, luminance: np.ndarray, hue: np.ndarray, skin_hue: float
 ) -> tuple[float, float]:
@@ -639,17 +694,10 @@ def _lip_thickness(
     mouth and splits at its darkest row, where the lips meet.
     """
     h = mask.shape[0]
-    xs = outer.xs
-    third = (xs[-1] - xs[0]) / 3
-    cols = np.arange(int(np.ceil(xs[0] + third)), int(xs[-1] - third) + 1)
+    cols, top, bottom, rows, _, lip_lum = _middle_third(outer, mask, luminance)
     if cols.size == 0:
         return 0.0, 0.0
-    clip = np.core.umath.clip  # the ufunc: np.clip's wrapper costs more than the work here
-    top = clip(np.rint(interp(cols, xs, outer.upper)), 0, h - 1).astype(int)
-    bottom = clip(np.rint(interp(cols, xs, outer.lower)), 0, h - 1).astype(int)
-    rows = np.arange(h)[:, None]
-    inside = (rows >= top) & (rows <= bottom)
-    gap = inside & ~mask[:, cols]
+    gap = (rows >= top) & (rows <= bottom) & ~mask[:, cols]
     first_gap = np.argmax(gap, axis=0) - top
     last_gap = bottom - (h - 1 - np.argmax(gap[::-1], axis=0))
     lum = luminance[:, cols]
@@ -658,8 +706,6 @@ def _lip_thickness(
     # Only an opening counts as a gap: a pale lower lip left out of the lip map is a gap
     # of skin hue and lip brightness (tpsmm frames 150-166: the inner contour started
     # on the outer lower curve and stayed there, its lower point 11 % off).
-    lip = inside & mask[:, cols]
-    lip_lum = (lum * lip).sum(axis=0) / np.maximum(1, lip.sum(axis=0))
     has_gap = (gap & ((hue[:, cols] > skin_hue) | (lum < lip_lum))).any(axis=0)
     ups = np.where(has_gap, first_gap, darkest - top)[bottom - top >= 2]
     lows = np.where(has_gap, last_gap, bottom - darkest)[bottom - top >= 2]

@@ -7,8 +7,16 @@ from conftest import drawn_mouth
 
 from liptrack.footage import open_footage
 from liptrack.lux import lux
-from liptrack.snake import Contour, SnakeParams, converge_outer, edge_potentials, gradient_maps, initial_outer
-from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams, _lip_thickness
+from liptrack.snake import (
+    Contour,
+    SnakeParams,
+    converge_outer,
+    edge_potentials,
+    gradient_maps,
+    initial_outer,
+    lift_outer_upper,
+)
+from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams, _lip_thickness, _teeth_above
 
 FACE = (100, 60, 160, 180)
 
@@ -189,3 +197,47 @@ def test_lip_thickness_counts_only_an_opening_as_a_gap(gap_luminance, gap_hue, e
     hue = np.full((h, w), 170.0, np.float32)
     luminance[21:26], hue[21:26] = gap_luminance, gap_hue
     assert _lip_thickness(mask, outer, luminance, hue, skin_hue=200.0) == expected
+
+
+def _teeth_maps(upper_row: float):
+    """A smile in constructed maps: skin above row 11, a pale upper lip of the skin's hue
+    (rows 11-13), teeth (14-19), the lower lip in the lip map (20-28); outer curves at
+    ``upper_row`` and 28."""
+    h, w = 40, 60
+    outer = Contour(np.linspace(0.0, w - 1.0, 16), np.full(16, float(upper_row)), np.full(16, 28.0))
+    mask = np.zeros((h, w), bool)
+    mask[20:29] = True
+    luminance = np.full((h, w), 150.0, np.float32)
+    hue = np.full((h, w), 200.0, np.float32)
+    hue[20:29], luminance[20:29] = 175.0, 120.0
+    hue[14:20], luminance[14:20] = 230.0, 190.0
+    hue[11:14] = 198.0
+    return outer, mask, luminance, hue
+
+
+def test_teeth_right_above_the_outer_upper_curve_are_measured():
+    outer, mask, luminance, hue = _teeth_maps(20.0)  # the curve on the teeth's lower edge
+    assert _teeth_above(outer, mask, luminance, hue, skin_hue=200.0) == 6.0
+    outer, mask, luminance, hue = _teeth_maps(11.0)  # the curve above the upper lip
+    assert _teeth_above(outer, mask, luminance, hue, skin_hue=200.0) == 0.0
+    outer, mask, luminance, hue = _teeth_maps(20.0)
+    hue[14:20] = 203.0  # bright skin, not teeth: a hue within the margin of the skin's
+    assert _teeth_above(outer, mask, luminance, hue, skin_hue=200.0) == 0.0
+
+
+def test_a_lifted_outer_upper_curve_converges_on_the_upper_lip():
+    """An outer upper curve stuck on the line between the lips, lifted, finds the upper lip's
+    edge again; the lower curve is left as it was."""
+    img, truth = drawn_mouth()
+    luminance, hue, _ = lux(img)
+    maps = edge_potentials(*gradient_maps(hue, luminance, 1.5), SnakeParams())
+    n = 16
+    xs = np.linspace(truth["corner_left"][0], truth["corner_right"][0], n)
+    t = np.linspace(-1, 1, n)
+    true_up, true_lo = 190 - 14 * (1 - t**2), 190 + 16 * (1 - t**2)
+    stuck = Contour(xs, np.full(n, 190.0), true_lo.copy())
+    not_lifted = lift_outer_upper(stuck, 0.0, maps, 190.0, SnakeParams())
+    assert np.abs(not_lifted.upper - true_up).max() > 10.0  # where it was, it stays
+    lifted = lift_outer_upper(stuck, 12.0, maps, 190.0, SnakeParams())
+    assert np.abs(lifted.upper - true_up)[1:-1].max() < 1.5
+    np.testing.assert_array_equal(lifted.lower, true_lo)
