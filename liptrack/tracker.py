@@ -16,6 +16,7 @@ import math
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -521,13 +522,15 @@ class Tracker:
         centre_y = 0.5 * (region.box[1] + region.box[3])
         outer, _ = converge_outer(outer0, maps, centre_y, p.snake)
         skin_hue = float(self._centres[FACE, 0])
-        teeth = _teeth_above(outer, region.mask, luminance, hue, skin_hue)
+        middle = _middle_third(outer, region.mask, luminance, hue)
+        teeth = _teeth_above(middle, skin_hue)
         if teeth > 0:
             outer = lift_outer_upper(outer, teeth + UPPER_LIP_ABOVE_TEETH, maps, centre_y, p.snake)
+            middle = _middle_third(outer, region.mask, luminance, hue)
         t5 = _time.perf_counter()
         timings["outer_snake"] = (t5 - t4) * 1e3
 
-        up_t, lo_t = _lip_thickness(region.mask, outer, luminance, hue, skin_hue)
+        up_t, lo_t = _lip_thickness(middle, skin_hue)
         inner0 = initial_inner(outer, up_t, lo_t, p.snake)
         inner, _ = converge_inner(inner0, outer, maps, centre_y, p.snake)
         t6 = _time.perf_counter()
@@ -631,20 +634,41 @@ def _corners_and_profiles(mask: np.ndarray, box):
     return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
 
 
-def _middle_third(outer: Contour, mask: np.ndarray, luminance: np.ndarray):
-    """The columns of the mouth's middle third, the outer curves' rows there, a (H, 1) row
-    index, and per column the lip pixels between the curves and their mean luminance."""
-    h = mask.shape[0]
+class _MiddleThird(NamedTuple):
+    """The mouth's middle third, where the lips' thickness and the teeth are read: per
+    column of it, the outer curves' rows; the maps there (views, not copies); the pixels
+    between the curves; the mean luminance of the lip pixels among them."""
+
+    top: np.ndarray  # (n,) int
+    bottom: np.ndarray  # (n,) int
+    rows: np.ndarray  # (H, 1): the row index
+    inside: np.ndarray  # (H, n) bool
+    mask: np.ndarray  # (H, n) bool: the lip map
+    luminance: np.ndarray  # (H, n)
+    hue: np.ndarray  # (H, n)
+    lip_luminance: np.ndarray  # (n,)
+
+
+def _middle_third(
+    outer: Contour, mask: np.ndarray, luminance: np.ndarray, hue: np.ndarray
+) -> _MiddleThird | None:
+    """The middle third of the mouth between the outer curves; None when it has no column."""
+    h, w = mask.shape
     xs = outer.xs
     third = (xs[-1] - xs[0]) / 3
-    cols = np.arange(int(np.ceil(xs[0] + third)), int(xs[-1] - third) + 1)
+    c0, c1 = max(0, int(np.ceil(xs[0] + third))), min(w - 1, int(xs[-1] - third))
+    if c1 < c0:
+        return None
+    cols, x = slice(c0, c1 + 1), np.arange(c0, c1 + 1)
     clip = np.core.umath.clip  # the ufunc: np.clip's wrapper costs more than the work here
-    top = clip(np.rint(interp(cols, xs, outer.upper)), 0, h - 1).astype(int)
-    bottom = clip(np.rint(interp(cols, xs, outer.lower)), 0, h - 1).astype(int)
+    top = clip(np.rint(interp(x, xs, outer.upper)), 0, h - 1).astype(int)
+    bottom = clip(np.rint(interp(x, xs, outer.lower)), 0, h - 1).astype(int)
     rows = np.arange(h)[:, None]
-    lip = (rows >= top) & (rows <= bottom) & mask[:, cols]
-    lip_lum = (luminance[:, cols] * lip).sum(axis=0) / np.maximum(1, lip.sum(axis=0))
-    return cols, top, bottom, rows, lip, lip_lum
+    inside = (rows >= top) & (rows <= bottom)
+    lips, lum = mask[:, cols], luminance[:, cols]
+    lip = inside & lips
+    lip_lum = (lum * lip).sum(axis=0) / np.maximum(1, lip.sum(axis=0))
+    return _MiddleThird(top, bottom, rows, inside, lips, lum, hue[:, cols], lip_lum)
 
 
 #: Teeth: pixels brighter than the lips and of a hue this many levels beyond the skin's
@@ -659,21 +683,19 @@ TEETH_REACH = 3
 UPPER_LIP_ABOVE_TEETH = 3.0
 
 
-def _teeth_above(
-    outer: Contour, mask: np.ndarray, luminance: np.ndarray, hue: np.ndarray, skin_hue: float
-) -> float:
+def _teeth_above(middle: _MiddleThird | None, skin_hue: float) -> float:
     """How far teeth reach above the outer upper curve (rows; the median over the middle
     third's columns), when in most of those columns they lie right above it: 0 otherwise.
 
     Teeth are never outside the lips, so such a curve is on their lower edge."""
-    cols, top, _, rows, _, lip_lum = _middle_third(outer, mask, luminance)
-    if cols.size == 0:
+    if middle is None:
         return 0.0
-    teeth = (hue[:, cols] > skin_hue + TEETH_HUE_MARGIN) & (luminance[:, cols] > lip_lum)
+    top, rows = middle.top, middle.rows
+    teeth = (middle.hue > skin_hue + TEETH_HUE_MARGIN) & (middle.luminance > middle.lip_luminance)
     # The teeth row nearest above the curve, within reach, and the top of their run.
     start = np.where(teeth & (rows < top) & (rows >= top - TEETH_REACH), rows, -1).max(axis=0)
     found = start >= 0
-    if 2 * int(np.count_nonzero(found)) <= cols.size:
+    if 2 * int(np.count_nonzero(found)) <= top.size:
         return 0.0
     run_top = np.where(~teeth & (rows < start), rows, -1).max(axis=0) + 1
     heights = np.sort((top - run_top)[found])
@@ -681,9 +703,7 @@ def _teeth_above(
     return 0.5 * float(heights[(n - 1) // 2] + heights[n // 2])
 
 
-def _lip_thickness(
-    mask: np.ndarray, outer: Contour, luminance: np.ndarray, hue: np.ndarray, skin_hue: float
-) -> tuple[float, float]:
+def _lip_thickness(middle: _MiddleThird | None, skin_hue: float) -> tuple[float, float]:
     """Upper and lower lip thickness (pixels) in the middle third of the mouth.
 
     Along each column, the lip run down from the outer upper contour and up from
@@ -693,20 +713,19 @@ def _lip_thickness(
     gap, or whose gap is neither (a pale lip that the lip map leaves out), is a closed
     mouth and splits at its darkest row, where the lips meet.
     """
-    h = mask.shape[0]
-    cols, top, bottom, rows, _, lip_lum = _middle_third(outer, mask, luminance)
-    if cols.size == 0:
+    if middle is None:
         return 0.0, 0.0
-    gap = (rows >= top) & (rows <= bottom) & ~mask[:, cols]
+    top, bottom, rows, lum = middle.top, middle.bottom, middle.rows, middle.luminance
+    h = rows.shape[0]
+    gap = middle.inside & ~middle.mask
     first_gap = np.argmax(gap, axis=0) - top
     last_gap = bottom - (h - 1 - np.argmax(gap[::-1], axis=0))
-    lum = luminance[:, cols]
     strict = (rows > top) & (rows < bottom)
     darkest = np.argmin(np.where(strict, lum, np.inf), axis=0)
     # Only an opening counts as a gap: a pale lower lip left out of the lip map is a gap
     # of skin hue and lip brightness (tpsmm frames 150-166: the inner contour started
     # on the outer lower curve and stayed there, its lower point 11 % off).
-    has_gap = (gap & ((hue[:, cols] > skin_hue) | (lum < lip_lum))).any(axis=0)
+    has_gap = (gap & ((middle.hue > skin_hue) | (lum < middle.lip_luminance))).any(axis=0)
     ups = np.where(has_gap, first_gap, darkest - top)[bottom - top >= 2]
     lows = np.where(has_gap, last_gap, bottom - darkest)[bottom - top >= 2]
     if ups.size == 0:

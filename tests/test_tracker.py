@@ -16,7 +16,7 @@ from liptrack.snake import (
     initial_outer,
     lift_outer_upper,
 )
-from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams, _lip_thickness, _teeth_above
+from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams, _lip_thickness, _middle_third, _teeth_above
 
 FACE = (100, 60, 160, 180)
 
@@ -196,7 +196,7 @@ def test_lip_thickness_counts_only_an_opening_as_a_gap(gap_luminance, gap_hue, e
     luminance[15] = 60.0
     hue = np.full((h, w), 170.0, np.float32)
     luminance[21:26], hue[21:26] = gap_luminance, gap_hue
-    assert _lip_thickness(mask, outer, luminance, hue, skin_hue=200.0) == expected
+    assert _lip_thickness(_middle_third(outer, mask, luminance, hue), skin_hue=200.0) == expected
 
 
 def _teeth_maps(upper_row: float):
@@ -217,12 +217,12 @@ def _teeth_maps(upper_row: float):
 
 def test_teeth_right_above_the_outer_upper_curve_are_measured():
     outer, mask, luminance, hue = _teeth_maps(20.0)  # the curve on the teeth's lower edge
-    assert _teeth_above(outer, mask, luminance, hue, skin_hue=200.0) == 6.0
+    assert _teeth_above(_middle_third(outer, mask, luminance, hue), skin_hue=200.0) == 6.0
     outer, mask, luminance, hue = _teeth_maps(11.0)  # the curve above the upper lip
-    assert _teeth_above(outer, mask, luminance, hue, skin_hue=200.0) == 0.0
+    assert _teeth_above(_middle_third(outer, mask, luminance, hue), skin_hue=200.0) == 0.0
     outer, mask, luminance, hue = _teeth_maps(20.0)
     hue[14:20] = 203.0  # bright skin, not teeth: a hue within the margin of the skin's
-    assert _teeth_above(outer, mask, luminance, hue, skin_hue=200.0) == 0.0
+    assert _teeth_above(_middle_third(outer, mask, luminance, hue), skin_hue=200.0) == 0.0
 
 
 def test_a_lifted_outer_upper_curve_converges_on_the_upper_lip():
