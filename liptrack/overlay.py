@@ -114,36 +114,47 @@ def _to_bgr(gray: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
 
 
-def stage_images(stages: Stages) -> dict[str, np.ndarray]:
-    """The chain's stages as BGR pictures in working pixels, named after the paper's figures."""
-    pics: dict[str, np.ndarray] = {"image": stages.image.copy(), "hue_U": _to_bgr(stages.hue)}
+def stage_images(stages: Stages, scale: int = 1) -> dict[str, np.ndarray]:
+    """The chain's stages as BGR pictures, named after the paper's figures: working pixels
+    enlarged ``scale`` times (each pixel a block, so the maps read as the chain saw them),
+    with the marks drawn at that size, thin on the enlarged picture."""
+    k = max(1, int(scale))
+
+    def big(pic: np.ndarray) -> np.ndarray:
+        return pic if k == 1 else cv2.resize(pic, None, fx=k, fy=k, interpolation=cv2.INTER_NEAREST)
+
+    def at(xy) -> np.ndarray:  # working pixel centres -> the enlarged picture's
+        return _pts((np.asarray(xy, np.float64) + 0.5) * k - 0.5)
+
+    pics: dict[str, np.ndarray] = {"image": big(stages.image), "hue_U": big(_to_bgr(stages.hue))}
     if stages.classes is not None:
         cmap = np.zeros((*stages.classes.shape, 3), np.uint8)
         for c, colour in CLASS_COLOURS.items():
             cmap[stages.classes == c] = colour
-        pics["classes"] = cmap
+        pics["classes"] = big(cmap)
     if stages.m is not None:
         m = stages.m
-        mm = _to_bgr(255.0 * m / max(1e-6, float(m.max())))
+        mm = big(_to_bgr(255.0 * m / max(1e-6, float(m.max()))))
         if stages.region is not None and stages.region.peak is not None:
-            px, py = stages.region.peak
-            cv2.drawMarker(mm, (px, py), (0, 0, 255), cv2.MARKER_CROSS, 7, 1)
+            ((px, py),) = at([stages.region.peak])[:, 0] >> _SHIFT
+            cv2.drawMarker(mm, (int(px), int(py)), (0, 0, 255), cv2.MARKER_CROSS, 6 * k + 1, 1)
         pics["M_filter"] = mm
     if stages.region is not None:
         box = stages.image.copy()
         x0, y0, x1, y1 = stages.region.box
         box[stages.region.mask] = (0.5 * box[stages.region.mask] + (0, 0, 127)).astype(np.uint8)
-        cv2.rectangle(box, (x0, y0), (x1, y1), BOX_COLOUR, 1)
+        box = big(box)
+        cv2.rectangle(box, (x0 * k, y0 * k), ((x1 + 1) * k - 1, (y1 + 1) * k - 1), BOX_COLOUR, 1)
         pics["lip_box"] = box
     if stages.outer is not None:
-        snakes = stages.image.copy()
+        snakes = big(stages.image)
         for contour, colour in (
             (stages.initial_outer, BOX_COLOUR),
             (stages.outer, OUTER_COLOUR),
             (stages.inner, INNER_COLOUR),
         ):
             if contour is not None:
-                cv2.polylines(snakes, [_pts(contour.polygon())], True, colour, 1, cv2.LINE_AA, _SHIFT)
+                cv2.polylines(snakes, [at(contour.polygon())], True, colour, 1, cv2.LINE_AA, _SHIFT)
         pics["snakes"] = snakes
     return pics
 
@@ -184,7 +195,7 @@ def stages_sheet(frames: list[tuple[int, Stages]], cell_height: int = 120) -> np
     order = ("image", "hue_U", "classes", "M_filter", "lip_box", "snakes")
     rows = []
     for index, stages in frames:
-        pics = stage_images(stages)
+        pics = stage_images(stages, scale=-(-cell_height // stages.image.shape[0]))
         rows.append(
             [(f"{name} #{index}" if name == "image" else name, pics[name]) for name in order if name in pics]
         )

@@ -346,7 +346,12 @@ def _track_steps(
     return TrackRun(document, results, cancelled, warning, interrupted is not None)
 
 
+#: The --debug pictures' least height: the working region is a few tens of pixels tall.
+DEBUG_HEIGHT = 240
+
+
 def _write_stages(folder: Path, result: FrameResult) -> None:
-    for name, pic in stage_images(result.stages).items():
+    scale = -(-DEBUG_HEIGHT // result.stages.image.shape[0])  # the ceiling
+    for name, pic in stage_images(result.stages, scale).items():
         with atomic_path(folder / f"frame{result.frame:05d}_{name}.png") as tmp:
             cv2.imwrite(tmp, pic)

@@ -3,7 +3,7 @@
 import numpy as np
 from conftest import drawn_mouth
 
-from liptrack.overlay import draw_result, mouth_closeup
+from liptrack.overlay import OUTER_COLOUR, draw_result, mouth_closeup, stage_images
 from liptrack.tracker import Tracker, TrackerParams
 
 FACE = (100, 60, 160, 180)
@@ -54,3 +54,22 @@ def test_a_lost_frame_closes_up_on_the_truth_or_shows_the_whole_frame():
     assert not lost.tracked
     assert mouth_closeup(img, lost, truth, height=120).shape[0] == 120
     assert mouth_closeup(img, lost).shape == img.shape
+
+
+def test_the_stage_pictures_are_enlarged_with_the_marks_at_their_places():
+    img, _ = drawn_mouth()
+    tracker = Tracker(TrackerParams(face=FACE))
+    tracker.debug = True
+    stages = tracker.track(img).stages
+    small, big = stage_images(stages), stage_images(stages, scale=4)
+    assert small.keys() == big.keys() >= {"image", "hue_U", "classes", "lip_box", "snakes"}
+    for name, pic in small.items():
+        assert big[name].shape == (4 * pic.shape[0], 4 * pic.shape[1], 3), name
+    # Each pixel a block: the enlarged map holds the working map's values.
+    np.testing.assert_array_equal(big["classes"][1::4, 1::4], small["classes"])
+    # The outer contour drawn where its points are, at the enlarged size.
+    outer = np.array(OUTER_COLOUR)
+    for x, y in stages.outer.polygon()[1:-1:3]:
+        u, v = (x + 0.5) * 4 - 0.5, (y + 0.5) * 4 - 0.5
+        near = big["snakes"][round(v) - 1 : round(v) + 2, round(u) - 1 : round(u) + 2].reshape(-1, 3)
+        assert np.abs(near.astype(int) - outer).sum(axis=1).min() < 120, (x, y)
