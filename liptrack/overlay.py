@@ -126,7 +126,11 @@ def stage_images(stages: Stages, scale: int = 1) -> dict[str, np.ndarray]:
     def at(xy) -> np.ndarray:  # working pixel centres -> the enlarged picture's
         return _pts((np.asarray(xy, np.float64) + 0.5) * k - 0.5)
 
-    pics: dict[str, np.ndarray] = {"image": big(stages.image), "hue_U": big(_to_bgr(stages.hue))}
+    # U spans a few tens of levels below 255 on a face: stretched from its 1st percentile
+    # to 255, the lips stand out as they do in the paper's figure 2.
+    low = float(np.percentile(stages.hue, 1))
+    hue = (stages.hue - low) * (255.0 / max(1.0, 255.0 - low))
+    pics: dict[str, np.ndarray] = {"image": big(stages.image), "hue_U": big(_to_bgr(hue))}
     if stages.classes is not None:
         cmap = np.zeros((*stages.classes.shape, 3), np.uint8)
         for c, colour in CLASS_COLOURS.items():
