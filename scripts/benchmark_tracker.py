@@ -199,9 +199,11 @@ def main() -> int:
     clips = [sample_clip()] + ([dev / c for c in CLIPS if (dev / c).exists()] if dev.is_dir() else [])
     if not dev.is_dir():
         print(f"note: {dev} is absent; only the carphone clip is measured", file=sys.stderr)
-    accuracy, series, rolls, altered = [], {}, [], []
+    accuracy, series, rolls, altered, grid_ms = [], {}, [], [], []
     for path in clips:
         frames, results, decode_ms, total, undisturbed, stages = time_clip(path, args.repeat)
+        if path.name.startswith("grid_"):
+            grid_ms.append(undisturbed)
         h, w = frames[0].image.shape[:2]
         lost = sum(not r.tracked for r in results)
         lines.append(
@@ -245,6 +247,13 @@ def main() -> int:
                     ],
                 )
             )
+    if grid_ms:
+        lines += [
+            "",
+            "Target: at most 2 ms per frame on the GRID clips "
+            f"(per-frame best here: {max(grid_ms):.2f} ms at most): "
+            + ("met." if max(grid_ms) <= 2.0 else "NOT met."),
+        ]
     if accuracy:
         lines += [
             "",
@@ -255,8 +264,16 @@ def main() -> int:
         ]
         for name, med, per_point, lost in accuracy:
             lines.append(
-                f"| {name} | {med:.1f} | " + " | ".join(f"{v:.1f}" for v in per_point) + f" | {lost} |"
+                f"| {name} | {med:.2f} | " + " | ".join(f"{v:.1f}" for v in per_point) + f" | {lost} |"
             )
+        met = all(med <= 6.0 for _, med, _, _ in accuracy) and not any(
+            lost for name, _, _, lost in accuracy if name.startswith("grid_")
+        )
+        lines += [
+            "",
+            "Target: at most 6 % on every clip, no lost frame on the GRID clips: "
+            + ("met." if met else "NOT met."),
+        ]
         lines += [
             "",
             "## A rolling head (median distance, % of mouth width)",
