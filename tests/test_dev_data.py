@@ -46,3 +46,18 @@ def test_photos_are_found(dev_data):
         errors.append(np.mean(list(point_errors(result.points, truth).values())))
     # At least two of the three photos are tracked to within 15 % of the mouth width.
     assert sorted(errors)[1] < 15.0, errors
+
+
+@pytest.mark.parametrize("clip", (*GRID, "tpsmm_driving.mp4"))
+def test_the_feedback_loop_never_makes_a_dev_clip_worse(dev_data, clip):
+    """As `liptrack track` runs it (the loop on), against the chain alone: a clip whose neutral
+    is no model of the speaker's lips must be left as the chain tracked it."""
+    from liptrack.session import track_footage
+
+    reference = json.loads((dev_data / "reference" / (clip.split(".")[0] + ".dlib68.json")).read_text())
+
+    def median(**kw):
+        doc = track_footage(open_footage(dev_data / clip), animation=None, **kw).document
+        return float(np.nanmedian(compare_tracks(doc, reference)["errors"]))
+
+    assert median() <= median(feedback=None) + 0.3
