@@ -24,6 +24,12 @@ def _pts(xy: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(xy) * (1 << _SHIFT)).astype(np.int32).reshape(-1, 1, 2)
 
 
+def _viewed(xy, origin=(0.0, 0.0), scale: float = 1.0) -> np.ndarray:
+    """Pixels of a picture's part from ``origin`` enlarged ``scale`` times, to the enlarged
+    picture's (pixel centres kept on pixel centres), in OpenCV's sub-pixel units."""
+    return _pts((np.asarray(xy, np.float64) + 0.5 - origin) * scale - 0.5)
+
+
 def draw_result(
     image: np.ndarray,
     result: FrameResult,
@@ -39,9 +45,7 @@ def draw_result(
     ox, oy, scale = view or (0.0, 0.0, 1.0)
 
     def at(xy) -> np.ndarray:
-        # Frame pixels to the picture's (pixel centres kept on pixel centres), in OpenCV's
-        # sub-pixel units.
-        return _pts((np.asarray(xy, np.float64) + 0.5 - (ox, oy)) * scale - 0.5)
+        return _viewed(xy, (ox, oy), scale)
 
     if result.face:
         x, y, w, h = result.face
@@ -120,11 +124,8 @@ def stage_images(stages: Stages, scale: int = 1) -> dict[str, np.ndarray]:
     with the marks drawn at that size, thin on the enlarged picture."""
     k = max(1, int(scale))
 
-    def big(pic: np.ndarray) -> np.ndarray:
-        return pic if k == 1 else cv2.resize(pic, None, fx=k, fy=k, interpolation=cv2.INTER_NEAREST)
-
-    def at(xy) -> np.ndarray:  # working pixel centres -> the enlarged picture's
-        return _pts((np.asarray(xy, np.float64) + 0.5) * k - 0.5)
+    def big(pic: np.ndarray) -> np.ndarray:  # a new picture, drawn on without touching the stage's
+        return pic.copy() if k == 1 else cv2.resize(pic, None, fx=k, fy=k, interpolation=cv2.INTER_NEAREST)
 
     # U spans a few tens of levels below 255 on a face: stretched from its 1st percentile
     # to 255, the lips stand out as they do in the paper's figure 2.
@@ -140,8 +141,9 @@ def stage_images(stages: Stages, scale: int = 1) -> dict[str, np.ndarray]:
         m = stages.m
         mm = big(_to_bgr(255.0 * m / max(1e-6, float(m.max()))))
         if stages.region is not None and stages.region.peak is not None:
-            ((px, py),) = at([stages.region.peak])[:, 0] >> _SHIFT
-            cv2.drawMarker(mm, (int(px), int(py)), (0, 0, 255), cv2.MARKER_CROSS, 6 * k + 1, 1)
+            px, py = stages.region.peak
+            centre = (px * k + (k - 1) // 2, py * k + (k - 1) // 2)  # the pixel's block's middle
+            cv2.drawMarker(mm, centre, (0, 0, 255), cv2.MARKER_CROSS, 6 * k + 1, 1)
         pics["M_filter"] = mm
     if stages.region is not None:
         box = stages.image.copy()
@@ -158,7 +160,9 @@ def stage_images(stages: Stages, scale: int = 1) -> dict[str, np.ndarray]:
             (stages.inner, INNER_COLOUR),
         ):
             if contour is not None:
-                cv2.polylines(snakes, [at(contour.polygon())], True, colour, 1, cv2.LINE_AA, _SHIFT)
+                cv2.polylines(
+                    snakes, [_viewed(contour.polygon(), scale=k)], True, colour, 1, cv2.LINE_AA, _SHIFT
+                )
         pics["snakes"] = snakes
     return pics
 

@@ -61,7 +61,10 @@ def test_the_stage_pictures_are_enlarged_with_the_marks_at_their_places():
     tracker = Tracker(TrackerParams(face=FACE))
     tracker.debug = True
     stages = tracker.track(img).stages
+    image = stages.image.copy()
     small, big = stage_images(stages), stage_images(stages, scale=4)
+    np.testing.assert_array_equal(stages.image, image)  # drawn on copies, at either size
+    np.testing.assert_array_equal(small["image"], image)
     assert small.keys() == big.keys() >= {"image", "hue_U", "classes", "lip_box", "snakes"}
     for name, pic in small.items():
         assert big[name].shape == (4 * pic.shape[0], 4 * pic.shape[1], 3), name
