@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .small import clip
+
 
 @dataclass(frozen=True)
 class MFilterParams:
@@ -158,7 +160,6 @@ def follow_mouth(
     pts = np.round(linked_points).astype(int)
     pts = pts[(pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)]
     around = np.arange(-2, 3)
-    clip = np.core.umath.clip  # the ufunc: np.clip's wrapper costs more than the work here
     xs = clip(pts[:, 0, None, None] + around[None, None, :], 0, w - 1)
     ys = clip(pts[:, 1, None, None] + around[None, :, None], 0, h - 1)
     keep = np.bincount(labels[ys, xs].ravel(), minlength=n) > 0

@@ -12,6 +12,8 @@ import math
 import cv2
 import numpy as np
 
+from .small import median
+
 _LK = dict(
     winSize=(15, 15),
     maxLevel=2,
@@ -49,10 +51,7 @@ def rigid_shift(old: np.ndarray, new: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Median displacement (2,) of the points tracked well; zero when none was."""
     if not ok.any():
         return np.zeros(2, np.float32)
-    # np.median by hand: its generic machinery costs more than sorting a few points.
-    d = np.sort(new[ok] - old[ok], axis=0)
-    k = len(d)
-    return (0.5 * (d[(k - 1) // 2] + d[k // 2])).astype(np.float32)
+    return median(new[ok] - old[ok]).astype(np.float32)
 
 
 class HeadTracker:

@@ -25,9 +25,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-#: np.interp without its wrapper (which only picks the complex or the real version): a few
-#: microseconds a call, and the chain interpolates a dozen times a frame.
-interp = np.core.multiarray.interp
+from .small import clip, interp, median
 
 
 @dataclass(frozen=True)
@@ -111,7 +109,7 @@ def _force_columns(potentials: np.ndarray, xs: np.ndarray) -> np.ndarray:
     """-dP/dy of both curves' potentials ((2, H, W), one map per curve) at the snake's
     abscissae, side by side: (H, 2n) columns, sampled by linear interpolation in x."""
     _, h, w = potentials.shape
-    x = np.core.umath.clip(xs, 0.0, w - 1.001)
+    x = clip(xs, 0.0, w - 1.001)
     x0 = x.astype(np.intp)
     fx = (x - x0).astype(np.float32)
     cols = potentials[:, :, x0] * (1 - fx) + potentials[:, :, x0 + 1] * fx  # (2, H, n)
@@ -161,7 +159,7 @@ def converge_pair(
     it = 0
     # Raw ufuncs in this loop: the numpy wrappers (np.clip, ndarray.max) cost more than
     # the arithmetic on 32 numbers.
-    clip, maximum, minimum, absolute = np.core.umath.clip, np.maximum, np.minimum, np.absolute
+    maximum, minimum, absolute = np.maximum, np.minimum, np.absolute
     largest = np.maximum.reduce
     for it in range(1, params.iterations + 1):  # noqa: B007 (returned: iterations used)
         yc = clip(y, 0.0, top)
@@ -287,9 +285,7 @@ def initial_outer(
         # lower lip's top as the profile): those further from the first fit than
         # OUTLIER_FACTOR times the median distance, and than OUTLIER_FLOOR pixels.
         off = np.abs(a[:n] @ coef - b[:n])
-        ordered = np.sort(off, axis=0)  # the median by hand: np.median's machinery costs more
-        median = 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2])
-        far = off > np.maximum(OUTLIER_FLOOR, OUTLIER_FACTOR * median)
+        far = off > np.maximum(OUTLIER_FLOOR, OUTLIER_FACTOR * median(off))
         for j in range(b.shape[1]):
             drop = far[:, j]
             dropped = int(np.count_nonzero(drop))

@@ -27,6 +27,7 @@ from .kmeans import FACE, LIPS, KMeansParams, classify, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
 from .motion import HeadTracker, rigid_shift, track_points
+from .small import clip, interp, median
 from .snake import (
     Contour,
     SnakeParams,
@@ -36,7 +37,6 @@ from .snake import (
     gradient_maps,
     initial_inner,
     initial_outer,
-    interp,
     lift_outer_upper,
 )
 
@@ -660,7 +660,6 @@ def _middle_third(
     if c1 < c0:
         return None
     cols, x = slice(c0, c1 + 1), np.arange(c0, c1 + 1)
-    clip = np.core.umath.clip  # the ufunc: np.clip's wrapper costs more than the work here
     top = clip(np.rint(interp(x, xs, outer.upper)), 0, h - 1).astype(int)
     bottom = clip(np.rint(interp(x, xs, outer.lower)), 0, h - 1).astype(int)
     rows = np.arange(h)[:, None]
@@ -698,9 +697,7 @@ def _teeth_above(middle: _MiddleThird | None, skin_hue: float) -> float:
     if 2 * int(np.count_nonzero(found)) <= top.size:
         return 0.0
     run_top = np.where(~teeth & (rows < start), rows, -1).max(axis=0) + 1
-    heights = np.sort((top - run_top)[found])
-    n = heights.size
-    return 0.5 * float(heights[(n - 1) // 2] + heights[n // 2])
+    return float(median((top - run_top)[found]))
 
 
 def _lip_thickness(middle: _MiddleThird | None, skin_hue: float) -> tuple[float, float]:
@@ -730,7 +727,4 @@ def _lip_thickness(middle: _MiddleThird | None, skin_hue: float) -> tuple[float,
     lows = np.where(has_gap, last_gap, bottom - darkest)[bottom - top >= 2]
     if ups.size == 0:
         return 0.0, 0.0
-    # Medians by sorting: np.median's generic machinery costs more than the sort.
-    ups, lows = np.sort(ups), np.sort(lows)
-    n = ups.size
-    return 0.5 * float(ups[(n - 1) // 2] + ups[n // 2]), 0.5 * float(lows[(n - 1) // 2] + lows[n // 2])
+    return float(median(ups)), float(median(lows))
