@@ -113,11 +113,18 @@ class HeadTracker:
         return True
 
     #: The most a head scales or rolls between two frames. Measured, real head motion stays
-    #: far below (at most 0.5 % and 2.7 % a frame on the synthetic head-motion render and the
-    #: tpsmm clip); a larger step is the features failing, as under a lamp switched on mid-shot,
-    #: which breaks Lucas-Kanade's constant brightness.
+    #: below (scale at most 0.5 % and 2.7 % a frame on the synthetic head-motion render and the
+    #: tpsmm clip; roll up to 0.076 rad, 4.4 degrees, in tpsmm's jolts); a larger step is the
+    #: features failing, as under a lamp switched on mid-shot, which breaks Lucas-Kanade's
+    #: constant brightness (the synthetic lamp switch: scale 1.05 in one frame).
     MAX_SCALE_STEP = 0.04
-    MAX_ROLL_STEP = 0.06  # radians
+    #: (At 0.06 rad tpsmm's jolts were taken for failures: each lost its frame's motion, the
+    #: head pose drifted, and the mouth in the neutral's frame moved 42 % of its width at the
+    #: 90th percentile against 22 % now.)
+    MAX_ROLL_STEP = 0.1  # radians
+    #: Fewer features than this left (RANSAC drops some on every frame): pick new ones on
+    #: this frame, its motion measured, rather than lose the next frame's.
+    MIN_FEATURES = 6
 
     @classmethod
     def _plausible(cls, matrix: np.ndarray) -> bool:
@@ -152,6 +159,8 @@ class HeadTracker:
         keep = ok.copy()
         keep[np.flatnonzero(ok)] = inliers.ravel().astype(bool)
         self.points, self.grey = new[keep], grey
-        if len(self.points) < 5:
-            self.points = None
         return matrix
+
+    def running_out(self) -> bool:
+        """Too few features are left to follow the next frame (see MIN_FEATURES)."""
+        return self.points is None or len(self.points) < self.MIN_FEATURES

@@ -328,6 +328,11 @@ class Tracker:
         scale = math.sqrt(abs(a * a2 - nb * b))
         roll += math.atan2(b, a)
         self._face_geom = (a * cx + nb * cy + tx, b * cx + a2 * cy + ty, w * scale, h * scale, roll)
+        if self._head.running_out():
+            # New features on this frame, whose motion is already measured: waiting until
+            # none is left would lose the next frame's, and the head pose would drift.
+            cx, cy, w, h, _ = self._face_geom
+            self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
 
     def _lk_window(self, shape) -> Box | None:
         """The window Lucas-Kanade works in: the last mouth box with a mouth width around it."""

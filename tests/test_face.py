@@ -68,3 +68,47 @@ def test_the_head_tracker_follows_a_small_zoom_but_not_a_jump(carphone):
             assert abs(float(np.hypot(matrix[0, 0], matrix[1, 0])) - zoom) < 0.005
         else:
             assert matrix is None and head.points is None
+
+
+def _turned_about(image, centre, radians):
+    matrix = cv2.getRotationMatrix2D(centre, np.degrees(radians), 1.0)
+    return cv2.warpAffine(image, matrix, image.shape[1::-1], borderMode=cv2.BORDER_REFLECT)
+
+
+def test_the_head_tracker_follows_a_jolt_but_not_a_spin(carphone):
+    """A head rolls up to 0.076 rad (4.4 degrees) in one frame in the tpsmm clip's jolts: such
+    a roll is measured (Lucas-Kanade's windows see a little less of it than there is: 0.075
+    here); 0.25 rad is no head."""
+    image = first_frame(carphone)
+    face = detect_face(image)
+    centre = (face[0] + face[2] / 2, face[1] + face[3] / 2)
+    for roll, followed in ((0.09, True), (0.25, False)):
+        head = HeadTracker()
+        assert head.seed(image, face)
+        matrix = head.update(_turned_about(image, centre, roll))
+        if followed:
+            assert matrix is not None
+            # Beyond the former limit (0.06), within the present one; OpenCV's angle turns the
+            # other way round from the image's y down.
+            assert 0.06 < -float(np.arctan2(matrix[1, 0], matrix[0, 0])) < HeadTracker.MAX_ROLL_STEP
+        else:
+            assert matrix is None and head.points is None
+
+
+def test_the_tracker_renews_head_features_before_they_run_out(carphone):
+    """RANSAC drops features on every frame; new ones are picked on the frame where fewer
+    than MIN_FEATURES are left, its motion measured, so no frame's head motion is lost
+    waiting for the features to fail (tpsmm lost five frames so, and its head pose drifted)."""
+    from liptrack.tracker import Tracker
+
+    frames = list(open_footage(carphone))[:3]
+    tracker = Tracker()
+    tracker.track(frames[0].image)
+    tracker.track(frames[1].image)
+    head = tracker._head
+    assert len(head.points) >= HeadTracker.MIN_FEATURES
+    head.points = head.points[: HeadTracker.MIN_FEATURES - 1]  # as if RANSAC had dropped the rest
+    geometry = tracker._face_geom
+    tracker.track(frames[2].image)
+    assert tracker._face_geom != geometry  # this frame's motion was measured ...
+    assert len(head.points) > HeadTracker.MIN_FEATURES  # ... and the features renewed on it
