@@ -22,6 +22,14 @@ MNS_PER_MW = 0.40
 MNS_METHOD = f"estimated: MNS0 = {MNS_PER_MW:.2f} x MW0 (anthropometric ratio; the tracker has no nose point)"
 #: At most this many frames are averaged for the neutral.
 NEUTRAL_FRAMES = 10
+#: A closed run shorter than this is one misread frame or a passing closure, not the rest
+#: the paper asks the speaker to start in. (tpsmm starts on a smile: one frame read closed
+#: among open ones was its neutral, and the feedback loop, calibrated on it, made the clip
+#: worse: median 5.70 -> 5.95 %; on its first run of three, 5.70 -> 5.49.)
+MIN_NEUTRAL_RUN = 3
+#: The neutral is looked for in the first this many tracked frames (two seconds at 25 fps):
+#: the feedback loop holds frames back while it waits for it.
+NEUTRAL_SEARCH = 50
 #: A mouth counts as closed while its inner gap is under this fraction of its width.
 CLOSED_GAP = 0.08
 #: Largest head roll removed (radians): beyond it the corner line is a smile, not a tilt.
@@ -90,22 +98,49 @@ def _face_centre(frame: dict) -> tuple[float, float, float, float | None] | None
     return (x + w / 2.0, y + h / 2.0, float(w), None)
 
 
-def neutral_frames(frames: list[dict], limit: int = NEUTRAL_FRAMES) -> list[dict]:
-    """The first tracked frames with the mouth closed (at most ``limit``).
-
-    The run stops at the first open mouth once it has begun; when the footage
-    starts open (against the paper's advice), the first tracked frames are used.
-    """
-    tracked = [f for f in frames if f.get("status") in TRACKED]
-    chosen = []
+def _closed_runs(tracked: list[dict]) -> list[list[dict]]:
+    """The runs of consecutive closed-mouth frames among ``tracked`` (lost frames between
+    two closed ones do not break a run: they tell nothing about the mouth)."""
+    runs: list[list[dict]] = []
+    previous = False
     for f in tracked:
-        if closed(f):
-            chosen.append(f)
-            if len(chosen) == limit:
-                break
-        elif chosen:
-            break
-    return chosen or tracked[:limit]
+        shut = closed(f)
+        if shut:
+            if not previous:
+                runs.append([])
+            runs[-1].append(f)
+        previous = shut
+    return runs
+
+
+def neutral_frames(frames: list[dict], limit: int = NEUTRAL_FRAMES) -> list[dict]:
+    """The neutral: the first run of at least MIN_NEUTRAL_RUN tracked frames with the mouth
+    closed (at most its first ``limit``), among the first NEUTRAL_SEARCH tracked frames.
+
+    When no run is that long there, the longest (the first of equal ones); when the
+    footage starts open and never closes there (against the paper's advice), the first
+    tracked frames.
+    """
+    tracked = [f for f in frames if f.get("status") in TRACKED][:NEUTRAL_SEARCH]
+    runs = _closed_runs(tracked)
+    long_enough = [r for r in runs if len(r) >= MIN_NEUTRAL_RUN]
+    if long_enough:
+        return long_enough[0][:limit]
+    if runs:
+        return max(runs, key=len)[:limit]
+    return tracked[:limit]
+
+
+def neutral_settled(frames: list[dict]) -> bool:
+    """The frames seen so far (in order) already fix the neutral (see neutral_frames):
+    a run of ``NEUTRAL_FRAMES`` closed frames, or one of at least MIN_NEUTRAL_RUN that an
+    open mouth has ended. Waiting longer cannot change it (the loop stops holding frames)."""
+    tracked = [f for f in frames if f.get("status") in TRACKED]
+    runs = _closed_runs(tracked)
+    if any(len(r) >= NEUTRAL_FRAMES for r in runs):
+        return True
+    ended = runs[:-1] if tracked and closed(tracked[-1]) else runs
+    return any(len(r) >= MIN_NEUTRAL_RUN for r in ended) or len(tracked) >= NEUTRAL_SEARCH
 
 
 def calibrate(frames: list[dict], frame_range: tuple[int, int] | None = None) -> Calibration:

@@ -35,7 +35,15 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from .calibration import NEUTRAL_FRAMES, Calibration, CalibrationError, HeadPose, calibrate, closed, head_pose
+from .calibration import (
+    NEUTRAL_SEARCH,
+    Calibration,
+    CalibrationError,
+    HeadPose,
+    calibrate,
+    head_pose,
+    neutral_settled,
+)
 from .camera import PinholeCamera, align_camera
 from .faps import FAP_NUMBERS, FAPS, faps_from_points
 from .kmeans import LIPS, KMeansParams, classify
@@ -104,7 +112,7 @@ class FeedbackParams:
     #: At most this many points of a frame are corrected.
     max_bad: int = 3
     #: Frames held back at most while waiting for the neutral.
-    max_wait: int = 50
+    max_wait: int = NEUTRAL_SEARCH
 
 
 @dataclass
@@ -824,14 +832,9 @@ class FeedbackLoop:
             result.status = "corrected"
 
     def _neutral_known(self) -> bool:
-        tracked = [r for _, r in self._waiting if r.tracked]
         if self.frame_range is not None:
             return self._waiting[-1][1].frame >= self.frame_range[1]
-        shut = [closed(r.summary()) for r in tracked]
-        if sum(shut) >= NEUTRAL_FRAMES:
-            return True
-        # The first open mouth after closed ones ends the neutral (calibration.neutral_frames).
-        return any(shut) and not shut[-1]
+        return neutral_settled([r.summary() for _, r in self._waiting])
 
     def _release(self) -> list[tuple[np.ndarray, FrameResult]]:
         waiting, self._waiting = self._waiting, []

@@ -3,7 +3,15 @@
 import numpy as np
 import pytest
 
-from liptrack.calibration import MNS_PER_MW, CalibrationError, calibrate, head_pose
+from liptrack.calibration import (
+    MIN_NEUTRAL_RUN,
+    MNS_PER_MW,
+    NEUTRAL_SEARCH,
+    CalibrationError,
+    calibrate,
+    head_pose,
+    neutral_settled,
+)
 from liptrack.dynamics import DynamicsParams, filter_channels
 from liptrack.faps import FAP_NUMBERS, add_faps, points_to_faps
 
@@ -48,6 +56,42 @@ def test_calibration_from_the_closed_mouth_frames():
     assert calibrate(frames, (4, 4)).closed is False  # a chosen range is used as it is
     with pytest.raises(CalibrationError, match="between 10 and 20"):
         calibrate(frames, (10, 20))
+
+
+OPEN = moved(inner_lower=(0, 10), outer_lower=(0, 10))
+
+
+def test_one_frame_read_closed_is_no_neutral():
+    """The first closed run of at least MIN_NEUTRAL_RUN frames is the neutral: a single frame
+    read closed among open ones (tpsmm starts on a smile) is passed over."""
+    shut = [2] + list(range(5, 5 + MIN_NEUTRAL_RUN + 1))
+    frames = [frame(i, None if i in shut else OPEN) for i in range(12)]
+    cal = calibrate(frames)
+    assert cal.frames == (5, 5 + MIN_NEUTRAL_RUN) and cal.closed
+    # Without a run that long, the longest run is taken (the first of equal ones) ...
+    shut = [2, 5, 6]
+    cal = calibrate([frame(i, None if i in shut else OPEN) for i in range(12)])
+    assert cal.frames == (5, 6)
+    # ... and with no closed frame at all, the first frames, as before.
+    cal = calibrate([frame(i, OPEN) for i in range(12)])
+    assert cal.frames == (0, 9) and not cal.closed
+
+
+def test_the_neutral_is_looked_for_at_the_start():
+    late = [frame(i, OPEN) for i in range(NEUTRAL_SEARCH)] + [frame(NEUTRAL_SEARCH + i) for i in range(5)]
+    assert calibrate(late).frames == (0, 9)  # a rest two seconds in is no start
+
+
+def test_the_loop_waits_until_the_neutral_is_settled():
+    """The feedback loop holds frames back until waiting longer cannot change the neutral."""
+    seen = [frame(0, OPEN), frame(1), frame(2, OPEN)]
+    assert not neutral_settled(seen)  # one closed frame: a longer run may come
+    seen += [frame(i) for i in range(3, 3 + MIN_NEUTRAL_RUN)]
+    assert not neutral_settled(seen)  # the run may go on
+    seen.append(frame(3 + MIN_NEUTRAL_RUN, OPEN))
+    assert neutral_settled(seen)  # ended by an open mouth
+    assert neutral_settled([frame(i) for i in range(10)])  # as many as are averaged
+    assert neutral_settled([frame(i, OPEN) for i in range(NEUTRAL_SEARCH)])  # none at the start
 
 
 def test_neutral_gives_zero(cal):
