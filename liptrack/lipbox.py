@@ -221,7 +221,10 @@ def extend_corners(
 def _facing_lip(labels: np.ndarray, stats: np.ndarray, mouth: np.ndarray) -> set[int]:
     """Without tracked points (a first frame, a still), the other lip of an open mouth:
     the largest component right above, and the largest right below, the mouth that
-    spans most of the same columns."""
+    spans most of the same columns and lies inside the region. (One that runs off the
+    region is no lip: the region holds the mouth with margins around it. On the tpsmm
+    clip's first frames a shaded nasolabial fold, larger than the thin upper lip, was
+    joined: outer upper point 32 % off.)"""
     ys, xs = np.nonzero(mouth)
     x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
     width, area = x1 - x0 + 1, int(mouth.sum())
@@ -231,6 +234,8 @@ def _facing_lip(labels: np.ndarray, stats: np.ndarray, mouth: np.ndarray) -> set
         if lab in own:
             continue
         x, y, bw, bh, a = stats[lab]
+        if x == 0 or y == 0 or x + bw == labels.shape[1] or y + bh == labels.shape[0]:
+            continue  # runs off the region
         overlap = min(x + bw - 1, x1) - max(x, x0) + 1
         above, below = y0 - (y + bh - 1), y - y1
         gap = max(above, below)

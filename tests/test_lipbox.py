@@ -59,6 +59,23 @@ def test_on_first_sight_the_facing_lip_of_an_open_mouth_is_joined():
     assert locate_mouth(lip, m_filter(lip)).box == (30, 25, 90, 57)
 
 
+def test_a_shadow_running_off_the_region_is_no_facing_lip():
+    """Above an open mouth's lower lip, a larger reddish shadow that runs off the region's
+    top (a nasolabial fold in shade) is passed over for the thin upper lip."""
+    mask = np.zeros((80, 120), np.uint8)
+    ellipse(mask, (60, 50), (30, 7))  # the lower lip, where M peaks
+    ellipse(mask, (62, 34), (24, 3))  # the thin upper lip
+    cv2.rectangle(mask, (25, 0), (55, 26), 1, -1)  # the shadow, from the top border down
+    lip = mask.astype(bool)
+    region = locate_mouth(lip, m_filter(lip))
+    assert region.box == (30, 31, 90, 57)
+    mask[:, :] = 0
+    ellipse(mask, (60, 50), (30, 7))
+    cv2.rectangle(mask, (25, 0), (55, 26), 1, -1)  # the shadow alone: the lower lip alone
+    lip = mask.astype(bool)
+    assert locate_mouth(lip, m_filter(lip)).box == (30, 43, 90, 57)
+
+
 def test_no_lip_pixels_gives_none():
     lip = np.zeros((10, 10), bool)
     assert locate_mouth(lip, m_filter(lip)) is None
