@@ -310,8 +310,12 @@ class Tracker:
             self._face = found
             self._face_exact = found
         if self._face_geom is not None:
-            cx, cy, w, h, _ = self._face_geom
-            self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
+            self._seed_head(bgr)
+
+    def _seed_head(self, bgr: np.ndarray) -> None:
+        """Pick the head's features in the face box where the head has moved it."""
+        cx, cy, w, h, _ = self._face_geom
+        self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
 
     def _follow_head(self, bgr: np.ndarray) -> None:
         """Move the face box with the head's own motion (see motion.HeadTracker)."""
@@ -319,8 +323,7 @@ class Tracker:
             return
         matrix = self._head.update(bgr)
         if matrix is None:
-            cx, cy, w, h, _ = self._face_geom
-            self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
+            self._seed_head(bgr)
             return
         cx, cy, w, h, roll = self._face_geom
         # A similarity [[a, -b, tx], [b, a, ty]]: scale sqrt(a^2 + b^2), rotation atan2(b, a).
@@ -331,8 +334,7 @@ class Tracker:
         if self._head.running_out():
             # New features on this frame, whose motion is already measured: waiting until
             # none is left would lose the next frame's, and the head pose would drift.
-            cx, cy, w, h, _ = self._face_geom
-            self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
+            self._seed_head(bgr)
 
     def _lk_window(self, shape) -> Box | None:
         """The window Lucas-Kanade works in: the last mouth box with a mouth width around it."""
