@@ -155,7 +155,8 @@ def add_faps(
     mapping: Mapping | str | None = "default",
 ) -> np.ndarray:
     """Calibrate on a track document and add its FAPs and weights; returns the filtered
-    (F, len(FAPS)) FAP values.
+    (F, len(FAPS)) FAP values. The neutral is ``frame_range`` (first, last) when given, else
+    the feedback loop's when the document records one, else found (calibration.calibrate).
 
     Adds at top level ``"calibration"``, ``"dynamics"``, ``"faps_supported"``,
     ``"mirrored"`` and ``"mapping"``; per frame ``"faps"`` (FAP number -> integer,
@@ -165,6 +166,12 @@ def add_faps(
     """
     dynamics = dynamics or DynamicsParams()
     frames = document["frames"]
+    if frame_range is None:
+        # The feedback loop's neutral when it ran: the FAPs then start from the neutral its
+        # model was calibrated on (as the live link's do), not from one found again on the
+        # points it corrected.
+        loop = (document.get("feedback") or {}).get("calibration_frames")
+        frame_range = tuple(loop) if loop else None
     calibration = calibrate(frames, frame_range)
     raw, tracked = track_faps(frames, calibration, mirrored)
     filled = fill_gaps(raw, tracked)

@@ -185,3 +185,23 @@ def test_add_faps_to_a_track():
     assert all(abs(v) <= 1 for v in frames[2]["faps"].values())
     assert frames[-1]["faps"]["52"] < -600 and frames[-1]["faps"]["3"] > 600
     assert all(isinstance(v, int) for v in frames[-1]["faps"].values())
+
+
+def test_the_faps_start_from_the_feedback_loops_neutral():
+    """When the loop ran, the FAPs' neutral is the one its model was calibrated on (the live
+    link's too), not one found again on the points it corrected; a given range still wins."""
+    frames = [frame(i) for i in range(4)] + [frame(4 + i, OPEN) for i in range(4)]
+    frames += [frame(8 + i) for i in range(4)]
+    doc = {"format": "liptrack.track/1", "fps": 25.0, "frames": frames}
+    add_faps(doc)
+    assert doc["calibration"]["frames"] == [0, 3]
+    doc = {
+        "format": "liptrack.track/1",
+        "fps": 25.0,
+        "frames": frames,
+        "feedback": {"calibration_frames": [8, 11]},
+    }
+    add_faps(doc)
+    assert doc["calibration"]["frames"] == [8, 11]
+    add_faps(doc, frame_range=(4, 7))
+    assert doc["calibration"]["frames"] == [4, 7]
