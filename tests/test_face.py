@@ -47,52 +47,40 @@ def test_a_recheck_keeps_the_known_face_when_nothing_is_there(carphone):
     assert overlap(again, face) > 0.7
 
 
-def _scaled_about(image, centre, scale):
-    matrix = cv2.getRotationMatrix2D(centre, 0.0, scale)
-    return cv2.warpAffine(image, matrix, image.shape[1::-1], borderMode=cv2.BORDER_REFLECT)
+def _head_step(carphone, radians: float = 0.0, zoom: float = 1.0):
+    """The head tracker seeded on the first frame, then fed that frame turned by ``radians``
+    and zoomed by ``zoom`` about the face: (the tracker, the similarity it measured or None)."""
+    image = first_frame(carphone)
+    face = detect_face(image)
+    centre = (face[0] + face[2] / 2, face[1] + face[3] / 2)
+    matrix = cv2.getRotationMatrix2D(centre, np.degrees(radians), zoom)
+    head = HeadTracker()
+    assert head.seed(image, face)
+    return head, head.update(cv2.warpAffine(image, matrix, image.shape[1::-1], borderMode=cv2.BORDER_REFLECT))
 
 
 def test_the_head_tracker_follows_a_small_zoom_but_not_a_jump(carphone):
     """Real footage zoomed about the face: 1.5 % from one frame to the next is head motion and
     is measured; 8 % is no head (a lamp switched on, a cut: the features fail) and the
     tracker gives no motion, to be seeded again, rather than a wrong head pose."""
-    image = first_frame(carphone)
-    face = detect_face(image)
-    centre = (face[0] + face[2] / 2, face[1] + face[3] / 2)
-    for zoom, followed in ((1.015, True), (1.08, False)):
-        head = HeadTracker()
-        assert head.seed(image, face)
-        matrix = head.update(_scaled_about(image, centre, zoom))
-        if followed:
-            assert matrix is not None
-            assert abs(float(np.hypot(matrix[0, 0], matrix[1, 0])) - zoom) < 0.005
-        else:
-            assert matrix is None and head.points is None
-
-
-def _turned_about(image, centre, radians):
-    matrix = cv2.getRotationMatrix2D(centre, np.degrees(radians), 1.0)
-    return cv2.warpAffine(image, matrix, image.shape[1::-1], borderMode=cv2.BORDER_REFLECT)
+    head, matrix = _head_step(carphone, zoom=1.015)
+    assert matrix is not None
+    assert abs(float(np.hypot(matrix[0, 0], matrix[1, 0])) - 1.015) < 0.005
+    head, matrix = _head_step(carphone, zoom=1.08)
+    assert matrix is None and head.points is None
 
 
 def test_the_head_tracker_follows_a_jolt_but_not_a_spin(carphone):
     """A head rolls up to 0.076 rad (4.4 degrees) in one frame in the tpsmm clip's jolts: such
     a roll is measured (Lucas-Kanade's windows see a little less of it than there is: 0.075
     here); 0.25 rad is no head."""
-    image = first_frame(carphone)
-    face = detect_face(image)
-    centre = (face[0] + face[2] / 2, face[1] + face[3] / 2)
-    for roll, followed in ((0.09, True), (0.25, False)):
-        head = HeadTracker()
-        assert head.seed(image, face)
-        matrix = head.update(_turned_about(image, centre, roll))
-        if followed:
-            assert matrix is not None
-            # Beyond the former limit (0.06), within the present one; OpenCV's angle turns the
-            # other way round from the image's y down.
-            assert 0.06 < -float(np.arctan2(matrix[1, 0], matrix[0, 0])) < HeadTracker.MAX_ROLL_STEP
-        else:
-            assert matrix is None and head.points is None
+    _, matrix = _head_step(carphone, radians=0.09)
+    assert matrix is not None
+    # Beyond the former limit (0.06), within the present one; OpenCV's angle turns the other
+    # way round from the image's y down.
+    assert 0.06 < -float(np.arctan2(matrix[1, 0], matrix[0, 0])) < HeadTracker.MAX_ROLL_STEP
+    head, matrix = _head_step(carphone, radians=0.25)
+    assert matrix is None and head.points is None
 
 
 def test_the_tracker_renews_head_features_before_they_run_out(carphone):
