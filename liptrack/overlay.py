@@ -118,6 +118,11 @@ def _to_bgr(gray: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
 
 
+def enlargement(stages: Stages, height: int) -> int:
+    """The least whole scale that shows the stages at least ``height`` pixels tall."""
+    return -(-height // stages.image.shape[0])  # the ceiling
+
+
 def stage_images(stages: Stages, scale: int = 1) -> dict[str, np.ndarray]:
     """The chain's stages as BGR pictures, named after the paper's figures: working pixels
     enlarged ``scale`` times (each pixel a block, so the maps read as the chain saw them),
@@ -203,7 +208,7 @@ def stages_sheet(frames: list[tuple[int, Stages]], cell_height: int = 120) -> np
     order = ("image", "hue_U", "classes", "M_filter", "lip_box", "snakes")
     rows = []
     for index, stages in frames:
-        pics = stage_images(stages, scale=-(-cell_height // stages.image.shape[0]))
+        pics = stage_images(stages, enlargement(stages, cell_height))
         rows.append(
             [(f"{name} #{index}" if name == "image" else name, pics[name]) for name in order if name in pics]
         )

@@ -24,7 +24,7 @@ from .faps import AnimationParams, add_faps, fap_stream
 from .feedback import FeedbackLoop, FeedbackParams
 from .footage import Footage
 from .lipmodel import ModelError
-from .overlay import draw_result, stage_images, stages_sheet
+from .overlay import draw_result, enlargement, stage_images, stages_sheet
 from .retarget import Mapping, load_mapping
 from .tracker import FrameResult, Tracker, TrackerParams
 from .trackfile import track_document, write_track
@@ -351,7 +351,6 @@ DEBUG_HEIGHT = 240
 
 
 def _write_stages(folder: Path, result: FrameResult) -> None:
-    scale = -(-DEBUG_HEIGHT // result.stages.image.shape[0])  # the ceiling
-    for name, pic in stage_images(result.stages, scale).items():
+    for name, pic in stage_images(result.stages, enlargement(result.stages, DEBUG_HEIGHT)).items():
         with atomic_path(folder / f"frame{result.frame:05d}_{name}.png") as tmp:
             cv2.imwrite(tmp, pic)
