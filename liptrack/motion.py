@@ -29,22 +29,74 @@ _LK = dict(
 _LIPS_LK = dict(_LK, winSize=(11, 11), maxLevel=1)
 
 
-def track_points(
-    previous_grey: np.ndarray, grey: np.ndarray, points: np.ndarray, max_error: float = 20.0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Follow ``points`` (N, 2, frame pixels) from one grey frame to the next.
+#: Lucas-Kanade's cost grows with the pixels of its window, which grow with the square of the
+#: face's size in the footage, while what it must resolve is a fraction of the face. So the
+#: grey windows are halved (2 x 2 means) until the face would be narrower than this many
+#: pixels: the dev clips' faces (146-232 pixels) are tracked at full size, as the head and lip
+#: trackers were tuned, and HD footage at 150-300 pixels of face.
+TRACKING_FACE_WIDTH = 150
 
-    Returns the new positions (N, 2) and a boolean (N,) of the points tracked in
-    both directions (forward-backward check within 1 pixel).
+
+def halvings(face_width: float) -> int:
+    """How many times a grey window is halved for a face ``face_width`` pixels wide."""
+    k = 0
+    while face_width / 2 ** (k + 1) >= TRACKING_FACE_WIDTH:
+        k += 1
+    return k
+
+
+class GreyWindow:
+    """A window of the frame in grey, halved ``halvings`` times, and the maps between its
+    pixels and the frame's (a halved pixel covers 2 x 2 of the finer ones)."""
+
+    def __init__(self, bgr: np.ndarray, window: tuple[int, int, int, int], halvings: int = 0):
+        x0, y0, x1, y1 = window
+        # Sides a multiple of 2^halvings: OpenCV halves an even side with a fast 2 x 2 mean,
+        # an odd one by its general area resampling, ten times dearer.
+        unit = 1 << halvings
+        x1, y1 = x1 - (x1 - x0) % unit, y1 - (y1 - y0) % unit
+        self.window, self.halvings = (x0, y0, x1, y1), halvings
+        grey = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+        for _ in range(halvings):
+            grey = cv2.resize(grey, (grey.shape[1] // 2, grey.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        self.grey = grey
+        self.scale = 0.5**halvings
+        self._origin = np.array([x0, y0], np.float32)
+
+    def of_frame(self, points: np.ndarray) -> np.ndarray:
+        """Frame pixels -> this window's."""
+        if self.halvings == 0:
+            return points - self._origin
+        return (points - self._origin + 0.5) * self.scale - 0.5
+
+    def to_frame(self, points: np.ndarray) -> np.ndarray:
+        """This window's pixels -> the frame's."""
+        if self.halvings == 0:
+            return points + self._origin
+        return (points + 0.5) / self.scale - 0.5 + self._origin
+
+    def same_frame(self, bgr: np.ndarray) -> GreyWindow:
+        """The same window of another frame."""
+        return GreyWindow(bgr, self.window, self.halvings)
+
+
+def track_points(
+    previous: GreyWindow, current: GreyWindow, points: np.ndarray, max_error: float = 20.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Follow ``points`` (N, 2, frame pixels) from one grey window to the same window of the
+    next frame.
+
+    Returns the new positions (N, 2, frame pixels) and a boolean (N,) of the points tracked
+    in both directions (forward-backward check within 1 pixel of the window).
     """
     if len(points) == 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, bool)
-    p0 = points.astype(np.float32).reshape(-1, 1, 2)
-    p1, st1, err = cv2.calcOpticalFlowPyrLK(previous_grey, grey, p0, None, **_LIPS_LK)
-    back, st2, _ = cv2.calcOpticalFlowPyrLK(grey, previous_grey, p1, None, **_LIPS_LK)
+    p0 = previous.of_frame(points).astype(np.float32).reshape(-1, 1, 2)
+    p1, st1, err = cv2.calcOpticalFlowPyrLK(previous.grey, current.grey, p0, None, **_LIPS_LK)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(current.grey, previous.grey, p1, None, **_LIPS_LK)
     fb2 = np.square(back - p0).sum(axis=2).ravel()  # squared forward-backward distance
     ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb2 < 1.0) & (err.ravel() < max_error)
-    return p1.reshape(-1, 2), ok
+    return current.to_frame(p1.reshape(-1, 2)), ok
 
 
 def rigid_shift(old: np.ndarray, new: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -62,18 +114,14 @@ class HeadTracker:
     #: The part of the face box searched for features: above the mouth.
     REGION = (0.15, 0.15, 0.85, 0.62)  # x0, y0, x1, y1 as fractions of the face box
 
-    #: (At half resolution the head tracker costs half as much, but its head pose moves
-    #: the feedback loop's camera less exactly: on the tpsmm clip the loop went from
-    #: 14.2 -> 12.2 % to 14.2 -> 16.6 %. It stays at full resolution.)
+    #: (At half resolution on every clip the head tracker costs half as much, but its head
+    #: pose moves the feedback loop's camera less exactly: on the tpsmm clip, whose face is
+    #: 232 pixels wide, the loop went from 14.2 -> 12.2 % to 14.2 -> 16.6 %. Faces are halved
+    #: only down to TRACKING_FACE_WIDTH.)
 
     def __init__(self):
         self.points: np.ndarray | None = None
-        self.window: tuple[int, int, int, int] | None = None
-        self.grey: np.ndarray | None = None
-
-    def _grey(self, bgr: np.ndarray) -> np.ndarray:
-        x0, y0, x1, y1 = self.window
-        return cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+        self.grey: GreyWindow | None = None  # the window the features are followed in
 
     def seed(self, bgr: np.ndarray, face: tuple[float, float, float, float]) -> bool:
         """Pick features inside ``face`` (x, y, w, h); False when too few are found."""
@@ -85,30 +133,35 @@ class HeadTracker:
         if x1 - x0 < 16 or y1 - y0 < 16:
             self.points = None
             return False
+        k = halvings(fw)
         rx0, ry0, rx1, ry1 = self.REGION
         ax0, ay0 = max(x0, int(fx + rx0 * fw)), max(y0, int(fy + ry0 * fh))
         ax1, ay1 = min(x1, max(ax0, int(fx + rx1 * fw))), min(y1, max(ay0, int(fy + ry1 * fh)))
         # Corners are looked for in that part only, but the crop keeps a few pixels around it:
         # the corner measure there reads its 3 x 3 derivatives, as it would in the whole face.
-        cx0, cy0 = max(x0, ax0 - 4), max(y0, ay0 - 4)
-        grey = cv2.cvtColor(bgr[cy0 : min(y1, ay1 + 4), cx0 : min(x1, ax1 + 4)], cv2.COLOR_BGR2GRAY)
-        mask = np.zeros_like(grey)
-        mask[ay0 - cy0 : ay1 - cy0, ax0 - cx0 : ax1 - cx0] = 255
+        margin = 4 << k
+        cx0, cy0 = max(x0, ax0 - margin), max(y0, ay0 - margin)
+        crop = GreyWindow(bgr, (cx0, cy0, min(x1, ax1 + margin), min(y1, ay1 + margin)), k)
+        mask = np.zeros_like(crop.grey)
+        mask[(ay0 - cy0) >> k : (ay1 - cy0) >> k, (ax0 - cx0) >> k : (ax1 - cx0) >> k] = 255
         found = cv2.goodFeaturesToTrack(
-            grey, maxCorners=24, qualityLevel=0.01, minDistance=max(3, int(fw / 16)), mask=mask
+            crop.grey,
+            maxCorners=24,
+            qualityLevel=0.01,
+            minDistance=max(3, int(fw * crop.scale / 16)),
+            mask=mask,
         )
         if found is None or len(found) < 6:
             self.points = None
             return False
-        points = found.reshape(-1, 2) + np.array([cx0, cy0], np.float32)
+        points = crop.to_frame(found.reshape(-1, 2))
         # Work in a window around the features with room for the head to move (a third of
         # the face): the whole face would make every pyramid dearer for nothing.
         pad = 0.35 * fw
         lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
         x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
         x1, y1 = min(w, int(hi[0]) + 1), min(h, int(hi[1]) + 1)
-        self.window = (x0, y0, x1, y1)
-        self.grey = self._grey(bgr)
+        self.grey = GreyWindow(bgr, (x0, y0, x1, y1), k)
         self.points = points
         return True
 
@@ -137,21 +190,20 @@ class HeadTracker:
         the features are lost (seed again)."""
         if self.points is None:
             return None
-        x0, y0, _, _ = self.window
-        grey = self._grey(bgr)
-        offset = np.array([x0, y0], np.float32)
+        grey = self.grey.same_frame(bgr)
         # Forward only: RANSAC below throws out the points a backward check would.
         p1, status, _ = cv2.calcOpticalFlowPyrLK(
-            self.grey, grey, (self.points - offset).reshape(-1, 1, 2), None, **_LK
+            self.grey.grey, grey.grey, self.grey.of_frame(self.points).reshape(-1, 1, 2), None, **_LK
         )
-        new = p1.reshape(-1, 2) + offset
+        new = grey.to_frame(p1.reshape(-1, 2))
         ok = status.ravel() == 1
         if ok.sum() < 5:
             self.points = None
             return None
         cv2.setRNGSeed(0)  # RANSAC draws at random: the same input must give the same head
+        # One pixel of the window Lucas-Kanade worked in.
         matrix, inliers = cv2.estimateAffinePartial2D(
-            self.points[ok], new[ok], method=cv2.RANSAC, ransacReprojThreshold=1.0
+            self.points[ok], new[ok], method=cv2.RANSAC, ransacReprojThreshold=1.0 / grey.scale
         )
         if matrix is None or not self._plausible(matrix):
             self.points = None

@@ -26,7 +26,7 @@ from .corners import refine_corners, side_skin
 from .kmeans import FACE, LIPS, KMeansParams, classify, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
-from .motion import HeadTracker, rigid_shift, track_points
+from .motion import GreyWindow, HeadTracker, halvings, rigid_shift, track_points
 from .small import clip, interp, median
 from .snake import (
     Contour,
@@ -223,7 +223,7 @@ class Tracker:
         # turned analysis region.
         self._mouth_size: tuple[float, float] | None = None
         self._lk_points: np.ndarray | None = None
-        self._grey: tuple[Box, np.ndarray] | None = None  # LK window and its grey crop
+        self._grey: GreyWindow | None = None  # the LK window around the last mouth, in grey
         self._shape: tuple[int, int] | None = None
         self._count = 0
 
@@ -425,11 +425,7 @@ class Tracker:
         # frame would cost more than the rest of the chain.
         links = None
         if not relock and self._box is not None and self._lk_points is not None and self._grey is not None:
-            (wx, wy, ww, wh), previous = self._grey
-            grey = cv2.cvtColor(bgr[wy : wy + wh, wx : wx + ww], cv2.COLOR_BGR2GRAY)
-            offset = np.array((wx, wy), np.float32)
-            new, ok = track_points(previous, grey, self._lk_points - offset)
-            new += offset
+            new, ok = track_points(self._grey, self._grey.same_frame(bgr), self._lk_points)
             shift = rigid_shift(self._lk_points, new, ok)
             x0, y0, x1, y1 = self._box
             self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
@@ -601,7 +597,8 @@ class Tracker:
         window = self._lk_window(bgr.shape)
         if window is not None:
             wx, wy, ww, wh = window
-            self._grey = (window, cv2.cvtColor(bgr[wy : wy + wh, wx : wx + ww], cv2.COLOR_BGR2GRAY))
+            face_width = self._face[2] if self._face is not None else 0.0
+            self._grey = GreyWindow(bgr, (wx, wy, wx + ww, wy + wh), halvings(face_width))
 
     def _implausible(self, region: LipRegion, lip: np.ndarray, scale: float, to_frame) -> str | None:
         x0, y0, x1, y1 = region.box

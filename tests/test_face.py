@@ -3,6 +3,7 @@ the re-check near a known face, and the head tracker between detections."""
 
 import cv2
 import numpy as np
+import pytest
 
 from liptrack.face import DETECTION_PASSES, _detect_in, detect_face, overlap
 from liptrack.footage import open_footage
@@ -47,10 +48,13 @@ def test_a_recheck_keeps_the_known_face_when_nothing_is_there(carphone):
     assert overlap(again, face) > 0.7
 
 
-def _head_step(carphone, radians: float = 0.0, zoom: float = 1.0):
-    """The head tracker seeded on the first frame, then fed that frame turned by ``radians``
-    and zoomed by ``zoom`` about the face: (the tracker, the similarity it measured or None)."""
+def _head_step(carphone, radians: float = 0.0, zoom: float = 1.0, enlarge: int = 1):
+    """The head tracker seeded on the first frame (enlarged ``enlarge`` times, as HD footage
+    of the same face), then fed that frame turned by ``radians`` and zoomed by ``zoom`` about
+    the face: (the tracker, the similarity it measured or None)."""
     image = first_frame(carphone)
+    if enlarge > 1:
+        image = cv2.resize(image, None, fx=enlarge, fy=enlarge, interpolation=cv2.INTER_CUBIC)
     face = detect_face(image)
     centre = (face[0] + face[2] / 2, face[1] + face[3] / 2)
     matrix = cv2.getRotationMatrix2D(centre, np.degrees(radians), zoom)
@@ -59,28 +63,47 @@ def _head_step(carphone, radians: float = 0.0, zoom: float = 1.0):
     return head, head.update(cv2.warpAffine(image, matrix, image.shape[1::-1], borderMode=cv2.BORDER_REFLECT))
 
 
-def test_the_head_tracker_follows_a_small_zoom_but_not_a_jump(carphone):
+@pytest.mark.parametrize("enlarge", [1, 6])
+def test_the_head_tracker_follows_a_small_zoom_but_not_a_jump(carphone, enlarge):
     """Real footage zoomed about the face: 1.5 % from one frame to the next is head motion and
     is measured; 8 % is no head (a lamp switched on, a cut: the features fail) and the
-    tracker gives no motion, to be seeded again, rather than a wrong head pose."""
-    head, matrix = _head_step(carphone, zoom=1.015)
+    tracker gives no motion, to be seeded again, rather than a wrong head pose. The same on
+    the frame enlarged six times (1056 x 864, a face of 370 pixels), where the tracker works on
+    halved grey windows."""
+    head, matrix = _head_step(carphone, zoom=1.015, enlarge=enlarge)
     assert matrix is not None
+    assert head.grey.halvings == (0 if enlarge == 1 else 1)
     assert abs(float(np.hypot(matrix[0, 0], matrix[1, 0])) - 1.015) < 0.005
-    head, matrix = _head_step(carphone, zoom=1.08)
+    head, matrix = _head_step(carphone, zoom=1.08, enlarge=enlarge)
     assert matrix is None and head.points is None
 
 
-def test_the_head_tracker_follows_a_jolt_but_not_a_spin(carphone):
+@pytest.mark.parametrize("enlarge", [1, 6])
+def test_the_head_tracker_follows_a_jolt_but_not_a_spin(carphone, enlarge):
     """A head rolls up to 0.076 rad (4.4 degrees) in one frame in the tpsmm clip's jolts: such
     a roll is measured (Lucas-Kanade's windows see a little less of it than there is: 0.075
-    here); 0.25 rad is no head."""
-    _, matrix = _head_step(carphone, radians=0.09)
+    here); 0.25 rad is no head. The same on the frame enlarged six times."""
+    _, matrix = _head_step(carphone, radians=0.09, enlarge=enlarge)
     assert matrix is not None
     # Beyond the former limit (0.06), within the present one; OpenCV's angle turns the other
     # way round from the image's y down.
     assert 0.06 < -float(np.arctan2(matrix[1, 0], matrix[0, 0])) < HeadTracker.MAX_ROLL_STEP
-    head, matrix = _head_step(carphone, radians=0.25)
+    head, matrix = _head_step(carphone, radians=0.25, enlarge=enlarge)
     assert matrix is None and head.points is None
+
+
+def test_the_head_tracker_measures_a_shift_on_hd_footage_in_frame_pixels(carphone):
+    """On the frame enlarged six times (halved grey windows) a shift of 7.5 frame pixels is
+    measured as 7.5 frame pixels, not in the halved window's pixels."""
+    image = cv2.resize(first_frame(carphone), None, fx=6, fy=6, interpolation=cv2.INTER_CUBIC)
+    face = detect_face(image)
+    head = HeadTracker()
+    assert head.seed(image, face)
+    moved = cv2.warpAffine(image, np.float32([[1, 0, 7.5], [0, 1, -3.0]]), image.shape[1::-1])
+    matrix = head.update(moved)
+    assert matrix is not None
+    np.testing.assert_allclose(matrix[:, 2], [7.5, -3.0], atol=0.3)
+    np.testing.assert_allclose(matrix[:, :2], np.eye(2), atol=0.005)
 
 
 def test_the_tracker_renews_head_features_before_they_run_out(carphone):
