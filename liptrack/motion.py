@@ -12,6 +12,7 @@ import math
 import cv2
 import numpy as np
 
+from .resample import halve
 from .small import median
 
 _LK = dict(
@@ -51,15 +52,12 @@ class GreyWindow:
 
     def __init__(self, bgr: np.ndarray, window: tuple[int, int, int, int], halvings: int = 0):
         x0, y0, x1, y1 = window
-        # Sides a multiple of 2^halvings: OpenCV halves an even side with a fast 2 x 2 mean,
-        # an odd one by its general area resampling, ten times dearer.
+        # Sides a multiple of 2^halvings (what the halvings cover): OpenCV halves an even
+        # side with a fast 2 x 2 mean, an odd one by its general area resampling, ten times dearer.
         unit = 1 << halvings
         x1, y1 = x1 - (x1 - x0) % unit, y1 - (y1 - y0) % unit
         self.window, self.halvings = (x0, y0, x1, y1), halvings
-        grey = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
-        for _ in range(halvings):
-            grey = cv2.resize(grey, (grey.shape[1] // 2, grey.shape[0] // 2), interpolation=cv2.INTER_AREA)
-        self.grey = grey
+        self.grey = halve(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY), halvings)
         self.scale = 0.5**halvings
         self._origin = np.array([x0, y0], np.float32)
 

@@ -27,6 +27,7 @@ from .kmeans import FACE, LIPS, KMeansParams, classify, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
 from .motion import GreyWindow, HeadTracker, halvings, rigid_shift, track_points
+from .resample import halve, halvings_below
 from .small import clip, interp, median
 from .snake import (
     Contour,
@@ -375,7 +376,23 @@ class Tracker:
         # frame -> work: turn by -tilt about the mouth's centre, scale, centre in the region.
         a, b = scale * c, scale * s
         matrix = np.array([[a, b, cu - a * cx - b * cy], [-b, a, cv + b * cx - a * cy]])
-        image = cv2.warpAffine(bgr, matrix, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        times = halvings_below(scale)
+        if times:
+            # A bilinear warp reducing more than twice skips pixels (their noise aliases into the
+            # hue): the part of the frame the region covers is halved first, then warped.
+            unit = 1 << times
+            outline = np.float32([[[0, 0], [size[0], 0], [0, size[1]], size]])
+            corners = cv2.transform(outline, cv2.invertAffineTransform(matrix))[0]
+            (sx0, sy0), (sx1, sy1) = corners.min(axis=0) - 2 * unit, corners.max(axis=0) + 2 * unit
+            sx0, sy0 = max(0, int(sx0)), max(0, int(sy0))
+            source = halve(bgr[sy0 : max(sy0, int(sy1)), sx0 : max(sx0, int(sx1))], times)
+            # Halved pixel u -> frame pixel unit * u + x0 + (unit - 1) / 2.
+            half_px = 0.5 * (unit - 1)
+            from_halved = np.array([[unit, 0.0, sx0 + half_px], [0.0, unit, sy0 + half_px], [0.0, 0.0, 1.0]])
+            warp = matrix @ from_halved
+        else:
+            source, warp = bgr, matrix
+        image = cv2.warpAffine(source, warp, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
         def to_work(x, y):
             x, y = np.asarray(x) - cx, np.asarray(y) - cy
@@ -453,14 +470,17 @@ class Tracker:
             sx = scale
         else:
             rx, ry, rw, rh = roi
-            crop = bgr[ry : ry + rh, rx : rx + rw]
-            if scale != 1.0:
-                size = (max(8, round(rw * scale)), max(8, round(rh * scale)))
-                image = cv2.resize(
-                    crop, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
-                )
-            else:
-                image = crop
+            # Halved first when reduced more than twice (OpenCV's area resampling costs ten
+            # times as much as its 2 x 2 means); the region is then what the halvings cover.
+            times = halvings_below(scale)
+            while times and min(rw, rh) >> times < 8:
+                times -= 1
+            image = halve(bgr[ry : ry + rh, rx : rx + rw], times)
+            rw, rh = (rw >> times) << times, (rh >> times) << times
+            size = (max(8, round(rw * scale)), max(8, round(rh * scale)))
+            if scale != 1.0 and size != image.shape[1::-1]:
+                resampling = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+                image = cv2.resize(image, size, interpolation=resampling)
             sx, sy = image.shape[1] / rw, image.shape[0] / rh
 
             def to_frame(x, y):
