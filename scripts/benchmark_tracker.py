@@ -40,33 +40,46 @@ from liptrack.tracker import POINT_NAMES, STAGES, TRACKED, Tracker, TrackerParam
 CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")
 
 
-def time_clip(path: Path, repeat: int):
-    """Decode once (timed), then track the decoded frames ``repeat`` times (timed per stage).
-
-    Two totals: the best run's mean, and the mean over frames of each frame's fastest
-    run, which leaves out most of what other tenants of a shared machine take (the same
-    frames, the same work, so the fastest of a frame's runs is its cost undisturbed).
-    """
-    footage = open_footage(path)
-    t0 = time.perf_counter()
-    frames = list(footage)
-    decode_ms = (time.perf_counter() - t0) * 1e3 / len(frames)
+def time_frames(images, fps: float, repeat: int):
+    """Track ``images`` ``repeat`` times (timed per stage): the best run's results, its mean
+    per frame, the mean over frames of each frame's fastest run (which leaves out most of
+    what other tenants of a shared machine take: the same frames, the same work, so the
+    fastest of a frame's runs is its cost undisturbed), and the best run's stages."""
     best = None
-    fastest = np.full(len(frames), np.inf)
+    fastest = np.full(len(images), np.inf)
     for _ in range(repeat):
-        tracker = Tracker(fps=footage.fps)
+        tracker = Tracker(fps=fps)
         results = []
         t0 = time.perf_counter()
-        for i, f in enumerate(frames):
+        for i, image in enumerate(images):
             t1 = time.perf_counter()
-            results.append(tracker.track(f.image, f.index, f.time))
+            results.append(tracker.track(image, i, i / fps))
             fastest[i] = min(fastest[i], time.perf_counter() - t1)
-        total = (time.perf_counter() - t0) * 1e3 / len(frames)
+        total = (time.perf_counter() - t0) * 1e3 / len(images)
         if best is None or total < best[0]:
             best = (total, results)
     total, results = best
     stages = {s: float(np.mean([r.timings.get(s, 0.0) for r in results])) for s in STAGES}
-    return frames, results, decode_ms, total, float(fastest.mean() * 1e3), stages
+    return results, total, float(fastest.mean() * 1e3), stages
+
+
+def time_clip(path: Path, repeat: int):
+    """Decode once (timed), then track the decoded frames ``repeat`` times (see time_frames)."""
+    footage = open_footage(path)
+    t0 = time.perf_counter()
+    frames = list(footage)
+    decode_ms = (time.perf_counter() - t0) * 1e3 / len(frames)
+    results, total, undisturbed, stages = time_frames([f.image for f in frames], footage.fps, repeat)
+    return frames, results, decode_ms, total, undisturbed, stages
+
+
+#: HD footage: the dev clips enlarged (bicubic) so their faces are 440-700 pixels wide, as in
+#: 1080p footage of a speaker; the chain must cost about what it does at their own size.
+HD_ENLARGEMENT = 3
+
+
+def _enlarged(image: np.ndarray, times: float = HD_ENLARGEMENT) -> np.ndarray:
+    return cv2.resize(image, None, fx=times, fy=times, interpolation=cv2.INTER_CUBIC)
 
 
 #: Head roll robustness: each dev clip turned about the frame's centre by an angle growing
@@ -106,6 +119,13 @@ def _jpeg(image: np.ndarray, quality: int) -> np.ndarray:
     return cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1], cv2.IMREAD_COLOR)
 
 
+def _hd_noisy(image: np.ndarray, rng) -> np.ndarray:
+    """Enlarged to HD, with noise at that size (a sensor's, which the reduction to the working
+    scale must average, not alias)."""
+    large = _enlarged(image)
+    return np.clip(large + rng.normal(0.0, 10.0, large.shape), 0, 255).astype(np.uint8)
+
+
 def _shifted(image: np.ndarray, bgr) -> np.ndarray:
     return np.clip(image.astype(np.int16) + np.array(bgr, np.int16), 0, 255).astype(np.uint8)
 
@@ -127,6 +147,7 @@ ALTERATIONS = (
     ),
     ("JPEG quality 20", 1.0, lambda f, rng: _jpeg(f, 20)),
     ("blur (sigma 1.5)", 1.0, lambda f, rng: cv2.GaussianBlur(f, (0, 0), 1.5)),
+    (f"HD: {HD_ENLARGEMENT} times the size, sensor noise (sigma 10)", float(HD_ENLARGEMENT), _hd_noisy),
 )
 
 
@@ -246,6 +267,28 @@ def main() -> int:
                         for d in ROLL_RAMPS
                     ],
                 )
+            )
+    hd = [p for p in clips if p.name in CLIPS]
+    if hd:
+        lines += [
+            "",
+            f"### HD footage: the dev clips enlarged {HD_ENLARGEMENT} times",
+            "",
+            "Lucas-Kanade's grey windows and the region of interest are reduced by halvings to the",
+            "face's working size, so the chain should cost about what it does at the clips' own size.",
+            "",
+            "| clip | size | framing | chain | chain, per-frame best | chain fps | lost |",
+            "|---" * 7 + "|",
+        ]
+        for path in hd:
+            footage = open_footage(path)
+            images = [_enlarged(f.image) for f in footage]
+            results, total, undisturbed, stages = time_frames(images, footage.fps, max(1, args.repeat // 2))
+            h, w = images[0].shape[:2]
+            lost = sum(not r.tracked for r in results)
+            lines.append(
+                f"| {path.name} | {w}x{h} | {stages['framing']:.3f} | {total:.2f} | {undisturbed:.2f} "
+                f"| {1000 / undisturbed:.0f} | {lost} |"
             )
     if grid_ms:
         lines += [
