@@ -15,14 +15,9 @@ import numpy as np
 from .resample import halve
 from .small import median
 
-#: The head's features. Two pyramid levels (maxLevel 1) reach the head's motion between frames,
-#: tpsmm's jolts included (at most 8 pixels), and a third costs 10-15 % more for nothing:
-#: measured with three, the dev clips' medians were 3.87 / 5.08 / 5.70 % (two: 3.86 / 5.08 /
-#: 5.59, and the feedback loop's tpsmm 5.48 -> 5.27), the rolling-head and synthetic figures
-#: the same to 0.06 % and 1 FAPU.
 _LK = dict(
     winSize=(15, 15),
-    maxLevel=1,
+    maxLevel=2,
     criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03),
 )
 #: The lips' contour points: an 11-pixel window costs half a 15-pixel one and, measured
@@ -32,7 +27,7 @@ _LK = dict(
 #: pyramid levels are enough for the lips' motion between frames (the GRID clips and the
 #: synthetic bench track identically with three; tpsmm median 8.15 -> 8.09 %; one level
 #: loses on tpsmm, mean 9.3 -> 9.6 %).
-_LIPS_LK = dict(_LK, winSize=(11, 11))
+_LIPS_LK = dict(_LK, winSize=(11, 11), maxLevel=1)
 
 
 #: Lucas-Kanade's cost grows with the pixels of its window, which grow with the square of the
