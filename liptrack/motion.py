@@ -12,7 +12,7 @@ import math
 import cv2
 import numpy as np
 
-from .resample import halve
+from .resample import halve, halvings_below
 from .small import median
 
 _LK = dict(
@@ -40,10 +40,7 @@ TRACKING_FACE_WIDTH = 150
 
 def halvings(face_width: float) -> int:
     """How many times a grey window is halved for a face ``face_width`` pixels wide."""
-    k = 0
-    while face_width / 2 ** (k + 1) >= TRACKING_FACE_WIDTH:
-        k += 1
-    return k
+    return halvings_below(TRACKING_FACE_WIDTH / face_width) if face_width > 0 else 0
 
 
 class GreyWindow:
@@ -52,8 +49,7 @@ class GreyWindow:
 
     def __init__(self, bgr: np.ndarray, window: tuple[int, int, int, int], halvings: int = 0):
         x0, y0, x1, y1 = window
-        # Sides a multiple of 2^halvings (what the halvings cover): OpenCV halves an even
-        # side with a fast 2 x 2 mean, an odd one by its general area resampling, ten times dearer.
+        # The window is what the halvings cover (see resample.halve): sides a multiple of 2^halvings.
         unit = 1 << halvings
         x1, y1 = x1 - (x1 - x0) % unit, y1 - (y1 - y0) % unit
         self.window, self.halvings = (x0, y0, x1, y1), halvings

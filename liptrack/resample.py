@@ -13,9 +13,9 @@ import numpy as np
 
 def halve(image: np.ndarray, times: int) -> np.ndarray:
     """``image`` halved ``times`` times. An odd last row or column is left out at each
-    halving: halved pixel (i, j) is then the mean of pixels 2i..2i+1, 2j..2j+1, which keeps
-    the maps between the two images exact (``times`` halvings cover (side >> times) << times
-    of each side)."""
+    halving (OpenCV halves an odd side by its general area resampling, ten times dearer):
+    halved pixel (i, j) is the mean of pixels 2i..2i+1, 2j..2j+1, which keeps the maps
+    between the two images exact; ``times`` halvings cover (side >> times) << times of a side."""
     for _ in range(times):
         h, w = image.shape[:2]
         image = cv2.resize(image[: h & ~1, : w & ~1], (w // 2, h // 2), interpolation=cv2.INTER_AREA)

@@ -385,7 +385,11 @@ class Tracker:
             corners = cv2.transform(outline, cv2.invertAffineTransform(matrix))[0]
             (sx0, sy0), (sx1, sy1) = corners.min(axis=0) - 2 * unit, corners.max(axis=0) + 2 * unit
             sx0, sy0 = max(0, int(sx0)), max(0, int(sy0))
-            source = halve(bgr[sy0 : max(sy0, int(sy1)), sx0 : max(sx0, int(sx1))], times)
+            source = bgr[sy0 : max(sy0, int(sy1)), sx0 : max(sx0, int(sx1))]
+            while times and min(source.shape[:2]) >> times < 2:  # a region run off the frame
+                times -= 1
+            unit = 1 << times
+            source = halve(source, times)
             # Halved pixel u -> frame pixel unit * u + x0 + (unit - 1) / 2.
             half_px = 0.5 * (unit - 1)
             from_halved = np.array([[unit, 0.0, sx0 + half_px], [0.0, unit, sy0 + half_px], [0.0, 0.0, 1.0]])
