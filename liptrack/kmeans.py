@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 LIPS, FACE, BACKGROUND = 0, 1, 2
 CLASS_NAMES = ("lips", "face", "background")
@@ -161,6 +162,41 @@ def classify(
     return table[keys], new
 
 
+@njit(cache=True)
+def _lloyd_steps(m, d, weight, c, unscale, iterations, tolerance):
+    """Weighted Lloyd iterations from centres ``c`` (3, 2, in the scaled feature space) over
+    bins with features (m, d) and counts ``weight``; the background centre stays at (255, 0).
+    Returns the bins' labels (nearest centre, the first of equals) and the centres."""
+    labels = np.zeros(m.size, np.intp)
+    c = c.copy()
+    for _ in range(iterations):
+        sums = np.zeros((3, 3))  # per class: weight, weighted sums of m and d
+        for b in range(m.size):
+            best, label = np.inf, 0
+            for k in range(3):
+                # |x - c|^2 less |x|^2, the same for every class
+                distance = c[k, 0] * c[k, 0] + c[k, 1] * c[k, 1] - 2.0 * (m[b] * c[k, 0] + d[b] * c[k, 1])
+                if distance < best:
+                    best, label = distance, k
+            labels[b] = label
+            sums[label, 0] += weight[b]
+            sums[label, 1] += weight[b] * m[b]
+            sums[label, 2] += weight[b] * d[b]
+        moved = 0.0
+        for k in range(3):
+            if k == BACKGROUND:
+                new0, new1 = 255.0, 0.0
+            elif sums[k, 0] > 0:
+                new0, new1 = sums[k, 1] / sums[k, 0], sums[k, 2] / sums[k, 0]
+            else:
+                new0, new1 = c[k, 0], c[k, 1]
+            moved = max(moved, abs(new0 - c[k, 0]) * unscale[0], abs(new1 - c[k, 1]) * unscale[1])
+            c[k, 0], c[k, 1] = new0, new1
+        if moved < tolerance:
+            break
+    return labels, c
+
+
 def _lloyd(features, centres: np.ndarray, params: KMeansParams):
     """Weighted Lloyd iterations over histogram bins from ``centres``.
 
@@ -169,34 +205,14 @@ def _lloyd(features, centres: np.ndarray, params: KMeansParams):
     m, d_raw, weight = features
     m = m.astype(np.float64)
     w = float(params.deviation_weight)
-    d = d_raw * w
-    # Squared distances through |x - c|^2 = |x|^2 - 2 x.c + |c|^2 (|x|^2 is the same for
-    # every class), and the class sums through one product with the one-hot labels:
-    # a few array operations per iteration on these few hundred bins.
-    x = np.empty((len(m), 2))
-    x[:, 0], x[:, 1] = m, d
-    sums_of = np.empty((len(m), 3))
-    sums_of[:, 0] = weight
-    np.multiply(x, weight[:, None], out=sums_of[:, 1:])
-    classes = np.arange(3)[:, None]
-    # Centres in the same scaled space as the features; `unscale` brings them back.
+    # The deviation scaled by its weight: plain squared distances in that space. The
+    # background centre stays at the saturated hue: every non-reddish or very dark pixel
+    # has U = 255 exactly (Eq. 2), so that class is known a priori. A free centre would,
+    # in a tight region with no real background, split the skin or the lips into two
+    # classes instead.
     unscale = np.array([1.0, 1.0 / w])
     c = centres.astype(np.float64) * (1.0, w)
-    labels = np.zeros(m.shape, np.intp)
-    for _ in range(params.iterations):
-        labels = (x @ (-2.0 * c.T) + (c * c).sum(axis=1)).argmin(axis=1)
-        stats = (labels == classes) @ sums_of  # per class: weight, weighted sums of m, d
-        counts = stats[:, :1]
-        new = np.where(counts > 0, stats[:, 1:] / np.maximum(counts, 1.0), c)
-        # The background centre stays at the saturated hue: every non-reddish or very
-        # dark pixel has U = 255 exactly (Eq. 2), so that class is known a priori. A
-        # free centre would, in a tight region with no real background, split the
-        # skin or the lips into two classes instead.
-        new[BACKGROUND] = (255.0, 0.0)
-        done = float((np.abs(new - c) * unscale).max()) < params.tolerance
-        c = new
-        if done:
-            break
+    labels, c = _lloyd_steps(m, d_raw * w, weight, c, unscale, params.iterations, params.tolerance)
     centres = c * unscale
     # Keep the semantic order: lips have the lowest hue, background the highest.
     order = np.argsort(centres[:, 0], kind="stable")

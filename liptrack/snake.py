@@ -24,8 +24,9 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
+from numba import njit
 
-from .small import clip, interp, median
+from .small import interp, median
 
 
 @dataclass(frozen=True)
@@ -105,20 +106,70 @@ def gradient_maps(hue: np.ndarray, luminance: np.ndarray, smoothing: float):
     return hue_dy, lum_dy, lum_smooth / lum_scale
 
 
-def _force_columns(potentials: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    """-dP/dy of both curves' potentials ((2, H, W), one map per curve) at the snake's
-    abscissae, side by side: (H, 2n) columns, sampled by linear interpolation in x."""
-    _, h, w = potentials.shape
-    x = clip(xs, 0.0, w - 1.001)
-    x0 = x.astype(np.intp)
-    fx = (x - x0).astype(np.float32)
-    cols = potentials[:, :, x0] * (1 - fx) + potentials[:, :, x0 + 1] * fx  # (2, H, n)
-    cols = cols.transpose(1, 0, 2).reshape(h, -1)
-    force = np.empty_like(cols)
-    force[0] = force[-1] = 0.0
-    np.subtract(cols[:-2], cols[2:], out=force[1:-1])
-    force[1:-1] *= 0.5
-    return force
+@njit(cache=True)
+def _force(potentials, curve, x0, fx, y):
+    """-dP/dy of curve ``curve``'s potential at (x0 + fx, y): central differences down the
+    column (interpolated linearly in x), zero on the first and last rows, interpolated
+    linearly in y."""
+    rows = potentials.shape[1]
+
+    def column(r):
+        return potentials[curve, r, x0] * (1.0 - fx) + potentials[curve, r, x0 + 1] * fx
+
+    def slope(r):
+        return 0.0 if r == 0 or r == rows - 1 else 0.5 * (column(r - 1) - column(r + 1))
+
+    row = int(y)
+    return slope(row) + (slope(row + 1) - slope(row)) * (y - row)
+
+
+@njit(cache=True)
+def _iterate_pair(y, potentials, xs, free, keep, constant, floor, ceiling, iterations, tolerance):
+    """converge_pair's iterations on ``y`` (2n: the upper curve, then the lower), in place:
+    the semi-implicit step new = free @ (keep y + f(y)) + constant, then the curves kept in
+    order and between ``floor`` and ``ceiling`` (n,; empty: none). Returns the iterations
+    used, or -1 when a point is not a number (a diverged snake).
+
+    (Compiled: in numpy each of an iteration's dozen steps on these 32 numbers costs more in
+    the call than in the arithmetic; see small.py.)"""
+    m = y.size
+    n = m // 2
+    _, rows, width = potentials.shape
+    top = rows - 1.001  # y stays below the last row, so the row below it can be read
+    x0 = np.empty(n, np.intp)
+    fx = np.empty(n)
+    for i in range(n):
+        x = min(max(xs[i], 0.0), width - 1.001)
+        x0[i] = int(x)
+        fx[i] = x - x0[i]
+    rhs = np.empty(m)
+    new = np.empty(m)
+    used = 0
+    for it in range(1, iterations + 1):
+        used = it
+        for i in range(m):
+            if not np.isfinite(y[i]):
+                return -1
+            k = i % n
+            rhs[i] = keep * y[i] + _force(potentials, i // n, x0[k], fx[k], min(max(y[i], 0.0), top))
+        moved = 0.0
+        for i in range(m):
+            total = constant[i]
+            for j in range(m):
+                total += free[i, j] * rhs[j]
+            new[i] = total
+        for i in range(n):
+            if floor.size:
+                new[i] = max(new[i], floor[i])
+            if ceiling.size:
+                new[n + i] = min(new[n + i], ceiling[i])
+            new[n + i] = max(new[n + i], new[i])
+        for i in range(m):
+            moved = max(moved, abs(new[i] - y[i]))
+            y[i] = new[i]
+        if moved < tolerance:
+            break
+    return used
 
 
 def converge_pair(
@@ -142,41 +193,25 @@ def converge_pair(
     """
     n = len(xs)
     free, row_sums, ends, ends_at = _pair_system(n, params.elasticity, params.curvature, params.step)
-    # Force columns side by side, (H, 2n), read through flat indices.
-    columns = _force_columns(potentials, xs)
-    rows, width = columns.shape
-    flat = columns.ravel()
-    # The step from each row to the next, for the linear interpolation in y (the last
-    # row's is never read: y stays below rows - 1).
-    slope = np.concatenate([flat[width:] - flat[:-width], np.zeros(width, flat.dtype)])
-    index = np.arange(2 * n)
-    top = rows - 1.001
     pull = params.centre_pull if centre_pull is None else centre_pull
     y = np.concatenate([upper, lower]).astype(np.float64)
     # new = free @ rhs + constant with rhs = (step - pull) y + f: see _pair_system.
     constant = row_sums * (pull * centre_y) + ends @ y[ends_at]
-    keep = params.step - pull
-    it = 0
-    # Raw ufuncs in this loop: the numpy wrappers (np.clip, ndarray.max) cost more than
-    # the arithmetic on 32 numbers.
-    maximum, minimum, absolute = np.maximum, np.minimum, np.absolute
-    largest = np.maximum.reduce
-    for it in range(1, params.iterations + 1):  # noqa: B007 (returned: iterations used)
-        yc = clip(y, 0.0, top)
-        y0 = yc.astype(np.intp)
-        at = y0 * width + index
-        f = flat.take(at) + slope.take(at) * (yc - y0)
-        new = free @ (keep * y + f) + constant
-        up, lo = new[:n], new[n:]
-        if floor is not None:
-            maximum(up, floor, out=up)
-        if ceiling is not None:
-            minimum(lo, ceiling, out=lo)
-        maximum(lo, up, out=lo)
-        moved = largest(absolute(new - y))
-        y = new
-        if moved < params.tolerance:
-            break
+    none = np.empty(0)
+    it = _iterate_pair(
+        y,
+        potentials,
+        np.asarray(xs, np.float64),
+        free,
+        params.step - pull,
+        constant,
+        none if floor is None else np.asarray(floor, np.float64),
+        none if ceiling is None else np.asarray(ceiling, np.float64),
+        params.iterations,
+        params.tolerance,
+    )
+    if it < 0:
+        raise ValueError("snake diverged")
     return y[:n], y[n:], it
 
 

@@ -3,7 +3,8 @@
     python scripts/build_extension.py [--platform linux-x64 ...] [--out build]
 
 Stages addon/liptrack_blender with the default rig's files, the liptrack wheel (built from
-this checkout) and the OpenCV wheel of each platform (downloaded from PyPI once, kept in
+this checkout) and the wheels of each platform that the core needs and Blender lacks (OpenCV,
+numba and its llvmlite, at the versions installed here; downloaded from PyPI once, kept in
 build/wheels-cache; numpy is not bundled: Blender ships it), writes the manifest's
 ``platforms`` and ``wheels``, then runs the extension tool that ships inside the bpy wheel
 (``blender_ext.py build --split-platforms`` and ``validate``). Prints the zips.
@@ -63,21 +64,32 @@ WHEEL_NAME = {
 }
 
 
-def opencv_wheel(platform: str, cache: Path) -> Path:
+def bundled() -> list[tuple[str, str]]:
+    """(requirement, wheel file prefix) of the wheels bundled beside liptrack's: OpenCV at its
+    pin, numba and llvmlite at the versions installed here (pyproject.toml pins numba)."""
+    from importlib.metadata import version
+
+    return [
+        (OPENCV, "opencv_python_headless-"),
+        (f"numba=={version('numba')}", f"numba-{version('numba')}-"),
+        (f"llvmlite=={version('llvmlite')}", f"llvmlite-{version('llvmlite')}-"),
+    ]
+
+
+def platform_wheel(requirement: str, prefix: str, platform: str, cache: Path) -> Path:
+    """The wheel of ``requirement`` for ``platform`` (Blender's Python: CPython 3.11)."""
+
     def found():
-        return [
-            p
-            for p in cache.glob("opencv_python_headless-*.whl")
-            if all(w in p.name for w in WHEEL_NAME[platform])
-        ]
+        return [p for p in cache.glob(prefix + "*.whl") if all(w in p.name for w in WHEEL_NAME[platform])]
 
     if not found():
         tag = PLATFORMS[platform]
         _pip(
-            "download", "-q", OPENCV, "--no-deps", "--only-binary=:all:", "--platform", tag, "-d", str(cache)
-        )
+            "download", "-q", requirement, "--no-deps", "--only-binary=:all:", "--platform", tag,
+            "--python-version", "3.11", "--implementation", "cp", "-d", str(cache),
+        )  # fmt: skip
     if not found():
-        raise BuildError(f"no {OPENCV} wheel for {platform} on PyPI")
+        raise BuildError(f"no {requirement} wheel for {platform} on PyPI")
     return found()[0]
 
 
@@ -98,7 +110,8 @@ def stage(out: Path, platforms: list[str]) -> Path:
     cache = out / "wheels-cache"
     cache.mkdir(parents=True, exist_ok=True)
     for platform in platforms:
-        shutil.copy2(opencv_wheel(platform, cache), wheels)
+        for requirement, prefix in bundled():
+            shutil.copy2(platform_wheel(requirement, prefix, platform, cache), wheels)
     listed = sorted(f"./wheels/{p.name}" for p in wheels.glob("*.whl"))
     manifest = staging / "blender_manifest.toml"
     text = manifest.read_text()

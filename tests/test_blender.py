@@ -104,7 +104,7 @@ def extension(tmp_path_factory):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     out = tmp_path_factory.mktemp("extension")
-    # The OpenCV wheel is downloaded once into build/ (kept between runs), then copied.
+    # The bundled wheels are downloaded once into build/ (kept between runs), then copied.
     cache = ROOT / "build" / "wheels-cache"
     cache.mkdir(parents=True, exist_ok=True)
     (out / "wheels-cache").symlink_to(cache, target_is_directory=True)
@@ -133,7 +133,7 @@ def in_blender(extension, carphone, tmp_path_factory):
     return json.loads((out / "result.json").read_text()), out
 
 
-def test_zip_validates_and_bundles_opencv_not_numpy(extension):
+def test_zip_validates_and_bundles_opencv_and_numba_not_numpy(extension):
     module, zips = extension
     import zipfile
 
@@ -141,6 +141,9 @@ def test_zip_validates_and_bundles_opencv_not_numpy(extension):
     names = zipfile.ZipFile(zips[0]).namelist()
     wheels = [n for n in names if n.startswith("wheels/")]
     assert any("opencv_python_headless" in n and "manylinux" in n for n in wheels)
+    # The compiled loops' compiler, for Blender's Python (CPython 3.11).
+    assert any(n.startswith("wheels/numba-") and "cp311" in n and "manylinux" in n for n in wheels)
+    assert any(n.startswith("wheels/llvmlite-") and "cp311" in n and "manylinux" in n for n in wheels)
     assert any(n.startswith("wheels/liptrack-") for n in wheels)
     assert not any("numpy" in n for n in wheels)
     assert "blender_manifest.toml" in names and "rigs/default_head.usdc" in names

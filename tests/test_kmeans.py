@@ -72,3 +72,28 @@ def test_a_drifted_warm_start_is_abandoned():
     classes, centres = classify(hue, drifted)
     assert (classes == LIPS).mean() < 0.2
     assert abs(centres[LIPS, 0] - 150) < 10
+
+
+def test_the_lloyd_steps_are_lloyds_on_weighted_bins():
+    """The compiled steps against Lloyd's algorithm written out with numpy: the same labels
+    (nearest centre, the first of equals) and centres (weighted means; background pinned)."""
+    from liptrack.kmeans import _lloyd_steps
+
+    rng = np.random.default_rng(4)
+    m = np.concatenate([rng.normal(160, 6, 80), rng.normal(200, 4, 300), np.full(20, 255.0)])
+    d = np.abs(rng.normal(0, 6, m.size))
+    weight = rng.integers(1, 30, m.size).astype(np.float64)
+    c = np.array([[150.0, 4.0], [210.0, 2.0], [255.0, 0.0]])
+    labels, centres = _lloyd_steps(m, d, weight, c, np.ones(2), 20, 1e-9)
+    x, expected = np.stack([m, d], axis=1), c.copy()
+    for _ in range(20):
+        near = np.argmin(((x[:, None, :] - expected[None]) ** 2).sum(axis=2), axis=1)
+        new = expected.copy()
+        for k in (LIPS, FACE):
+            new[k] = (x[near == k] * weight[near == k, None]).sum(axis=0) / weight[near == k].sum()
+        if np.abs(new - expected).max() < 1e-9:
+            break
+        expected = new
+    np.testing.assert_array_equal(labels, near)
+    np.testing.assert_allclose(centres, expected, atol=1e-6)
+    assert 155 < centres[LIPS, 0] < 165 and 195 < centres[FACE, 0] < 205

@@ -11,6 +11,7 @@ from liptrack.snake import (
     Contour,
     SnakeParams,
     converge_outer,
+    converge_pair,
     edge_potentials,
     gradient_maps,
     initial_outer,
@@ -241,3 +242,16 @@ def test_a_lifted_outer_upper_curve_converges_on_the_upper_lip():
     lifted = lift_outer_upper(stuck, 12.0, maps, 190.0, SnakeParams())
     assert np.abs(lifted.upper - true_up)[1:-1].max() < 1.5
     np.testing.assert_array_equal(lifted.lower, true_lo)
+
+
+def test_a_snake_that_is_not_a_number_is_reported_not_run():
+    """A start with NaN (a diverged fit upstream) raises the chain's ValueError, which the
+    tracker turns into a lost frame, instead of reading the force maps at an undefined row."""
+    maps = np.zeros((2, 40, 60), np.float32)
+    xs = np.linspace(10, 50, 16)
+    upper, lower = np.full(16, 15.0), np.full(16, 25.0)
+    up, lo, it = converge_pair(upper, lower, xs, maps, 20.0, SnakeParams())
+    assert np.isfinite(up).all() and np.isfinite(lo).all() and it >= 1
+    upper[5] = np.nan
+    with pytest.raises(ValueError, match="diverged"):
+        converge_pair(upper, lower, xs, maps, 20.0, SnakeParams())
