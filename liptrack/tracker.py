@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import cv2
 import numpy as np
+from numba import njit
 
 from . import face as face_framing
 from .corners import refine_corners, side_skin
@@ -663,17 +664,16 @@ def _corners_and_profiles(mask: np.ndarray, box):
 
 
 class _MiddleThird(NamedTuple):
-    """The mouth's middle third, where the lips' thickness and the teeth are read: per
-    column of it, the outer curves' rows; the maps there (views, not copies); the pixels
-    between the curves; the mean luminance of the lip pixels among them."""
+    """The mouth's middle third, where the lips' thickness and the teeth are read: its first
+    column, per column of it the outer curves' rows and the mean luminance of the lip pixels
+    between them, and the maps (whole)."""
 
+    first: int
     top: np.ndarray  # (n,) int
     bottom: np.ndarray  # (n,) int
-    rows: np.ndarray  # (H, 1): the row index
-    inside: np.ndarray  # (H, n) bool
-    mask: np.ndarray  # (H, n) bool: the lip map
-    luminance: np.ndarray  # (H, n)
-    hue: np.ndarray  # (H, n)
+    mask: np.ndarray  # (H, W) bool: the lip map
+    luminance: np.ndarray  # (H, W)
+    hue: np.ndarray  # (H, W)
     lip_luminance: np.ndarray  # (n,)
 
 
@@ -687,15 +687,85 @@ def _middle_third(
     c0, c1 = max(0, int(np.ceil(xs[0] + third))), min(w - 1, int(xs[-1] - third))
     if c1 < c0:
         return None
-    cols, x = slice(c0, c1 + 1), np.arange(c0, c1 + 1)
-    top = clip(np.rint(interp(x, xs, outer.upper)), 0, h - 1).astype(int)
-    bottom = clip(np.rint(interp(x, xs, outer.lower)), 0, h - 1).astype(int)
-    rows = np.arange(h)[:, None]
-    inside = (rows >= top) & (rows <= bottom)
-    lips, lum = mask[:, cols], luminance[:, cols]
-    lip = inside & lips
-    lip_lum = (lum * lip).sum(axis=0) / np.maximum(1, lip.sum(axis=0))
-    return _MiddleThird(top, bottom, rows, inside, lips, lum, hue[:, cols], lip_lum)
+    x = np.arange(c0, c1 + 1)
+    top = clip(np.rint(interp(x, xs, outer.upper)), 0, h - 1).astype(np.intp)
+    bottom = clip(np.rint(interp(x, xs, outer.lower)), 0, h - 1).astype(np.intp)
+    return _MiddleThird(
+        c0, top, bottom, mask, luminance, hue, _lip_luminance(mask, luminance, c0, top, bottom)
+    )
+
+
+# The middle third's column scans, compiled: a few dozen columns of a few dozen rows each,
+# where numpy's per-call cost is most of the work (see snake._iterate_pair).
+
+
+@njit(cache=True)
+def _lip_luminance(mask, luminance, first, top, bottom):
+    """Per column, the mean luminance of the lip pixels between the outer curves (0 without)."""
+    out = np.empty(top.size)
+    for j in range(top.size):
+        total, count = 0.0, 0
+        for r in range(top[j], bottom[j] + 1):
+            if mask[r, first + j]:
+                total += luminance[r, first + j]
+                count += 1
+        out[j] = total / max(1, count)
+    return out
+
+
+@njit(cache=True)
+def _teeth_runs(hue, luminance, lip_luminance, first, top, hue_above, reach):
+    """Per column, how far the run of teeth that starts within ``reach`` rows above the outer
+    upper curve reaches above it (rows), or -1 where none does. Teeth: a hue above
+    ``hue_above`` and brighter than the column's lip pixels."""
+    out = np.full(top.size, -1, np.intp)
+    for j in range(top.size):
+        c = first + j
+        start = -1
+        for r in range(top[j] - 1, max(top[j] - reach, 0) - 1, -1):
+            if hue[r, c] > hue_above and luminance[r, c] > lip_luminance[j]:
+                start = r
+                break
+        if start < 0:
+            continue
+        run_top = 0
+        for r in range(start - 1, -1, -1):
+            if not (hue[r, c] > hue_above and luminance[r, c] > lip_luminance[j]):
+                run_top = r + 1
+                break
+        out[j] = top[j] - run_top
+    return out
+
+
+@njit(cache=True)
+def _lip_runs(mask, luminance, hue, lip_luminance, first, top, bottom, skin_hue):
+    """Per column at least two rows tall, the upper and lower lips' thickness (see
+    _lip_thickness): from the outer curves to the gap in the lip map when it is an opening,
+    else to the darkest row strictly between the curves (the first of equals)."""
+    ups, lows = np.empty(top.size), np.empty(top.size)
+    k = 0
+    for j in range(top.size):
+        t, b, c = top[j], bottom[j], first + j
+        if b - t < 2:
+            continue
+        gap_first, gap_last, opening = -1, -1, False
+        for r in range(t, b + 1):
+            if not mask[r, c]:
+                if gap_first < 0:
+                    gap_first = r
+                gap_last = r
+                if hue[r, c] > skin_hue or luminance[r, c] < lip_luminance[j]:
+                    opening = True
+        if opening:
+            ups[k], lows[k] = gap_first - t, b - gap_last
+        else:
+            darkest, value = t + 1, np.inf
+            for r in range(t + 1, b):
+                if luminance[r, c] < value:
+                    darkest, value = r, luminance[r, c]
+            ups[k], lows[k] = darkest - t, b - darkest
+        k += 1
+    return ups[:k], lows[:k]
 
 
 #: Teeth: pixels brighter than the lips and of a hue this many levels beyond the skin's
@@ -717,15 +787,19 @@ def _teeth_above(middle: _MiddleThird | None, skin_hue: float) -> float:
     Teeth are never outside the lips, so such a curve is on their lower edge."""
     if middle is None:
         return 0.0
-    top, rows = middle.top, middle.rows
-    teeth = (middle.hue > skin_hue + TEETH_HUE_MARGIN) & (middle.luminance > middle.lip_luminance)
-    # The teeth row nearest above the curve, within reach, and the top of their run.
-    start = np.where(teeth & (rows < top) & (rows >= top - TEETH_REACH), rows, -1).max(axis=0)
-    found = start >= 0
-    if 2 * int(np.count_nonzero(found)) <= top.size:
+    runs = _teeth_runs(
+        middle.hue,
+        middle.luminance,
+        middle.lip_luminance,
+        middle.first,
+        middle.top,
+        skin_hue + TEETH_HUE_MARGIN,
+        TEETH_REACH,
+    )
+    found = runs[runs >= 0]
+    if 2 * found.size <= runs.size:
         return 0.0
-    run_top = np.where(~teeth & (rows < start), rows, -1).max(axis=0) + 1
-    return float(median((top - run_top)[found]))
+    return float(median(found))
 
 
 def _lip_thickness(middle: _MiddleThird | None, skin_hue: float) -> tuple[float, float]:
@@ -737,22 +811,14 @@ def _lip_thickness(middle: _MiddleThird | None, skin_hue: float) -> tuple[float,
     beyond the skin's (``skin_hue``, the face class's centre: teeth). A column with no
     gap, or whose gap is neither (a pale lip that the lip map leaves out), is a closed
     mouth and splits at its darkest row, where the lips meet.
+    (Only an opening counts as a gap: a pale lower lip left out of the lip map is a gap
+    of skin hue and lip brightness; on tpsmm frames 150-166 the inner contour started on
+    the outer lower curve and stayed there, its lower point 11 % off.)
     """
     if middle is None:
         return 0.0, 0.0
-    top, bottom, rows, lum = middle.top, middle.bottom, middle.rows, middle.luminance
-    h = rows.shape[0]
-    gap = middle.inside & ~middle.mask
-    first_gap = np.argmax(gap, axis=0) - top
-    last_gap = bottom - (h - 1 - np.argmax(gap[::-1], axis=0))
-    strict = (rows > top) & (rows < bottom)
-    darkest = np.argmin(np.where(strict, lum, np.inf), axis=0)
-    # Only an opening counts as a gap: a pale lower lip left out of the lip map is a gap
-    # of skin hue and lip brightness (tpsmm frames 150-166: the inner contour started
-    # on the outer lower curve and stayed there, its lower point 11 % off).
-    has_gap = (gap & ((middle.hue > skin_hue) | (lum < middle.lip_luminance))).any(axis=0)
-    ups = np.where(has_gap, first_gap, darkest - top)[bottom - top >= 2]
-    lows = np.where(has_gap, last_gap, bottom - darkest)[bottom - top >= 2]
+    m = middle
+    ups, lows = _lip_runs(m.mask, m.luminance, m.hue, m.lip_luminance, m.first, m.top, m.bottom, skin_hue)
     if ups.size == 0:
         return 0.0, 0.0
     return float(median(ups)), float(median(lows))
