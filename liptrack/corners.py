@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from numba import njit
 
 #: How far beyond the lip map's corners the dark line may reach, as a fraction of
 #: the lip map's width.
@@ -67,36 +68,46 @@ def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps
     run; a run that grows by more than two rows is a shadow the line has run into
     (a smile's fold, a cheek), not the narrowing commissure.
     """
+    found = _walk_line(line, float(corner[0]), float(corner[1]), outward, max_steps)
+    return None if found[0] < 0 else (float(found[0]), float(found[1]))
+
+
+@njit(cache=True)
+def _walk_line(line, cx, cy, outward, max_steps):
+    """_walk compiled (a few cells a column): the end (x, y), or (-1, -1) when the corner's
+    column has no dark row."""
     h, w = line.shape
-    x = int(round(corner[0]))
+    x = int(round(cx))
     if not 0 <= x < w:
-        return None
-    rows = np.nonzero(line[:, x])[0]
-    if rows.size == 0:
-        return None
+        return -1.0, -1.0
     # The run of the lip map's corner column nearest its ordinate.
-    y = rows[np.argmin(np.abs(rows - corner[1]))]
-    a = b = int(y)
+    y, best_distance = -1, np.inf
+    for r in range(h):
+        if line[r, x] and abs(r - cy) < best_distance:
+            y, best_distance = r, abs(r - cy)
+    if y < 0:
+        return -1.0, -1.0
+    a = b = y
     while a - 1 >= 0 and line[a - 1, x]:
         a -= 1
     while b + 1 < h and line[b + 1, x]:
         b += 1
-    best = (float(x), 0.5 * (a + b))
-    # The columns ahead as Python lists: the walk reads a few cells per column, which
-    # costs less in plain Python than one numpy call does.
-    cols = [c for c in range(x + outward, x + outward * (max_steps + 1), outward) if 0 <= c < w]
-    for column in line[:, cols].T.tolist():
+    best_x, best_y = float(x), 0.5 * (a + b)
+    for _ in range(max_steps):
         x += outward
-        lo = max(0, a - 1)
-        touching = [r for r in range(lo, min(h, b + 2)) if column[r]]
-        if not touching:
+        if not 0 <= x < w:
             break
-        na, nb = touching[0], touching[-1]
-        if (nb - na) > (b - a) + 2:
+        na = nb = -1
+        for r in range(max(0, a - 1), min(h, b + 2)):
+            if line[r, x]:
+                if na < 0:
+                    na = r
+                nb = r
+        if na < 0 or (nb - na) > (b - a) + 2:
             break
         a, b = na, nb
-        best = (float(x), 0.5 * (a + b))
-    return best
+        best_x, best_y = float(x), 0.5 * (a + b)
+    return best_x, best_y
 
 
 #: A commissure often ends in a small shadow, a pocket beyond the faint line that leads
@@ -117,28 +128,36 @@ def _pocket(smooth: np.ndarray, corner: tuple[float, float], outward: int, max_s
     Column by column the valley's row moves by at most one; the valley ends where it is
     no longer VALLEY_DEPTH deeper than the rows VALLEY_REACH above and below.
     """
+    x, y, depth = _valley(smooth, int(round(corner[0])), int(round(corner[1])), outward, max_steps)
+    return (x, y) if depth >= POCKET_DEPTH else None
+
+
+@njit(cache=True)
+def _valley(smooth, x, y, outward, max_steps):
+    """_pocket compiled (a few cells a column): the deepest dip (x, y) and its depth below the
+    faintest point before it (0 when there is none)."""
     h, w = smooth.shape
-    x, y = int(round(corner[0])), int(round(corner[1]))
     k = VALLEY_REACH
     if not (0 <= x < w and k <= y < h - k) or max_steps <= 0:
-        return None
+        return -1.0, -1.0, 0.0
     faintest = float(smooth[y, x])
-    best, depth = None, 0.0
-    # Plain Python over the columns ahead as lists, as in _walk: a few cells per column.
-    cols = [c for c in range(x + outward, x + outward * (max_steps + 1), outward) if 0 <= c < w]
-    for column in smooth[:, cols].T.tolist():
+    best_x, best_y, depth = -1.0, -1.0, 0.0
+    for _ in range(max_steps):
         x += outward
+        if not 0 <= x < w:
+            break
         lo, hi = max(k, y - 1), min(h - k - 1, y + 1)
-        y, value = lo, column[lo]
+        # Differences of levels in double precision (the maps are float32).
+        y, value = lo, float(smooth[lo, x])
         for r in range(lo + 1, hi + 1):
-            if column[r] < value:
-                y, value = r, column[r]
-        if min(column[y - k], column[y + k]) - value < VALLEY_DEPTH:
+            if smooth[r, x] < value:
+                y, value = r, float(smooth[r, x])
+        if min(float(smooth[y - k, x]), float(smooth[y + k, x])) - value < VALLEY_DEPTH:
             break
         faintest = max(faintest, value)
         if faintest - value > depth:
-            best, depth = (float(x), float(y)), faintest - value
-    return best if depth >= POCKET_DEPTH else None
+            best_x, best_y, depth = float(x), float(y), faintest - value
+    return best_x, best_y, depth
 
 
 def side_skin(luminance: np.ndarray, skin: np.ndarray, box: tuple[int, int, int, int]) -> tuple[float, float]:
