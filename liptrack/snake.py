@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from .small import interp, median
+from .small import interp
 
 
 @dataclass(frozen=True)
@@ -258,17 +258,6 @@ def edge_potentials(hue_dy: np.ndarray, lum_dy: np.ndarray, lum: np.ndarray, par
     return maps
 
 
-def _cubic_terms(t: np.ndarray) -> np.ndarray:
-    """(len(t), 4) rows t^3, t^2, t, 1 (np.vander's layout), by products: a power ufunc
-    costs several times as much on these few values."""
-    out = np.empty((len(t), 4))
-    out[:, 2] = t
-    out[:, 3] = 1.0
-    np.multiply(t, t, out=out[:, 1])
-    np.multiply(out[:, 1], t, out=out[:, 0])
-    return out
-
-
 def _spaced(start: float, stop: float, n: int) -> np.ndarray:
     """np.linspace(start, stop, n), computed as it does, without its overhead."""
     out = np.arange(n) * ((stop - start) / (n - 1)) + start
@@ -299,50 +288,96 @@ def initial_outer(
     last lip row of the mouth component (NaN where the column has none).
     """
     xs = _spaced(left[0], right[0], n)
-    # Least-squares cubics, centred and scaled for conditioning, through the normal
-    # equations (4 x 4; both lips at once when they cover the same columns, as they do
-    # when both come from the same lip map). The corners weigh in as fixed points.
-    c, half = 0.5 * (left[0] + right[0]), max(1.0, 0.5 * (right[0] - left[0]))
-    at_xs = _cubic_terms((xs - c) / half)
-    corners_x, corners_y = [left[0], right[0]] * 3, [left[1], right[1]] * 3
-    cx = np.arange(len(top_profile)) + profile_x0
+    (lx, ly), (rx, ry) = (float(v) for v in left), (float(v) for v in right)
+    upper, lower = (
+        _fit_cubic(np.asarray(p, np.float64), profile_x0, lx, ly, rx, ry, xs)
+        for p in (top_profile, bottom_profile)
+    )
+    upper[0] = lower[0] = ly
+    upper[-1] = lower[-1] = ry
+    return Contour(xs, upper, np.maximum(lower, upper))
 
-    def fit(ok, profiles):
-        n = int(ok.sum())
-        if n < 4:
-            return [interp(xs, [left[0], right[0]], [left[1], right[1]]) for _ in profiles]
-        a = _cubic_terms((np.concatenate([cx[ok], corners_x]) - c) / half)
-        b = np.stack([np.concatenate([p[ok], corners_y]) for p in profiles], axis=1)
-        normal = a.T @ a
-        _, coef = cv2.solve(normal, a.T @ b, flags=cv2.DECOMP_CHOLESKY)
-        # Fitted again without the columns where the lip map runs off the lip (a chin's
-        # tail below the lower lip, a faded upper lip on the lit side that leaves the
-        # lower lip's top as the profile): those further from the first fit than
-        # OUTLIER_FACTOR times the median distance, and than OUTLIER_FLOOR pixels.
-        off = np.abs(a[:n] @ coef - b[:n])
-        far = off > np.maximum(OUTLIER_FLOOR, OUTLIER_FACTOR * median(off))
-        for j in range(b.shape[1]):
-            drop = far[:, j]
-            dropped = int(np.count_nonzero(drop))
-            if dropped == 0 or n - dropped < 4:
-                continue
-            # The normal equations less the far columns' rows.
-            out = a[:n][drop]
-            rhs = a.T @ b[:, j] - out.T @ b[:n][drop, j]
-            _, refit = cv2.solve(normal - out.T @ out, rhs[:, None], flags=cv2.DECOMP_CHOLESKY)
-            coef[:, j] = refit[:, 0]
-        return list((at_xs @ coef).T)
 
-    ok_top, ok_bottom = np.isfinite(top_profile), np.isfinite(bottom_profile)
-    if np.array_equal(ok_top, ok_bottom):
-        curves = fit(ok_top, (top_profile, bottom_profile))
-    else:
-        curves = fit(ok_top, (top_profile,)) + fit(ok_bottom, (bottom_profile,))
-    for y in curves:
-        y[0], y[-1] = left[1], right[1]
-    upper, lower = curves
-    lower = np.maximum(lower, upper)
-    return Contour(xs, upper, lower)
+@njit(cache=True)
+def _cubic(coef, t):
+    return ((coef[0] * t + coef[1]) * t + coef[2]) * t + coef[3]
+
+
+@njit(cache=True)
+def _add_row(normal, rhs, t, y, sign):
+    """The normal equations of a cubic plus (sign 1) or less (-1) the point (t, y)."""
+    terms = (t * t * t, t * t, t, 1.0)
+    for i in range(4):
+        rhs[i] += sign * terms[i] * y
+        for j in range(4):
+            normal[i, j] += sign * terms[i] * terms[j]
+
+
+@njit(cache=True)
+def _solve_cholesky(a, b):
+    """``a`` x = ``b`` for a symmetric positive definite 4 x 4 ``a`` (a cubic's normal equations)."""
+    lower = np.zeros((4, 4))
+    for i in range(4):
+        for j in range(i + 1):
+            s = a[i, j]
+            for k in range(j):
+                s -= lower[i, k] * lower[j, k]
+            lower[i, j] = np.sqrt(max(s, 1e-12)) if i == j else s / lower[j, j]
+    y = np.empty(4)
+    for i in range(4):
+        s = b[i]
+        for k in range(i):
+            s -= lower[i, k] * y[k]
+        y[i] = s / lower[i, i]
+    x = np.empty(4)
+    for i in range(3, -1, -1):
+        s = y[i]
+        for k in range(i + 1, 4):
+            s -= lower[k, i] * x[k]
+        x[i] = s / lower[i, i]
+    return x
+
+
+@njit(cache=True)
+def _fit_cubic(profile, x0, left_x, left_y, right_x, right_y, xs):
+    """A profile's least-squares cubic at ``xs``: its columns (NaN ones left out) and the two
+    corners, each weighing as three columns, in the centred and scaled abscissa t (for the
+    conditioning of the 4 x 4 normal equations). Fitted again without the columns where the
+    lip map runs off the lip (a chin's tail below the lower lip, a faded upper lip on the lit
+    side that leaves the lower lip's top as the profile): those further from the first fit
+    than OUTLIER_FACTOR times the median distance, and than OUTLIER_FLOOR pixels. Under four
+    columns: the straight line between the corners."""
+    c, half = 0.5 * (left_x + right_x), max(1.0, 0.5 * (right_x - left_x))
+    ts, ys = np.empty(profile.size), np.empty(profile.size)
+    n = 0
+    for i in range(profile.size):
+        if np.isfinite(profile[i]):
+            ts[n], ys[n] = (i + x0 - c) / half, profile[i]
+            n += 1
+    if n < 4:
+        return np.interp(xs, np.array([left_x, right_x]), np.array([left_y, right_y]))
+    normal, rhs = np.zeros((4, 4)), np.zeros(4)
+    for i in range(n):
+        _add_row(normal, rhs, ts[i], ys[i], 1.0)
+    for _ in range(3):
+        _add_row(normal, rhs, (left_x - c) / half, left_y, 1.0)
+        _add_row(normal, rhs, (right_x - c) / half, right_y, 1.0)
+    coef = _solve_cholesky(normal, rhs)
+    off = np.empty(n)
+    for i in range(n):
+        off[i] = abs(_cubic(coef, ts[i]) - ys[i])
+    limit = max(OUTLIER_FLOOR, OUTLIER_FACTOR * np.median(off))
+    far = off > limit
+    dropped = int(far.sum())
+    if 0 < dropped and n - dropped >= 4:
+        for i in range(n):
+            if far[i]:
+                _add_row(normal, rhs, ts[i], ys[i], -1.0)
+        coef = _solve_cholesky(normal, rhs)
+    out = np.empty(xs.size)
+    for k in range(xs.size):
+        out[k] = _cubic(coef, (xs[k] - c) / half)
+    return out
 
 
 def converge_outer(contour: Contour, maps, centre_y: float, params: SnakeParams) -> tuple[Contour, int]:
