@@ -648,19 +648,38 @@ class Tracker:
 
 def _corners_and_profiles(mask: np.ndarray, box):
     """Lip corners from the lip map and, per column of the box, the first and last lip row."""
-    x0, y0, x1, y1 = box
-    sub = mask[:, x0 : x1 + 1]
-    has = sub.any(axis=0)
-    h = sub.shape[0]
-    top = np.where(has, np.argmax(sub, axis=0), np.nan).astype(np.float64)
-    bottom = np.where(has, h - 1 - np.argmax(sub[::-1], axis=0), np.nan).astype(np.float64)
-    # Corner ordinates: the middle of the lip pixels in the two outermost columns.
-    k = max(1, (x1 - x0 + 1) // 20)
-    middle = 0.5 * (top + bottom)
-    # (The box's end columns have lip pixels, so neither mean is empty.)
-    ends = middle[: k + 1], middle[-k - 1 :]
-    left_y, right_y = (float(v[np.isfinite(v)].mean()) for v in ends)
+    x0, _, x1, _ = box
+    top, bottom, left_y, right_y = _lip_profiles(mask, x0, x1)
     return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
+
+
+@njit(cache=True)
+def _lip_profiles(mask, x0, x1):
+    """Per column from x0 to x1, the first and last lip row (NaN without), and the corners'
+    ordinates: the middle of the lip pixels in the outermost columns (a twentieth of the
+    width and one more at each end; the box's end columns have lip pixels)."""
+    h = mask.shape[0]
+    n = x1 - x0 + 1
+    top, bottom = np.full(n, np.nan), np.full(n, np.nan)
+    for j in range(n):
+        for r in range(h):
+            if mask[r, x0 + j]:
+                top[j] = r
+                break
+        for r in range(h - 1, -1, -1):
+            if mask[r, x0 + j]:
+                bottom[j] = r
+                break
+    k = max(1, n // 20)
+    ends = []
+    for lo, hi in ((0, min(n, k + 1)), (max(0, n - k - 1), n)):
+        total, count = 0.0, 0
+        for j in range(lo, hi):
+            if np.isfinite(top[j]):
+                total += 0.5 * (top[j] + bottom[j])
+                count += 1
+        ends.append(total / count)
+    return top, bottom, ends[0], ends[1]
 
 
 class _MiddleThird(NamedTuple):
