@@ -19,8 +19,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-
-from .small import clip
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -153,32 +152,44 @@ def follow_mouth(
     """
     if not lip.any():
         return None
-    n, labels, stats, _ = _components(lip)
-    h, w = lip.shape
-    # Search a little (2 pixels) around each point: the points sit on the contour,
-    # which is the edge of a component.
-    pts = np.round(linked_points).astype(int)
-    pts = pts[(pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)]
-    around = np.arange(-2, 3)
-    xs = clip(pts[:, 0, None, None] + around[None, None, :], 0, w - 1)
-    ys = clip(pts[:, 1, None, None] + around[None, :, None], 0, h - 1)
-    keep = np.bincount(labels[ys, xs].ravel(), minlength=n) > 0
-    bx0, by0, bx1, by1 = link_box
-    x, y, bw, bh, area = (stats[:, i] for i in range(5))
-    ix = np.maximum(np.minimum(x + bw - 1, bx1) - np.maximum(x, bx0) + 1, 0)
-    iy = np.maximum(np.minimum(y + bh - 1, by1) - np.maximum(y, by0) + 1, 0)
-    keep |= (area >= min_area) & (ix * iy >= 0.6 * bw * bh)
-    keep[0] = False  # the background label
-    if not keep.any() or area[keep].sum() < min_area:
+    _, labels, stats, _ = _components(lip)
+    keep, box = _linked_components(labels, stats, np.asarray(linked_points, np.float64), link_box, min_area)
+    if box[0] < 0:
         return None
-    # The box is the union of the kept components' boxes (from their statistics).
-    box = (
-        int(x[keep].min()),
-        int(y[keep].min()),
-        int((x + bw)[keep].max() - 1),
-        int((y + bh)[keep].max() - 1),
-    )
     return LipRegion(box=box, mask=keep[labels], peak=None)
+
+
+@njit(cache=True)
+def _linked_components(labels, stats, points, link_box, min_area):
+    """follow_mouth's choice, compiled: which components are kept (those within 2 pixels of a
+    point, since the points sit on the contour, the edge of a component; those of at least
+    ``min_area`` pixels that lie mostly, 60 %, inside the link box), and the union of their
+    boxes ((-1, -1, -1, -1) when none is kept or they are tiny)."""
+    h, w = labels.shape
+    n = stats.shape[0]
+    keep = np.zeros(n, np.bool_)
+    for p in range(points.shape[0]):
+        px, py = int(np.rint(points[p, 0])), int(np.rint(points[p, 1]))
+        if not (0 <= px < w and 0 <= py < h):
+            continue
+        for dy in range(-2, 3):
+            for dx in range(-2, 3):
+                keep[labels[min(max(py + dy, 0), h - 1), min(max(px + dx, 0), w - 1)]] = True
+    bx0, by0, bx1, by1 = link_box
+    area, box = 0, (w, h, -1, -1)
+    for k in range(1, n):
+        x, y, bw, bh, a = stats[k, 0], stats[k, 1], stats[k, 2], stats[k, 3], stats[k, 4]
+        ix = max(min(x + bw - 1, bx1) - max(x, bx0) + 1, 0)
+        iy = max(min(y + bh - 1, by1) - max(y, by0) + 1, 0)
+        if a >= min_area and ix * iy >= 0.6 * bw * bh:
+            keep[k] = True
+        if keep[k]:
+            area += a
+            box = (min(box[0], x), min(box[1], y), max(box[2], x + bw - 1), max(box[3], y + bh - 1))
+    keep[0] = False  # the background label
+    if area == 0 or area < min_area:
+        return keep, (-1, -1, -1, -1)
+    return keep, box
 
 
 #: How far beside the lip box the corners may extend into lip-like pixels, as a fraction
