@@ -219,14 +219,32 @@ def extend_corners(
     band[:, x0 - bx0 : x1 + 1 - bx0] = False
     if not band.any():
         return region
-    n, labels, stats, _ = _components(mouth | band)
-    keep = np.bincount(labels[mouth], minlength=n) > 0
-    keep[0] = False
+    _, labels, stats, _ = _components(mouth | band)
     mask = region.mask.copy()
-    mask[y0 : y1 + 1, bx0:bx1] |= keep[labels]
-    left = int(stats[keep, 0].min()) + bx0
-    right = int((stats[keep, 0] + stats[keep, 2]).max()) - 1 + bx0
-    return LipRegion(box=(min(x0, left), y0, max(x1, right), y1), mask=mask, peak=region.peak)
+    left, right = _grow_band(mask[y0 : y1 + 1, bx0:bx1], mouth, labels, stats)
+    return LipRegion(box=(min(x0, left + bx0), y0, max(x1, right + bx0), y1), mask=mask, peak=region.peak)
+
+
+@njit(cache=True)
+def _grow_band(mask, mouth, labels, stats):
+    """extend_corners' growth, compiled: the band's components that hold mouth pixels added to
+    ``mask`` (in place), and their leftmost and rightmost columns."""
+    h, w = labels.shape
+    keep = np.zeros(stats.shape[0], np.bool_)
+    for r in range(h):
+        for c in range(w):
+            if mouth[r, c]:
+                keep[labels[r, c]] = True
+    keep[0] = False
+    for r in range(h):
+        for c in range(w):
+            if keep[labels[r, c]]:
+                mask[r, c] = True
+    left, right = w, -1
+    for k in range(1, stats.shape[0]):
+        if keep[k]:
+            left, right = min(left, stats[k, 0]), max(right, stats[k, 0] + stats[k, 2] - 1)
+    return left, right
 
 
 def _facing_lip(labels: np.ndarray, stats: np.ndarray, mouth: np.ndarray) -> set[int]:
