@@ -129,6 +129,35 @@ MEAN_STEP, DEV_STEP = 1, 4
 _DEV_BINS = 128 // DEV_STEP
 
 
+@njit(cache=True)
+def _histogram(mean, deviation):
+    """Each pixel's bin in the 2-D histogram of the features, and the bins' counts. Both
+    features lie in 0..255 (the deviation is capped at the last bin); the bins start at the
+    lowest mean present (``low``), so the histogram spans only the hues there are. (In single
+    precision, as the features are.)"""
+    h, w = mean.shape
+    levels = np.empty((h, w), np.int32)
+    low = np.int32(2**31 - 1)
+    for r in range(h):
+        for c in range(w):
+            levels[r, c] = np.int32(mean[r, c] * np.float32(1.0 / MEAN_STEP) + np.float32(0.5))
+            low = min(low, levels[r, c])
+    keys = np.empty((h, w), np.int32)
+    top = 0
+    for r in range(h):
+        for c in range(w):
+            deviation_bin = min(
+                deviation[r, c] * np.float32(1.0 / DEV_STEP) + np.float32(0.5), np.float32(_DEV_BINS - 1)
+            )
+            keys[r, c] = (levels[r, c] - low) * _DEV_BINS + np.int32(deviation_bin)
+            top = max(top, keys[r, c])
+    counts = np.zeros(top + 1, np.int64)
+    for r in range(h):
+        for c in range(w):
+            counts[keys[r, c]] += 1
+    return keys, int(low), counts
+
+
 def classify(
     hue: np.ndarray,
     centres: np.ndarray | None = None,
@@ -140,14 +169,7 @@ def classify(
     from the hue histogram.
     """
     mean, deviation = hue_features(hue, params.neighbourhood)
-    # Both features lie in 0..255 (the deviation is capped at the last bin); the keys
-    # start at the lowest mean present, so the histogram spans only the hues there are.
-    levels = (mean * (1.0 / MEAN_STEP) + 0.5).astype(np.int32)
-    low = int(levels.min())
-    keys = (levels - low) * _DEV_BINS + np.minimum(deviation * (1.0 / DEV_STEP) + 0.5, _DEV_BINS - 1).astype(
-        np.int32
-    )
-    counts = np.bincount(keys.ravel())
+    keys, low, counts = _histogram(mean, deviation)
     bins = (counts > 0).nonzero()[0]
     weight = counts[bins].astype(np.float64)
     features = ((bins // _DEV_BINS + low) * float(MEAN_STEP), (bins % _DEV_BINS) * float(DEV_STEP), weight)
