@@ -32,53 +32,32 @@ class MFilterParams:
 
 
 def m_filter(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.ndarray:
-    """M of Eq. 3 for a boolean lip mask (H, W); float32 (H, W).
+    """M of Eq. 3 for a boolean lip mask (H, W); float32 (H, W). Row by row in raster order,
+    as the paper writes it (compiled: the recurrence runs pixel by pixel)."""
+    lip = np.ascontiguousarray(lip, bool)
+    p = params
+    return _m_filter(lip, p.left, p.upper_left, p.up, p.upper_right).astype(np.float32)
 
-    Rows are scanned in order; inside a row the recurrence y[x] = c[x] + a y[x-1]
-    restarts at every run of lip pixels, so it is solved for the whole row at once:
-    y[x] = a^q (C[x] - C[s - 1]) with q = x - s the offset from the run start s and
-    C the cumulative sum of a^-q c over the row.
-    """
-    lip = np.asarray(lip, bool)
+
+@njit(cache=True)
+def _m_filter(lip, left, upper_left, up, upper_right):
     h, w = lip.shape
-    out = np.zeros((h, w), np.float64)
-    if h == 0 or w == 0 or not lip.any():
-        return out.astype(np.float32)
-    a = params.left
-    cols = np.arange(w)
-    # Run starts for every row at once: s = last index at or before x where a run began.
-    starts = lip & ~np.concatenate([np.zeros((h, 1), bool), lip[:, :-1]], axis=1)
-    start_idx = np.maximum.accumulate(np.where(starts, cols, 0), axis=1)
-    q = np.where(lip, cols - start_idx, 0)
-    grow = np.power(a, q)
-    shrink = np.where(lip, 1.0 / grow, 0.0)
-    grow[~lip] = 0.0
-    # C[s - 1] for every pixel's run start s (C[-1] = 0): index start - 1 in a row padded
-    # with a leading zero.
-    before = start_idx + (np.arange(h) * (w + 1))[:, None]
-    # The upper neighbours' weights, for np.convolve over the previous row padded by one
-    # pixel each side (convolve flips its kernel: upper right first).
-    upper = np.array([params.upper_right, params.up, params.upper_left])
-    padded = np.zeros((h, w + 1))
-    flat = padded.ravel()
-    prev = np.zeros(w + 2)
-    last = -2
-    # Rows without lip pixels stay zero, and so does the next row's upper neighbourhood.
-    for r in np.flatnonzero(lip.any(axis=1)).tolist():
-        if r != last + 1:
-            prev[:] = 0.0
-        last = r
-        c = np.convolve(prev, upper, "valid") + 1.0
-        cum = padded[r]
-        np.cumsum(c * shrink[r], out=cum[1:])
-        row = grow[r] * (cum[1:] - flat.take(before[r]))
-        out[r] = row
-        prev[1:-1] = row
-    return out.astype(np.float32)
+    m = np.zeros((h + 1, w + 2))  # a row above and a column each side, all zero
+    for r in range(h):
+        for x in range(w):
+            if lip[r, x]:
+                m[r + 1, x + 1] = (
+                    1.0
+                    + left * m[r + 1, x]
+                    + upper_left * m[r, x]
+                    + up * m[r, x + 1]
+                    + upper_right * m[r, x + 2]
+                )
+    return m[1:, 1:-1]
 
 
 def m_filter_reference(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.ndarray:
-    """Eq. 3 pixel by pixel, as written in the paper (slow; for tests and reading)."""
+    """Eq. 3 pixel by pixel, as written in the paper, in plain Python (slow; for tests and reading)."""
     h, w = lip.shape
     m = np.zeros((h + 1, w + 2), np.float64)
     for r in range(h):

@@ -9,7 +9,7 @@ def ellipse(mask, centre, axes):
     return mask
 
 
-def test_vectorised_filter_equals_eq3_pixel_by_pixel():
+def test_the_compiled_filter_equals_eq3_in_plain_python():
     rng = np.random.default_rng(3)
     for density in (0.3, 0.6, 0.9):
         lip = rng.random((23, 31)) < density
