@@ -42,23 +42,44 @@ def dark_line(
     window, (sx0, sy0) = window or _search_window(luminance, box)
     x0, _, x1, _ = box
     bw = x1 - x0 + 1
-    mid0, mid1 = x0 + bw // 3 - sx0, x1 - bw // 3 - sx0
-    middle = window[:, mid0 : mid1 + 1]
-    if middle.size == 0:
-        return None
-    darkest = float(middle.min())
-    if skin_luminance - darkest < 12.0:
-        return None  # no line to follow (low contrast)
-    dark = (window < 0.5 * (darkest + skin_luminance)).astype(np.uint8)
-    _, labels = cv2.connectedComponents(dark, connectivity=8)
-    seed_y, seed_x = np.unravel_index(int(np.argmin(middle)), middle.shape)
-    seed = labels[seed_y, seed_x + mid0]
-    if seed == 0:
+    region = _dark_region(window, x0 + bw // 3 - sx0, x1 - bw // 3 - sx0, float(skin_luminance))
+    if region is None:
         return None
     out = np.zeros(luminance.shape, bool)
     wh, ww = window.shape
-    out[sy0 : sy0 + wh, sx0 : sx0 + ww] = labels == seed
+    out[sy0 : sy0 + wh, sx0 : sx0 + ww] = region
     return out
+
+
+@njit(cache=True)
+def _dark_region(window, mid0, mid1, skin_luminance):
+    """dark_line in the search window, compiled: the 8-connected region of pixels darker than
+    the threshold that holds the darkest pixel of the middle columns (the first of equals in
+    raster order), or None (no middle column; too little contrast, 12 levels)."""
+    h, w = window.shape
+    darkest, seed_y, seed_x = np.inf, -1, -1
+    for r in range(h):
+        for c in range(max(0, mid0), min(w, mid1 + 1)):
+            if window[r, c] < darkest:
+                darkest, seed_y, seed_x = window[r, c], r, c
+    if seed_y < 0 or skin_luminance - darkest < 12.0:
+        return None
+    # The threshold in the window's single precision, as numpy compared it.
+    threshold = np.float32(0.5 * (darkest + skin_luminance))
+    region = np.zeros((h, w), np.bool_)
+    if not window[seed_y, seed_x] < threshold:
+        return None
+    stack = [(seed_y, seed_x)]
+    region[seed_y, seed_x] = True
+    while stack:
+        r, c = stack.pop()
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and not region[rr, cc] and window[rr, cc] < threshold:
+                    region[rr, cc] = True
+                    stack.append((rr, cc))
+    return region
 
 
 def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps: int):
