@@ -110,7 +110,8 @@ class LIPTRACK_OT_track(bpy.types.Operator, _Reporting):
         self._job = TrackJob(footage, *args)
         self._job.limit = self.frames  # stops as ESC does, keeping the frames done
         self._clip = clip
-        settings.status = f"tracking {clip.name}: 0/{footage.frame_count}"
+        # The core's loops are compiled on the first run after installing (numba; cached after).
+        settings.status = f"tracking {clip.name}: starting (the first run compiles the tracker, about 10 s)"
 
     def _finish(self, context):
         run = self._job.result
