@@ -40,37 +40,47 @@ from liptrack.tracker import POINT_NAMES, STAGES, TRACKED, Tracker, TrackerParam
 CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")
 
 
-def time_frames(images, fps: float, repeat: int):
-    """Track ``images`` ``repeat`` times (timed per stage): the best run's results, its mean
-    per frame, the mean over frames of each frame's fastest run (which leaves out most of
-    what other tenants of a shared machine take: the same frames, the same work, so the
-    fastest of a frame's runs is its cost undisturbed), and the best run's stages."""
-    best = None
-    fastest = np.full(len(images), np.inf)
+def _track_once(images, fps: float):
+    """One run of a fresh tracker over ``images``: the results, each frame's time (s), the
+    mean per frame (ms)."""
+    tracker = Tracker(fps=fps)
+    results, times = [], np.empty(len(images))
+    t0 = time.perf_counter()
+    for i, image in enumerate(images):
+        t1 = time.perf_counter()
+        results.append(tracker.track(image, i, i / fps))
+        times[i] = time.perf_counter() - t1
+    return results, times, (time.perf_counter() - t0) * 1e3 / len(images)
+
+
+def time_frames(clips, repeat: int):
+    """Track each of ``clips`` ((images, fps) pairs) ``repeat`` times, the clips in turn in each
+    round: a slow spell of a shared machine, which lasts seconds, then costs one run of each
+    clip rather than every run of one. Per clip: the best run's results, its mean per frame,
+    the mean over frames of each frame's fastest run (which leaves out most of what other
+    tenants take: the same frames, the same work, so the fastest of a frame's runs is its
+    cost undisturbed), and the best run's stages."""
+    best = [None] * len(clips)
+    fastest = [np.full(len(images), np.inf) for images, _ in clips]
     for _ in range(repeat):
-        tracker = Tracker(fps=fps)
-        results = []
-        t0 = time.perf_counter()
-        for i, image in enumerate(images):
-            t1 = time.perf_counter()
-            results.append(tracker.track(image, i, i / fps))
-            fastest[i] = min(fastest[i], time.perf_counter() - t1)
-        total = (time.perf_counter() - t0) * 1e3 / len(images)
-        if best is None or total < best[0]:
-            best = (total, results)
-    total, results = best
-    stages = {s: float(np.mean([r.timings.get(s, 0.0) for r in results])) for s in STAGES}
-    return results, total, float(fastest.mean() * 1e3), stages
+        for k, (images, fps) in enumerate(clips):
+            results, times, total = _track_once(images, fps)
+            np.minimum(fastest[k], times, out=fastest[k])
+            if best[k] is None or total < best[k][0]:
+                best[k] = (total, results)
+    out = []
+    for (total, results), frame_best in zip(best, fastest, strict=True):
+        stages = {s: float(np.mean([r.timings.get(s, 0.0) for r in results])) for s in STAGES}
+        out.append((results, total, float(frame_best.mean() * 1e3), stages))
+    return out
 
 
-def time_clip(path: Path, repeat: int):
-    """Decode once (timed), then track the decoded frames ``repeat`` times (see time_frames)."""
+def decode(path: Path):
+    """The clip's frames, decoded once, its decoding time per frame (ms) and its fps."""
     footage = open_footage(path)
     t0 = time.perf_counter()
     frames = list(footage)
-    decode_ms = (time.perf_counter() - t0) * 1e3 / len(frames)
-    results, total, undisturbed, stages = time_frames([f.image for f in frames], footage.fps, repeat)
-    return frames, results, decode_ms, total, undisturbed, stages
+    return frames, (time.perf_counter() - t0) * 1e3 / len(frames), footage.fps
 
 
 #: HD footage: the dev clips enlarged (bicubic) so their faces are 440-700 pixels wide, as in
@@ -203,7 +213,7 @@ def main() -> int:
         "# Tracker benchmark",
         "",
         f"One core (cv2.setNumThreads(1), one BLAS thread); {args.repeat} runs over frames decoded",
-        "beforehand.",
+        "beforehand, the clips in turn in each round.",
         "Stages and `chain`: the best run. `chain, per-frame best`: the mean over frames of each frame's",
         "fastest run, which leaves out most of what other tenants of a shared machine take (there the",
         "same code varies by 20-50 % between runs). Target: at most 2 ms per frame on the GRID clips.",
@@ -221,8 +231,11 @@ def main() -> int:
     if not dev.is_dir():
         print(f"note: {dev} is absent; only the carphone clip is measured", file=sys.stderr)
     accuracy, series, rolls, altered, grid_ms = [], {}, [], [], []
-    for path in clips:
-        frames, results, decode_ms, total, undisturbed, stages = time_clip(path, args.repeat)
+    decoded = [decode(path) for path in clips]
+    timed = time_frames([([f.image for f in frames], fps) for frames, _, fps in decoded], args.repeat)
+    for path, (frames, decode_ms, _), (results, total, undisturbed, stages) in zip(
+        clips, decoded, timed, strict=True
+    ):
         if path.name.startswith("grid_"):
             grid_ms.append(undisturbed)
         h, w = frames[0].image.shape[:2]
@@ -283,7 +296,10 @@ def main() -> int:
         for path in hd:
             footage = open_footage(path)
             images = [_enlarged(f.image) for f in footage]
-            results, total, undisturbed, stages = time_frames(images, footage.fps, max(1, args.repeat // 2))
+            # One clip at a time (the three together would hold a gigabyte of frames).
+            ((results, total, undisturbed, stages),) = time_frames(
+                [(images, footage.fps)], max(1, args.repeat // 2)
+            )
             h, w = images[0].shape[:2]
             lost = sum(not r.tracked for r in results)
             lines.append(
