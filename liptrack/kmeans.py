@@ -140,6 +140,9 @@ def _histogram(mean, deviation):
     low = np.int32(2**31 - 1)
     for r in range(h):
         for c in range(w):
+            # U lies in 0..255 (Eq. 2); anything else (NaN) would index outside the counts.
+            if not (0.0 <= mean[r, c] <= 255.0 and 0.0 <= deviation[r, c]):
+                raise ValueError("hue features outside 0..255")
             levels[r, c] = np.int32(mean[r, c] * np.float32(1.0 / MEAN_STEP) + np.float32(0.5))
             low = min(low, levels[r, c])
     keys = np.empty((h, w), np.int32)

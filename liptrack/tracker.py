@@ -678,7 +678,7 @@ def _lip_profiles(mask, x0, x1):
             if np.isfinite(top[j]):
                 total += 0.5 * (top[j] + bottom[j])
                 count += 1
-        ends.append(total / count)
+        ends.append(total / count if count else np.nan)
     return top, bottom, ends[0], ends[1]
 
 

@@ -97,3 +97,14 @@ def test_the_lloyd_steps_are_lloyds_on_weighted_bins():
     np.testing.assert_array_equal(labels, near)
     np.testing.assert_allclose(centres, expected, atol=1e-6)
     assert 155 < centres[LIPS, 0] < 165 and 195 < centres[FACE, 0] < 205
+
+
+def test_a_hue_map_outside_its_range_is_refused_not_binned():
+    """The compiled histogram indexes its counts by the features: a NaN (or a hue beyond
+    255) raises the chain's ValueError, which the tracker makes a lost frame."""
+    import pytest
+
+    hue, _ = three_regions()
+    hue[40, 60] = np.nan
+    with pytest.raises(ValueError, match="outside"):
+        classify(hue)
