@@ -184,14 +184,27 @@ def _valley(smooth, x, y, outward, max_steps):
 def side_skin(luminance: np.ndarray, skin: np.ndarray, box: tuple[int, int, int, int]) -> tuple[float, float]:
     """Mean luminance of the ``skin`` pixels (a boolean map) left and right of the box's
     middle: the whole skin's where a side has none, the whole region's without skin."""
-    skin = skin.view(np.uint8)
-    whole = cv2.mean(luminance, skin)[0] if skin.any() else float(luminance.mean())
-    middle = (box[0] + box[2] + 1) // 2
-    sides = []
-    for cols in (slice(0, middle), slice(middle, None)):
-        part = skin[:, cols]
-        sides.append(cv2.mean(luminance[:, cols], part)[0] if part.any() else whole)
-    return sides[0], sides[1]
+    left, right = _side_means(luminance, skin, (box[0] + box[2] + 1) // 2)
+    return left, right
+
+
+@njit(cache=True)
+def _side_means(luminance, skin, middle):
+    """side_skin compiled: one pass summing the skin's luminance left and right of ``middle``."""
+    h, w = luminance.shape
+    sums, counts = np.zeros(2), np.zeros(2, np.int64)
+    for r in range(h):
+        for c in range(w):
+            if skin[r, c]:
+                side = 0 if c < middle else 1
+                sums[side] += luminance[r, c]
+                counts[side] += 1
+    total = counts[0] + counts[1]
+    whole = (sums[0] + sums[1]) / total if total else luminance.mean()
+    return (
+        sums[0] / counts[0] if counts[0] else whole,
+        sums[1] / counts[1] if counts[1] else whole,
+    )
 
 
 def refine_corners(
