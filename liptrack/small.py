@@ -1,6 +1,7 @@
-"""numpy for the chain's small arrays (tens to hundreds of elements, a few hundred calls a
-frame), where the generic wrappers' own cost is most of the work: the raw ufuncs, and a
-median by sorting."""
+"""numpy for the chain's small arrays (tens to hundreds of elements), where the generic
+wrappers' own cost is most of the work: the raw ufuncs, and a median by sorting. (The loops
+over such arrays, where even the raw calls cost more than the arithmetic, are compiled with
+numba where they are used: the snakes, the Lloyd steps, the corners, the lip components.)"""
 
 from __future__ import annotations
 

@@ -13,8 +13,8 @@ point is driven by
   matches the expected transition (skin above lip, lip above cavity, ...);
 * the constraint force: a pull toward the gravity centre of the lip box.
 
-Because the abscissae never change, the force is sampled from a few image
-columns by linear interpolation in y: cheap enough for every frame.
+The iterations run compiled (numba), each point's force read from the potential's
+column at its abscissa (fixed) by linear interpolation in x and y.
 """
 
 from __future__ import annotations
