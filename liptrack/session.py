@@ -26,7 +26,7 @@ from .footage import Footage
 from .lipmodel import ModelError
 from .overlay import draw_result, enlargement, stage_images, stages_sheet
 from .retarget import Mapping, load_mapping
-from .tracker import FrameResult, Tracker, TrackerParams
+from .tracker import FrameResult, Tracker, TrackerParams, compile_loops
 from .trackfile import track_document, write_track
 
 VIDEO_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v"}
@@ -282,6 +282,11 @@ def _track_steps(
     if progress and footage.is_video:
         from tqdm import tqdm
 
+        compile_loops(
+            lambda: print(
+                "compiling the tracker's loops (once after installing, about 10 s) ...", file=sys.stderr
+            )
+        )
         bar = tqdm(total=footage.frame_count, file=sys.stderr, unit="frame", desc="tracking", leave=False)
     try:
         for count, frame in enumerate(footage):

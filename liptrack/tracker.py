@@ -13,6 +13,7 @@ working resolution, and results are mapped back to input-frame pixels.
 from __future__ import annotations
 
 import math
+import threading
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -644,6 +645,28 @@ class Tracker:
             if not (fx + 0.15 * fw <= cx <= fx + 0.85 * fw and fy + 0.5 * fh <= cy <= fy + 1.1 * fh):
                 return "lip region outside the lower face"
         return None
+
+
+def compile_loops(notice: Callable[[], None] | None = None) -> None:
+    """Track a drawn mouth for three frames, so that the chain's compiled loops (numba) are
+    compiled, on the first run after installing (about 10 s), or loaded from their cache (a
+    third of a second), before the real work and its progress bar start. ``notice`` is called
+    when that takes over a second, to say why nothing moves."""
+    timer = threading.Timer(1.0, notice) if notice is not None else None
+    if timer is not None:
+        timer.daemon = True
+        timer.start()
+    try:
+        tracker = Tracker()
+        noise = np.random.default_rng(0).normal(0.0, 2.0, (120, 160, 3))
+        for shift in range(3):  # the first frame finds the mouth, the next ones track it
+            image = np.full((120, 160, 3), (120, 150, 200), np.float64)
+            cv2.ellipse(image, (80 + shift, 70), (30, 9), 0, 0, 360, (95, 90, 170), -1, cv2.LINE_AA)
+            cv2.line(image, (52 + shift, 70), (108 + shift, 70), (60, 55, 100), 1, cv2.LINE_AA)
+            tracker.track(np.clip(image + noise, 0, 255).astype(np.uint8), shift)
+    finally:
+        if timer is not None:
+            timer.cancel()
 
 
 def _corners_and_profiles(mask: np.ndarray, box):

@@ -255,3 +255,32 @@ def test_a_snake_that_is_not_a_number_is_reported_not_run():
     upper[5] = np.nan
     with pytest.raises(ValueError, match="diverged"):
         converge_pair(upper, lower, xs, maps, 20.0, SnakeParams())
+
+
+def test_compile_loops_compiles_every_loop_the_chain_runs():
+    """The warm-up before a progress bar tracks a drawn mouth through first sight and two
+    tracked frames: in a fresh process, every compiled loop of the chain then has its
+    signature (compiled or loaded), so the bar does not sit at its first frame compiling."""
+    import subprocess
+    import sys
+
+    script = """
+from numba.core.registry import CPUDispatcher
+import liptrack.corners, liptrack.kmeans, liptrack.lipbox, liptrack.snake, liptrack.tracker
+modules = (liptrack.snake, liptrack.kmeans, liptrack.corners, liptrack.lipbox, liptrack.tracker)
+def kernels():
+    return {f"{m.__name__}.{n}": k for m in modules for n, k in vars(m).items()
+            if isinstance(k, CPUDispatcher) and k.__module__ == m.__name__}
+before = [n for n, k in kernels().items() if k.signatures]
+liptrack.tracker.compile_loops()
+# The helpers the kernels call are compiled into them (no signature of their own).
+helpers = {"liptrack.snake._force", "liptrack.snake._cubic", "liptrack.snake._add_row",
+           "liptrack.snake._solve_cholesky"}
+missing = [n for n, k in kernels().items() if n not in helpers and not k.signatures]
+print(len(kernels()), len(before), missing)
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    count, before, missing = out.stdout.split(" ", 2)
+    assert int(count) >= 19 and int(before) == 0
+    assert missing.strip() == "[]", missing
