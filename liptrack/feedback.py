@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numba import njit
 
 from .calibration import (
     NEUTRAL_SEARCH,
@@ -925,20 +926,32 @@ def _side(value: np.ndarray) -> np.ndarray:
     return np.where(value > 1e-9, 1.0, np.where(value < -1e-9, 0.0, 0.5))
 
 
-def _interp_linearised(curves, d_curves, x) -> tuple[np.ndarray, np.ndarray]:
+@njit(cache=True)
+def _interp_linearised(curves, d_curves, x):
     """y of curves (K, S, 2) at abscissae x (K, Q), and its derivatives (K, Q, n) given
     the curves' (K, S, 2, n): a sample moving sideways changes y at a fixed abscissa
-    by minus the slope times its motion."""
-    xp, fp = curves[..., 0], curves[..., 1]
-    idx = np.clip((xp[:, :, None] <= x[:, None, :]).sum(axis=1), 1, xp.shape[1] - 1)
-    k = np.arange(len(x))[:, None]
-    x0, x1, f0, f1 = xp[k, idx - 1], xp[k, idx], fp[k, idx - 1], fp[k, idx]
-    run = np.where(x1 == x0, 1e-9, x1 - x0)
-    t = (x - x0) / run
-    slope = (f1 - f0) / run
-    d0, d1 = d_curves[k, idx - 1], d_curves[k, idx]  # (K, Q, 2, n)
-    d_point = (1 - t)[..., None, None] * d0 + t[..., None, None] * d1
-    return f0 + t * (f1 - f0), d_point[..., 1, :] - slope[..., None] * d_point[..., 0, :]
+    by minus the slope times its motion. (Compiled: a few dozen queries, each a search
+    along its curve.) NaN abscissae give NaN."""
+    k_curves, samples = curves.shape[0], curves.shape[1]
+    queries, n = x.shape[1], d_curves.shape[3]
+    y, dy = np.empty((k_curves, queries)), np.empty((k_curves, queries, n))
+    for k in range(k_curves):
+        for q in range(queries):
+            below = 0  # the segment: the samples at or left of the abscissa
+            for i in range(samples):
+                if curves[k, i, 0] <= x[k, q]:
+                    below += 1
+            i = min(max(below, 1), samples - 1)
+            x0, x1, f0, f1 = curves[k, i - 1, 0], curves[k, i, 0], curves[k, i - 1, 1], curves[k, i, 1]
+            run = 1e-9 if x1 == x0 else x1 - x0
+            t = (x[k, q] - x0) / run
+            slope = (f1 - f0) / run
+            y[k, q] = f0 + t * (f1 - f0)
+            for j in range(n):
+                d_x = (1 - t) * d_curves[k, i - 1, 0, j] + t * d_curves[k, i, 0, j]
+                d_y = (1 - t) * d_curves[k, i - 1, 1, j] + t * d_curves[k, i, 1, j]
+                dy[k, q, j] = d_y - slope * d_x
+    return y, dy
 
 
 def _interp_curves(curves: np.ndarray, x: np.ndarray) -> np.ndarray:
