@@ -110,24 +110,30 @@ def corrected_sheet(images, results, count=6) -> np.ndarray | None:
     return contact_sheet([cells[:3], cells[3:]], cell_height=200)
 
 
-def loop_cost(images, off, repeat: int) -> tuple[float, float]:
-    """Milliseconds per frame of the loop's check (median over frames, best of ``repeat``
-    runs) and of its set-up (rig, model, camera alignment) once."""
-    best, setup = np.inf, np.inf
+def loop_costs(clips, repeat: int) -> list[tuple[float, float]]:
+    """Per clip ((images, results off) pairs): milliseconds per frame of the loop's check
+    (median over the checked frames of each frame's fastest run) and of its set-up (rig,
+    model, camera alignment) once, the best of ``repeat`` runs. The clips run in turn in each
+    round, so a slow spell of a shared machine (seconds long) costs one run of each clip
+    rather than every run of one."""
+    fastest = [np.full(len(images), np.inf) for images, _ in clips]
+    setup = [np.inf] * len(clips)
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        loop = FeedbackLoop(images[0].shape[1], images[0].shape[0])
-        setup = min(setup, (time.perf_counter() - t0) * 1e3)
-        times = []
-        for image, result in zip(images, off, strict=True):
-            result = copy.deepcopy(result)
+        for k, (images, off) in enumerate(clips):
             t0 = time.perf_counter()
-            loop.push(image, result)
-            times.append((time.perf_counter() - t0) * 1e3)
-        loop.finish()
-        checked = [t for t, r in zip(times, off, strict=True) if r.tracked][12:]  # after the neutral
-        best = min(best, float(np.median(checked)))
-    return best, setup
+            loop = FeedbackLoop(images[0].shape[1], images[0].shape[0])
+            setup[k] = min(setup[k], (time.perf_counter() - t0) * 1e3)
+            for i, (image, result) in enumerate(zip(images, off, strict=True)):
+                result = copy.deepcopy(result)
+                t0 = time.perf_counter()
+                loop.push(image, result)
+                fastest[k][i] = min(fastest[k][i], (time.perf_counter() - t0) * 1e3)
+            loop.finish()
+    out = []
+    for (_, off), frame_best, once in zip(clips, fastest, setup, strict=True):
+        checked = [t for t, r in zip(frame_best, off, strict=True) if r.tracked][12:]  # after the neutral
+        out.append((float(np.median(checked)), once))
+    return out
 
 
 def plot(rows: list[tuple[str, int, int]], path: Path) -> None:
@@ -233,15 +239,17 @@ def main() -> int:
             "| set-up ms | notes |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
+        runs = []
         for clip in DEV_CLIPS:
             video = dev / clip
             reference = dev / "reference" / f"{Path(clip).stem}.dlib68.json"
-            if not (video.exists() and reference.exists()):
-                continue
-            ref = json.loads(reference.read_text())
-            images, off, on, loop = run(video)
+            if video.exists() and reference.exists():
+                runs.append((clip, json.loads(reference.read_text()), *run(video)))
+        timed = [(images, off) for clip, _, images, off, _, _ in runs if clip.startswith("grid")]
+        costs = iter(loop_costs(timed, args.repeat))
+        for clip, ref, _images, off, on, loop in runs:
             e_off, e_on = errors(off, ref), errors(on, ref)
-            cost, setup = loop_cost(images, off, args.repeat) if clip.startswith("grid") else (np.nan, np.nan)
+            cost, setup = next(costs) if clip.startswith("grid") else (np.nan, np.nan)
             notes = "; ".join(loop.describe().get("notes", [])) or "-"
             lines.append(
                 f"| {clip} | {np.nanmedian(e_off):.2f} | {np.nanmedian(e_on):.2f} | "
