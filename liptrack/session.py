@@ -279,14 +279,17 @@ def _track_steps(
         if on_frame is not None:
             on_frame(result)
 
-    if progress and footage.is_video:
-        from tqdm import tqdm
-
+    if progress:
+        # Compiled (or loaded) before the first frame, which would otherwise stall silently,
+        # and the bar with it.
         compile_loops(
             lambda: print(
                 "compiling the tracker's loops (once after installing, about 10 s) ...", file=sys.stderr
             )
         )
+    if progress and footage.is_video:
+        from tqdm import tqdm
+
         bar = tqdm(total=footage.frame_count, file=sys.stderr, unit="frame", desc="tracking", leave=False)
     try:
         for count, frame in enumerate(footage):
