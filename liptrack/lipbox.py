@@ -56,23 +56,6 @@ def _m_filter(lip, left, upper_left, up, upper_right):
     return m[1:, 1:-1]
 
 
-def m_filter_reference(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.ndarray:
-    """Eq. 3 pixel by pixel, as written in the paper, in plain Python (slow; for tests and reading)."""
-    h, w = lip.shape
-    m = np.zeros((h + 1, w + 2), np.float64)
-    for r in range(h):
-        for x in range(w):
-            if lip[r, x]:
-                m[r + 1, x + 1] = (
-                    1.0
-                    + params.left * m[r + 1, x]
-                    + params.upper_left * m[r, x]
-                    + params.up * m[r, x + 1]
-                    + params.upper_right * m[r, x + 2]
-                )
-    return m[1:, 1:-1].astype(np.float32)
-
-
 @dataclass
 class LipRegion:
     """The mouth as found in the lip map: box (x0, y0, x1, y1 inclusive) and its mask."""

@@ -1,7 +1,7 @@
 import cv2
 import numpy as np
 
-from liptrack.lipbox import follow_mouth, locate_mouth, m_filter, m_filter_reference
+from liptrack.lipbox import MFilterParams, _m_filter, follow_mouth, locate_mouth, m_filter
 
 
 def ellipse(mask, centre, axes):
@@ -9,14 +9,24 @@ def ellipse(mask, centre, axes):
     return mask
 
 
-def test_the_compiled_filter_equals_eq3_in_plain_python():
+def test_the_filter_is_eq3_computed_by_hand():
+    """Eq. 3 on two rows: along the first, M = 1, 1 + 0.95, 1 + 0.95 x 1.95; the second row's
+    pixels add their upper neighbours' M with the small upper coefficients."""
+    lip = np.array([[1, 1, 1], [1, 1, 0]], bool)
+    a = MFilterParams()
+    m10 = 1 + a.up * 1.0 + a.upper_right * 1.95
+    m11 = 1 + a.left * m10 + a.upper_left * 1.0 + a.up * 1.95 + a.upper_right * 2.8525
+    np.testing.assert_allclose(m_filter(lip), [[1.0, 1.95, 2.8525], [m10, m11, 0.0]], rtol=1e-6)
+
+
+def test_the_compiled_filter_equals_the_same_loop_in_plain_python():
     rng = np.random.default_rng(3)
+    a = MFilterParams()
     for density in (0.3, 0.6, 0.9):
         lip = rng.random((23, 31)) < density
-        np.testing.assert_allclose(m_filter(lip), m_filter_reference(lip), rtol=1e-5)
-        # Rows without lip pixels (skipped by the row scan) between and after lip rows.
-        lip[[0, 5, 6, 12, 22]] = False
-        np.testing.assert_allclose(m_filter(lip), m_filter_reference(lip), rtol=1e-5)
+        lip[[0, 5, 6, 12, 22]] = False  # rows without lip pixels between and after lip rows
+        plain = _m_filter.py_func(lip, a.left, a.upper_left, a.up, a.upper_right)
+        np.testing.assert_allclose(m_filter(lip), plain, rtol=1e-6)
 
 
 def test_non_lip_pixels_are_zero_and_isolated_pixels_one():
