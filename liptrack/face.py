@@ -1,136 +1,304 @@
-"""Face framing: OpenCV's Haar frontal-face cascade, and the mouth search region.
+"""Face framing: OpenCV's YuNet detector (a box and five landmarks), and the mouth prior.
 
-The paper assumes an optimal framing of the face from a separate tool; without
-one, the whole frame is the search area. The cascade ships inside the opencv
-package, so nothing is downloaded.
+The paper assumes an optimal framing of the face from a separate tool. YuNet (Wu, Peng, Yu,
+2023; OpenCV Zoo, MIT licence, shipped in ``liptrack/models`` with its licence) gives the face
+box, the eyes, the nose tip and the mouth corners. The landmarks are a coarse but reliable place
+for the mouth (its corners within about a tenth of the mouth's width): the :class:`MouthPrior`
+says where the lip chain must look and what a mouth there may look like, and the chain's hue
+analysis finds the lips themselves.
 """
 
 from __future__ import annotations
 
-from functools import lru_cache
+import math
+import threading
+from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 Box = tuple[int, int, int, int]  # x, y, w, h in frame pixels
 
-#: Detection passes: the frame scaled down to at most this width, and the smallest face
-#: looked for as a fraction of its shorter side. Coarse first (a face that fills a good
-#: part of the frame, as a talking head does, is found there in a third of the time:
-#: every dev clip, photo and render has a face of 0.4-0.6 of the frame's height, and
-#: 0.35 instead of 0.25 finds the same boxes 0.5-3 ms sooner); the finer pass runs only
-#: when the coarse one finds nothing (a small face in a wide shot).
-DETECTION_PASSES = ((160, 0.35), (320, 0.15))
-#: Re-detection near a known face scales it to about this width (pixels), and looks for
-#: faces from 3/4 to 4/3 of it (the size a speaker's face keeps over the few seconds
-#: between checks; each scale of the cascade costs about a millisecond).
-RECHECK_WIDTH = 72
-RECHECK_SIZES = (0.75, 1.33)
-RECHECK_NEAR = (0.9, 1.12)
-#: The first search over the whole frame steps the cascade's scale by this factor (half
-#: the scales of the usual 1.1), then a re-check near what it found sets the box at finer
-#: steps: 10-15 -> 8-10 ms per shot, the same boxes to a few pixels.
-COARSE_STEP = 1.2
+MODEL = Path(__file__).resolve().parent / "models" / "face_detection_yunet_2023mar.onnx"
+
+#: YuNet's five landmarks, named by the image's sides (``mouth_left`` is the image's left
+#: corner, the subject's right, as ``corner_left`` of the control points).
+LANDMARKS = ("eye_left", "eye_right", "nose", "mouth_left", "mouth_right")
+
+#: The landmarks' usual place in a YuNet box (fractions of its width and height; the median
+#: over the 150 dev photos), for a face box given without landmarks (``--face``, a detector
+#: that found nothing in the box).
+LANDMARKS_IN_BOX = np.array([[0.27, 0.385], [0.725, 0.386], [0.496, 0.592], [0.308, 0.74], [0.698, 0.735]])
+
+#: A whole frame is searched reduced to at most this many pixels on its longer side (YuNet
+#: finds faces of about 10 to 300 pixels at its input: 12 ms at 320 x 256 on one core), and,
+#: when that finds nothing, at this larger size (a small face in a wide shot: 43 ms at 640).
+SEARCH_SIDES = (320, 640)
+#: A re-check near a known face crops twice the face around it and reduces it so the face is
+#: about this wide: a few milliseconds, and YuNet's landmarks keep their precision there.
+RECHECK_WIDTH = 96
+#: Faces YuNet scores below this are not faces (its own demo's threshold is 0.9 for a
+#: precise box; the landmarks of the dev photos' faces scored 0.91 at the least).
+SCORE_THRESHOLD = 0.6
+NMS_THRESHOLD = 0.3
 
 
-#: Of OpenCV's frontal-face Haar cascades, the one with tree-shaped stages: measured against
-#: the default one on every dev clip, photo and render, it finds the same faces 1.7 times as
-#: fast (4.3-4.7 against 7.2-8.3 ms for a first search on GRID) and also the side-lit render's
-#: face, which the default misses; medians on the dev clips and photos equal or within 0.03 %.
-CASCADE = "haarcascade_frontalface_alt2.xml"
+@dataclass(frozen=True)
+class Face:
+    """A detected face: its box (x, y, w, h, frame pixels), the five landmarks ((5, 2), frame
+    pixels, in LANDMARKS order) and the detector's score (1 for a box given by the user)."""
+
+    box: tuple[float, float, float, float]
+    landmarks: np.ndarray
+    score: float = 1.0
+
+    @classmethod
+    def from_box(cls, box) -> Face:
+        """A face box without landmarks: the landmarks where they usually lie in it."""
+        x, y, w, h = (float(v) for v in box)
+        return cls((x, y, w, h), np.array([x, y]) + LANDMARKS_IN_BOX * [w, h], score=1.0)
+
+    @property
+    def int_box(self) -> Box:
+        x, y, w, h = self.box
+        return (round(x), round(y), max(1, round(w)), max(1, round(h)))
+
+    def landmark(self, name: str) -> np.ndarray:
+        return self.landmarks[LANDMARKS.index(name)]
+
+    @property
+    def roll(self) -> float:
+        """The head's roll (radians, the image's y down): the line through the eyes."""
+        dx, dy = self.landmark("eye_right") - self.landmark("eye_left")
+        return math.atan2(dy, dx)
+
+    def moved(self, matrix: np.ndarray) -> Face:
+        """The face moved by a 2x3 similarity of the frame (the head tracker's step)."""
+        m = np.asarray(matrix, np.float64)
+        points = self.landmarks @ m[:, :2].T + m[:, 2]
+        x, y, w, h = self.box
+        scale = math.sqrt(abs(np.linalg.det(m[:, :2])))
+        cx, cy = m @ (x + w / 2, y + h / 2, 1.0)
+        return Face((cx - scale * w / 2, cy - scale * h / 2, scale * w, scale * h), points, self.score)
+
+    def to_json(self) -> dict:
+        return {name: [round(float(x), 2), round(float(y), 2)] for name, (x, y) in zip(LANDMARKS, self.landmarks, strict=True)}
 
 
-@lru_cache(maxsize=1)
-def _cascade() -> cv2.CascadeClassifier:
-    path = cv2.data.haarcascades + CASCADE
-    cascade = cv2.CascadeClassifier(path)
-    if cascade.empty():
-        raise RuntimeError(f"OpenCV's face cascade could not be loaded from {path}")
-    return cascade
+class FaceDetector:
+    """YuNet through ``cv2.FaceDetectorYN``; one per thread (OpenCV's object is not shared)."""
+
+    _local = threading.local()
+
+    @classmethod
+    def _net(cls, size: tuple[int, int]):
+        net = getattr(cls._local, "net", None)
+        if net is None:
+            if not MODEL.exists():
+                raise RuntimeError(f"{MODEL}: the face detector's model is missing from the package")
+            net = cv2.FaceDetectorYN.create(str(MODEL), "", size, SCORE_THRESHOLD, NMS_THRESHOLD, 50)
+            cls._local.net = net
+        net.setInputSize(size)
+        return net
+
+    @classmethod
+    def detect(cls, bgr: np.ndarray, scale: float = 1.0, origin=(0, 0)) -> list[Face]:
+        """Faces in ``bgr`` searched at ``scale``, as faces of the frame ``bgr`` sits in at
+        ``origin`` (x, y)."""
+        full = bgr.shape[1], bgr.shape[0]
+        if scale != 1.0:
+            size = (max(1, round(full[0] * scale)), max(1, round(full[1] * scale)))
+            bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+        h, w = bgr.shape[:2]
+        if min(h, w) < 16:
+            return []
+        _, rows = cls._net((w, h)).detect(np.ascontiguousarray(bgr))
+        if rows is None:
+            return []
+        s = np.array([w / full[0], h / full[1]])
+        ox, oy = origin
+        faces = []
+        for row in rows:
+            box = row[:4].reshape(2, 2) / s  # edges scale as edges, ...
+            # ... and a landmark's pixel centre maps to the centre of the pixels it covers.
+            points = (row[4:14].reshape(5, 2) + 0.5) / s - 0.5 + (ox, oy)
+            x, y, bw, bh = box.ravel().tolist()
+            faces.append(Face((x + ox, y + oy, bw, bh), points, float(row[14])))
+        return faces
 
 
-def _detect(grey: np.ndarray, min_side: int, max_side: int | None = None, step: float = 1.1) -> list:
-    grey = cv2.equalizeHist(grey)
-    kwargs = {"maxSize": (max_side, max_side)} if max_side else {}
-    faces = _cascade().detectMultiScale(
-        grey, scaleFactor=step, minNeighbors=4, minSize=(min_side, min_side), **kwargs
-    )
-    return list(faces)
+def detect_face(bgr: np.ndarray, near: Face | None = None) -> Face | None:
+    """The face in a BGR frame, or None.
 
-
-def detect_face(bgr: np.ndarray, previous: Box | None = None) -> Box | None:
-    """The frontal face in a BGR frame as (x, y, w, h), or None.
-
-    With no ``previous`` face, the largest one in the whole frame. Otherwise the
-    speaker is assumed to stay in front of the camera: the search runs near
-    ``previous`` only, at a resolution where the face is about ``RECHECK_WIDTH``
-    pixels wide (a few milliseconds), and returns the detection that overlaps it
-    most, or ``previous`` itself when none does (a false detection is ignored).
+    Without ``near``: the largest face of the whole frame (reduced to SEARCH_SIDES). With
+    ``near`` (the face followed so far, or a box the user gave): the search runs around it,
+    reduced so the face is about RECHECK_WIDTH pixels wide, and returns the face that overlaps
+    it most (at least a third), or None: a speaker is followed, never swapped for another face.
     """
     h, w = bgr.shape[:2]
-    if previous is None:
-        for width, smallest in DETECTION_PASSES:
-            scale = min(1.0, width / float(w))
-            found = _detect_in(bgr, 0, 0, scale, max(24, int(smallest * scale * min(h, w))), step=COARSE_STEP)
-            if found:
-                # Found with coarse scale steps: its size is known to a step; the re-check's
-                # finer steps near it give the box.
-                return detect_face(bgr, max(found, key=lambda b: b[2] * b[3]))
-            if width >= w:
+    if near is None:
+        for side in SEARCH_SIDES:
+            scale = min(1.0, side / float(max(h, w)))
+            faces = FaceDetector.detect(bgr, scale)
+            if faces:
+                return max(faces, key=lambda f: f.box[2] * f.box[3])
+            if scale == 1.0:
                 break
         return None
-    px, py, pw, ph = previous
-    x0, y0 = max(0, px - pw // 2), max(0, py - ph // 2)
-    crop = bgr[y0 : min(h, py + ph + ph // 2), x0 : min(w, px + pw + pw // 2)]
-    scale = min(1.0, RECHECK_WIDTH / float(pw))
-    side = RECHECK_WIDTH if scale < 1.0 else pw
-    # Most re-checks find the face at the size it had: those few scales first, the whole
-    # range only when they find nothing.
-    for low, high in (RECHECK_NEAR, RECHECK_SIZES):
-        boxes = _detect_in(crop, x0, y0, scale, int(low * side), int(high * side))
-        if boxes:
-            best = max(boxes, key=lambda b: overlap(b, previous))
-            if overlap(best, previous) > 0.3:
-                return best
-    return previous
+    x, y, fw, fh = near.box
+    x0, y0 = max(0, int(x - fw / 2)), max(0, int(y - fh / 2))
+    x1, y1 = min(w, int(x + 1.5 * fw) + 1), min(h, int(y + 1.5 * fh) + 1)
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    scale = min(1.0, RECHECK_WIDTH / max(1.0, fw))
+    faces = FaceDetector.detect(bgr[y0:y1, x0:x1], scale, (x0, y0))
+    if not faces:
+        return None
+    best = max(faces, key=lambda f: overlap(f.box, near.box))
+    return best if overlap(best.box, near.box) > 0.3 else None
 
 
-def _detect_in(
-    crop: np.ndarray, x0: int, y0: int, scale: float, min_side: int, max_side=None, step: float = 1.1
-) -> list[Box]:
-    """Faces in ``crop`` (which sits at x0, y0 in the frame) searched at ``scale``, from
-    ``min_side`` to ``max_side`` pixels at that scale, as frame boxes."""
-    grey = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
-    if scale < 1.0:
-        size = (max(1, round(crop.shape[1] * scale)), max(1, round(crop.shape[0] * scale)))
-        grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
-    return [
-        (round(x / scale) + x0, round(y / scale) + y0, round(fw / scale), round(fh / scale))
-        for x, y, fw, fh in _detect(grey, min_side, max_side, step)
-    ]
-
-
-def overlap(a: Box, b: Box) -> float:
+def overlap(a, b) -> float:
     """Intersection over union of two (x, y, w, h) boxes."""
-    ix = max(0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
-    iy = max(0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
+    ix = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
     inter = ix * iy
-    return inter / float(a[2] * a[3] + b[2] * b[3] - inter)
+    union = float(a[2] * a[3] + b[2] * b[3] - inter)
+    return inter / union if union > 0 else 0.0
 
 
-def mouth_search_region(face: Box, frame_shape: tuple[int, ...]) -> Box:
-    """The part of the face box where the mouth is: its lower part, clipped to the frame.
+# -- the mouth prior ------------------------------------------------------------------------
+#
+# Mouth coordinates: u along the line through the detected corners, v across it (down the
+# face), both in units of the detected corners' distance L, from their midpoint. Measured on the
+# 150 dev photos (annotated points against YuNet's corners): the outer lips' middle lies at
+# v = 0.14 (10th-90th percentile 0.01-0.24) and u = 0.01 (-0.08-0.11); the upper lip's outer
+# edge at v = -0.04 (-0.20-0.07), the lower's at 0.31 (0.14-0.45); the true mouth is 1.02 L wide
+# (0.84-1.21); the nose tip lies 0.49 L (0.41-0.61) above the corners' midpoint.
 
-    The cascade's box runs from the eyebrows to about the chin, with the mouth
-    around 75-85 % of its height.
-    """
-    x, y, w, h = face
-    fh, fw = frame_shape[:2]
-    x0 = max(0, round(x + 0.18 * w))
-    x1 = min(fw, round(x + 0.82 * w))
-    y0 = max(0, round(y + 0.66 * h))
-    y1 = min(fh, round(y + 1.0 * h))
-    return (x0, y0, max(1, x1 - x0), max(1, y1 - y0))
+
+@dataclass(frozen=True)
+class MouthPrior:
+    """Where a face's landmarks put its mouth (frame pixels): the detected corners, the nose
+    tip and the head's roll, and the frame <-> mouth coordinate maps (u along the mouth, v
+    down across it, in units of the corners' distance ``width``)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    nose: np.ndarray
+    roll: float
+
+    #: How far the search reaches, in mouth coordinates: beyond the corners sideways (a
+    #: detected corner is off by up to a quarter of the width, a smile widens the mouth), up to
+    #: the nose (less this gap) and down past a wide-open lower lip.
+    SEARCH_SIDE = 0.45
+    SEARCH_BELOW = 0.85
+    SEARCH_ABOVE = 0.4
+    NOSE_GAP = 0.12
+    #: Where the outer lips' middle usually is (see above), the centre of the first lip box.
+    CENTRE_V = 0.14
+
+    @classmethod
+    def of(cls, face: Face) -> MouthPrior:
+        a, b = face.landmark("mouth_left"), face.landmark("mouth_right")
+        if a[0] > b[0]:  # a face upside down or mirrored by the detector: keep image left first
+            a, b = b, a
+        return cls(np.asarray(a, float), np.asarray(b, float), np.asarray(face.landmark("nose"), float), face.roll)
+
+    @property
+    def width(self) -> float:
+        return float(max(1.0, np.hypot(*(self.right - self.left))))
+
+    @property
+    def axes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Unit vectors along the mouth (image left to right) and across it (down the face):
+        the eyes' roll and the corners' line averaged (either alone is noisier)."""
+        d = self.right - self.left
+        corner_roll = math.atan2(d[1], d[0])
+        angle = math.atan2(math.sin(corner_roll) + math.sin(self.roll), math.cos(corner_roll) + math.cos(self.roll))
+        u = np.array([math.cos(angle), math.sin(angle)])
+        return u, np.array([-u[1], u[0]])
+
+    @property
+    def tilt(self) -> float:
+        u, _ = self.axes
+        return math.atan2(u[1], u[0])
+
+    @property
+    def origin(self) -> np.ndarray:
+        return 0.5 * (self.left + self.right)
+
+    def to_mouth(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        """Frame pixels -> mouth coordinates (u, v)."""
+        u, n = self.axes
+        dx, dy = np.asarray(x, float) - self.origin[0], np.asarray(y, float) - self.origin[1]
+        return (dx * u[0] + dy * u[1]) / self.width, (dx * n[0] + dy * n[1]) / self.width
+
+    def to_frame(self, u, v) -> tuple[np.ndarray, np.ndarray]:
+        """Mouth coordinates -> frame pixels."""
+        au, an = self.axes
+        u, v = np.asarray(u, float) * self.width, np.asarray(v, float) * self.width
+        return self.origin[0] + u * au[0] + v * an[0], self.origin[1] + u * au[1] + v * an[1]
+
+    @property
+    def nose_v(self) -> float:
+        return float(self.to_mouth(*self.nose)[1])
+
+    @property
+    def top_v(self) -> float:
+        """The search's upper edge across the mouth: under the nose, at most SEARCH_ABOVE up."""
+        return max(-self.SEARCH_ABOVE, self.nose_v + self.NOSE_GAP)
+
+    def search_extent(self) -> tuple[float, float, float, float]:
+        """The search area in mouth coordinates: u0, v0, u1, v1."""
+        s = 0.5 + self.SEARCH_SIDE
+        return -s, self.top_v, s, self.SEARCH_BELOW
+
+    def search_centre_and_size(self) -> tuple[np.ndarray, tuple[float, float]]:
+        """The search area as a turned rectangle: its centre (frame pixels) and its width and
+        height along and across the mouth (frame pixels)."""
+        u0, v0, u1, v1 = self.search_extent()
+        cx, cy = self.to_frame(0.5 * (u0 + u1), 0.5 * (v0 + v1))
+        return np.array([float(cx), float(cy)]), ((u1 - u0) * self.width, (v1 - v0) * self.width)
+
+    def search_box(self, frame_shape: tuple[int, ...]) -> Box:
+        """The search area's upright bounding box, clipped to the frame."""
+        u0, v0, u1, v1 = self.search_extent()
+        xs, ys = self.to_frame([u0, u1, u1, u0], [v0, v0, v1, v1])
+        box = (int(math.floor(xs.min())), int(math.floor(ys.min())))
+        box += (int(math.ceil(xs.max())) - box[0] + 1, int(math.ceil(ys.max())) - box[1] + 1)
+        return clip_box(box, frame_shape) or (0, 0, frame_shape[1], frame_shape[0])
+
+    #: A mouth that agrees with the face: its width within these multiples of the detected
+    #: corners' distance (a pursed mouth, a wide smile), its middle within ``MAX_OFFSET_U`` of
+    #: the corners' midpoint along the mouth and between ``V_RANGE`` across it (the first
+    #: number above the corners' line: the lips' middle is never far above it), its height
+    #: under ``MAX_HEIGHT``, and below the nose tip.
+    WIDTH_RANGE = (0.55, 1.7)
+    MAX_OFFSET_U = 0.35
+    V_RANGE = (-0.2, 0.55)
+    MAX_HEIGHT = 1.1
+
+    def disagreement(self, points: dict) -> str | None:
+        """Why the control points (name -> (x, y), frame pixels) are not this face's mouth,
+        or None when they agree with it."""
+        (lu, lv), (ru, rv) = (self.to_mouth(*points[n]) for n in ("corner_left", "corner_right"))
+        uu, uv = self.to_mouth(*points["outer_upper"])
+        _, lowv = self.to_mouth(*points["outer_lower"])
+        width = float(np.hypot(ru - lu, rv - lv))
+        if not self.WIDTH_RANGE[0] <= width <= self.WIDTH_RANGE[1]:
+            return f"mouth {width:.2f} times as wide as the face's mouth corners are apart"
+        cu, cv = 0.5 * (lu + ru), 0.25 * (lv + rv) + 0.25 * (uv + lowv)
+        if abs(cu) > self.MAX_OFFSET_U:
+            return "mouth beside where the face's landmarks put it"
+        if uv < self.nose_v:
+            return "mouth above the nose"
+        if not self.V_RANGE[0] <= cv <= self.V_RANGE[1]:
+            return "mouth above or below where the face's landmarks put it"
+        if lowv - uv > self.MAX_HEIGHT:
+            return "mouth too tall for the face"
+        return None
 
 
 def clip_box(box: Box, frame_shape: tuple[int, ...]) -> Box | None:

@@ -112,6 +112,38 @@ def face_hue(hue: np.ndarray) -> float:
     return float(near.mean()) if near.size else float(peak)
 
 
+#: This face's own samples (mouth coordinates, see face.MouthPrior: u along the mouth, v across
+#: it, in units of the detected corners' distance): the lips between the detected corners, the
+#: skin of the cheeks beside them.
+LIP_SAMPLE = (0.25, -0.05, 0.35)  # |u| at most, v from, v to
+SKIN_SAMPLE = (0.65, 0.95, -0.25, 0.3)  # |u| from, |u| to, v from, v to
+#: The lip sample also holds skin where a detected corner is off, and the opening: its lower
+#: quartile of mean U is the lips' (lips are the reddest, lowest U), the skin's the median.
+LIP_QUANTILE = 25
+
+
+def face_centres(hue: np.ndarray, grid, params: KMeansParams = KMeansParams()) -> np.ndarray:
+    """(3, 2) initial centres from this face's own pixels: the lip centre from the pixels
+    between the detected mouth corners, the face centre from the cheeks beside them (``grid``:
+    the mouth coordinates (u, v) of every pixel), so that pale lips, dark skin, lipstick and a
+    colour cast start from what this face looks like. The histogram's (initial_centres) when
+    either sample is too small (a region cut by the frame's edge)."""
+    if grid is None:
+        return initial_centres(hue, params)
+    u, v = grid
+    au = np.abs(u)
+    mean = hue_mean(hue, params.neighbourhood)
+    usable = hue < 254.5  # Eq. 2's saturated pixels (teeth, the cavity, background) are no sample
+    lips = mean[usable & (au <= LIP_SAMPLE[0]) & (v >= LIP_SAMPLE[1]) & (v <= LIP_SAMPLE[2])]
+    s_u0, s_u1, s_v0, s_v1 = SKIN_SAMPLE
+    skin = mean[usable & (au >= s_u0) & (au <= s_u1) & (v >= s_v0) & (v <= s_v1)]
+    if lips.size < 16 or skin.size < 16:
+        return initial_centres(hue, params)
+    face = float(np.median(skin))
+    lip = min(float(np.percentile(lips, LIP_QUANTILE)), face - params.min_lip_offset)
+    return np.array([[lip, 4.0], [face, 2.0], [255.0, 0.0]], np.float32)
+
+
 def initial_centres(hue: np.ndarray, params: KMeansParams = KMeansParams()) -> np.ndarray:
     """(3, 2) centres (mean U, deviation) for lips, face and background from the histogram."""
     face = face_hue(hue)

@@ -77,8 +77,13 @@ def _region(mask: np.ndarray, peak: tuple[int, int] | None, min_area: int) -> Li
     return LipRegion(box=box, mask=mask, peak=peak)
 
 
-def locate_mouth(lip: np.ndarray, m: np.ndarray, min_area: int = 12) -> LipRegion | None:
-    """Initial localisation: the connected lip component through the maximum of M.
+def locate_mouth(
+    lip: np.ndarray, m: np.ndarray, prior: np.ndarray | None = None, min_area: int = 12
+) -> LipRegion | None:
+    """Initial localisation: the connected lip component through the maximum of M, weighted
+    by ``prior`` (H, W, 0..1: how likely the face's landmarks make a mouth there) when given,
+    so that a longer reddish run elsewhere (a nostril's rim, a collar) does not win over the
+    mouth where the face has it.
 
     The mouth is closed at first (the paper asks the speaker to start so): narrow
     bridges to other reddish areas are cut (see _trim_bridges), and for a still
@@ -87,8 +92,9 @@ def locate_mouth(lip: np.ndarray, m: np.ndarray, min_area: int = 12) -> LipRegio
     """
     if not lip.any():
         return None
-    py, px = divmod(int(np.argmax(m)), m.shape[1])
-    if m[py, px] <= 0:
+    score = m if prior is None else m * prior
+    py, px = divmod(int(np.argmax(score)), m.shape[1])
+    if score[py, px] <= 0:
         return None
     _, labels, stats, _ = _components(lip)
     own = int(labels[py, px])

@@ -33,7 +33,7 @@ _LOG1P = np.log1p(np.arange(256, dtype=np.float64)).astype(np.float32)
 #: 19.3 -> 14.4 (no more locks on the nostrils), GRID 4.52 -> 4.30 and 4.87 -> 4.86,
 #: synthetic clean 3.93 -> 3.41 and side light 8.43 -> 7.33, photos 4.53 -> 4.78 (one
 #: photo 6.9 -> 7.5). A negative w (blue counted for the lips) loses that photo (19 %).
-HUE_BLUE_WEIGHT = 0.0
+HUE_BLUE_WEIGHT = -0.3
 PAPER_BLUE_WEIGHT = 0.1
 
 

@@ -25,7 +25,7 @@ from numba import njit
 
 from . import face as face_framing
 from .corners import refine_corners, side_skin
-from .kmeans import FACE, LIPS, KMeansParams, classify, lip_like
+from .kmeans import FACE, LIPS, KMeansParams, classify, face_centres, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
 from .motion import GreyWindow, HeadTracker, halvings, rigid_shift, track_points
@@ -135,6 +135,9 @@ class FrameResult:
     inner: np.ndarray | None = None
     bbox: tuple[float, float, float, float] | None = None  # x0, y0, x1, y1
     face: Box | None = None
+    #: The face's five landmarks (face.LANDMARKS, (5, 2) frame pixels) as detected and moved
+    #: with the head since.
+    landmarks: np.ndarray | None = None
     #: The face as the head moves it: centre x, y, width, height (pixels), roll (radians).
     face_geometry: tuple[float, float, float, float, float] | None = None
     source: str | None = None
@@ -175,6 +178,11 @@ class FrameResult:
             out["face"] = [int(v) for v in self.face]
         if self.face_geometry is not None:
             out["head"] = [round(float(v), 4) for v in self.face_geometry]
+        if self.landmarks is not None:
+            out["landmarks"] = {
+                name: [round(float(x), 2), round(float(y), 2)]
+                for name, (x, y) in zip(face_framing.LANDMARKS, self.landmarks, strict=True)
+            }
         if not self.tracked:
             out["reason"] = self.reason
             return out
@@ -210,13 +218,13 @@ class Tracker:
         self._face: Box | None = self.params.face
         # The face box in sub-pixels as the head moves it: centre x, y, width, height, roll.
         self._face_exact = self._face  # the search face box in sub-pixels
+        # The detected face (box and landmarks) as the head has moved it since, and the mouth
+        # prior its landmarks give (face.MouthPrior): where the mouth may be.
+        self._detected: face_framing.Face | None = None
         self._lk_upper: np.ndarray | None = None  # which LK points are on the upper lip
         self._lk_joins: np.ndarray | None = None  # which join lip components (not the corners)
         self._head = HeadTracker()
         self._face_geom: tuple[float, float, float, float, float] | None = None
-        if self._face is not None:
-            x, y, w, h = self._face
-            self._face_geom = (x + w / 2, y + h / 2, float(w), float(h), 0.0)
         self._face_searched = False
         self._face_frame = 0
         self._scale: float | None = None
@@ -299,19 +307,34 @@ class Tracker:
         self._mouth_size = None
         self._centres = None
         self._lk_points = None
-        self._face_searched = False if self.params.face is None else True
+        self._face_searched = False
 
-    def _place_face(self, bgr: np.ndarray, found: Box | None) -> None:
-        """A fresh detection: taken when nothing is tracked or the tracked face has drifted
-        off it; otherwise the tracked face stays (detections jitter by a few pixels and
-        per cent of size, which would show as head motion), and its features are renewed."""
+    def _detect(self, bgr: np.ndarray) -> face_framing.Face | None:
+        """The face to track in this frame: near the one followed so far (a speaker is never
+        swapped for another face), else near the box the user gave (``face``), else the
+        largest in the frame; with a user's box and no face found in it, that box with the
+        landmarks where they usually lie in a face box."""
+        if self._detected is not None:
+            return face_framing.detect_face(bgr, self._detected)
+        if self.params.face is not None:
+            given = face_framing.Face.from_box(self.params.face)
+            return face_framing.detect_face(bgr, given) or given
+        return face_framing.detect_face(bgr)
+
+    def _place_face(self, bgr: np.ndarray, found: face_framing.Face | None) -> None:
+        """A fresh detection. Its landmarks replace the followed ones (the head tracker's
+        similarity drifts); the head's pose is started again from it only when nothing is
+        followed or the followed face has drifted off it (detections jitter by a few pixels and
+        per cent of size, which would show as head motion); the head's features are renewed."""
         if found is not None:
+            box = found.int_box
             tracked = self._face
-            if tracked is None or face_framing.overlap(tracked, found) < 0.5:
-                x, y, w, h = found
-                self._face_geom = (x + w / 2, y + h / 2, float(w), float(h), 0.0)
-            self._face = found
-            self._face_exact = found
+            if tracked is None or self._face_geom is None or face_framing.overlap(tracked, box) < 0.5:
+                x, y, w, h = found.box
+                self._face_geom = (x + w / 2, y + h / 2, float(w), float(h), found.roll)
+            self._detected = found
+            self._face = box
+            self._face_exact = box
         if self._face_geom is not None:
             self._seed_head(bgr)
 
@@ -321,8 +344,9 @@ class Tracker:
         self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
 
     def _follow_head(self, bgr: np.ndarray) -> None:
-        """Move the face box with the head's own motion (see motion.HeadTracker)."""
-        if self._face_geom is None or self.params.face is not None:
+        """Move the face box and its landmarks with the head's own motion (see
+        motion.HeadTracker)."""
+        if self._face_geom is None:
             return
         matrix = self._head.update(bgr)
         if matrix is None:
@@ -334,6 +358,8 @@ class Tracker:
         scale = math.sqrt(abs(a * a2 - nb * b))
         roll += math.atan2(b, a)
         self._face_geom = (a * cx + nb * cy + tx, b * cx + a2 * cy + ty, w * scale, h * scale, roll)
+        if self._detected is not None:
+            self._detected = self._detected.moved(matrix)
         if self._head.running_out():
             # New features on this frame, whose motion is already measured: waiting until
             # none is left would lose the next frame's, and the head pose would drift.
@@ -356,20 +382,15 @@ class Tracker:
         least = p.min_roi_margin / scale
         return max(least, p.roi_margin_x * mouth_width), max(least, p.roi_margin_y * mouth_width)
 
-    def _turned_region(self, bgr: np.ndarray, scale: float, tilt: float):
+    def _turned_region(
+        self, bgr: np.ndarray, scale: float, tilt: float, centre: tuple[float, float], extent: tuple[float, float]
+    ):
         """The region of interest turned by ``tilt`` (radians) to bring the mouth level, at the
-        working scale: the image (warped in one OpenCV call, as the level region is cropped and
-        resized), the maps between frame and working pixels, and the link box (the last mouth's
-        own extent about the region's centre, where the last mouth box is).
-
-        Margins are those of the level region (_roi_margins), along and across the mouth. The
-        mouth's centre is the centre of the last box, moved by Lucas-Kanade.
-        """
-        x0, y0, x1, y1 = self._box
-        cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
-        bw, bh = self._mouth_size
-        mx, my = self._roi_margins(bw, scale)
-        size = (max(8, round((bw + 2 * mx) * scale)), max(8, round((bh + 2 * my) * scale)))
+        working scale: ``extent`` (frame pixels, along and across the mouth) about ``centre``.
+        Returns the image (warped in one OpenCV call, as the level region is cropped and
+        resized) and the maps between frame and working pixels."""
+        cx, cy = centre
+        size = (max(8, round(extent[0] * scale)), max(8, round(extent[1] * scale)))
         cu, cv = 0.5 * (size[0] - 1), 0.5 * (size[1] - 1)
         # The centre on the frame's pixel grid as the region's centre sits on its own: turned
         # by a small angle the region then resamples the frame no more than it must.
@@ -408,21 +429,45 @@ class Tracker:
             u, v = (np.asarray(u) - cu) / scale, (np.asarray(v) - cv) / scale
             return cx + c * u - s * v, cy + s * u + c * v
 
+        return image, to_frame, to_work
+
+    def _turned_mouth_region(self, bgr: np.ndarray, scale: float, tilt: float):
+        """The turned region around the last mouth (its margins those of the level region,
+        _roi_margins, along and across the mouth; its centre the last box's, moved by
+        Lucas-Kanade), and the link box: the last mouth's own extent about the region's
+        centre, where the last mouth box is."""
+        x0, y0, x1, y1 = self._box
+        bw, bh = self._mouth_size
+        mx, my = self._roi_margins(bw, scale)
+        image, to_frame, to_work = self._turned_region(
+            bgr, scale, tilt, (0.5 * (x0 + x1), 0.5 * (y0 + y1)), (bw + 2 * mx, bh + 2 * my)
+        )
+        cu, cv = 0.5 * (image.shape[1] - 1), 0.5 * (image.shape[0] - 1)
         hw, hh = 0.5 * (bw * scale - 1), 0.5 * (bh * scale - 1)
         link_box = (int(cu - hw), int(cv - hh), int(np.ceil(cu + hw)), int(np.ceil(cv + hh)))
         return image, to_frame, to_work, link_box
 
-    def _framing(self, bgr: np.ndarray) -> tuple[Box, float]:
-        """Region of interest (frame pixels) and working scale for this frame."""
+    @property
+    def _prior(self) -> face_framing.MouthPrior | None:
+        return face_framing.MouthPrior.of(self._detected) if self._detected is not None else None
+
+    def _framing(self, bgr: np.ndarray) -> tuple[Box, float] | None:
+        """Region of interest (frame pixels) and working scale for this frame; None when no
+        face is found (no mouth is looked for outside a face)."""
         h, w = bgr.shape[:2]
         due = self.params.redetect_every and self._count - self._face_frame >= self.params.redetect_every
         if self._face is None or not self._face_searched or due:
-            if self.params.face is None:
-                found = face_framing.detect_face(bgr, self._face)
-                self._place_face(bgr, found)
+            found = self._detect(bgr)
+            if found is None and self._box is None and self._detected is not None:
+                # The followed face is gone (its mouth lost, nothing near it): any face now.
+                self._detected = None
+                found = self._detect(bgr)
+            self._place_face(bgr, found)
             self._face_searched = True
             self._face_frame = self._count
-        face_w = self._face[2] if self._face else 0.6 * w
+        if self._detected is None:
+            return None
+        face_w = self._face[2]
         if self._scale is None or self._box is None:
             scale = min(self.params.max_upscale, self.params.working_face_width / float(face_w))
             # Near 1, resampling costs time and blurs the lips for nothing.
@@ -432,10 +477,8 @@ class Tracker:
             bw = x1 - x0 + 1
             mx, my = self._roi_margins(bw, self._scale)
             roi = (round(x0 - mx), round(y0 - my), round(bw + 2 * mx), round(y1 - y0 + 1 + 2 * my))
-        elif self._face is not None:
-            roi = face_framing.mouth_search_region(self._face, bgr.shape)
         else:
-            roi = (0, 0, w, h)
+            roi = self._prior.search_box(bgr.shape)
         clipped = face_framing.clip_box(roi, bgr.shape)
         return (clipped or (0, 0, w, h)), self._scale
 
@@ -452,7 +495,7 @@ class Tracker:
             shift = rigid_shift(self._lk_points, new, ok)
             x0, y0, x1, y1 = self._box
             self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
-            if self._face is not None and self.params.face is None:
+            if self._face is not None:
                 # The search region follows the upper lip and the corners between detections.
                 # (The head's own motion, for the FAPs, is measured apart: _follow_head.)
                 upper = self._lk_upper
@@ -463,16 +506,29 @@ class Tracker:
             links = new[ok & self._lk_joins]
         if not relock:
             self._follow_head(bgr)
-        roi, scale = self._framing(bgr)
+        framing = self._framing(bgr)
+        if framing is None:
+            result.reason = "no face found"
+            return
+        roi, scale = framing
+        prior = self._prior
         result.face = self._face
-        if self._face_geom is not None and self.params.face is None:
+        result.landmarks = self._detected.landmarks.copy()
+        if self._face_geom is not None:
             cx, cy, w, h, roll = self._face_geom
             result.face_geometry = (cx, cy, w, h, roll)
         # The mouth's tilt: the head's roll (the lips' own corners are far noisier, and a
-        # region turned by their tilt would feed its errors back into the next tilt).
+        # region turned by their tilt would feed its errors back into the next tilt); at first
+        # sight the landmarks' (see MouthPrior.axes).
+        turned = math.radians(p.turn_above)
         tilt = self._face_geom[4] if self._face_geom is not None else 0.0
-        if self._box is not None and self._mouth_size is not None and abs(tilt) > math.radians(p.turn_above):
-            image, to_frame, to_work, link_box = self._turned_region(bgr, scale, tilt)
+        link_box = None
+        if self._box is not None and self._mouth_size is not None and abs(tilt) > turned:
+            image, to_frame, to_work, link_box = self._turned_mouth_region(bgr, scale, tilt)
+            sx = scale
+        elif self._box is None and abs(prior.tilt) > turned:
+            centre, extent = prior.search_centre_and_size()
+            image, to_frame, to_work = self._turned_region(bgr, scale, prior.tilt, centre, extent)
             sx = scale
         else:
             rx, ry, rw, rh = roi
@@ -495,7 +551,6 @@ class Tracker:
             def to_work(x, y):
                 return (np.asarray(x) - rx + 0.5) * sx - 0.5, (np.asarray(y) - ry + 0.5) * sy - 0.5
 
-            link_box = None
             if self._box is not None:
                 bx0, by0 = to_work(self._box[0], self._box[1])
                 bx1, by1 = to_work(self._box[2], self._box[3])
@@ -510,7 +565,16 @@ class Tracker:
         stages = Stages(to_frame=to_frame, image=image, hue=hue) if self.debug else None
         result.stages = stages
 
-        classes, self._centres = classify(hue, self._centres, p.kmeans)
+        # First sight (no Lucas-Kanade links): the M filter, weighted by the face's prior.
+        locating = links is None or len(links) < 3
+        grid = None
+        if self._centres is None or locating:
+            grid = _mouth_grid(prior, to_frame, hue.shape)
+        centres = self._centres
+        if centres is None:
+            # First sight: the classes start from this face's own lips and skin.
+            centres = face_centres(hue, grid, p.kmeans)
+        classes, self._centres = classify(hue, centres, p.kmeans)
         # An opening removes speckle and the thin bridges (philtrum, nasolabial
         # shadows) that would join the mouth to other reddish areas.
         lip = cv2.morphologyEx((classes == LIPS).view(np.uint8), cv2.MORPH_OPEN, _OPEN_KERNEL) > 0
@@ -521,12 +585,12 @@ class Tracker:
         # the Lucas-Kanade points (the paper's discussion: "non linear filter for BB
         # initial localisation, motion estimation via LK algorithm for BB tracking").
         m = None
-        if links is not None and len(links) >= 3:
+        if not locating:
             lx, ly = to_work(links[:, 0], links[:, 1])
             region = follow_mouth(lip, np.stack([lx, ly], axis=1), link_box)
         else:
             m = m_filter(lip, p.m_filter)
-            region = locate_mouth(lip, m)
+            region = locate_mouth(lip, m, _prior_weight(prior, grid))
         if region is not None:
             centres = self._centres
             region = extend_corners(region, lambda window: lip_like(hue, classes, centres, p.kmeans, window))
@@ -537,7 +601,7 @@ class Tracker:
         if region is None:
             result.reason = "no lip region in the search area"
             return
-        problem = self._implausible(region, lip, sx, to_frame)
+        problem = self._implausible(region, lip, sx, prior)
         if problem:
             result.reason = problem
             return
@@ -597,6 +661,11 @@ class Tracker:
         points = {
             name: (float(x), float(y)) for name, (x, y) in zip(POINT_NAMES, mapped[:6].tolist(), strict=True)
         }
+        problem = prior.disagreement(points)
+        if problem:
+            # Not this face's mouth (a nostril, a moustache, a collar): lost, never tracked.
+            result.reason = problem
+            return
         # The box in frame pixels: the bounds of the region box's four corners (the same two
         # corners for a level region, the box around the turned one otherwise).
         corners = mapped[6:10]
@@ -626,7 +695,9 @@ class Tracker:
             face_width = self._face[2] if self._face is not None else 0.0
             self._grey = GreyWindow(bgr, (wx, wy, wx + ww, wy + wh), halvings(face_width))
 
-    def _implausible(self, region: LipRegion, lip: np.ndarray, scale: float, to_frame) -> str | None:
+    def _implausible(
+        self, region: LipRegion, lip: np.ndarray, scale: float, prior: face_framing.MouthPrior
+    ) -> str | None:
         x0, y0, x1, y1 = region.box
         bw, bh = x1 - x0 + 1, y1 - y0 + 1
         if bw < 8:
@@ -635,16 +706,40 @@ class Tracker:
             return "lip region is not a mouth (taller than wide)"
         if cv2.countNonZero(lip.view(np.uint8)) > 0.6 * lip.size:
             return "lip class covers most of the search area (no contrast between lips and skin)"
-        if self._face is not None:
-            fx, fy, fw, fh = self._face
-            if bw / scale > self.params.max_mouth_face_width * fw:
-                return "lip region too wide for the face"
-            if bh / scale > self.params.max_mouth_face_height * fh:
-                return "lip region too tall for the face"
-            cx, cy = to_frame(0.5 * (x0 + x1), 0.5 * (y0 + y1))
-            if not (fx + 0.15 * fw <= cx <= fx + 0.85 * fw and fy + 0.5 * fh <= cy <= fy + 1.1 * fh):
-                return "lip region outside the lower face"
+        if bw / scale > prior.WIDTH_RANGE[1] * 1.2 * prior.width:
+            return "lip region too wide for the face"
+        if bh / scale > prior.MAX_HEIGHT * prior.width:
+            return "lip region too tall for the face"
         return None
+
+
+def _mouth_grid(prior: face_framing.MouthPrior, to_frame, shape) -> tuple[np.ndarray, np.ndarray]:
+    """The mouth coordinates (u, v) of every working pixel (see face.MouthPrior). Both maps are
+    affine (a crop and a scale, or a turn), so three pixels give them."""
+    h, w = shape
+    fx, fy = to_frame(np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+    u, v = prior.to_mouth(fx, fy)
+    cols, rows = np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32)[:, None]
+    return (
+        np.float32(u[0]) + np.float32(u[1] - u[0]) * cols + np.float32(u[2] - u[0]) * rows,
+        np.float32(v[0]) + np.float32(v[1] - v[0]) * cols + np.float32(v[2] - v[0]) * rows,
+    )
+
+
+#: How far from where the landmarks put the lips' middle the first lip box may be found, in
+#: mouth coordinates (standard deviations of the M filter's weighting along and across the
+#: mouth: a detected corner is off by a tenth of the mouth's width, often more on a smile).
+PRIOR_SPREAD = (0.45, 0.22)
+
+
+def _prior_weight(prior: face_framing.MouthPrior, grid) -> np.ndarray:
+    """How likely the face makes a mouth at each working pixel (0..1): a Gaussian about the
+    lips' usual middle, nothing above the nose."""
+    u, v = grid
+    su, sv = PRIOR_SPREAD
+    weight = np.exp(-0.5 * (np.square(u / su) + np.square((v - prior.CENTRE_V) / sv)))
+    weight[v < prior.top_v] = 0.0
+    return weight
 
 
 def compile_loops(notice: Callable[[], None] | None = None) -> None:
@@ -657,7 +752,11 @@ def compile_loops(notice: Callable[[], None] | None = None) -> None:
         timer.daemon = True
         timer.start()
     try:
-        tracker = Tracker()
+        # A face box that puts the drawn mouth where a face's mouth corners usually are.
+        corners = face_framing.LANDMARKS_IN_BOX[3:, 0]
+        width = 60.0 / float(corners[1] - corners[0])
+        face = (round(50 - corners[0] * width), round(70 - 0.74 * 1.3 * width), round(width), round(1.3 * width))
+        tracker = Tracker(TrackerParams(face=face))
         noise = np.random.default_rng(0).normal(0.0, 2.0, (120, 160, 3))
         for shift in range(3):  # the first frame finds the mouth, the next ones track it
             image = np.full((120, 160, 3), (120, 150, 200), np.float64)

@@ -1,0 +1,403 @@
+"""Benchmark of the tracker on the whole development corpus: every photo and every clip.
+
+    python scripts/benchmark_corpus.py [--dev ../shared/data/dev] [--out out/bench] [--jobs N]
+                                       [--no-feedback] [--only photos|clips] [--compare OLD.json]
+
+Photos: each folder of annotated photos (``photos/`` and the top level) tracked in one run as
+``liptrack track DIR --stills`` does (the tracker's own face detection, nothing carried from one
+photo to the next), scored against the photo's 68-point annotation. Clips: every dev clip tracked
+as ``liptrack track CLIP`` does (feedback loop on unless ``--no-feedback``), scored frame by frame
+against the reference landmarker's track.
+
+An item's error is the mean distance of the six control points to the reference, in percent of the
+reference's mouth width: per photo, and per clip the median over the frames where the reference
+has a face and the tracker has points (frames it lost are counted apart). The report gives the
+distribution over items (median, 90th percentile, share under 5 % and 10 %, share of gross
+failures beyond 25 %), the lost frames, a plot of the distributions, a contact sheet of the 12
+worst photos and one of the worst frames of the 3 worst clips, the points drawn (the reference's
+as white crosses). Writes out/bench/corpus.md and corpus.json (per item: with ``--compare`` an
+earlier corpus.json gives a before/after table).
+"""
+
+from __future__ import annotations
+
+import os
+
+# One core per worker: set before numpy and OpenCV start their pools.
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from liptrack.feedback import FeedbackParams  # noqa: E402
+from liptrack.footage import open_footage  # noqa: E402
+from liptrack.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
+from liptrack.overlay import contact_sheet, mouth_closeup  # noqa: E402
+from liptrack.session import track_footage  # noqa: E402
+from liptrack.tracker import POINT_NAMES, TRACKED, FrameResult  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Beyond this error (% of the mouth width) an item is a gross failure: the points are not on
+#: the mouth's features (a lip found on a nostril, a moustache, a collar).
+GROSS = 25.0
+WORST_PHOTOS = 12
+WORST_CLIPS = 3
+WORST_FRAMES = 4
+
+
+def photo_folders(dev: Path) -> list[Path]:
+    """Folders of annotated photos: ``photos/`` and the top level (its 300-W photos)."""
+    return [d for d in (dev / "photos", dev) if d.is_dir() and any(d.glob("*.pts"))]
+
+
+def dev_clips(dev: Path) -> list[tuple[Path, Path]]:
+    """(clip, reference track) pairs: the top level's and ``clips/``'s."""
+    pairs = []
+    for folder in (dev, dev / "clips"):
+        for clip in sorted(folder.glob("*")):
+            ref = folder / "reference" / (clip.stem + ".dlib68.json")
+            if clip.is_file() and clip.suffix.lower() in {".mp4", ".mpg", ".avi", ".mov"} and ref.exists():
+                pairs.append((clip, ref))
+    return pairs
+
+
+def _photo_entry(result: FrameResult, truth: dict) -> dict:
+    entry = {"status": result.status, "reason": result.reason}
+    if result.tracked:
+        errors = point_errors(result.points, truth)
+        entry["error"] = float(np.mean([errors[n] for n in POINT_NAMES]))
+        entry["per_point"] = {n: round(errors[n], 2) for n in POINT_NAMES}
+        entry["result"] = result.to_json()
+    return entry
+
+
+def run_photos(folder: str) -> dict[str, dict]:
+    """Every annotated photo of ``folder`` tracked in one run, as ``liptrack track DIR --stills``."""
+    folder = Path(folder)
+    footage = open_footage(folder)
+    run = track_footage(footage, stills=True, animation=None, feedback=None)
+    out = {}
+    for result in run.results:
+        pts = folder / Path(result.source).with_suffix(".pts")
+        if not pts.exists():
+            continue
+        truth = points_from_ibug68(read_pts(pts))
+        out[str(folder / result.source)] = _photo_entry(result, truth)
+    return out
+
+
+def run_clip(clip: str, ref: str, feedback: bool) -> dict:
+    """A clip tracked as ``liptrack track CLIP`` does, scored against its reference track."""
+    t0 = time.perf_counter()
+    footage = open_footage(clip)
+    run = track_footage(footage, feedback=FeedbackParams() if feedback else None)
+    seconds = time.perf_counter() - t0
+    reference = json.loads(Path(ref).read_text())
+    cmp = compare_tracks(run.document, reference)
+    per_frame = np.nanmean(cmp["errors"], axis=1) if len(cmp["errors"]) else np.array([])
+    per_frame = np.where(np.isnan(cmp["errors"]).any(axis=1), np.nan, per_frame)
+    scored = per_frame[np.isfinite(per_frame)]
+    return {
+        "frames": len(run.document["frames"]),
+        "reference_frames": len(cmp["frames"]),
+        "lost": len(cmp["lost"]),
+        "lost_reasons": sorted({f.get("reason") or "" for f in run.document["frames"] if f["status"] == "lost"}),
+        "error": float(np.median(scored)) if scored.size else float("nan"),
+        "p90": float(np.percentile(scored, 90)) if scored.size else float("nan"),
+        "gross_frames": int((scored > GROSS).sum()),
+        "per_point": dict(
+            zip(POINT_NAMES, np.nanmedian(cmp["errors"], axis=0).round(2).tolist(), strict=True)
+        )
+        if scored.size
+        else {},
+        "per_frame": {int(f): (None if not np.isfinite(e) else round(float(e), 2)) for f, e in zip(cmp["frames"], per_frame, strict=True)},
+        "seconds": round(seconds, 2),
+        "fps": footage.fps,
+        "width": footage.width,
+        "height": footage.height,
+    }
+
+
+def distribution(errors: list[float]) -> dict:
+    """Median, 90th percentile, shares under 5 % and 10 % and beyond GROSS of item errors
+    (an item without an error, all lost, counts as gross)."""
+    e = np.array([np.inf if v is None or not np.isfinite(v) else v for v in errors], float)
+    if e.size == 0:
+        return {}
+    finite = np.where(np.isfinite(e), e, 1e9)
+    return {
+        "items": int(e.size),
+        "median": float(np.median(finite)),
+        "p90": float(np.percentile(finite, 90)),
+        "under5": float(np.mean(e < 5.0)),
+        "under10": float(np.mean(e < 10.0)),
+        "gross": float(np.mean(e > GROSS)),
+    }
+
+
+def _fmt(v: float) -> str:
+    return "lost" if v >= 1e8 else f"{v:.1f}"
+
+
+def _distribution_rows(name: str, d: dict) -> str:
+    return (
+        f"| {name} | {d['items']} | {_fmt(d['median'])} | {_fmt(d['p90'])} | {100 * d['under5']:.0f} % "
+        f"| {100 * d['under10']:.0f} % | {100 * d['gross']:.0f} % |"
+    )
+
+
+def _result_from_json(entry: dict) -> FrameResult:
+    """A track-file frame back as a FrameResult, for drawing."""
+    result = FrameResult(entry["frame"], entry.get("time", 0.0), entry["status"], entry.get("reason"))
+    if entry.get("face"):
+        result.face = tuple(entry["face"])
+    if entry["status"] in TRACKED:
+        result.points = {k: tuple(v) for k, v in entry["points"].items()}
+        result.outer = np.array(entry["outer"])
+        result.inner = np.array(entry["inner"])
+        result.bbox = tuple(entry["bbox"])
+    return result
+
+
+def _frames_of(clip: Path, wanted: set[int]) -> dict[int, np.ndarray]:
+    out = {}
+    for frame in open_footage(clip):
+        if frame.index in wanted:
+            out[frame.index] = frame.image
+        if len(out) == len(wanted):
+            break
+    return out
+
+
+def worst_clip_sheet(clip: Path, ref: Path, item: dict, feedback: bool) -> list[tuple[str, np.ndarray]]:
+    """The worst frames of one clip, tracked again (the same run: tracking is deterministic),
+    with the reference's points as crosses."""
+    per_frame = item["per_frame"]
+    scored = sorted(((e, f) for f, e in per_frame.items() if e is not None), reverse=True)
+    lost = [f for f, e in per_frame.items() if e is None]
+    chosen = [f for _, f in scored[:WORST_FRAMES]] + lost[: max(0, WORST_FRAMES - len(scored))]
+    footage = open_footage(clip)
+    run = track_footage(footage, feedback=FeedbackParams() if feedback else None, animation=None)
+    by_frame = {f["frame"]: f for f in run.document["frames"]}
+    reference = {f["frame"]: f for f in json.loads(ref.read_text())["frames"]}
+    images = _frames_of(clip, set(chosen))
+    cells = []
+    for f in sorted(chosen):
+        result = _result_from_json(by_frame[f])
+        truth = reference[f].get("points")
+        label = f"{clip.stem[:18]} #{f} " + (f"{per_frame[f]:.0f}%" if per_frame[f] is not None else "lost")
+        cells.append((label, mouth_closeup(images[f], result, truth, height=200)))
+    return cells
+
+
+def plot_distributions(path: Path, photos: list[float], clips: list[float]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.4), dpi=100)
+    for name, values in (("photos", photos), ("clips (median per clip)", clips)):
+        v = np.sort(np.array([60.0 if (e is None or not np.isfinite(e)) else min(e, 60.0) for e in values]))
+        if v.size:
+            ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", label=f"{name}, {v.size}")
+    for x, style in ((5, ":"), (10, "--"), (GROSS, "-.")):
+        ax.axvline(x, color="k", ls=style, lw=0.8)
+    ax.set_xlim(0, 60)
+    ax.set_xlabel("error, % of the mouth width (60: 60 or more, or lost)")
+    ax.set_ylabel("share of items at most")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _compare_lines(old: dict, new: dict) -> list[str]:
+    lines = ["", "## Before / after", "", "| measure | before | after |", "|---|---|---|"]
+    for kind in ("photos", "clips"):
+        a, b = old.get("distribution", {}).get(kind), new["distribution"].get(kind)
+        if not a or not b:
+            continue
+        for key, label, pct in (
+            ("median", "median", False),
+            ("p90", "90th percentile", False),
+            ("under5", "under 5 %", True),
+            ("under10", "under 10 %", True),
+            ("gross", f"beyond {GROSS:.0f} %", True),
+        ):
+            f = (lambda v: f"{100 * v:.0f} %") if pct else (lambda v: _fmt(v))
+            lines.append(f"| {kind}: {label} | {f(a[key])} | {f(b[key])} |")
+    lines.append(f"| clips: lost frames | {old.get('lost_frames', '?')} | {new['lost_frames']} |")
+    changed = []
+    for kind in ("photos", "clips"):
+        for name, item in new.get(kind, {}).items():
+            before = old.get(kind, {}).get(name)
+            if before is None:
+                continue
+            a = before.get("error", float("nan"))
+            b = item.get("error", float("nan"))
+            a = float("nan") if a is None else a
+            b = float("nan") if b is None else b
+            if not (np.isfinite(a) and np.isfinite(b)) or abs(a - b) > 2.0:
+                changed.append((Path(name).name, a, b))
+    if changed:
+        lines += ["", "Items whose error moved by more than 2 points:", "", "| item | before | after |", "|---|---|---|"]
+        for name, a, b in sorted(changed, key=lambda c: -(abs(c[2] - c[1]) if np.isfinite(c[1] - c[2]) else 1e9)):
+            lines.append(f"| {name} | {a:.1f} | {b:.1f} |")
+    return lines
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dev", default=str(ROOT.parent / "shared" / "data" / "dev"))
+    ap.add_argument("--out", default=str(ROOT / "out" / "bench"))
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
+    ap.add_argument("--no-feedback", action="store_true", help="the chain alone on the clips")
+    ap.add_argument("--only", choices=("photos", "clips"))
+    ap.add_argument("--compare", help="an earlier corpus.json: a before/after table")
+    ap.add_argument("--no-sheets", action="store_true", help="skip the contact sheets (faster)")
+    args = ap.parse_args()
+    dev, out = Path(args.dev), Path(args.out)
+    if not dev.is_dir():
+        print(f"error: {dev}: no development data (the corpus benchmark needs it)", file=sys.stderr)
+        return 1
+    out.mkdir(parents=True, exist_ok=True)
+    feedback = not args.no_feedback
+    folders = photo_folders(dev) if args.only != "clips" else []
+    clips = dev_clips(dev) if args.only != "photos" else []
+    t0 = time.perf_counter()
+    photos: dict[str, dict] = {}
+    clip_items: dict[str, dict] = {}
+    from tqdm import tqdm
+
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        # Photos in chunks of one folder's pictures (each chunk one --stills run), clips one each.
+        jobs = []
+        for folder in folders:
+            jobs.append(("photos", pool.submit(run_photos, str(folder))))
+        for clip, ref in clips:
+            jobs.append((clip, pool.submit(run_clip, str(clip), str(ref), feedback)))
+        for kind, job in tqdm(jobs, desc="corpus", unit="item", file=sys.stderr):
+            if kind == "photos":
+                photos.update(job.result())
+            else:
+                clip_items[str(kind.relative_to(dev))] = job.result()
+    seconds = time.perf_counter() - t0
+    photo_errors = [p.get("error") for p in photos.values()]
+    clip_errors = [c["error"] for c in clip_items.values()]
+    dist = {}
+    if photos:
+        dist["photos"] = distribution(photo_errors)
+    if clip_items:
+        dist["clips"] = distribution(clip_errors)
+    lost_frames = sum(c["lost"] for c in clip_items.values())
+    summary = {
+        "feedback": feedback,
+        "distribution": dist,
+        "lost_frames": lost_frames,
+        "photos": {Path(k).relative_to(dev).as_posix(): {kk: vv for kk, vv in v.items() if kk != "result"} for k, v in photos.items()},
+        "clips": clip_items,
+    }
+    lines = [
+        "# Corpus benchmark",
+        "",
+        f"Every dev photo ({len(photos)}: `liptrack track DIR --stills`, the tracker's own face detection) and "
+        f"every dev clip ({len(clip_items)}: `liptrack track CLIP`, feedback loop "
+        f"{'on' if feedback else 'off'}) against its annotation or the reference landmarker's track. "
+        "An item's error: the mean distance of the six control points, in % of the reference's mouth "
+        "width (a photo's; a clip's median over the frames the tracker has points in). "
+        f"Gross: beyond {GROSS:.0f} %. {seconds:.0f} s with {args.jobs} workers.",
+        "",
+        "| items | count | median | 90th percentile | under 5 % | under 10 % | gross |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for kind, d in dist.items():
+        lines.append(_distribution_rows(kind, d))
+    if clip_items:
+        ref_frames = sum(c["reference_frames"] for c in clip_items.values())
+        gross_frames = sum(c["gross_frames"] for c in clip_items.values())
+        lines += [
+            "",
+            f"Clips: {lost_frames} of {ref_frames} frames with a face in the reference lost, "
+            f"{gross_frames} tracked frames beyond {GROSS:.0f} %; "
+            f"{sum(c['error'] > 10 for c in clip_items.values())} clips beyond a 10 % median.",
+        ]
+    if args.compare and Path(args.compare).exists():
+        lines += _compare_lines(json.loads(Path(args.compare).read_text()), summary)
+    if clip_items:
+        lines += [
+            "",
+            "## Clips",
+            "",
+            "| clip | size | frames | median | 90th pct | lost | gross frames | "
+            + " | ".join(POINT_NAMES)
+            + " | seconds |",
+            "|---" * (8 + len(POINT_NAMES)) + "|",
+        ]
+        for name, c in sorted(clip_items.items(), key=lambda kv: -np.nan_to_num(kv[1]["error"], nan=1e9)):
+            per_point = " | ".join(f"{c['per_point'].get(n, float('nan')):.1f}" for n in POINT_NAMES)
+            lines.append(
+                f"| {Path(name).name} | {c['width']}x{c['height']} | {c['frames']} | {c['error']:.1f} "
+                f"| {c['p90']:.1f} | {c['lost']} | {c['gross_frames']} | {per_point} | {c['seconds']:.1f} |"
+            )
+    if photos:
+        ranked = sorted(photos.items(), key=lambda kv: -(kv[1].get("error") or 1e9))
+        lost = [(k, v) for k, v in ranked if "error" not in v]
+        lines += [
+            "",
+            f"## Photos: the {WORST_PHOTOS} worst",
+            "",
+            "| photo | error | " + " | ".join(POINT_NAMES) + " |",
+            "|---" * (2 + len(POINT_NAMES)) + "|",
+        ]
+        for name, p in ranked[:WORST_PHOTOS]:
+            if "error" in p:
+                pp = " | ".join(f"{p['per_point'][n]:.1f}" for n in POINT_NAMES)
+                lines.append(f"| {Path(name).name} | {p['error']:.1f} | {pp} |")
+            else:
+                lines.append(f"| {Path(name).name} | lost: {p['reason']} |" + " |" * len(POINT_NAMES))
+        if lost:
+            lines += ["", f"{len(lost)} photos lost: " + ", ".join(Path(k).name for k, _ in lost)]
+    if not args.no_sheets:
+        if photos:
+            cells = []
+            for name, p in ranked[:WORST_PHOTOS]:
+                image = cv2.imread(name)
+                truth = points_from_ibug68(read_pts(Path(name).with_suffix(".pts")))
+                if "result" in p:
+                    result = _result_from_json(p["result"])
+                else:
+                    result = FrameResult(0, 0.0, "lost", p["reason"])
+                label = f"{Path(name).stem[-14:]} " + (f"{p['error']:.0f}%" if "error" in p else "lost")
+                cells.append((label, mouth_closeup(image, result, truth, height=200)))
+            rows = [cells[i : i + 4] for i in range(0, len(cells), 4)]
+            cv2.imwrite(str(out / "corpus_worst_photos.png"), contact_sheet(rows, cell_height=200))
+            lines += ["", "![the worst photos](corpus_worst_photos.png)"]
+        if clip_items:
+            worst = sorted(clip_items.items(), key=lambda kv: -np.nan_to_num(kv[1]["error"], nan=1e9))
+            rows = []
+            pairs = {str(c.relative_to(dev)): (c, r) for c, r in clips}
+            for name, item in worst[:WORST_CLIPS]:
+                clip, ref = pairs[name]
+                rows.append(worst_clip_sheet(clip, ref, item, feedback))
+            cv2.imwrite(str(out / "corpus_worst_clips.png"), contact_sheet(rows, cell_height=200))
+            lines += ["", f"![the worst frames of the {WORST_CLIPS} worst clips](corpus_worst_clips.png)"]
+        plot_distributions(out / "corpus_distribution.png", photo_errors, clip_errors)
+        lines += ["", "![distributions](corpus_distribution.png)"]
+    report = "\n".join(lines) + "\n"
+    (out / "corpus.md").write_text(report)
+    (out / "corpus.json").write_text(json.dumps(summary, indent=1))
+    print(report)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
