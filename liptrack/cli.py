@@ -7,6 +7,7 @@ never a traceback; outputs are written atomically, so none is left half-written.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -15,6 +16,7 @@ from .atomic import OutputError, check_writable
 from .bake import bake
 from .calibration import CalibrationError
 from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
+from .face import clip_box
 from .fapfile import FapFileError, write_fap
 from .faps import AnimationParams, fap_stream, recalibrate
 from .feedback import FeedbackParams
@@ -33,18 +35,31 @@ class UsageError(Exception):
 
 
 def _face_box(text: str, path: Path, width: int, height: int) -> tuple[int, int, int, int]:
+    """The --face box, clipped to the frames (a face at the frame's edge, or another detector's
+    box, may reach outside them: a warning says so)."""
     try:
-        x, y, w, h = (int(round(float(v))) for v in text.split(","))
+        values = [float(v) for v in text.split(",")]
+        if len(values) != 4 or not all(math.isfinite(v) for v in values):
+            raise ValueError
+        x, y, w, h = (int(round(v)) for v in values)
     except ValueError:
         raise UsageError(f"--face {text!r}: expected X,Y,W,H in pixels, e.g. 80,60,160,160") from None
     if w <= 0 or h <= 0:
         raise UsageError(f"--face {text}: the box is empty (its width and height must be above 0)")
-    if x < 0 or y < 0 or x + w > width or y + h > height:
+    clipped = clip_box((x, y, w, h), (height, width))
+    if clipped is None:
         raise UsageError(
-            f"--face {text}: the box reaches outside the {width}x{height} frames of {path} "
-            f"(it must lie within x 0-{width}, y 0-{height})"
+            f"--face {text}: the box lies outside the {width}x{height} frames of {path} "
+            f"(it must overlap x 0-{width}, y 0-{height})"
         )
-    return (x, y, w, h)
+    if clipped != (x, y, w, h):
+        cx, cy, cw, ch = clipped
+        print(
+            f"liptrack: warning: --face {text} reaches outside the {width}x{height} frames of {path}; "
+            f"clipped to {cx},{cy},{cw},{ch}",
+            file=sys.stderr,
+        )
+    return clipped
 
 
 def _frame_range(text: str | None) -> tuple[int, int] | None:
@@ -308,7 +323,15 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("track", help="track the lips in a video, an image or a folder of images")
     t.add_argument("input", help="video file, image file, or folder of images")
     t.add_argument("-o", "--output", help="track JSON to write (default: INPUT_NAME.track.json here)")
-    t.add_argument("--face", metavar="X,Y,W,H", help="face box in pixels instead of the face detector")
+    t.add_argument(
+        "--face",
+        metavar="X,Y,W,H",
+        help=(
+            "the face to track, as a box in pixels: the detected face it overlaps most, or this box "
+            "itself when none is found in it (a box reaching outside the frames is clipped; write "
+            "--face=-10,20,200,240 for one starting left of the frame)"
+        ),
+    )
     t.add_argument(
         "--overlay", metavar="OUT.mp4|OUT.png", help="draw box, contours and points on the footage"
     )
@@ -342,7 +365,15 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--rig", metavar="RIG.usd", help="the rig to animate (default: the default head)")
     b.add_argument("--overlay", metavar="OUT.mp4", help="also draw the tracking over the footage")
     b.add_argument("--preview", metavar="OUT.png", help="a few frames next to the posed rig")
-    b.add_argument("--face", metavar="X,Y,W,H", help="face box in pixels instead of the face detector")
+    b.add_argument(
+        "--face",
+        metavar="X,Y,W,H",
+        help=(
+            "the face to track, as a box in pixels: the detected face it overlaps most, or this box "
+            "itself when none is found in it (a box reaching outside the frames is clipped; write "
+            "--face=-10,20,200,240 for one starting left of the frame)"
+        ),
+    )
     b.add_argument("--fps", type=float, help="frame rate for image folders (default 25)")
     _animation_options(b)
     _feedback_options(b)

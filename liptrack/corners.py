@@ -213,6 +213,7 @@ def refine_corners(
     left: tuple[float, float],
     right: tuple[float, float],
     skin_luminance: tuple[float, float],
+    reach: tuple[int, int] | None = None,
 ) -> tuple[tuple[float, float], tuple[float, float]]:
     """Corners moved to the ends of the dark line through the mouth.
 
@@ -224,6 +225,7 @@ def refine_corners(
     Each side's line is thresholded against its own side's skin: under side light (or a
     head turned from the light) the shaded cheek is darker than the skin's mean and,
     against the mean, would count as part of the line.
+    ``reach``: the first and last column a corner may reach (the face's own limits).
     """
     steps = int(np.ceil(MAX_EXTENSION * (box[2] - box[0] + 1)))
     lines: dict[float, np.ndarray | None] = {}
@@ -234,9 +236,12 @@ def refine_corners(
         if skin not in lines:
             lines[skin] = dark_line(luminance, box, skin, window)
         line = lines[skin]
-        found = _walk(line, corner, outward, steps) if line is not None else None
+        limit = steps
+        if reach is not None:
+            limit = max(0, min(steps, int(corner[0] - reach[0] if outward < 0 else reach[1] - corner[0])))
+        found = _walk(line, corner, outward, limit) if line is not None else None
         found = found if found is not None else corner
         used = int(abs(found[0] - corner[0]))
-        pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, steps - used)
+        pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, limit - used)
         out.append((pocket[0] + sx0, pocket[1] + sy0) if pocket is not None else found)
     return out[0], out[1]

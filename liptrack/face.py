@@ -35,9 +35,15 @@ LANDMARKS_IN_BOX = np.array([[0.27, 0.385], [0.725, 0.386], [0.496, 0.592], [0.3
 #: finds faces of about 10 to 300 pixels at its input: 12 ms at 320 x 256 on one core), and,
 #: when that finds nothing, at this larger size (a small face in a wide shot: 43 ms at 640).
 SEARCH_SIDES = (320, 640)
-#: A re-check near a known face crops twice the face around it and reduces it so the face is
-#: about this wide: a few milliseconds, and YuNet's landmarks keep their precision there.
-RECHECK_WIDTH = 96
+#: A search near a known face crops twice the face around it and reduces it so the face is
+#: about this many pixels wide. YuNet's landmarks are finer on a larger face (its mouth
+#: corners against the 150 dev photos' annotations, median error in % of the mouth width,
+#: for faces of 80 / 120 / 160 / 200 / 240 pixels: 13.0 / 11.8 / 10.0 / 9.1 / 8.5), and dearer
+#: (9 / 13 / 16 / 22 / 30 ms a photo): the face a mouth is looked for in is found at
+#: FINE_WIDTH; the re-checks while a mouth is tracked, which only confirm the face, at
+#: RECHECK_WIDTH.
+FINE_WIDTH = 240
+RECHECK_WIDTH = 120
 #: Faces YuNet scores below this are not faces (its own demo's threshold is 0.9 for a
 #: precise box; the landmarks of the dev photos' faces scored 0.91 at the least).
 SCORE_THRESHOLD = 0.6
@@ -83,7 +89,10 @@ class Face:
         return Face((cx - scale * w / 2, cy - scale * h / 2, scale * w, scale * h), points, self.score)
 
     def to_json(self) -> dict:
-        return {name: [round(float(x), 2), round(float(y), 2)] for name, (x, y) in zip(LANDMARKS, self.landmarks, strict=True)}
+        return {
+            name: [round(float(x), 2), round(float(y), 2)]
+            for name, (x, y) in zip(LANDMARKS, self.landmarks, strict=True)
+        }
 
 
 class FaceDetector:
@@ -128,13 +137,14 @@ class FaceDetector:
         return faces
 
 
-def detect_face(bgr: np.ndarray, near: Face | None = None) -> Face | None:
+def detect_face(bgr: np.ndarray, near: Face | None = None, face_width: int = FINE_WIDTH) -> Face | None:
     """The face in a BGR frame, or None.
 
-    Without ``near``: the largest face of the whole frame (reduced to SEARCH_SIDES). With
-    ``near`` (the face followed so far, or a box the user gave): the search runs around it,
-    reduced so the face is about RECHECK_WIDTH pixels wide, and returns the face that overlaps
-    it most (at least a third), or None: a speaker is followed, never swapped for another face.
+    Without ``near``: the largest face of the whole frame (found reduced to SEARCH_SIDES, then
+    looked at again near where it is). With ``near`` (the face followed so far, or a box the
+    user gave): the search runs around it, the face reduced to about ``face_width`` pixels
+    (see FINE_WIDTH), and returns the face that overlaps it most (at least a third), or None:
+    a speaker is followed, never swapped for another face.
     """
     h, w = bgr.shape[:2]
     if near is None:
@@ -142,7 +152,8 @@ def detect_face(bgr: np.ndarray, near: Face | None = None) -> Face | None:
             scale = min(1.0, side / float(max(h, w)))
             faces = FaceDetector.detect(bgr, scale)
             if faces:
-                return max(faces, key=lambda f: f.box[2] * f.box[3])
+                found = max(faces, key=lambda f: f.box[2] * f.box[3])
+                return detect_face(bgr, found, face_width) or found
             if scale == 1.0:
                 break
         return None
@@ -151,7 +162,7 @@ def detect_face(bgr: np.ndarray, near: Face | None = None) -> Face | None:
     x1, y1 = min(w, int(x + 1.5 * fw) + 1), min(h, int(y + 1.5 * fh) + 1)
     if x1 - x0 < 16 or y1 - y0 < 16:
         return None
-    scale = min(1.0, RECHECK_WIDTH / max(1.0, fw))
+    scale = min(1.0, face_width / max(1.0, fw))
     faces = FaceDetector.detect(bgr[y0:y1, x0:x1], scale, (x0, y0))
     if not faces:
         return None
@@ -204,7 +215,9 @@ class MouthPrior:
         a, b = face.landmark("mouth_left"), face.landmark("mouth_right")
         if a[0] > b[0]:  # a face upside down or mirrored by the detector: keep image left first
             a, b = b, a
-        return cls(np.asarray(a, float), np.asarray(b, float), np.asarray(face.landmark("nose"), float), face.roll)
+        return cls(
+            np.asarray(a, float), np.asarray(b, float), np.asarray(face.landmark("nose"), float), face.roll
+        )
 
     @property
     def width(self) -> float:
@@ -216,7 +229,9 @@ class MouthPrior:
         the eyes' roll and the corners' line averaged (either alone is noisier)."""
         d = self.right - self.left
         corner_roll = math.atan2(d[1], d[0])
-        angle = math.atan2(math.sin(corner_roll) + math.sin(self.roll), math.cos(corner_roll) + math.cos(self.roll))
+        angle = math.atan2(
+            math.sin(corner_roll) + math.sin(self.roll), math.cos(corner_roll) + math.cos(self.roll)
+        )
         u = np.array([math.cos(angle), math.sin(angle)])
         return u, np.array([-u[1], u[0]])
 

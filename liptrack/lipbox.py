@@ -64,6 +64,21 @@ class LipRegion:
     mask: np.ndarray  # bool (H, W): the lip pixels of the mouth component(s)
     peak: tuple[int, int] | None  # (x, y) of the maximum of M (initial localisation only)
 
+    def within_columns(self, first: int, last: int) -> LipRegion | None:
+        """The region without its pixels outside columns ``first`` to ``last``; None when
+        nothing is left."""
+        x0, _, x1, _ = self.box
+        if first <= x0 and x1 <= last:
+            return self
+        mask = self.mask.copy()
+        mask[:, : max(0, first)] = False
+        mask[:, last + 1 :] = False
+        if not mask.any():
+            return None
+        ys, xs = np.nonzero(mask)
+        box = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
+        return LipRegion(box=box, mask=mask, peak=self.peak)
+
 
 def _components(lip: np.ndarray):
     return cv2.connectedComponentsWithStats(lip.view(np.uint8), connectivity=8)

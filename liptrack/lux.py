@@ -5,8 +5,9 @@
         255               otherwise
 
 Written out, the hue of Eq. 2 is 256 ((G+1)/(R+1))^0.6 ((B+1)/(R+1))^0.1: green and
-blue against red. The chain uses it with blue's share moved onto green,
-256 ((G+1)/(R+1))^0.7 (see HUE_BLUE_WEIGHT); L and the branches are Eq. 1 and 2's.
+blue against red. The chain uses it with blue counted the other way, for the lips,
+256 ((G+1)/(R+1))^1.0 ((B+1)/(R+1))^-0.3 (see HUE_BLUE_WEIGHT); L and the branches are
+Eq. 1 and 2's.
 
 U is low on lips (red chromaticity), higher on skin, and saturated at 255 on
 non-reddish pixels (background, teeth) and on very dark ones (mouth cavity,
@@ -27,12 +28,14 @@ from .small import clip
 _LOG1P = np.log1p(np.arange(256, dtype=np.float64)).astype(np.float32)
 
 #: Blue's exponent in the hue, 256 ((G+1)/(R+1))^(0.7 - w) ((B+1)/(R+1))^w. Eq. 2 has
-#: w = 0.1 (PAPER_BLUE_WEIGHT): a bluer pixel looks more like skin. Pale and purplish
-#: lips are bluer than the warm skin around them, so that term works against them;
-#: measured with w = 0 against 0.1 (median / mean error, % of mouth width): tpsmm clip
-#: 19.3 -> 14.4 (no more locks on the nostrils), GRID 4.52 -> 4.30 and 4.87 -> 4.86,
-#: synthetic clean 3.93 -> 3.41 and side light 8.43 -> 7.33, photos 4.53 -> 4.78 (one
-#: photo 6.9 -> 7.5). A negative w (blue counted for the lips) loses that photo (19 %).
+#: w = 0.1 (PAPER_BLUE_WEIGHT): a bluer pixel looks more like skin. Lips are bluer against red
+#: than the skin around them (pale and purplish lips most), so blue is counted for the lips.
+#: Measured on the 150 dev photos, how well U ranks the annotated lips' pixels below the skin's
+#: around them (the area under the ROC curve, median over photos): w = 0.1: 0.89, 0: 0.91,
+#: -0.1: 0.93, -0.2: 0.95, -0.3: 0.95, -0.4: 0.95; the lip classes' overlap with the lips
+#: (IoU) 0.28 at w = 0, 0.45 at -0.3. In the whole chain, w = 0 -> -0.3: median error per photo
+#: 12.3 -> 8.5 % of the mouth width, gross failures 25 -> 18 %; the dev clips' median 7.0 -> 6.5.
+#: (On the first three dev clips and photos alone, w = 0 had been measured best against 0.1.)
 HUE_BLUE_WEIGHT = -0.3
 PAPER_BLUE_WEIGHT = 0.1
 

@@ -32,6 +32,10 @@ RIGS = Path(__file__).resolve().parents[1] / "rigs"
 BUILTIN = {"default": RIGS / "default_head.map.json", "arkit": RIGS / "arkit.map.json"}
 
 
+#: Weights smaller than this are written as exactly 0.
+ZERO_WEIGHT = 1e-9
+
+
 class MappingError(Exception):
     """A mapping table that cannot be used; the message names the file and the channel."""
 
@@ -85,7 +89,11 @@ class Mapping:
     def apply(self, faps: np.ndarray, fap_numbers) -> np.ndarray:
         """Weights (F, channels) of FAP values (F, len(fap_numbers))."""
         coef, gain, offset, lo, hi = self.matrix(list(fap_numbers))
-        return np.clip(gain * (np.asarray(faps, float) @ coef.T) + offset, lo, hi)
+        weights = np.clip(gain * (np.asarray(faps, float) @ coef.T) + offset, lo, hi)
+        # A key the FAPs leave at rest is exactly 0, not the last bits of a sum of products
+        # that differ between machines' BLAS (6.9e-18).
+        weights[np.abs(weights) < ZERO_WEIGHT] = 0.0
+        return weights
 
     def weights(self, faps: dict[int, float]) -> dict[str, float]:
         numbers = sorted(faps)

@@ -315,7 +315,9 @@ class Tracker:
         largest in the frame; with a user's box and no face found in it, that box with the
         landmarks where they usually lie in a face box."""
         if self._detected is not None:
-            return face_framing.detect_face(bgr, self._detected)
+            # While a mouth is tracked the re-checks only confirm the face: a coarser search.
+            width = face_framing.RECHECK_WIDTH if self._box is not None else face_framing.FINE_WIDTH
+            return face_framing.detect_face(bgr, self._detected, width)
         if self.params.face is not None:
             given = face_framing.Face.from_box(self.params.face)
             return face_framing.detect_face(bgr, given) or given
@@ -383,7 +385,12 @@ class Tracker:
         return max(least, p.roi_margin_x * mouth_width), max(least, p.roi_margin_y * mouth_width)
 
     def _turned_region(
-        self, bgr: np.ndarray, scale: float, tilt: float, centre: tuple[float, float], extent: tuple[float, float]
+        self,
+        bgr: np.ndarray,
+        scale: float,
+        tilt: float,
+        centre: tuple[float, float],
+        extent: tuple[float, float],
     ):
         """The region of interest turned by ``tilt`` (radians) to bring the mouth level, at the
         working scale: ``extent`` (frame pixels, along and across the mouth) about ``centre``.
@@ -594,6 +601,11 @@ class Tracker:
         if region is not None:
             centres = self._centres
             region = extend_corners(region, lambda window: lip_like(hue, classes, centres, p.kmeans, window))
+        # The mouth's ends stay within reach of the face's detected corners (a fold of the
+        # cheek or the chin joined to the lips is cut there).
+        reach = _corner_reach(prior, to_work, sx, hue.shape[1])
+        if region is not None:
+            region = region.within_columns(*reach)
         t4 = _time.perf_counter()
         timings["lipbox"] = (t4 - t3) * 1e3
         if stages:
@@ -609,7 +621,7 @@ class Tracker:
         # Outer snake from the box and the lip map.
         left, right, top, bottom, x_start = _corners_and_profiles(region.mask, region.box)
         skin = side_skin(luminance, classes == FACE, region.box)
-        left, right = refine_corners(luminance, region.box, left, right, skin)
+        left, right = refine_corners(luminance, region.box, left, right, skin, reach)
         outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip)
         maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
         centre_y = 0.5 * (region.box[1] + region.box[3])
@@ -732,6 +744,21 @@ def _mouth_grid(prior: face_framing.MouthPrior, to_frame, shape) -> tuple[np.nda
 PRIOR_SPREAD = (0.45, 0.22)
 
 
+#: How far beyond a detected mouth corner (along the mouth) the mouth may end, in units of the
+#: detected corners' distance: YuNet's corners lie within 0.15-0.2 of the annotated ones along
+#: the mouth for 90 % of the dev photos.
+CORNER_SLACK = 0.3
+
+
+def _corner_reach(prior: face_framing.MouthPrior, to_work, scale: float, width: int) -> tuple[int, int]:
+    """The working columns the mouth may span: CORNER_SLACK beyond the detected corners."""
+    slack = CORNER_SLACK * prior.width * scale
+    (lx, rx), _ = to_work(
+        np.array([prior.left[0], prior.right[0]]), np.array([prior.left[1], prior.right[1]])
+    )
+    return max(0, int(math.floor(lx - slack))), min(width - 1, int(math.ceil(rx + slack)))
+
+
 def _prior_weight(prior: face_framing.MouthPrior, grid) -> np.ndarray:
     """How likely the face makes a mouth at each working pixel (0..1): a Gaussian about the
     lips' usual middle, nothing above the nose."""
@@ -755,7 +782,12 @@ def compile_loops(notice: Callable[[], None] | None = None) -> None:
         # A face box that puts the drawn mouth where a face's mouth corners usually are.
         corners = face_framing.LANDMARKS_IN_BOX[3:, 0]
         width = 60.0 / float(corners[1] - corners[0])
-        face = (round(50 - corners[0] * width), round(70 - 0.74 * 1.3 * width), round(width), round(1.3 * width))
+        face = (
+            round(50 - corners[0] * width),
+            round(70 - 0.74 * 1.3 * width),
+            round(width),
+            round(1.3 * width),
+        )
         tracker = Tracker(TrackerParams(face=face))
         noise = np.random.default_rng(0).normal(0.0, 2.0, (120, 160, 3))
         for shift in range(3):  # the first frame finds the mouth, the next ones track it

@@ -109,7 +109,9 @@ def run_clip(clip: str, ref: str, feedback: bool) -> dict:
         "frames": len(run.document["frames"]),
         "reference_frames": len(cmp["frames"]),
         "lost": len(cmp["lost"]),
-        "lost_reasons": sorted({f.get("reason") or "" for f in run.document["frames"] if f["status"] == "lost"}),
+        "lost_reasons": sorted(
+            {f.get("reason") or "" for f in run.document["frames"] if f["status"] == "lost"}
+        ),
         "error": float(np.median(scored)) if scored.size else float("nan"),
         "p90": float(np.percentile(scored, 90)) if scored.size else float("nan"),
         "gross_frames": int((scored > GROSS).sum()),
@@ -118,7 +120,10 @@ def run_clip(clip: str, ref: str, feedback: bool) -> dict:
         )
         if scored.size
         else {},
-        "per_frame": {int(f): (None if not np.isfinite(e) else round(float(e), 2)) for f, e in zip(cmp["frames"], per_frame, strict=True)},
+        "per_frame": {
+            int(f): (None if not np.isfinite(e) else round(float(e), 2))
+            for f, e in zip(cmp["frames"], per_frame, strict=True)
+        },
         "seconds": round(seconds, 2),
         "fps": footage.fps,
         "width": footage.width,
@@ -249,8 +254,16 @@ def _compare_lines(old: dict, new: dict) -> list[str]:
             if not (np.isfinite(a) and np.isfinite(b)) or abs(a - b) > 2.0:
                 changed.append((Path(name).name, a, b))
     if changed:
-        lines += ["", "Items whose error moved by more than 2 points:", "", "| item | before | after |", "|---|---|---|"]
-        for name, a, b in sorted(changed, key=lambda c: -(abs(c[2] - c[1]) if np.isfinite(c[1] - c[2]) else 1e9)):
+        lines += [
+            "",
+            "Items whose error moved by more than 2 points:",
+            "",
+            "| item | before | after |",
+            "|---|---|---|",
+        ]
+        for name, a, b in sorted(
+            changed, key=lambda c: -(abs(c[2] - c[1]) if np.isfinite(c[1] - c[2]) else 1e9)
+        ):
             lines.append(f"| {name} | {a:.1f} | {b:.1f} |")
     return lines
 
@@ -303,13 +316,16 @@ def main() -> int:
         "feedback": feedback,
         "distribution": dist,
         "lost_frames": lost_frames,
-        "photos": {Path(k).relative_to(dev).as_posix(): {kk: vv for kk, vv in v.items() if kk != "result"} for k, v in photos.items()},
+        "photos": {
+            Path(k).relative_to(dev).as_posix(): {kk: vv for kk, vv in v.items() if kk != "result"}
+            for k, v in photos.items()
+        },
         "clips": clip_items,
     }
     lines = [
         "# Corpus benchmark",
         "",
-        f"Every dev photo ({len(photos)}: `liptrack track DIR --stills`, the tracker's own face detection) and "
+        f"Every dev photo ({len(photos)}: `liptrack track DIR --stills`, its own face detection) and "
         f"every dev clip ({len(clip_items)}: `liptrack track CLIP`, feedback loop "
         f"{'on' if feedback else 'off'}) against its annotation or the reference landmarker's track. "
         "An item's error: the mean distance of the six control points, in % of the reference's mouth "

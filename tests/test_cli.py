@@ -9,7 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import drawn_mouth
+from conftest import drawn_mouth, face_box_for
 
 from liptrack.cli import main
 from liptrack.fapfile import read_fap
@@ -217,8 +217,18 @@ def test_an_unreadable_picture_in_a_folder_is_a_lost_frame(tmp_path):
     cv2.imwrite(str(folder / "00.png"), drawn_mouth()[0])
     (folder / "01.png").write_bytes(b"not a picture")
     cv2.imwrite(str(folder / "02.png"), cv2.resize(drawn_mouth(seed=2)[0], (270, 216)))
+    # (A drawn mouth: the face is given, as no detector finds one on plain skin.)
     code, _, stderr = run_cli(
-        "track", folder, "-o", tmp_path / "t.json", "--overlay", tmp_path / "o.mp4", "-q", cwd=tmp_path
+        "track",
+        folder,
+        "-o",
+        tmp_path / "t.json",
+        "--overlay",
+        tmp_path / "o.mp4",
+        "--face",
+        "100,60,160,180",
+        "-q",
+        cwd=tmp_path,
     )
     assert code == 0, stderr
     assert "1 unreadable picture kept as lost frames: 01.png" in stderr
@@ -265,7 +275,8 @@ def _bad_inputs(tmp: Path):
         "truncated": ([truncated], "blank (one flat colour); is the file damaged or cut short?"),
         "tiny": ([tiny], "smaller than 64"),
         "empty folder": ([empty_dir], "no image files"),
-        "face outside": ([good, "--face", "300,250,100,100"], "reaches outside"),
+        "face outside": ([good, "--face", "400,300,100,100"], "lies outside"),
+        "face not a number": ([good, "--face", "inf,0,10,10"], "X,Y,W,H"),
         "face empty": ([good, "--face", "10,10,0,100"], "the box is empty"),
         "face malformed": ([good, "--face", "1,2,3"], "X,Y,W,H"),
         "unwritable": ([good, "-o", tmp / "no_such_dir" / "t.json"], "does not exist"),
@@ -286,6 +297,7 @@ def _bad_inputs(tmp: Path):
         "tiny",
         "empty folder",
         "face outside",
+        "face not a number",
         "face empty",
         "face malformed",
         "unwritable",
@@ -319,13 +331,23 @@ def test_an_output_folder_that_refuses_files_is_named(tmp_path):
     assert lines[0].startswith("liptrack: /proc/t.json: "), stderr
 
 
-def test_no_face_found_searches_the_whole_frame(tmp_path):
-    img, truth = drawn_mouth()  # a mouth on plain skin: the face detector finds nothing
+def test_no_face_found_is_lost_unless_a_face_box_is_given(tmp_path):
+    """A mouth on plain skin: the face detector finds no face, so no mouth is looked for (never
+    a mouth tracked on something that is not a face); given the face as --face, the landmarks
+    where they usually lie in such a box place the search, and the mouth is found."""
+    img, truth = drawn_mouth()
     path = tmp_path / "mouth.png"
     cv2.imwrite(str(path), img)
     assert main(["track", str(path), "-o", str(tmp_path / "t.json"), "-q"]) == 0
     frame = json.loads((tmp_path / "t.json").read_text())["frames"][0]
-    assert frame["status"] == "tracked" and "face" not in frame
+    assert frame["status"] == "lost" and frame["reason"] == "no face found"
+    box = ",".join(str(v) for v in face_box_for(truth))
+    code, _, stderr = run_cli("track", path, "-o", tmp_path / "t.json", f"--face={box}", "-q", cwd=tmp_path)
+    assert code == 0, stderr
+    # The box reaches above the picture: clipped, with a warning that says so.
+    assert "reaches outside the 360x288 frames" in stderr and "clipped to" in stderr
+    frame = json.loads((tmp_path / "t.json").read_text())["frames"][0]
+    assert frame["status"] == "tracked", frame.get("reason")
     x, y = frame["points"]["corner_left"]
     assert abs(x - truth["corner_left"][0]) < 3 and abs(y - truth["corner_left"][1]) < 3
 

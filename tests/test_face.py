@@ -1,51 +1,114 @@
-"""Face framing on real footage: the coarse detection pass, the fine one for small faces,
-the re-check near a known face, and the head tracker between detections."""
+"""Face framing on real footage: YuNet's face and landmarks, the search for a small face, the
+re-check near a known face, several faces, the mouth prior, and the head tracker between
+detections."""
 
 import cv2
 import numpy as np
 import pytest
 
-from liptrack.face import DETECTION_PASSES, _detect_in, detect_face, overlap
+from liptrack.face import LANDMARKS, SEARCH_SIDES, Face, FaceDetector, MouthPrior, detect_face, overlap
 from liptrack.footage import open_footage
 from liptrack.motion import HeadTracker
+from liptrack.tracker import Tracker, TrackerParams
 
 
 def first_frame(path):
     return next(iter(open_footage(path))).image
 
 
-def test_the_carphone_face_is_found_where_it_is(carphone):
-    image = first_frame(carphone)
-    x, y, w, h = detect_face(image)
-    # The speaker's face fills the middle of the 176x144 frame.
-    assert 50 <= w <= 110 and w == h
-    assert 20 <= x + w / 2 <= 120 and 30 <= y + h / 2 <= 110
-
-
-def test_a_small_face_in_a_wide_frame_is_found_by_the_finer_pass(carphone):
-    """The same face pasted into a frame over twice as large: about a fifth of the frame's
-    height, below the coarse pass's smallest face, so only the 320-pixel pass finds it, at the
-    same place."""
-    image = first_frame(carphone)
-    big = detect_face(image)
-    canvas = np.full((300, 400, 3), 90, np.uint8)
-    canvas[100:244, 150:326] = image
-    (width, smallest), _ = DETECTION_PASSES
-    scale = width / 400
-    assert not _detect_in(canvas, 0, 0, scale, max(24, int(smallest * scale * 300)))
-    found = detect_face(canvas)
-    assert found is not None
-    moved = (big[0] + 150, big[1] + 100, big[2], big[3])
-    assert overlap(found, moved) > 0.6, (found, moved)
-
-
-def test_a_recheck_keeps_the_known_face_when_nothing_is_there(carphone):
+def test_the_carphone_face_and_its_landmarks_are_found_where_they_are(carphone):
     image = first_frame(carphone)
     face = detect_face(image)
-    blank = np.full_like(image, 120)
-    assert detect_face(blank, face) == face
-    again = detect_face(image, face)
-    assert overlap(again, face) > 0.7
+    x, y, w, h = face.box
+    # The speaker's face fills the middle of the 176x144 frame.
+    assert 35 <= w <= 80 and 1.0 <= h / w <= 1.6 and face.score > 0.8
+    assert 20 <= x + w / 2 <= 120 and 30 <= y + h / 2 <= 110
+    p = {name: face.landmark(name) for name in LANDMARKS}
+    # Image left and right, top to bottom: eyes, nose, mouth; all inside the box.
+    assert p["eye_left"][0] < p["eye_right"][0] and p["mouth_left"][0] < p["mouth_right"][0]
+    assert (
+        max(p["eye_left"][1], p["eye_right"][1]) < p["nose"][1] < min(p["mouth_left"][1], p["mouth_right"][1])
+    )
+    assert ((face.landmarks >= [x, y]) & (face.landmarks <= [x + w, y + h])).all()
+    assert abs(face.roll) < 0.2
+
+
+def test_a_small_face_in_a_wide_frame_is_found_by_the_larger_search(carphone):
+    """The carphone face pasted into a 1920x1080 frame: at the first search size it is a few
+    pixels wide and not found; the larger search finds it where it was pasted."""
+    image = first_frame(carphone)
+    near = detect_face(image)
+    canvas = np.full((1080, 1920, 3), 90, np.uint8)
+    canvas[600:744, 1200:1376] = image
+    assert FaceDetector.detect(canvas, SEARCH_SIDES[0] / 1920) == []
+    found = detect_face(canvas)
+    assert found is not None
+    moved = (near.box[0] + 1200, near.box[1] + 600, near.box[2], near.box[3])
+    assert overlap(found.box, moved) > 0.6, (found.box, moved)
+    np.testing.assert_allclose(found.landmarks, near.landmarks + [1200, 600], atol=3.0)
+
+
+def _two_faces(carphone):
+    """The carphone face twice: small on the left, 1.6 times as large on the right."""
+    image = first_frame(carphone)
+    canvas = np.full((300, 600, 3), 90, np.uint8)
+    canvas[20:164, 20:196] = image
+    big = cv2.resize(image, None, fx=1.6, fy=1.6, interpolation=cv2.INTER_CUBIC)
+    canvas[40 : 40 + big.shape[0], 300 : 300 + big.shape[1]] = big
+    return canvas
+
+
+def test_of_several_faces_the_largest_is_taken_and_a_followed_one_is_kept(carphone):
+    canvas = _two_faces(carphone)
+    largest = detect_face(canvas)
+    assert largest.box[0] > 300  # the larger face, on the right
+    small = next(f for f in FaceDetector.detect(canvas) if f.box[0] < 300)
+    # A re-check near the small face finds the small face, not the larger one beside it.
+    again = detect_face(canvas, small)
+    assert again is not None and overlap(again.box, small.box) > 0.6
+    # Nothing near: None, not the other face (a speaker is never swapped for another).
+    blank = canvas.copy()
+    blank[:, :300] = 90
+    assert detect_face(blank, small) is None
+
+
+def test_a_face_box_given_by_the_user_picks_the_face_in_it(carphone):
+    """--face around the smaller of two faces: the tracker follows that one, not the largest."""
+    canvas = _two_faces(carphone)
+    small = next(f for f in FaceDetector.detect(canvas) if f.box[0] < 300)
+    box = tuple(round(v) for v in small.box)
+    result = Tracker(TrackerParams(face=box)).track(canvas)
+    assert result.tracked, result.reason
+    assert all(x < 300 for x, _ in result.points.values())
+    assert Tracker().track(canvas).points["corner_left"][0] > 300  # the largest, by default
+
+
+def test_a_face_moves_with_a_similarity():
+    face = Face.from_box((100, 50, 80, 104))
+    turn = cv2.getRotationMatrix2D((140.0, 102.0), 10.0, 1.1)
+    moved = face.moved(turn)
+    expected = face.landmarks @ turn[:, :2].T + turn[:, 2]
+    np.testing.assert_allclose(moved.landmarks, expected)
+    assert moved.box[2] == pytest.approx(88.0) and moved.box[3] == pytest.approx(114.4)
+    # OpenCV's positive angle turns counter-clockwise on the screen: the eyes' line rises to the right.
+    assert moved.roll == pytest.approx(face.roll - np.radians(10.0), abs=1e-6)
+
+
+def test_the_mouth_prior_agrees_with_the_tracked_mouth_and_not_with_a_nose(carphone):
+    image = first_frame(carphone)
+    result = Tracker().track(image)
+    assert result.tracked, result.reason
+    prior = MouthPrior.of(detect_face(image))
+    u, v = prior.to_mouth(*prior.to_frame(0.3, -0.2))
+    assert u == pytest.approx(0.3) and v == pytest.approx(-0.2)
+    assert prior.disagreement(result.points) is None
+    # The same points moved up to the nose, or stretched twice as wide: not this face's mouth.
+    up = prior.nose - prior.origin
+    raised = {n: (x + up[0], y + up[1]) for n, (x, y) in result.points.items()}
+    assert "nose" in prior.disagreement(raised)
+    cx = 0.5 * (result.points["corner_left"][0] + result.points["corner_right"][0])
+    wide = {n: (cx + 2.2 * (x - cx), y) for n, (x, y) in result.points.items()}
+    assert "wide" in prior.disagreement(wide)
 
 
 def _head_step(carphone, radians: float = 0.0, zoom: float = 1.0, enlarge: int = 1):
@@ -55,7 +118,7 @@ def _head_step(carphone, radians: float = 0.0, zoom: float = 1.0, enlarge: int =
     image = first_frame(carphone)
     if enlarge > 1:
         image = cv2.resize(image, None, fx=enlarge, fy=enlarge, interpolation=cv2.INTER_CUBIC)
-    face = detect_face(image)
+    face = detect_face(image).int_box
     centre = (face[0] + face[2] / 2, face[1] + face[3] / 2)
     matrix = cv2.getRotationMatrix2D(centre, np.degrees(radians), zoom)
     head = HeadTracker()
@@ -63,12 +126,12 @@ def _head_step(carphone, radians: float = 0.0, zoom: float = 1.0, enlarge: int =
     return head, head.update(cv2.warpAffine(image, matrix, image.shape[1::-1], borderMode=cv2.BORDER_REFLECT))
 
 
-@pytest.mark.parametrize("enlarge", [1, 6])
+@pytest.mark.parametrize("enlarge", [1, 7])
 def test_the_head_tracker_follows_a_small_zoom_but_not_a_jump(carphone, enlarge):
     """Real footage zoomed about the face: 1.5 % from one frame to the next is head motion and
     is measured; 8 % is no head (a lamp switched on, a cut: the features fail) and the
     tracker gives no motion, to be seeded again, rather than a wrong head pose. The same on
-    the frame enlarged six times (1056 x 864, a face of 370 pixels), where the tracker works on
+    the frame enlarged seven times (1232 x 1008, a face of 340 pixels), where the tracker works on
     halved grey windows."""
     head, matrix = _head_step(carphone, zoom=1.015, enlarge=enlarge)
     assert matrix is not None
@@ -78,11 +141,11 @@ def test_the_head_tracker_follows_a_small_zoom_but_not_a_jump(carphone, enlarge)
     assert matrix is None and head.points is None
 
 
-@pytest.mark.parametrize("enlarge", [1, 6])
+@pytest.mark.parametrize("enlarge", [1, 7])
 def test_the_head_tracker_follows_a_jolt_but_not_a_spin(carphone, enlarge):
     """A head rolls up to 0.076 rad (4.4 degrees) in one frame in the tpsmm clip's jolts: such
     a roll is measured (Lucas-Kanade's windows see a little less of it than there is: 0.075
-    here); 0.25 rad is no head. The same on the frame enlarged six times."""
+    here); 0.25 rad is no head. The same on the frame enlarged seven times."""
     _, matrix = _head_step(carphone, radians=0.09, enlarge=enlarge)
     assert matrix is not None
     # Beyond the former limit (0.06), within the present one; OpenCV's angle turns the other
@@ -93,12 +156,12 @@ def test_the_head_tracker_follows_a_jolt_but_not_a_spin(carphone, enlarge):
 
 
 def test_the_head_tracker_measures_a_shift_on_hd_footage_in_frame_pixels(carphone):
-    """On the frame enlarged six times (halved grey windows) a shift of 7.5 frame pixels is
+    """On the frame enlarged seven times (halved grey windows) a shift of 7.5 frame pixels is
     measured as 7.5 frame pixels, not in the halved window's pixels."""
-    image = cv2.resize(first_frame(carphone), None, fx=6, fy=6, interpolation=cv2.INTER_CUBIC)
-    face = detect_face(image)
+    image = cv2.resize(first_frame(carphone), None, fx=7, fy=7, interpolation=cv2.INTER_CUBIC)
+    face = detect_face(image).int_box
     head = HeadTracker()
-    assert head.seed(image, face)
+    assert head.seed(image, face) and head.grey.halvings == 1
     moved = cv2.warpAffine(image, np.float32([[1, 0, 7.5], [0, 1, -3.0]]), image.shape[1::-1])
     matrix = head.update(moved)
     assert matrix is not None

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from liptrack.lux import (
+    HUE_BLUE_WEIGHT,
     LAMBDA_MAX,
     LAMBDA_MIN,
     PAPER_BLUE_WEIGHT,
@@ -17,9 +18,10 @@ def by_hand(r, g, b):
     return L, 256 * (L + 1) / (r + 1)
 
 
-def chain_hue(r, g, b):
-    """The hue the chain uses by default: Eq. 2 with blue's exponent moved onto green."""
-    return 256 * ((g + 1) / (r + 1)) ** 0.7
+def chain_hue(r, g, b, w=HUE_BLUE_WEIGHT):
+    """The hue the chain uses by default: Eq. 2 with blue's exponent ``w`` (Eq. 2: 0.1), the
+    rest of the 0.7 on green."""
+    return 256 * ((g + 1) / (r + 1)) ** (0.7 - w) * ((b + 1) / (r + 1)) ** w
 
 
 def pixel(r, g, b):
@@ -42,13 +44,16 @@ def test_lips_are_lower_in_hue_than_skin():
         assert hue(180, 100, 100) < hue(200, 150, 120) - 20
 
 
-def test_bluish_lips_stand_out_from_warm_skin_without_the_blue_term():
+def test_bluish_lips_stand_out_from_warm_skin_with_blue_counted_for_the_lips():
     """Pale, purplish lips against warm skin (as on the tpsmm clip): blue counted as in
-    Eq. 2 narrows the gap; the chain's hue leaves blue out."""
+    Eq. 2 (for the skin) narrows the gap, blue left out widens it, and the chain's hue, which
+    counts blue for the lips (HUE_BLUE_WEIGHT < 0), widens it most."""
+    assert HUE_BLUE_WEIGHT < 0
     skin, lip = (205, 150, 125), (190, 130, 135)
     _, u_skin = by_hand(*skin)
     _, u_lip = by_hand(*lip)
-    assert chain_hue(*skin) - chain_hue(*lip) > u_skin - u_lip
+    without_blue = chain_hue(*skin, w=0.0) - chain_hue(*lip, w=0.0)
+    assert chain_hue(*skin) - chain_hue(*lip) > without_blue > u_skin - u_lip
     _, U, _ = lux(np.concatenate([pixel(*skin), pixel(*lip)], axis=1), dark_threshold=5)
     assert U[0, 0] - U[0, 1] == pytest.approx(chain_hue(*skin) - chain_hue(*lip), rel=1e-4)
 

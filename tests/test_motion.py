@@ -50,7 +50,7 @@ def test_an_odd_window_is_trimmed_to_even_sides_before_halving():
 
 
 def test_hd_footage_is_tracked_as_at_its_own_size(carphone):
-    """The carphone clip enlarged six times (1056 x 864, a face of 370 pixels, so halved grey
+    """The carphone clip enlarged seven times (1232 x 1008, a face of 340 pixels, so halved grey
     windows for both Lucas-Kanade trackers): every frame is tracked, and the points lie where
     the clip's own track puts them, scaled, within a few per cent of the mouth's width."""
     frames = list(open_footage(carphone))[:40]
@@ -58,9 +58,9 @@ def test_hd_footage_is_tracked_as_at_its_own_size(carphone):
     distances = []
     for f in frames:
         a = small.track(f.image, f.index)
-        b = large.track(cv2.resize(f.image, None, fx=6, fy=6, interpolation=cv2.INTER_CUBIC), f.index)
+        b = large.track(cv2.resize(f.image, None, fx=7, fy=7, interpolation=cv2.INTER_CUBIC), f.index)
         assert a.tracked and b.tracked, (f.index, a.reason, b.reason)
-        pa = np.array([a.points[n] for n in POINT_NAMES]) * 6 + 2.5  # pixel centres, enlarged
+        pa = np.array([a.points[n] for n in POINT_NAMES]) * 7 + 3.0  # pixel centres, enlarged
         pb = np.array([b.points[n] for n in POINT_NAMES])
         width = np.hypot(*(pa[1] - pa[0]))
         distances.append(np.hypot(*(pb - pa).T) / width)

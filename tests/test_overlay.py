@@ -1,12 +1,13 @@
 """Pictures for people: the overlay drawn at its place, in the frame and in a close-up."""
 
 import numpy as np
-from conftest import drawn_mouth
+from conftest import drawn_mouth, face_box_for
 
 from liptrack.overlay import OUTER_COLOUR, draw_result, mouth_closeup, stage_images
 from liptrack.tracker import Tracker, TrackerParams
 
-FACE = (100, 60, 160, 180)
+#: The face of the default drawn mouth (no detector finds one on plain skin).
+FACE = face_box_for(drawn_mouth()[1])
 
 
 def _red(pixel) -> bool:

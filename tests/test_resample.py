@@ -33,7 +33,7 @@ def _turned(frame, scale=0.2, tilt=0.1):
     tracker = Tracker()
     tracker._box = (400.0, 500.0, 700.0, 600.0)
     tracker._mouth_size = (300.0, 100.0)
-    return tracker._turned_region(frame, scale, tilt)
+    return tracker._turned_mouth_region(frame, scale, tilt)
 
 
 def test_a_turned_hd_region_averages_the_pixels_it_reduces():

@@ -36,11 +36,12 @@ def test_default_table_drives_every_key_of_the_default_rig():
     w = table.weights(zero(f3=512.0, f52=-512.0, f5=-512.0))
     # The jaw carries the lower lip: only the jaw key moves.
     assert w["fap03_open_jaw"] == pytest.approx(0.5)
-    assert all(v == 0 for k, v in w.items() if k != "fap03_open_jaw")
+    assert all(v == pytest.approx(0.0, abs=1e-12) for k, v in w.items() if k != "fap03_open_jaw")
     w = table.weights(zero(f59=256.0, f12=256.0, f53=-128.0, f6=-128.0))
     assert w["fap59_raise_l_cornerlip_o_pos"] == pytest.approx(0.5)
     assert w["fap53_stretch_l_cornerlip_o_neg"] == pytest.approx(0.25)
-    assert w["fap12_raise_l_cornerlip_pos"] == 0 and w["fap06_stretch_l_cornerlip_neg"] == 0
+    assert w["fap12_raise_l_cornerlip_pos"] == pytest.approx(0.0, abs=1e-12)
+    assert w["fap06_stretch_l_cornerlip_neg"] == pytest.approx(0.0, abs=1e-12)
     assert min(w.values()) >= 0.0  # one key per direction, never a negative weight
 
 
@@ -48,9 +49,11 @@ def test_arkit_table():
     table = load_mapping("arkit")
     assert table.names == ARKIT
     open_mouth = table.weights(zero(f3=600.0, f52=-600.0, f5=-600.0))
-    assert open_mouth["jawOpen"] == pytest.approx(0.75) and open_mouth["mouthLowerDownLeft"] == 0
+    assert open_mouth["jawOpen"] == pytest.approx(0.75)
+    # Keys at rest are written as exactly 0 (ZERO_WEIGHT), whatever the machine's sums give.
+    assert open_mouth["mouthLowerDownLeft"] == 0.0
     smile = table.weights(zero(f59=300.0, f60=300.0, f53=100.0, f54=100.0))
-    assert smile["mouthSmileLeft"] > 0.9 and smile["mouthSmileRight"] > 0.9 and smile["mouthPucker"] == 0
+    assert smile["mouthSmileLeft"] > 0.9 and smile["mouthSmileRight"] > 0.9 and smile["mouthPucker"] == 0.0
     assert max(table.weights(zero(f3=5000.0)).values()) <= 1.0  # clamped
 
 

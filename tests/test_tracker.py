@@ -3,7 +3,7 @@
 import cv2
 import numpy as np
 import pytest
-from conftest import drawn_mouth
+from conftest import drawn_mouth, face_box_for
 
 from liptrack.footage import open_footage
 from liptrack.lux import lux
@@ -19,7 +19,8 @@ from liptrack.snake import (
 )
 from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams, _lip_thickness, _middle_third, _teeth_above
 
-FACE = (100, 60, 160, 180)
+#: The face of the default drawn mouth (no detector finds one on plain skin).
+FACE = face_box_for(drawn_mouth()[1])
 
 
 def errors(result, truth):
@@ -107,7 +108,9 @@ def test_bad_frames_are_lost_with_a_reason(frame, reason):
 def test_json_entry_layout():
     img, _ = drawn_mouth()
     entry = Tracker(TrackerParams(face=FACE)).track(img, 3, 0.12).to_json()
-    assert set(entry) == {"frame", "time", "status", "points", "outer", "inner", "bbox", "face"}
+    keys = {"frame", "time", "status", "points", "outer", "inner", "bbox", "face", "head", "landmarks"}
+    assert set(entry) == keys
+    assert list(entry["landmarks"]) == ["eye_left", "eye_right", "nose", "mouth_left", "mouth_right"]
     assert entry["frame"] == 3 and entry["time"] == 0.12 and entry["status"] == "tracked"
     assert list(entry["points"]) == list(POINT_NAMES)
     assert len(entry["outer"]) == 30 and len(entry["inner"]) == 30
