@@ -78,8 +78,10 @@ class TrackerParams:
     dark_threshold: float | None = None
     #: The region of interest is scaled so the face is this wide, in pixels (down for
     #: large faces: speed; up by at most ``max_upscale`` for small ones, so the
-    #: neighbourhoods and snakes have a few pixels per lip).
-    working_face_width: int = 150
+    #: neighbourhoods and snakes have a few pixels per lip). YuNet's box: 115 of its pixels are
+    #: the 150 of the Haar cascade's box the chain was tuned with (its boxes are 0.73-0.80 as
+    #: wide on the dev clips), a mouth of about 45-50 working pixels.
+    working_face_width: int = 115
     max_upscale: float = 2.0
     #: Region of interest around the previous mouth box: margins as fractions of the
     #: mouth width (sideways) and of the width again (up and down).
@@ -87,9 +89,15 @@ class TrackerParams:
     roi_margin_y: float = 0.3
     #: ... and at least this many working pixels.
     min_roi_margin: int = 12
-    #: The face detector runs again every this many frames (0: only after a loss), so a
-    #: mouth box that drifted off the mouth is caught by the position check.
-    redetect_every: int = 50
+    #: The face detector runs again every this many frames (0: only after a loss), at a
+    #: reduced size (face.RECHECK_WIDTH, about 10 ms: 0.4 ms a frame), so that the landmarks
+    #: the mouth is checked against (face.MouthPrior.disagreement) do not drift with the head
+    #: tracker, and a mouth box that drifted off the mouth is caught.
+    redetect_every: int = 25
+    #: When tracking fails, the face is detected again before the mouth is looked for afresh
+    #: in the same frame, unless it was detected fewer than this many frames ago (a mouth
+    #: hidden for a while does not cost a detection every frame).
+    redetect_after_loss: int = 5
     #: A head rolled by more than this (degrees, as the head tracker measures it from the
     #: shot's upright first detection) has its mouth analysed in a region turned level with
     #: it: the snakes move vertically, so a tilted mouth would bend their curves (see
@@ -267,7 +275,10 @@ class Tracker:
                 # Tracking failed: look for the mouth afresh in the face region, in this
                 # same frame, before calling it lost.
                 self._lose()
-                self._face_searched = True  # the face box is still good
+                # The face is looked for again when its last detection is not recent: the mouth
+                # may have been lost because the face moved off the landmarks followed since.
+                recent = self._count - self._face_frame < self.params.redetect_after_loss
+                self._face_searched = recent
                 result = FrameResult(frame=index, time=t, status="lost", source=source)
                 acquiring = True
                 self._analyse(bgr, result)
