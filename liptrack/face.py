@@ -257,6 +257,10 @@ class MouthPrior:
         return self.origin[0] + u * au[0] + v * an[0], self.origin[1] + u * au[1] + v * an[1]
 
     @property
+    def nose_u(self) -> float:
+        return float(self.to_mouth(*self.nose)[0])
+
+    @property
     def nose_v(self) -> float:
         return float(self.to_mouth(*self.nose)[1])
 

@@ -93,7 +93,11 @@ def _region(mask: np.ndarray, peak: tuple[int, int] | None, min_area: int) -> Li
 
 
 def locate_mouth(
-    lip: np.ndarray, m: np.ndarray, prior: np.ndarray | None = None, min_area: int = 12
+    lip: np.ndarray,
+    m: np.ndarray,
+    prior: np.ndarray | None = None,
+    zone: np.ndarray | None = None,
+    min_area: int = 12,
 ) -> LipRegion | None:
     """Initial localisation: the connected lip component through the maximum of M, weighted
     by ``prior`` (H, W, 0..1: how likely the face's landmarks make a mouth there) when given,
@@ -117,7 +121,26 @@ def locate_mouth(
     facing = _facing_lip(labels, stats, mask)
     if facing:
         mask |= np.isin(labels, list(facing))
+    if zone is not None:
+        # The mouth's other parts where the face has its mouth: a smile's lips split by the
+        # teeth, a lip broken by a highlight.
+        mask |= np.isin(labels, _zone_components(labels, stats, zone, int(mask.sum())))
     return _region(mask, (px, py), min_area)
+
+
+#: A lip component joins the mouth found when this share of its pixels lies in the mouth's
+#: zone (where the face's landmarks have the lips) and it holds this share of the mouth's pixels.
+ZONE_SHARE = 0.8
+ZONE_MIN_AREA = 0.1
+
+
+def _zone_components(labels: np.ndarray, stats: np.ndarray, zone: np.ndarray, area: int) -> list[int]:
+    inside = np.bincount(labels[zone], minlength=len(stats))
+    return [
+        lab
+        for lab in range(1, len(stats))
+        if stats[lab, 4] >= ZONE_MIN_AREA * area and inside[lab] >= ZONE_SHARE * stats[lab, 4]
+    ]
 
 
 def follow_mouth(

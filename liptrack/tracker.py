@@ -229,6 +229,8 @@ class Tracker:
         # The detected face (box and landmarks) as the head has moved it since, and the mouth
         # prior its landmarks give (face.MouthPrior): where the mouth may be.
         self._detected: face_framing.Face | None = None
+        self._middle_shift = 0.0  # the lips' middle from the corners' midpoint (middle_shift)
+        self._shifts: list[float] = []
         self._lk_upper: np.ndarray | None = None  # which LK points are on the upper lip
         self._lk_joins: np.ndarray | None = None  # which join lip components (not the corners)
         self._head = HeadTracker()
@@ -346,6 +348,11 @@ class Tracker:
                 x, y, w, h = found.box
                 self._face_geom = (x + w / 2, y + h / 2, float(w), float(h), found.roll)
             self._detected = found
+            # Measured on the detections themselves (the landmarks moved by the head tracker
+            # keep the nose where the head's similarity puts it, which a turn does not move),
+            # averaged over the shot's: one detection's nose is off by a few per cent.
+            self._shifts.append(middle_shift(found))
+            self._middle_shift = float(np.mean(self._shifts[-MIDDLE_SHIFT_DETECTIONS:]))
             self._face = box
             self._face_exact = box
         if self._face_geom is not None:
@@ -608,7 +615,7 @@ class Tracker:
             region = follow_mouth(lip, np.stack([lx, ly], axis=1), link_box)
         else:
             m = m_filter(lip, p.m_filter)
-            region = locate_mouth(lip, m, _prior_weight(prior, grid))
+            region = locate_mouth(lip, m, _prior_weight(prior, grid), _mouth_zone(grid))
         if region is not None:
             centres = self._centres
             region = extend_corners(region, lambda window: lip_like(hue, classes, centres, p.kmeans, window))
@@ -657,7 +664,7 @@ class Tracker:
 
         # Control points at the mouth's middle abscissa; everything is mapped to frame
         # pixels in one go: points, both polygons, the box corners.
-        x_mid = 0.5 * (outer.xs[0] + outer.xs[-1])
+        x_mid = 0.5 * (outer.xs[0] + outer.xs[-1]) + self._middle_shift * (outer.xs[-1] - outer.xs[0])
         ou, ol = outer.at(x_mid)
         iu, il = inner.at(x_mid)
         work_pts = np.array(
@@ -768,6 +775,38 @@ def _corner_reach(prior: face_framing.MouthPrior, to_work, scale: float, width: 
         np.array([prior.left[0], prior.right[0]]), np.array([prior.left[1], prior.right[1]])
     )
     return max(0, int(math.floor(lx - slack))), min(width - 1, int(math.ceil(rx + slack)))
+
+
+#: A head turned sideways (yaw) shows the middle of the lips, which stands out in front of the
+#: corners, shifted toward the side the nose tip is shifted to, by about this fraction of the
+#: nose's shift (the lips' middle stands out about 0.4 as far as the nose tip). Measured on the
+#: 150 dev photos: the annotated middle points lie 3.3 % of the mouth width (median) from the
+#: corners' midpoint, and their offset follows the nose tip's (correlation 0.80, slope 0.40).
+MOUTH_MIDDLE_PARALLAX = 0.4
+#: ... by at most this fraction of the mouth width (a profile's nose is no guide).
+MAX_MIDDLE_SHIFT = 0.12
+#: ... averaged over the shot's last this many detections.
+MIDDLE_SHIFT_DETECTIONS = 8
+
+
+def middle_shift(face: face_framing.Face) -> float:
+    """How far the lips' middle lies from the corners' midpoint along the mouth, as a fraction
+    of the mouth's width, for a face as detected (see MOUTH_MIDDLE_PARALLAX)."""
+    shift = MOUTH_MIDDLE_PARALLAX * face_framing.MouthPrior.of(face).nose_u
+    return max(-MAX_MIDDLE_SHIFT, min(MAX_MIDDLE_SHIFT, shift))
+
+
+#: Where a face's lips lie, in mouth coordinates (see face.MouthPrior): an ellipse about the
+#: lips' usual middle, through the detected corners and a slack beyond them (its centre and
+#: semi-axes along and across the mouth). It holds the annotated outer contour of 91 % of the
+#: dev photos whole, and most of it on the rest (wide-open mouths).
+MOUTH_ZONE = (0.12, 0.8, 0.5)
+
+
+def _mouth_zone(grid) -> np.ndarray:
+    u, v = grid
+    c, a, b = MOUTH_ZONE
+    return np.square(u / a) + np.square((v - c) / b) <= 1.0
 
 
 def _prior_weight(prior: face_framing.MouthPrior, grid) -> np.ndarray:
