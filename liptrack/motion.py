@@ -118,27 +118,17 @@ class HeadTracker:
         self.points: np.ndarray | None = None
         self.grey: GreyWindow | None = None  # the window the features are followed in
 
-    #: YuNet's face box is tighter than the Haar cascade's that REGION and the window's padding
-    #: were measured in (48 against 62 pixels on the carphone clip): it is enlarged about its
-    #: centre to that size first. (Measured, a 7.5-pixel shift of the carphone frame enlarged
-    #: six, seven and eight times: 7.66, 7.60, 7.63 on YuNet's box, 7.57, 7.47, 7.55 enlarged.)
-    BOX_SCALE = 1.3
-
     def seed(self, bgr: np.ndarray, face: tuple[float, float, float, float]) -> bool:
-        """Pick features inside ``face`` (x, y, w, h, a detected face box); False when too few
-        are found."""
+        """Pick features inside ``face`` (x, y, w, h); False when too few are found."""
         h, w = bgr.shape[:2]
         fx, fy, fw, fh = face
-        halved = halvings(fw)
-        k = self.BOX_SCALE
-        fx, fy, fw, fh = fx - 0.5 * (k - 1) * fw, fy - 0.5 * (k - 1) * fh, k * fw, k * fh
         m = 0.3
         x0, y0 = max(0, int(fx - m * fw)), max(0, int(fy - m * fh))
         x1, y1 = min(w, int(fx + (1 + m) * fw)), min(h, int(fy + (1 + m) * fh))
         if x1 - x0 < 16 or y1 - y0 < 16:
             self.points = None
             return False
-        k = halved
+        k = halvings(fw)
         rx0, ry0, rx1, ry1 = self.REGION
         ax0, ay0 = max(x0, int(fx + rx0 * fw)), max(y0, int(fy + ry0 * fh))
         ax1, ay1 = min(x1, max(ax0, int(fx + rx1 * fw))), min(y1, max(ay0, int(fy + ry1 * fh)))

@@ -11,11 +11,11 @@ from liptrack.tracker import POINT_NAMES, Tracker
 
 
 def test_faces_are_halved_down_to_the_tracking_width_and_no_further():
-    # The dev clips' faces (146-232 pixels) are tracked at full size; HD faces are halved
-    # while they stay at least TRACKING_FACE_WIDTH wide.
-    assert [halvings(w) for w in (80, 146, 232, 299)] == [0, 0, 0, 0]
-    assert [halvings(w) for w in (300, 464, 700, 1300)] == [1, 1, 2, 3]
-    for w in (300, 464, 700, 1300):
+    # The dev clips' faces (YuNet's boxes of 106-198 pixels) are tracked at full size; HD faces
+    # are halved while they stay at least TRACKING_FACE_WIDTH wide.
+    assert [halvings(w) for w in (60, 106, 198, 229)] == [0, 0, 0, 0]
+    assert [halvings(w) for w in (230, 400, 700, 1300)] == [1, 1, 2, 3]
+    for w in (230, 400, 700, 1300):
         assert TRACKING_FACE_WIDTH <= w / 2 ** halvings(w) < 2 * TRACKING_FACE_WIDTH
 
 
