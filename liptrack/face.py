@@ -199,6 +199,9 @@ class MouthPrior:
     right: np.ndarray
     nose: np.ndarray
     roll: float
+    #: The distance between the eyes (frame pixels): the face's size, which no expression
+    #: changes (the detected corners' distance follows a smile or a pucker).
+    eyes: float
 
     #: How far the search reaches, in mouth coordinates: beyond the corners sideways (a
     #: detected corner is off by up to a quarter of the width, a smile widens the mouth), up to
@@ -215,9 +218,9 @@ class MouthPrior:
         a, b = face.landmark("mouth_left"), face.landmark("mouth_right")
         if a[0] > b[0]:  # a face upside down or mirrored by the detector: keep image left first
             a, b = b, a
-        return cls(
-            np.asarray(a, float), np.asarray(b, float), np.asarray(face.landmark("nose"), float), face.roll
-        )
+        eyes = float(np.hypot(*(face.landmark("eye_right") - face.landmark("eye_left"))))
+        nose = np.asarray(face.landmark("nose"), float)
+        return cls(np.asarray(a, float), np.asarray(b, float), nose, face.roll, max(1.0, eyes))
 
     @property
     def width(self) -> float:
@@ -289,15 +292,16 @@ class MouthPrior:
         box += (int(math.ceil(xs.max())) - box[0] + 1, int(math.ceil(ys.max())) - box[1] + 1)
         return clip_box(box, frame_shape) or (0, 0, frame_shape[1], frame_shape[0])
 
-    #: A mouth that agrees with the face: its width within these multiples of the detected
-    #: corners' distance (a pursed mouth, a wide smile), its middle within ``MAX_OFFSET_U`` of
-    #: the corners' midpoint along the mouth and between ``V_RANGE`` across it (the first
-    #: number above the corners' line: the lips' middle is never far above it), its height
-    #: under ``MAX_HEIGHT``, and below the nose tip.
-    WIDTH_RANGE = (0.55, 1.7)
+    #: A mouth that agrees with the face: its width and height within these multiples of the
+    #: distance between the eyes (on the 150 dev photos, annotated mouths are 0.51-1.19 times as
+    #: wide and at most 1.06 times as tall; YuNet's corners lie 0.73-0.98 eyes apart), its
+    #: middle within ``MAX_OFFSET_U`` of the detected corners' midpoint along the mouth and
+    #: between ``V_RANGE`` across it (in units of the detected corners' distance; the lips'
+    #: middle is never far above their line), and below the nose tip.
+    WIDTH_RANGE = (0.45, 1.45)
+    MAX_HEIGHT = 1.3
     MAX_OFFSET_U = 0.35
     V_RANGE = (-0.2, 0.55)
-    MAX_HEIGHT = 1.1
 
     def disagreement(self, points: dict) -> str | None:
         """Why the control points (name -> (x, y), frame pixels) are not this face's mouth,
@@ -305,9 +309,10 @@ class MouthPrior:
         (lu, lv), (ru, rv) = (self.to_mouth(*points[n]) for n in ("corner_left", "corner_right"))
         uu, uv = self.to_mouth(*points["outer_upper"])
         _, lowv = self.to_mouth(*points["outer_lower"])
-        width = float(np.hypot(ru - lu, rv - lv))
+        to_eyes = self.width / self.eyes
+        width = float(np.hypot(ru - lu, rv - lv)) * to_eyes
         if not self.WIDTH_RANGE[0] <= width <= self.WIDTH_RANGE[1]:
-            return f"mouth {width:.2f} times as wide as the face's mouth corners are apart"
+            return f"mouth {width:.2f} times as wide as the eyes are apart"
         cu, cv = 0.5 * (lu + ru), 0.25 * (lv + rv) + 0.25 * (uv + lowv)
         if abs(cu) > self.MAX_OFFSET_U:
             return "mouth beside where the face's landmarks put it"
@@ -315,7 +320,7 @@ class MouthPrior:
             return "mouth above the nose"
         if not self.V_RANGE[0] <= cv <= self.V_RANGE[1]:
             return "mouth above or below where the face's landmarks put it"
-        if lowv - uv > self.MAX_HEIGHT:
+        if (lowv - uv) * to_eyes > self.MAX_HEIGHT:
             return "mouth too tall for the face"
         return None
 

@@ -732,13 +732,16 @@ class Tracker:
         bw, bh = x1 - x0 + 1, y1 - y0 + 1
         if bw < 8:
             return f"lip region too small ({bw} px wide)"
-        if bw < 0.8 * bh:
+        # A rounded "oh" is about as tall as wide (the dev photos' mouths: at most 1.34 times
+        # as tall as wide, the box of their lips less).
+        if bw < 0.7 * bh:
             return "lip region is not a mouth (taller than wide)"
         if cv2.countNonZero(lip.view(np.uint8)) > 0.6 * lip.size:
             return "lip class covers most of the search area (no contrast between lips and skin)"
-        if bw / scale > prior.WIDTH_RANGE[1] * 1.2 * prior.width:
+        # (The box holds the faded ends the corners' search trims: a fifth of slack.)
+        if bw / scale > 1.2 * prior.WIDTH_RANGE[1] * prior.eyes:
             return "lip region too wide for the face"
-        if bh / scale > prior.MAX_HEIGHT * prior.width:
+        if bh / scale > prior.MAX_HEIGHT * prior.eyes:
             return "lip region too tall for the face"
         return None
 
