@@ -21,6 +21,7 @@ test: $(VENV)/.installed
 	$(PY) -m pytest
 
 bench: $(VENV)/.installed
+	$(PY) scripts/benchmark_corpus.py
 	$(PY) scripts/benchmark_tracker.py
 	$(PY) scripts/benchmark_faps.py
 	$(PY) scripts/benchmark_bake.py

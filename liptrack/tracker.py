@@ -62,7 +62,9 @@ FEATURE_POINTS = {
 #: Frame statuses that carry points.
 TRACKED = ("tracked", "corrected")
 MIN_FRAME_SIDE = 64
-STAGES = ("framing", "lux", "kmeans", "lipbox", "outer_snake", "inner_snake")
+#: The chain's stages as timed in FrameResult.timings (milliseconds); "detection" is the face
+#: detector's share, apart from "framing" (it runs on a few frames only: see redetect_every).
+STAGES = ("detection", "framing", "lux", "kmeans", "lipbox", "outer_snake", "inner_snake")
 
 Box = tuple[int, int, int, int]
 _OPEN_KERNEL = np.ones((3, 3), np.uint8)
@@ -281,14 +283,16 @@ class Tracker:
                 # may have been lost because the face moved off the landmarks followed since.
                 recent = self._count - self._face_frame < self.params.redetect_after_loss
                 self._face_searched = recent
-                result = FrameResult(frame=index, time=t, status="lost", source=source)
+                result = FrameResult(
+                    frame=index, time=t, status="lost", source=source, timings=result.timings
+                )
                 acquiring = True
                 self._analyse(bgr, result)
             if acquiring and result.tracked:
                 # First sight of the mouth came from the whole face region: zoom in on
                 # the box just found and analyse the frame again, as when tracking.
                 first = result
-                result = FrameResult(frame=index, time=t, status="lost", source=source)
+                result = FrameResult(frame=index, time=t, status="lost", source=source, timings=first.timings)
                 self._analyse(bgr, result, relock=True)
                 if not result.tracked:
                     result = first
@@ -476,17 +480,19 @@ class Tracker:
     def _prior(self) -> face_framing.MouthPrior | None:
         return face_framing.MouthPrior.of(self._detected) if self._detected is not None else None
 
-    def _framing(self, bgr: np.ndarray) -> tuple[Box, float] | None:
+    def _framing(self, bgr: np.ndarray, timings: dict) -> tuple[Box, float] | None:
         """Region of interest (frame pixels) and working scale for this frame; None when no
         face is found (no mouth is looked for outside a face)."""
         h, w = bgr.shape[:2]
         due = self.params.redetect_every and self._count - self._face_frame >= self.params.redetect_every
         if self._face is None or not self._face_searched or due:
+            start = _time.perf_counter()
             found = self._detect(bgr)
             if found is None and self._box is None and self._detected is not None:
                 # The followed face is gone (its mouth lost, nothing near it): any face now.
                 self._detected = None
                 found = self._detect(bgr)
+            timings["detection"] = timings.get("detection", 0.0) + (_time.perf_counter() - start) * 1e3
             self._place_face(bgr, found)
             self._face_searched = True
             self._face_frame = self._count
@@ -510,6 +516,7 @@ class Tracker:
     def _analyse(self, bgr: np.ndarray, result: FrameResult, relock: bool = False) -> None:
         p = self.params
         timings = result.timings
+        detected_before = timings.get("detection", 0.0)
         t0 = _time.perf_counter()
         # Lucas-Kanade: move the last mouth box with the lips before framing. Both frames
         # are cropped to the window saved with the last mouth: pyramids of the whole
@@ -531,7 +538,7 @@ class Tracker:
             links = new[ok & self._lk_joins]
         if not relock:
             self._follow_head(bgr)
-        framing = self._framing(bgr)
+        framing = self._framing(bgr, timings)
         if framing is None:
             result.reason = "no face found"
             return
@@ -582,11 +589,12 @@ class Tracker:
                 link_box = (int(bx0), int(by0), int(np.ceil(bx1)), int(np.ceil(by1)))
 
         t1 = _time.perf_counter()
-        timings["framing"] = (t1 - t0) * 1e3
+        detection = timings.get("detection", 0.0) - detected_before
+        timings["framing"] = timings.get("framing", 0.0) + (t1 - t0) * 1e3 - detection
 
         luminance, hue, _lam = lux(image, p.dark_threshold)
         t2 = _time.perf_counter()
-        timings["lux"] = (t2 - t1) * 1e3
+        timings["lux"] = timings.get("lux", 0.0) + (t2 - t1) * 1e3
         stages = Stages(to_frame=to_frame, image=image, hue=hue) if self.debug else None
         result.stages = stages
 
@@ -604,7 +612,7 @@ class Tracker:
         # shadows) that would join the mouth to other reddish areas.
         lip = cv2.morphologyEx((classes == LIPS).view(np.uint8), cv2.MORPH_OPEN, _OPEN_KERNEL) > 0
         t3 = _time.perf_counter()
-        timings["kmeans"] = (t3 - t2) * 1e3
+        timings["kmeans"] = timings.get("kmeans", 0.0) + (t3 - t2) * 1e3
 
         # The M filter localises the mouth at first sight; afterwards the box follows
         # the Lucas-Kanade points (the paper's discussion: "non linear filter for BB
@@ -625,7 +633,7 @@ class Tracker:
         if region is not None:
             region = region.within_columns(*reach)
         t4 = _time.perf_counter()
-        timings["lipbox"] = (t4 - t3) * 1e3
+        timings["lipbox"] = timings.get("lipbox", 0.0) + (t4 - t3) * 1e3
         if stages:
             stages.classes, stages.m, stages.region = classes, m, region
         if region is None:
@@ -651,13 +659,13 @@ class Tracker:
             outer = lift_outer_upper(outer, teeth + UPPER_LIP_ABOVE_TEETH, maps, centre_y, p.snake)
             middle = _middle_third(outer, region.mask, luminance, hue)
         t5 = _time.perf_counter()
-        timings["outer_snake"] = (t5 - t4) * 1e3
+        timings["outer_snake"] = timings.get("outer_snake", 0.0) + (t5 - t4) * 1e3
 
         up_t, lo_t = _lip_thickness(middle, skin_hue)
         inner0 = initial_inner(outer, up_t, lo_t, p.snake)
         inner, _ = converge_inner(inner0, outer, maps, centre_y, p.snake)
         t6 = _time.perf_counter()
-        timings["inner_snake"] = (t6 - t5) * 1e3
+        timings["inner_snake"] = timings.get("inner_snake", 0.0) + (t6 - t5) * 1e3
         if stages:
             stages.initial_outer, stages.outer = outer0, outer
             stages.initial_inner, stages.inner = inner0, inner
