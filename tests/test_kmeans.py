@@ -1,14 +1,18 @@
 import numpy as np
+from conftest import LIP, SKIN, drawn_mouth, face_box_for
 
+from liptrack.face import Face, MouthPrior
 from liptrack.kmeans import (
     BACKGROUND,
     FACE,
     LIPS,
     classify,
+    face_centres,
     face_hue,
     hue_features,
     initial_centres,
 )
+from liptrack.lux import lux
 
 
 def three_regions(lip=150.0, face=200.0, seed=0):
@@ -108,3 +112,20 @@ def test_a_hue_map_outside_its_range_is_refused_not_binned():
     hue[40, 60] = np.nan
     with pytest.raises(ValueError, match="outside"):
         classify(hue)
+
+
+def test_the_classes_start_from_this_faces_own_lips_and_cheeks():
+    """On a drawn mouth, the face's own samples (between the mouth corners, the cheeks beside
+    them) give the lip and face centres the lip and skin colours' hues, whatever share of the
+    region each covers; the histogram's start (initial_centres) only knows the skin's."""
+    img, truth = drawn_mouth()
+    prior = MouthPrior.of(Face.from_box(face_box_for(truth)))
+    _, hue, _ = lux(img)
+    ys, xs = np.mgrid[0 : hue.shape[0], 0 : hue.shape[1]]
+    centres = face_centres(hue, prior.to_mouth(xs, ys))
+    (_, skin_hue, _), (_, lip_hue, _) = (lux(np.array([[colour]], np.uint8)) for colour in (SKIN, LIP))
+    assert abs(centres[FACE, 0] - skin_hue[0, 0]) < 2.0
+    assert abs(centres[LIPS, 0] - lip_hue[0, 0]) < 4.0
+    assert centres[BACKGROUND, 0] == 255.0
+    # Without samples (no grid) the histogram's start.
+    np.testing.assert_allclose(face_centres(hue, None), initial_centres(hue))

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from conftest import drawn_mouth, face_box_for
 
+from liptrack.face import MouthPrior, detect_face
 from liptrack.footage import open_footage
 from liptrack.lux import lux
 from liptrack.snake import (
@@ -287,3 +288,40 @@ print(len(kernels()), len(before), missing)
     count, before, missing = out.stdout.split(" ", 2)
     assert int(count) >= 19 and int(before) == 0
     assert missing.strip() == "[]", missing
+
+
+def test_a_lip_coloured_patch_below_the_mouth_is_lost_not_tracked(carphone):
+    """The carphone face with its mouth painted over in the cheek's colour and a lip-coloured
+    patch drawn on the chin, where no mouth can be: the frame is lost with a reason that says
+    why the face's geometry refuses it, never tracked on the patch."""
+    image = next(iter(open_footage(carphone))).image.copy()
+    found = Tracker().track(image)
+    assert found.tracked, found.reason
+    prior = MouthPrior.of(detect_face(image))
+    x0, y0, x1, y1 = (int(v) for v in found.bbox)
+    skin = image[y0 - 2 : y0, x0 - 6 : x0].reshape(-1, 3).mean(axis=0).tolist()
+    centre, axes = (int((x0 + x1) / 2), int((y0 + y1) / 2)), (int((x1 - x0) / 2) + 3, int((y1 - y0) / 2) + 3)
+    cv2.ellipse(image, centre, axes, 0, 0, 360, skin, -1)
+    lx, ly = found.points["outer_lower"]
+    lip = image[int(ly) - 2, int(lx)].tolist()
+    chin = tuple(int(v) for v in prior.to_frame(0.0, 0.75))
+    cv2.ellipse(image, chin, (9, 3), 0, 0, 360, lip, -1)
+    result = Tracker().track(image)
+    assert result.status == "lost" and result.points is None
+    # (Which check refuses it depends on what the chain makes of the patch: its place, its size.)
+    assert result.reason.startswith(("mouth ", "lip region", "no lip region")), result.reason
+
+
+def test_the_face_is_detected_again_every_so_many_frames(carphone):
+    """The detector runs on the first frame and then every ``redetect_every`` frames (its cost
+    amortised), and the landmarks follow the head in between."""
+    frames = list(open_footage(carphone))[:60]
+    tracker = Tracker(TrackerParams(redetect_every=25))
+    detected = []
+    for f in frames:
+        r = tracker.track(f.image, f.index)
+        assert r.tracked, (f.index, r.reason)
+        assert r.landmarks is not None and r.landmarks.shape == (5, 2)
+        if "detection" in r.timings:
+            detected.append(f.index)
+    assert detected == [0, 25, 50], detected
