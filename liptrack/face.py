@@ -213,6 +213,19 @@ class MouthPrior:
     #: Where the outer lips' middle usually is (see above), the centre of the first lip box.
     CENTRE_V = 0.14
 
+    #: The lips where a face's landmarks put them, in mouth coordinates: the corners' v, and
+    #: the outer upper and lower curves' v at the middle (the medians over the 150 dev photos:
+    #: corners 0.02-0.03, upper -0.05, lower 0.29).
+    TEMPLATE = (0.025, -0.05, 0.29)
+
+    def template(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The template's outer curves at n abscissae from the left detected corner to the right
+        one (mouth coordinates u, upper v, lower v): parabolas through the corners."""
+        corner, upper, lower = self.TEMPLATE
+        u = np.linspace(-0.5, 0.5, n)
+        rise = 1.0 - np.square(2.0 * u)
+        return u, corner + (upper - corner) * rise, corner + (lower - corner) * rise
+
     @classmethod
     def of(cls, face: Face) -> MouthPrior:
         a, b = face.landmark("mouth_left"), face.landmark("mouth_right")
@@ -302,6 +315,12 @@ class MouthPrior:
     MAX_HEIGHT = 1.3
     MAX_OFFSET_U = 0.35
     V_RANGE = (-0.2, 0.55)
+    #: ... the upper lip's middle no lower than this below the corners' line (annotated: at
+    #: most 0.13; the jaw opens the lower lip, not the upper), and each corner within these
+    #: bounds of |u| and of v (annotated: 0.29-0.73 and -0.16-0.29 for 99 % of the photos).
+    MAX_UPPER_V = 0.25
+    CORNER_U = (0.15, 0.9)
+    CORNER_V = (-0.4, 0.45)
 
     def disagreement(self, points: dict) -> str | None:
         """Why the control points (name -> (x, y), frame pixels) are not this face's mouth,
@@ -318,8 +337,11 @@ class MouthPrior:
             return "mouth beside where the face's landmarks put it"
         if uv < self.nose_v:
             return "mouth above the nose"
-        if not self.V_RANGE[0] <= cv <= self.V_RANGE[1]:
+        if not self.V_RANGE[0] <= cv <= self.V_RANGE[1] or uv > self.MAX_UPPER_V:
             return "mouth above or below where the face's landmarks put it"
+        (u0, u1), (v0, v1) = self.CORNER_U, self.CORNER_V
+        if not (u0 <= -lu <= u1 and u0 <= ru <= u1 and v0 <= lv <= v1 and v0 <= rv <= v1):
+            return "a mouth corner far from the face's"
         if (lowv - uv) * to_eyes > self.MAX_HEIGHT:
             return "mouth too tall for the face"
         return None

@@ -288,12 +288,24 @@ class Tracker:
                 )
                 acquiring = True
                 self._analyse(bgr, result)
+            from_prior = False
+            if acquiring and not result.tracked and self._detected is not None:
+                # No mouth in the lip map that the face agrees with: the lips started where
+                # the face's landmarks put them, their edges found by the snakes.
+                self._lose()
+                self._face_searched = True
+                first = result
+                result = FrameResult(frame=index, time=t, status="lost", source=source, timings=first.timings)
+                self._analyse(bgr, result, from_prior=True)
+                from_prior = result.tracked
+                if not result.tracked:
+                    result.reason = first.reason
             if acquiring and result.tracked:
                 # First sight of the mouth came from the whole face region: zoom in on
                 # the box just found and analyse the frame again, as when tracking.
                 first = result
                 result = FrameResult(frame=index, time=t, status="lost", source=source, timings=first.timings)
-                self._analyse(bgr, result, relock=True)
+                self._analyse(bgr, result, relock=True, from_prior=from_prior)
                 if not result.tracked:
                     result = first
                     self._box = first.bbox
@@ -513,7 +525,13 @@ class Tracker:
         clipped = face_framing.clip_box(roi, bgr.shape)
         return (clipped or (0, 0, w, h)), self._scale
 
-    def _analyse(self, bgr: np.ndarray, result: FrameResult, relock: bool = False) -> None:
+    def _analyse(
+        self, bgr: np.ndarray, result: FrameResult, relock: bool = False, from_prior: bool = False
+    ) -> None:
+        """The chain on one frame, into ``result``. ``relock``: analyse again, zoomed on the box
+        just found (no Lucas-Kanade step). ``from_prior``: the lips are not looked for in the lip
+        map but started where the face's landmarks put them (face.MouthPrior.template), the
+        snakes finding their edges."""
         p = self.params
         timings = result.timings
         detected_before = timings.get("detection", 0.0)
@@ -618,13 +636,17 @@ class Tracker:
         # the Lucas-Kanade points (the paper's discussion: "non linear filter for BB
         # initial localisation, motion estimation via LK algorithm for BB tracking").
         m = None
-        if not locating:
+        template = None
+        if from_prior:
+            template = _template_contour(prior, to_work, p.snake.points_per_lip)
+            region = _template_region(template, lip)
+        elif not locating:
             lx, ly = to_work(links[:, 0], links[:, 1])
             region = follow_mouth(lip, np.stack([lx, ly], axis=1), link_box)
         else:
             m = m_filter(lip, p.m_filter)
             region = locate_mouth(lip, m, _prior_weight(prior, grid), _mouth_zone(grid))
-        if region is not None:
+        if region is not None and template is None:
             centres = self._centres
             region = extend_corners(region, lambda window: lip_like(hue, classes, centres, p.kmeans, window))
         # The mouth's ends stay within reach of the face's detected corners (a fold of the
@@ -646,9 +668,14 @@ class Tracker:
 
         # Outer snake from the box and the lip map.
         left, right, top, bottom, x_start = _corners_and_profiles(region.mask, region.box)
+        if template is not None:
+            left, right = (template.xs[0], template.upper[0]), (template.xs[-1], template.upper[-1])
         skin = side_skin(luminance, classes == FACE, region.box)
         left, right = refine_corners(luminance, region.box, left, right, skin, reach)
-        outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip)
+        if template is not None:
+            outer0 = _between_corners(template, left, right)
+        else:
+            outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip)
         maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
         centre_y = 0.5 * (region.box[1] + region.box[3])
         outer, _ = converge_outer(outer0, maps, centre_y, p.snake)
@@ -752,6 +779,48 @@ class Tracker:
         if bh / scale > prior.MAX_HEIGHT * prior.eyes:
             return "lip region too tall for the face"
         return None
+
+
+def _template_contour(prior: face_framing.MouthPrior, to_work, n: int) -> Contour:
+    """The outer contour where the face's landmarks put the lips (MouthPrior.template), in
+    working pixels: n points a lip, between the detected corners."""
+    u, upper, lower = prior.template(n)
+    ux, uy = to_work(*prior.to_frame(u, upper))
+    _, ly = to_work(*prior.to_frame(u, lower))
+    return Contour(np.asarray(ux, float), np.asarray(uy, float), np.asarray(ly, float))
+
+
+def _template_region(template: Contour, lip: np.ndarray) -> LipRegion | None:
+    """The template's box, and as the mouth's mask the lip pixels inside its outline (the
+    outline itself where it holds none)."""
+    h, w = lip.shape
+    outline = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(outline, [np.round(template.polygon() * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
+    inside = outline.view(bool)
+    if not inside.any():
+        return None
+    mask = lip & inside
+    if mask.sum() < 12:
+        mask = inside
+    ys, xs = np.nonzero(inside)
+    box = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
+    return LipRegion(box=box, mask=mask, peak=None)
+
+
+def _between_corners(template: Contour, left, right) -> Contour:
+    """The template's curves moved onto other corners: each curve's rise above (or fall below)
+    the line between its corners kept, along the new line."""
+    n = len(template.xs)
+    t = np.linspace(0.0, 1.0, n)
+    xs = left[0] + t * (right[0] - left[0])
+    line = template.upper[0] + t * (template.upper[-1] - template.upper[0])
+    new_line = left[1] + t * (right[1] - left[1])
+    span = np.linspace(template.xs[0], template.xs[-1], n)
+    upper = new_line + interp(span, template.xs, template.upper) - line
+    lower = new_line + interp(span, template.xs, template.lower) - line
+    upper[0] = lower[0] = left[1]
+    upper[-1] = lower[-1] = right[1]
+    return Contour(xs, upper, np.maximum(lower, upper))
 
 
 def _mouth_grid(prior: face_framing.MouthPrior, to_frame, shape) -> tuple[np.ndarray, np.ndarray]:
