@@ -790,18 +790,21 @@ def _template_contour(prior: face_framing.MouthPrior, to_work, n: int) -> Contou
     return Contour(np.asarray(ux, float), np.asarray(uy, float), np.asarray(ly, float))
 
 
+#: The lips started from the template must show: at least this share of its outline's pixels
+#: in the lip class (no mouth is made of plain skin).
+TEMPLATE_MIN_LIPS = 0.05
+
+
 def _template_region(template: Contour, lip: np.ndarray) -> LipRegion | None:
-    """The template's box, and as the mouth's mask the lip pixels inside its outline (the
-    outline itself where it holds none)."""
+    """The template's box, and as the mouth's mask the lip pixels inside its outline; None when
+    the outline holds too few of them (TEMPLATE_MIN_LIPS)."""
     h, w = lip.shape
     outline = np.zeros((h, w), np.uint8)
     cv2.fillPoly(outline, [np.round(template.polygon() * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
     inside = outline.view(bool)
-    if not inside.any():
-        return None
     mask = lip & inside
-    if mask.sum() < 12:
-        mask = inside
+    if not inside.any() or mask.sum() < max(12, TEMPLATE_MIN_LIPS * inside.sum()):
+        return None
     ys, xs = np.nonzero(inside)
     box = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
     return LipRegion(box=box, mask=mask, peak=None)
