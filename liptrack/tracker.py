@@ -681,7 +681,7 @@ class Tracker:
         outer, _ = converge_outer(outer0, maps, centre_y, p.snake)
         skin_hue = float(self._centres[FACE, 0])
         middle = _middle_third(outer, region.mask, luminance, hue)
-        teeth = _teeth_above(middle, skin_hue)
+        teeth = _teeth_above(middle, skin_hue, 0.5 * (skin[0] + skin[1]))
         if teeth > 0:
             outer = lift_outer_upper(outer, teeth + UPPER_LIP_ABOVE_TEETH, maps, centre_y, p.snake)
             middle = _middle_third(outer, region.mask, luminance, hue)
@@ -1074,11 +1074,13 @@ def _lip_runs(mask, luminance, hue, lip_luminance, first, top, bottom, skin_hue)
     return ups[:k], lows[:k]
 
 
-#: Teeth: pixels brighter than the lips and of a hue this many levels beyond the skin's
-#: (the face class's centre). A pale upper lip over the teeth has the skin's hue, so the
-#: lip map leaves it out and the outer upper curve settles on the teeth's lower edge
-#: (tpsmm's smiles, frames 24-34: 20 % of the mouth width off).
-TEETH_HUE_MARGIN = 5.0
+#: Teeth: pixels brighter than the lips and the skin, of a hue beyond this share of the way
+#: from the skin's (the face class's centre) to Eq. 2's 255 (teeth are barely reddish; skin in a
+#: highlight stays nearer its own hue: beside dark lipstick it had passed a margin of 5 levels
+#: on the WDA clip and lifted the outer upper curve into the skin). A pale upper lip over the
+#: teeth has the skin's hue, so the lip map leaves it out and the outer upper curve settles on
+#: the teeth's lower edge (tpsmm's smiles, frames 24-34: 20 % of the mouth width off).
+TEETH_HUE_SHARE = 0.5
 #: Teeth this close above the outer upper curve (rows) count as lying outside it ...
 TEETH_REACH = 3
 #: ... and the curve starts again this many rows above them (the upper lip), measured on
@@ -1086,20 +1088,23 @@ TEETH_REACH = 3
 UPPER_LIP_ABOVE_TEETH = 3.0
 
 
-def _teeth_above(middle: _MiddleThird | None, skin_hue: float) -> float:
+def _teeth_above(middle: _MiddleThird | None, skin_hue: float, skin_luminance: float) -> float:
     """How far teeth reach above the outer upper curve (rows; the median over the middle
     third's columns), when in most of those columns they lie right above it: 0 otherwise.
 
-    Teeth are never outside the lips, so such a curve is on their lower edge."""
+    Teeth are never outside the lips, so such a curve is on their lower edge. Teeth are
+    brighter than the lips and than the skin (``skin_luminance``): beside dark lips (lipstick)
+    the skin above them is brighter than the lips too, and of a hue beyond the skin class's
+    centre where light falls on it (the WDA clip: the outer upper curve lifted into the skin)."""
     if middle is None:
         return 0.0
     runs = _teeth_runs(
         middle.hue,
         middle.luminance,
-        middle.lip_luminance,
+        np.maximum(middle.lip_luminance, skin_luminance),
         middle.first,
         middle.top,
-        skin_hue + TEETH_HUE_MARGIN,
+        skin_hue + TEETH_HUE_SHARE * (255.0 - skin_hue),
         TEETH_REACH,
     )
     found = runs[runs >= 0]
