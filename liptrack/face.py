@@ -228,12 +228,17 @@ class MouthPrior:
 
     @classmethod
     def of(cls, face: Face) -> MouthPrior:
-        a, b = face.landmark("mouth_left"), face.landmark("mouth_right")
+        return cls.from_landmarks(face.landmarks)
+
+    @classmethod
+    def from_landmarks(cls, landmarks) -> MouthPrior:
+        """The prior of five landmarks ((5, 2) frame pixels, in LANDMARKS order)."""
+        p = np.asarray(landmarks, float)
+        (el, er, nose, a, b) = p
         if a[0] > b[0]:  # a face upside down or mirrored by the detector: keep image left first
             a, b = b, a
-        eyes = float(np.hypot(*(face.landmark("eye_right") - face.landmark("eye_left"))))
-        nose = np.asarray(face.landmark("nose"), float)
-        return cls(np.asarray(a, float), np.asarray(b, float), nose, face.roll, max(1.0, eyes))
+        roll = math.atan2(er[1] - el[1], er[0] - el[0])
+        return cls(a, b, nose, roll, max(1.0, float(np.hypot(*(er - el)))))
 
     @property
     def width(self) -> float:

@@ -46,6 +46,7 @@ from .calibration import (
     neutral_settled,
 )
 from .camera import PinholeCamera, align_camera
+from .face import MouthPrior
 from .faps import FAP_NUMBERS, FAPS, faps_from_points
 from .kmeans import LIPS, KMeansParams, classify
 from .lipmodel import SAMPLES, LipModel, MeshCaster, ModelError, RayCaster
@@ -560,12 +561,22 @@ class LipFeedback:
         fit = self.fit(result, pose, forced)
         names = list(POINT_NAMES)
         model_frame = pose.from_neutral(np.array([[fit.predicted[n] for n in names]]))[0]
+        # The face's own landmarks are evidence the model has to agree with: a model out of
+        # register with the face (a head pose the similarity cannot follow, a turn, a bad
+        # neutral) corrects nothing, and a corner is only replaced by one nearer the face's.
+        prior = MouthPrior.from_landmarks(result.landmarks) if result.landmarks is not None else None
+        off_face = prior is not None and prior.disagreement(dict(zip(names, model_frame, strict=True)))
         report = []
         weights = None
         for i, name in enumerate(names):
             distance, limit = fit.distance[name], fit.limits[name]
             check = PointCheck(name, distance, "kept", tuple(model_frame[i]))
-            if name in fit.bad:
+            if off_face:
+                if name in fit.bad:
+                    check.context = f"model off the face: {off_face}"
+            elif name in fit.bad and not _nearer_the_face(prior, name, model_frame[i], result.points[name]):
+                check.context = "the model's corner is further from the face's than the tracked one"
+            elif name in fit.bad:
                 check.tracked = result.points[name]
                 if weights is None:
                     values = self._weights(fit.u[None])[0].tolist()
@@ -852,6 +863,16 @@ class FeedbackLoop:
         for image, result in waiting:
             self.apply(image, result)
         return waiting
+
+
+def _nearer_the_face(prior: MouthPrior | None, name: str, model, tracked) -> bool:
+    """Whether replacing ``tracked`` by ``model`` is not against the face's landmarks: for a
+    corner, the model's must lie nearer the face's detected corner (the mid-lip points move
+    with speech, where the landmarks say nothing)."""
+    if prior is None or not name.startswith("corner"):
+        return True
+    face = prior.left if name == "corner_left" else prior.right
+    return float(np.hypot(*(np.asarray(model) - face))) <= float(np.hypot(*(np.asarray(tracked) - face)))
 
 
 def _distance(name: str, tracked: np.ndarray, model: np.ndarray) -> float:
