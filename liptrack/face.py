@@ -215,8 +215,29 @@ class MouthPrior:
 
     #: The lips where a face's landmarks put them, in mouth coordinates: the corners' v, and
     #: the outer upper and lower curves' v at the middle (the medians over the 150 dev photos:
-    #: corners 0.02-0.03, upper -0.05, lower 0.29).
+    #: corners 0.02-0.03, upper -0.05, lower 0.29) ...
     TEMPLATE = (0.025, -0.05, 0.29)
+    #: ... and the six control points there (the inner ones' medians: 0.04, 0.12), with their
+    #: spread over faces and expressions (about half the 10th-90th percentiles' range of each
+    #: coordinate: 0.08-0.15).
+    TEMPLATE_POINTS = {
+        "corner_left": (-0.5, 0.025),
+        "corner_right": (0.5, 0.025),
+        "outer_upper": (0.0, -0.05),
+        "outer_lower": (0.0, 0.29),
+        "inner_upper": (0.0, 0.04),
+        "inner_lower": (0.0, 0.12),
+    }
+    SPREAD = 0.1
+
+    def deviation(self, points: dict) -> float:
+        """How far the control points (name -> (x, y), frame pixels) lie from where the face
+        puts them: the mean distance to TEMPLATE_POINTS, in spreads (SPREAD)."""
+        total = 0.0
+        for name, (tu, tv) in self.TEMPLATE_POINTS.items():
+            u, v = self.to_mouth(*points[name])
+            total += math.hypot(float(u) - tu, float(v) - tv)
+        return total / (len(self.TEMPLATE_POINTS) * self.SPREAD)
 
     def template(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The template's outer curves at n abscissae from the left detected corner to the right

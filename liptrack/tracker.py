@@ -74,7 +74,9 @@ _OPEN_KERNEL = np.ones((3, 3), np.uint8)
 class TrackerParams:
     """Tuning of the chain; every default is documented where it is used."""
 
-    #: Fixed face box (x, y, w, h) in frame pixels; None runs the Haar cascade.
+    #: The face to track (x, y, w, h in frame pixels): the detected face it overlaps most, or
+    #: this box with the usual landmarks when none is found in it (face.Face.from_box); None:
+    #: the largest face the detector finds.
     face: Box | None = None
     #: lambda of Eq. 2 in luminance levels; None derives it per pixel (lux.local_lambda).
     dark_threshold: float | None = None
@@ -100,16 +102,11 @@ class TrackerParams:
     #: in the same frame, unless it was detected fewer than this many frames ago (a mouth
     #: hidden for a while does not cost a detection every frame).
     redetect_after_loss: int = 5
-    #: A head rolled by more than this (degrees, as the head tracker measures it from the
-    #: shot's upright first detection) has its mouth analysed in a region turned level with
-    #: it: the snakes move vertically, so a tilted mouth would bend their curves (see
+    #: A head rolled by more than this (degrees: the eyes' line at the shot's first detection,
+    #: then as the head tracker measures it) has its mouth analysed in a region turned level
+    #: with it: the snakes move vertically, so a tilted mouth would bend their curves (see
     #: Tracker._turned_region).
     turn_above: float = 2.0
-    #: Largest plausible mouth box, as fractions of the face box's width and height
-    #: (a mouth is about 0.35-0.5 of the cascade's box wide, and under 0.4 of it tall
-    #: wide open).
-    max_mouth_face_width: float = 0.65
-    max_mouth_face_height: float = 0.45
     kmeans: KMeansParams = field(default_factory=KMeansParams)
     m_filter: MFilterParams = field(default_factory=MFilterParams)
     snake: SnakeParams = field(default_factory=SnakeParams)
@@ -289,16 +286,26 @@ class Tracker:
                 acquiring = True
                 self._analyse(bgr, result)
             from_prior = False
-            if acquiring and not result.tracked and self._detected is not None:
-                # No mouth in the lip map that the face agrees with: the lips started where
-                # the face's landmarks put them, their edges found by the snakes.
+            doubtful = (
+                acquiring and result.tracked and self._prior.deviation(result.points) > ACCEPT_DEVIATION
+            )
+            if acquiring and self._detected is not None and (doubtful or not result.tracked):
+                # No mouth in the lip map that the face agrees with, or one far from where the
+                # face puts it: the lips started there too, their edges found by the snakes,
+                # and the mouth that agrees better with the face is kept.
+                first, kept = result, self._state()
                 self._lose()
                 self._face_searched = True
-                first = result
                 result = FrameResult(frame=index, time=t, status="lost", source=source, timings=first.timings)
                 self._analyse(bgr, result, from_prior=True)
                 from_prior = result.tracked
-                if not result.tracked:
+                if first.tracked and (
+                    not result.tracked
+                    or self._prior.deviation(first.points) <= self._prior.deviation(result.points)
+                ):
+                    result, from_prior = first, False
+                    self._restore(kept)
+                elif not result.tracked:
                     result.reason = first.reason
             if acquiring and result.tracked:
                 # First sight of the mouth came from the whole face region: zoom in on
@@ -314,6 +321,17 @@ class Tracker:
         if not result.tracked:
             self._lose()
         return result
+
+    #: What a first sight leaves for the next frames (see _state).
+    _CARRIED = ("_box", "_mouth_size", "_centres", "_lk_points", "_lk_upper", "_lk_joins", "_grey")
+
+    def _state(self) -> dict:
+        """The state a successful analysis leaves, to keep one of two analyses of a frame."""
+        return {name: getattr(self, name) for name in self._CARRIED}
+
+    def _restore(self, state: dict) -> None:
+        for name, value in state.items():
+            setattr(self, name, value)
 
     @staticmethod
     def _check_frame(bgr) -> str | None:
@@ -843,6 +861,14 @@ def _mouth_grid(prior: face_framing.MouthPrior, to_frame, shape) -> tuple[np.nda
 #: mouth coordinates (standard deviations of the M filter's weighting along and across the
 #: mouth: a detected corner is off by a tenth of the mouth's width, often more on a smile).
 PRIOR_SPREAD = (0.45, 0.22)
+
+
+#: A first sight whose control points lie further than this from where the face's landmarks put
+#: them (MouthPrior.deviation: in spreads, on average over the six) is doubted: the lips are
+#: also started from the template (Tracker._analyse's from_prior), and the mouth nearer the
+#: face's is kept. (On the 150 dev photos 71 % of the lip map's mouths lie within 1.5, and 73 %
+#: are kept; photos under 10 % of the mouth width 61 -> 69 %, gross failures 9 -> 6 %.)
+ACCEPT_DEVIATION = 1.5
 
 
 #: How far beyond a detected mouth corner (along the mouth) the mouth may end, in units of the
