@@ -245,3 +245,37 @@ def refine_corners(
         pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, limit - used)
         out.append((pocket[0] + sx0, pocket[1] + sy0) if pocket is not None else found)
     return out[0], out[1]
+
+
+def line_ends(
+    luminance: np.ndarray,
+    box: tuple[int, int, int, int],
+    skin_luminance: tuple[float, float],
+    reach: tuple[int, int],
+) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The corners as the ends of the dark line through the mouth, followed from its middle
+    (the box's middle column) outward to each side (see :func:`_walk`, :func:`_pocket`), within
+    the columns ``reach`` allows; None when the middle column holds no dark line.
+
+    For a mouth started from where the face's landmarks put it rather than from the lip map:
+    the detected corners are a tenth of the mouth's width off, so the line is followed from the
+    middle, not from them."""
+    x0, y0, x1, y1 = box
+    window = _search_window(luminance, box)
+    smooth, (sx0, sy0) = window
+    middle = 0.5 * (x0 + x1)
+    out = []
+    for outward, skin in ((-1, skin_luminance[0]), (+1, skin_luminance[1])):
+        line = dark_line(luminance, box, skin, window)
+        if line is None:
+            return None
+        column = np.flatnonzero(line[:, int(round(middle))])
+        if column.size == 0:
+            return None
+        start = (middle, float(column[np.argmin(np.abs(column - 0.5 * (y0 + y1)))]))
+        limit = max(0, int(middle - reach[0] if outward < 0 else reach[1] - middle))
+        found = _walk(line, start, outward, limit) or start
+        used = int(abs(found[0] - middle))
+        pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, limit - used)
+        out.append((pocket[0] + sx0, pocket[1] + sy0) if pocket is not None else found)
+    return out[0], out[1]

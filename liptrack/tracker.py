@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from . import face as face_framing
-from .corners import refine_corners, side_skin
+from .corners import line_ends, refine_corners, side_skin
 from .kmeans import FACE, LIPS, KMeansParams, classify, face_centres, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
@@ -686,10 +686,14 @@ class Tracker:
 
         # Outer snake from the box and the lip map.
         left, right, top, bottom, x_start = _corners_and_profiles(region.mask, region.box)
-        if template is not None:
-            left, right = (template.xs[0], template.upper[0]), (template.xs[-1], template.upper[-1])
         skin = side_skin(luminance, classes == FACE, region.box)
-        left, right = refine_corners(luminance, region.box, left, right, skin, reach)
+        ends = line_ends(luminance, region.box, skin, reach) if template is not None else None
+        if ends is not None:
+            left, right = ends
+        else:
+            if template is not None:
+                left, right = (template.xs[0], template.upper[0]), (template.xs[-1], template.upper[-1])
+            left, right = refine_corners(luminance, region.box, left, right, skin, reach)
         if template is not None:
             outer0 = _between_corners(template, left, right)
         else:

@@ -221,13 +221,19 @@ def _teeth_maps(upper_row: float):
 
 
 def test_teeth_right_above_the_outer_upper_curve_are_measured():
-    outer, mask, luminance, hue = _teeth_maps(20.0)  # the curve on the teeth's lower edge
-    assert _teeth_above(_middle_third(outer, mask, luminance, hue), skin_hue=200.0) == 6.0
-    outer, mask, luminance, hue = _teeth_maps(11.0)  # the curve above the upper lip
-    assert _teeth_above(_middle_third(outer, mask, luminance, hue), skin_hue=200.0) == 0.0
+    def teeth(outer, mask, luminance, hue):
+        return _teeth_above(_middle_third(outer, mask, luminance, hue), skin_hue=200.0, skin_luminance=150.0)
+
+    assert teeth(*_teeth_maps(20.0)) == 6.0  # the curve on the teeth's lower edge
+    assert teeth(*_teeth_maps(11.0)) == 0.0  # the curve above the upper lip
     outer, mask, luminance, hue = _teeth_maps(20.0)
-    hue[14:20] = 203.0  # bright skin, not teeth: a hue within the margin of the skin's
-    assert _teeth_above(_middle_third(outer, mask, luminance, hue), skin_hue=200.0) == 0.0
+    hue[14:20] = 203.0  # bright skin, not teeth: a hue near the skin's
+    assert teeth(outer, mask, luminance, hue) == 0.0
+    hue[14:20] = 220.0  # skin in a highlight beside dark lips: still nearer the skin's hue than 255
+    assert teeth(outer, mask, luminance, hue) == 0.0
+    outer, mask, luminance, hue = _teeth_maps(20.0)
+    luminance[14:20] = 140.0  # a teeth-like hue, but darker than the skin: no teeth
+    assert teeth(outer, mask, luminance, hue) == 0.0
 
 
 def test_a_lifted_outer_upper_curve_converges_on_the_upper_lip():
