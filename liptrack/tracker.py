@@ -694,6 +694,15 @@ class Tracker:
             if template is not None:
                 left, right = (template.xs[0], template.upper[0]), (template.xs[-1], template.upper[-1])
             left, right = refine_corners(luminance, region.box, left, right, skin, reach)
+        if locating:
+            # First sight: the landmarks were detected on this very frame, a second measure of
+            # the corners (while tracking they are a few frames old and the corners move).
+            spread = CORNER_SPREAD * prior.width * sx
+            detected = to_work(
+                np.array([prior.left[0], prior.right[0]]), np.array([prior.left[1], prior.right[1]])
+            )
+            left = _fused_corner(left, (float(detected[0][0]), float(detected[1][0])), spread)
+            right = _fused_corner(right, (float(detected[0][1]), float(detected[1][1])), spread)
         if template is not None:
             outer0 = _between_corners(template, left, right)
         else:
@@ -879,6 +888,23 @@ ACCEPT_DEVIATION = 1.5
 #: detected corners' distance: YuNet's corners lie within 0.15-0.2 of the annotated ones along
 #: the mouth for 90 % of the dev photos.
 CORNER_SLACK = 0.3
+
+
+#: How far (in units of the detected corners' distance) a corner the chain finds may lie from
+#: the detected one before the two count as two measures of the same corner: beyond, their
+#: mean is taken, within, the chain's (see _fused_corner). YuNet's corners are a tenth of the
+#: mouth's width off (median), the chain's a little less; measured on the 150 dev photos, the
+#: corners' error at the 90th percentile 17.4 -> 13.5 %, photos under 10 % 69 -> 73 %.
+CORNER_SPREAD = 0.12
+
+
+def _fused_corner(found, detected, spread: float) -> tuple[float, float]:
+    """A corner the chain found and the face detector's, combined: the detector's weight grows
+    from 0 (the two agree) to one half (far apart) with the squared distance over ``spread``
+    squared (working pixels)."""
+    d2 = (found[0] - detected[0]) ** 2 + (found[1] - detected[1]) ** 2
+    w = 0.5 * d2 / (d2 + spread * spread)
+    return ((1 - w) * found[0] + w * detected[0], (1 - w) * found[1] + w * detected[1])
 
 
 def _corner_reach(prior: face_framing.MouthPrior, to_work, scale: float, width: int) -> tuple[int, int]:
