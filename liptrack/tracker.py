@@ -1,10 +1,17 @@
 """The forward analysis chain, one frame at a time (sections 2.1 and 2.2).
 
-    frame -> face framing -> region of interest -> LUX (L, U) -> 3-class k-means
-          -> M filter (Eq. 3) -> lip box (+ Lucas-Kanade links) -> outer snake
-          -> inner snake -> six control points
+    frame -> face framing (YuNet: box, five landmarks) -> region of interest
+          -> LUX (L, U) -> 3-class k-means (started from this face's lips and cheeks)
+          -> M filter (Eq. 3, weighted by where the face puts the mouth) -> lip box
+             (+ Lucas-Kanade links) -> outer snake -> inner snake -> six control points
+          -> checked against the face's geometry (face.MouthPrior)
 
-:class:`Tracker` owns the state carried from frame to frame (face box, k-means
+The face's landmarks say where the mouth is before its lips are looked for: the search region,
+the first lip box and the corners' reach come from them, and a mouth they disagree with is
+lost, never tracked. When the lip map holds no mouth the face agrees with, the lips are started
+where the landmarks put them and the snakes find their edges.
+
+:class:`Tracker` owns the state carried from frame to frame (face and landmarks, k-means
 centres, Lucas-Kanade points, last mouth box); every stage is a function of
 arrays in its own module. All analysis runs on a region of interest scaled to a
 working resolution, and results are mapped back to input-frame pixels.

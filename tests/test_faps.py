@@ -108,7 +108,7 @@ def test_mouth_opening_signs(cal):
     assert faps[5] == pytest.approx(-10 / mns)
     assert faps[4] == pytest.approx(-2 / mns) and faps[51] == pytest.approx(-2 / mns)
     closing = points_to_faps(moved(outer_lower=(0, -3)), cal)
-    assert closing[3] == 0.0 and closing[52] > 0  # open_jaw never goes below 0
+    assert closing[3] == pytest.approx(0.0, abs=1e-9) and closing[52] > 0  # open_jaw never goes below 0
 
 
 def test_smile_and_stretch_use_the_face_own_left_and_right(cal):

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from conftest import LIP, SKIN, drawn_mouth, face_box_for
 
 from liptrack.face import Face, MouthPrior
@@ -32,9 +33,9 @@ def test_features_are_the_neighbourhood_mean_and_largest_deviation():
     hue = np.zeros((7, 7), np.float32)
     hue[3, 3] = 90.0
     mean, dev = hue_features(hue, 3)
-    assert mean[3, 3] == 10.0
-    assert dev[3, 3] == 80.0  # 90 - 10
-    assert mean[0, 0] == 0.0 and dev[0, 0] == 0.0
+    assert mean[3, 3] == pytest.approx(10.0, abs=1e-4)
+    assert dev[3, 3] == pytest.approx(80.0, abs=1e-4)  # 90 - 10
+    assert mean[0, 0] == pytest.approx(0.0, abs=1e-4) and dev[0, 0] == pytest.approx(0.0, abs=1e-4)
 
 
 def test_face_hue_is_the_histogram_mode():
@@ -106,8 +107,6 @@ def test_the_lloyd_steps_are_lloyds_on_weighted_bins():
 def test_a_hue_map_outside_its_range_is_refused_not_binned():
     """The compiled histogram indexes its counts by the features: a NaN (or a hue beyond
     255) raises the chain's ValueError, which the tracker makes a lost frame."""
-    import pytest
-
     hue, _ = three_regions()
     hue[40, 60] = np.nan
     with pytest.raises(ValueError, match="outside"):

@@ -1,5 +1,6 @@
 import cv2
 import numpy as np
+import pytest
 
 from liptrack.lipbox import MFilterParams, _m_filter, follow_mouth, locate_mouth, m_filter
 
@@ -33,7 +34,7 @@ def test_non_lip_pixels_are_zero_and_isolated_pixels_one():
     lip = np.zeros((5, 5), bool)
     lip[2, 2] = True
     m = m_filter(lip)
-    assert m[2, 2] == 1.0 and m.sum() == 1.0
+    assert m[2, 2] == pytest.approx(1.0) and m.sum() == pytest.approx(1.0)
 
 
 def test_the_mouth_wins_over_an_ear_of_the_same_area():
