@@ -317,21 +317,20 @@ def _feedback_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+FACE_HELP = (
+    "the face to track, as a box in pixels: the detected face it overlaps most, or this box itself "
+    "when none is found in it (a box reaching outside the frames is clipped; write "
+    "--face=-10,20,200,240 for one starting left of the frame)"
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="liptrack", description=__doc__.splitlines()[0].replace("``", ""))
     sub = parser.add_subparsers(dest="command", required=True)
     t = sub.add_parser("track", help="track the lips in a video, an image or a folder of images")
     t.add_argument("input", help="video file, image file, or folder of images")
     t.add_argument("-o", "--output", help="track JSON to write (default: INPUT_NAME.track.json here)")
-    t.add_argument(
-        "--face",
-        metavar="X,Y,W,H",
-        help=(
-            "the face to track, as a box in pixels: the detected face it overlaps most, or this box "
-            "itself when none is found in it (a box reaching outside the frames is clipped; write "
-            "--face=-10,20,200,240 for one starting left of the frame)"
-        ),
-    )
+    t.add_argument("--face", metavar="X,Y,W,H", help=FACE_HELP)
     t.add_argument(
         "--overlay", metavar="OUT.mp4|OUT.png", help="draw box, contours and points on the footage"
     )
@@ -365,15 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--rig", metavar="RIG.usd", help="the rig to animate (default: the default head)")
     b.add_argument("--overlay", metavar="OUT.mp4", help="also draw the tracking over the footage")
     b.add_argument("--preview", metavar="OUT.png", help="a few frames next to the posed rig")
-    b.add_argument(
-        "--face",
-        metavar="X,Y,W,H",
-        help=(
-            "the face to track, as a box in pixels: the detected face it overlaps most, or this box "
-            "itself when none is found in it (a box reaching outside the frames is clipped; write "
-            "--face=-10,20,200,240 for one starting left of the frame)"
-        ),
-    )
+    b.add_argument("--face", metavar="X,Y,W,H", help=FACE_HELP)
     b.add_argument("--fps", type=float, help="frame rate for image folders (default 25)")
     _animation_options(b)
     _feedback_options(b)

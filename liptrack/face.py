@@ -88,11 +88,13 @@ class Face:
         cx, cy = m @ (x + w / 2, y + h / 2, 1.0)
         return Face((cx - scale * w / 2, cy - scale * h / 2, scale * w, scale * h), points, self.score)
 
-    def to_json(self) -> dict:
-        return {
-            name: [round(float(x), 2), round(float(y), 2)]
-            for name, (x, y) in zip(LANDMARKS, self.landmarks, strict=True)
-        }
+
+def landmarks_json(landmarks: np.ndarray) -> dict:
+    """Landmarks ((5, 2), LANDMARKS order) as the track file writes them: name -> [x, y]."""
+    return {
+        name: [round(float(x), 2), round(float(y), 2)]
+        for name, (x, y) in zip(LANDMARKS, landmarks, strict=True)
+    }
 
 
 class FaceDetector:

@@ -193,10 +193,7 @@ class FrameResult:
         if self.face_geometry is not None:
             out["head"] = [round(float(v), 4) for v in self.face_geometry]
         if self.landmarks is not None:
-            out["landmarks"] = {
-                name: [round(float(x), 2), round(float(y), 2)]
-                for name, (x, y) in zip(face_framing.LANDMARKS, self.landmarks, strict=True)
-            }
+            out["landmarks"] = face_framing.landmarks_json(self.landmarks)
         if not self.tracked:
             out["reason"] = self.reason
             return out
