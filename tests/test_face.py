@@ -187,3 +187,18 @@ def test_the_tracker_renews_head_features_before_they_run_out(carphone):
     tracker.track(frames[2].image)
     assert tracker._face_geom != geometry  # this frame's motion was measured ...
     assert len(head.points) > HeadTracker.MIN_FEATURES  # ... and the features renewed on it
+
+
+def test_the_detector_ships_inside_the_package_with_its_licence():
+    """YuNet's model is a file of the package (no download), with its MIT licence and its
+    provenance beside it, and is the copy the provenance names."""
+    import hashlib
+
+    from liptrack.face import MODEL
+
+    folder = MODEL.parent
+    assert MODEL.is_file() and MODEL.stat().st_size == 232_589
+    digest = hashlib.sha256(MODEL.read_bytes()).hexdigest()
+    assert digest in (folder / "README.md").read_text()
+    licence = (folder / "LICENSE-YuNet").read_text()
+    assert "MIT License" in licence and "Shiqi Yu" in licence and "Permission is hereby granted" in licence
