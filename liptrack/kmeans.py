@@ -197,21 +197,26 @@ def classify(
     hue: np.ndarray,
     centres: np.ndarray | None = None,
     params: KMeansParams = KMeansParams(),
+    sample: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Class map (uint8 H x W: LIPS, FACE, BACKGROUND) and the re-estimated (3, 2) centres.
 
     ``centres`` warm-starts the iterations (the previous frame's); None initialises
-    from the hue histogram.
+    from the hue histogram. ``sample`` (bool H x W): only these pixels move the centres (the
+    face's own, not a red wall or collar beside it, which would draw the lip centre away from
+    the lips); every pixel is classified.
     """
     mean, deviation = hue_features(hue, params.neighbourhood)
     keys, low, counts = _histogram(mean, deviation)
     bins = (counts > 0).nonzero()[0]
-    weight = counts[bins].astype(np.float64)
+    sampled = counts if sample is None else np.bincount(keys[sample], minlength=counts.size)
+    total = hue.size if sample is None else max(1, int(np.count_nonzero(sample)))
+    weight = sampled[bins].astype(np.float64)
     features = ((bins // _DEV_BINS + low) * float(MEAN_STEP), (bins % _DEV_BINS) * float(DEV_STEP), weight)
     table = np.empty(counts.size, np.uint8)  # bin -> class, read by every pixel
     if centres is not None:
         bin_labels, new = _lloyd(features, np.array(centres, np.float32), params)
-        if weight[bin_labels == LIPS].sum() <= params.max_lip_fraction * hue.size:
+        if weight[bin_labels == LIPS].sum() <= params.max_lip_fraction * total:
             table[bins] = bin_labels
             return table[keys], new
     bin_labels, new = _lloyd(features, initial_centres(hue, params), params)

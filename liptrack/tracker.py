@@ -647,7 +647,9 @@ class Tracker:
         if centres is None:
             # First sight: the classes start from this face's own lips and skin.
             centres = face_centres(hue, grid, p.kmeans)
-        classes, self._centres = classify(hue, centres, p.kmeans)
+        classes, self._centres = classify(
+            hue, centres, p.kmeans, _face_zone(grid) if grid is not None else None
+        )
         # An opening removes speckle and the thin bridges (philtrum, nasolabial
         # shadows) that would join the mouth to other reddish areas.
         lip = cv2.morphologyEx((classes == LIPS).view(np.uint8), cv2.MORPH_OPEN, _OPEN_KERNEL) > 0
@@ -949,6 +951,18 @@ MOUTH_ZONE = (0.12, 0.8, 0.5)
 def _mouth_zone(grid) -> np.ndarray:
     u, v = grid
     c, a, b = MOUTH_ZONE
+    return np.square(u / a) + np.square((v - c) / b) <= 1.0
+
+
+#: The face's own pixels around its mouth (mouth coordinates): an ellipse about the lips' usual
+#: middle (its centre and semi-axes along and across the mouth), through the cheeks beside the
+#: corners and the chin, short of the background beside a face.
+FACE_ZONE = (0.15, 1.0, 0.7)
+
+
+def _face_zone(grid) -> np.ndarray:
+    u, v = grid
+    c, a, b = FACE_ZONE
     return np.square(u / a) + np.square((v - c) / b) <= 1.0
 
 
