@@ -15,6 +15,7 @@ INNER_COLOUR = (0, 220, 255)
 POINT_COLOUR = (0, 0, 255)
 CORRECTED_COLOUR = (255, 0, 255)
 FACE_COLOUR = (200, 200, 200)
+LANDMARK_COLOUR = (255, 255, 0)  # the face detector's eyes, nose tip and mouth corners
 CLASS_COLOURS = {LIPS: (60, 40, 200), FACE: (140, 190, 230), BACKGROUND: (90, 60, 30)}
 
 _SHIFT = 4  # sub-pixel drawing: coordinates in 1/16 pixel
@@ -51,6 +52,9 @@ def draw_result(
         x, y, w, h = result.face
         corner_a, corner_b = at([x, y])[0, 0], at([x + w, y + h])[0, 0]
         cv2.rectangle(out, corner_a, corner_b, FACE_COLOUR, thick, cv2.LINE_AA, _SHIFT)
+    if result.landmarks is not None:
+        for xy in result.landmarks:
+            cv2.circle(out, at(xy)[0, 0], thick << _SHIFT, LANDMARK_COLOUR, -1, cv2.LINE_AA, _SHIFT)
     if not result.tracked:
         cv2.putText(
             out,

@@ -37,6 +37,7 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from liptrack.face import LANDMARKS  # noqa: E402
 from liptrack.feedback import FeedbackParams  # noqa: E402
 from liptrack.footage import open_footage  # noqa: E402
 from liptrack.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
@@ -164,6 +165,8 @@ def _result_from_json(entry: dict) -> FrameResult:
     result = FrameResult(entry["frame"], entry.get("time", 0.0), entry["status"], entry.get("reason"))
     if entry.get("face"):
         result.face = tuple(entry["face"])
+    if entry.get("landmarks"):
+        result.landmarks = np.array([entry["landmarks"][name] for name in LANDMARKS], float)
     if entry["status"] in TRACKED:
         result.points = {k: tuple(v) for k, v in entry["points"].items()}
         result.outer = np.array(entry["outer"])
