@@ -48,6 +48,28 @@ def test_photos_are_found(dev_data):
     assert sorted(errors)[1] < 15.0, errors
 
 
+def test_the_dev_photos_faces_nobody_tuned_on(dev_data):
+    """Every annotated photo of photos/ tracked as `liptrack track photos --stills` does: the
+    distribution of the six-point error, bounds a little looser than measured (median 6.6 %,
+    73 % under 10 %, 3 % beyond 25 % or lost: see scripts/benchmark_corpus.py), so a change that
+    costs the corpus fails here even where it helps one photo."""
+    from liptrack.session import track_footage
+
+    folder = dev_data / "photos"
+    run = track_footage(open_footage(folder), stills=True, animation=None, feedback=None)
+    errors = []
+    for result in run.results:
+        truth = points_from_ibug68(read_pts(folder / result.source.replace(".jpg", ".pts")))
+        errors.append(
+            np.mean(list(point_errors(result.points, truth).values())) if result.tracked else np.inf
+        )
+    errors = np.array(errors)
+    assert len(errors) == 150
+    assert np.median(errors) < 7.5
+    assert np.mean(errors < 10.0) > 0.68
+    assert np.mean(errors > 25.0) < 0.06
+
+
 @pytest.mark.parametrize("clip", (*GRID, "tpsmm_driving.mp4"))
 def test_the_feedback_loop_never_makes_a_dev_clip_worse(dev_data, clip):
     """As `liptrack track` runs it (the loop on), against the chain alone: a clip whose neutral
