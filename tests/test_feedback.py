@@ -181,6 +181,34 @@ def test_a_point_that_cannot_be_found_again_is_replaced_by_the_model(checked):
     assert point_errors(bad.points, true)["outer_lower"] < 8.0
 
 
+def test_a_model_off_the_face_corrects_nothing(checked):
+    """The face's landmarks are evidence the model must agree with: the same pushed point as
+    above, but with the landmarks moved away (as a head pose the similarity cannot follow would
+    leave the model), is kept, the report saying why; a corner is not replaced by a model corner
+    further from the face's detected corner than the tracked one."""
+    images, truth, looped, plain, loop = checked
+    frame = len(images) - 1
+    true = truth["frames"][frame]["points"]
+    width = np.hypot(*np.subtract(true["corner_right"], true["corner_left"]))
+    bad = _pushed(plain[frame], "outer_lower", 0.3 * width)
+    bad.landmarks = bad.landmarks + [0.0, 1.5 * width]  # the face, as the landmarks say, far below
+    pushed = bad.points["outer_lower"]
+    report = {c.point: c for c in loop.feedback.check(images[frame], bad)}
+    assert all(c.action == "kept" for c in report.values())
+    assert report["outer_lower"].context.startswith("model off the face")
+    assert bad.points["outer_lower"] == pushed
+    # A corner pushed out, with the face's detected corner put beyond it: the model's corner,
+    # further from the face's than the tracked one, does not replace it.
+    bad = copy.deepcopy(plain[frame])
+    x, y = bad.points["corner_right"]
+    bad.points["corner_right"] = (x + 0.25 * width, y)
+    bad.landmarks = bad.landmarks.copy()
+    bad.landmarks[4] = (x + 0.35 * width, y)
+    report = {c.point: c for c in loop.feedback.check(images[frame], bad)}
+    assert report["corner_right"].action == "kept"
+    assert "further from the face's" in (report["corner_right"].context or "")
+
+
 def _inner_on_outer(result, lip: str):
     """A copy of ``result`` whose inner contour lies on the outer contour's ``lip`` edge
     ("upper" or "lower"): an inner snake that slid onto the lip's edge."""
