@@ -640,6 +640,7 @@ class Tracker:
 
         # First sight (no Lucas-Kanade links): the M filter, weighted by the face's prior.
         locating = links is None or len(links) < 3
+        tracking = not relock and not from_prior and self._box is not None
         grid = None
         if self._centres is None or locating:
             grid = _mouth_grid(prior, to_frame, hue.shape)
@@ -764,6 +765,8 @@ class Tracker:
             name: (float(x), float(y)) for name, (x, y) in zip(POINT_NAMES, mapped[:6].tolist(), strict=True)
         }
         problem = prior.disagreement(points)
+        if not problem and tracking and prior.deviation(points) > TRACK_DEVIATION:
+            problem = "mouth far from where the face's landmarks put it"
         if problem:
             # Not this face's mouth (a nostril, a moustache, a collar): lost, never tracked.
             result.reason = problem
@@ -888,6 +891,13 @@ PRIOR_SPREAD = (0.45, 0.22)
 #: face's is kept. (On the 150 dev photos 71 % of the lip map's mouths lie within 1.5, and 73 %
 #: are kept; photos under 10 % of the mouth width 61 -> 69 %, gross failures 9 -> 6 %.)
 ACCEPT_DEVIATION = 1.5
+
+
+#: A tracked mouth further than this from where the face's landmarks put it (in spreads, see
+#: ACCEPT_DEVIATION; speech moves the lower lip and the inner points a few spreads, the mean over
+#: the six about one) is looked for afresh: a track drifting into the chin's shadow (the
+#: styletalk clip: 18.2 -> 16.4 %; no other dev clip moves by more than 0.05).
+TRACK_DEVIATION = 3.5
 
 
 #: How far beyond a detected mouth corner (along the mouth) the mouth may end, in units of the
