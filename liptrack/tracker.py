@@ -938,8 +938,11 @@ def _corner_reach(prior: face_framing.MouthPrior, to_work, scale: float, width: 
 #: 150 dev photos: the annotated middle points lie 3.3 % of the mouth width (median) from the
 #: corners' midpoint, and their offset follows the nose tip's (correlation 0.80, slope 0.40).
 MOUTH_MIDDLE_PARALLAX = 0.4
-#: ... by at most this fraction of the mouth width (a profile's nose is no guide).
+#: ... by at most this fraction of the mouth width (a profile's nose is no guide), and not for
+#: a nose less than this far from the corners' midpoint (YuNet places the nose tip of a frontal
+#: face up to a few per cent of the mouth's width off: -0.035 on the synthetic renders).
 MAX_MIDDLE_SHIFT = 0.12
+NOSE_NOISE = 0.04
 #: ... averaged over the shot's last this many detections.
 MIDDLE_SHIFT_DETECTIONS = 8
 
@@ -947,8 +950,9 @@ MIDDLE_SHIFT_DETECTIONS = 8
 def middle_shift(face: face_framing.Face) -> float:
     """How far the lips' middle lies from the corners' midpoint along the mouth, as a fraction
     of the mouth's width, for a face as detected (see MOUTH_MIDDLE_PARALLAX)."""
-    shift = MOUTH_MIDDLE_PARALLAX * face_framing.MouthPrior.of(face).nose_u
-    return max(-MAX_MIDDLE_SHIFT, min(MAX_MIDDLE_SHIFT, shift))
+    nose = face_framing.MouthPrior.of(face).nose_u
+    turn = math.copysign(max(0.0, abs(nose) - NOSE_NOISE), nose)
+    return max(-MAX_MIDDLE_SHIFT, min(MAX_MIDDLE_SHIFT, MOUTH_MIDDLE_PARALLAX * turn))
 
 
 #: Where a face's lips lie, in mouth coordinates (see face.MouthPrior): an ellipse about the
