@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -84,8 +84,10 @@ class Face:
         m = np.asarray(matrix, np.float64)
         points = self.landmarks @ m[:, :2].T + m[:, 2]
         x, y, w, h = self.box
-        scale = math.sqrt(abs(np.linalg.det(m[:, :2])))
-        cx, cy = m @ (x + w / 2, y + h / 2, 1.0)
+        (a, b, tx), (c, d, ty) = m.tolist()
+        scale = math.sqrt(abs(a * d - b * c))
+        cx, cy = x + w / 2, y + h / 2
+        cx, cy = a * cx + b * cy + tx, c * cx + d * cy + ty
         return Face((cx - scale * w / 2, cy - scale * h / 2, scale * w, scale * h), points, self.score)
 
 
@@ -204,6 +206,11 @@ class MouthPrior:
     #: The distance between the eyes (frame pixels): the face's size, which no expression
     #: changes (the detected corners' distance follows a smile or a pucker).
     eyes: float
+    #: Derived (__post_init__): the mouth's tilt (radians), the corners' distance (frame
+    #: pixels, the mouth coordinates' unit) and their midpoint (the coordinates' origin).
+    tilt: float = field(init=False)
+    width: float = field(init=False)
+    origin: np.ndarray = field(init=False)
 
     #: How far the search reaches, in mouth coordinates: beyond the corners sideways (a
     #: detected corner is off by up to a quarter of the width, a smile widens the mouth), up to
@@ -235,10 +242,11 @@ class MouthPrior:
     def deviation(self, points: dict) -> float:
         """How far the control points (name -> (x, y), frame pixels) lie from where the face
         puts them: the mean distance to TEMPLATE_POINTS, in spreads (SPREAD)."""
+        mouth = self._mouth_points(points)
         total = 0.0
         for name, (tu, tv) in self.TEMPLATE_POINTS.items():
-            u, v = self.to_mouth(*points[name])
-            total += math.hypot(float(u) - tu, float(v) - tv)
+            u, v = mouth[name]
+            total += math.hypot(u - tu, v - tv)
         return total / (len(self.TEMPLATE_POINTS) * self.SPREAD)
 
     def template(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -263,42 +271,42 @@ class MouthPrior:
         roll = math.atan2(er[1] - el[1], er[0] - el[0])
         return cls(a, b, nose, roll, max(1.0, float(np.hypot(*(er - el)))))
 
-    @property
-    def width(self) -> float:
-        return float(max(1.0, np.hypot(*(self.right - self.left))))
+    def __post_init__(self):
+        # The maps' constants, computed once: the checks run on every frame.
+        d = self.right - self.left
+        corner_roll = math.atan2(d[1], d[0])
+        # Along the mouth: the eyes' roll and the corners' line averaged (either alone is noisier).
+        tilt = math.atan2(
+            math.sin(corner_roll) + math.sin(self.roll), math.cos(corner_roll) + math.cos(self.roll)
+        )
+        object.__setattr__(self, "tilt", tilt)
+        object.__setattr__(self, "width", float(max(1.0, math.hypot(d[0], d[1]))))
+        object.__setattr__(self, "origin", 0.5 * (self.left + self.right))
 
     @property
     def axes(self) -> tuple[np.ndarray, np.ndarray]:
-        """Unit vectors along the mouth (image left to right) and across it (down the face):
-        the eyes' roll and the corners' line averaged (either alone is noisier)."""
-        d = self.right - self.left
-        corner_roll = math.atan2(d[1], d[0])
-        angle = math.atan2(
-            math.sin(corner_roll) + math.sin(self.roll), math.cos(corner_roll) + math.cos(self.roll)
-        )
-        u = np.array([math.cos(angle), math.sin(angle)])
-        return u, np.array([-u[1], u[0]])
-
-    @property
-    def tilt(self) -> float:
-        u, _ = self.axes
-        return math.atan2(u[1], u[0])
-
-    @property
-    def origin(self) -> np.ndarray:
-        return 0.5 * (self.left + self.right)
+        """Unit vectors along the mouth (image left to right) and across it (down the face)."""
+        c, s = math.cos(self.tilt), math.sin(self.tilt)
+        return np.array([c, s]), np.array([-s, c])
 
     def to_mouth(self, x, y) -> tuple[np.ndarray, np.ndarray]:
         """Frame pixels -> mouth coordinates (u, v)."""
-        u, n = self.axes
+        c, s, k = math.cos(self.tilt), math.sin(self.tilt), 1.0 / self.width
         dx, dy = np.asarray(x, float) - self.origin[0], np.asarray(y, float) - self.origin[1]
-        return (dx * u[0] + dy * u[1]) / self.width, (dx * n[0] + dy * n[1]) / self.width
+        return (dx * c + dy * s) * k, (dy * c - dx * s) * k
 
     def to_frame(self, u, v) -> tuple[np.ndarray, np.ndarray]:
         """Mouth coordinates -> frame pixels."""
-        au, an = self.axes
+        c, s = math.cos(self.tilt), math.sin(self.tilt)
         u, v = np.asarray(u, float) * self.width, np.asarray(v, float) * self.width
-        return self.origin[0] + u * au[0] + v * an[0], self.origin[1] + u * au[1] + v * an[1]
+        return self.origin[0] + u * c - v * s, self.origin[1] + u * s + v * c
+
+    def _mouth_points(self, points: dict) -> dict[str, tuple[float, float]]:
+        """Control points (name -> (x, y), frame pixels) in mouth coordinates, in one pass."""
+        names = list(points)
+        xy = np.array([points[n] for n in names], float)
+        u, v = self.to_mouth(xy[:, 0], xy[:, 1])
+        return dict(zip(names, zip(u.tolist(), v.tolist(), strict=True), strict=True))
 
     @property
     def nose_u(self) -> float:
@@ -353,11 +361,11 @@ class MouthPrior:
     def disagreement(self, points: dict) -> str | None:
         """Why the control points (name -> (x, y), frame pixels) are not this face's mouth,
         or None when they agree with it."""
-        (lu, lv), (ru, rv) = (self.to_mouth(*points[n]) for n in ("corner_left", "corner_right"))
-        uu, uv = self.to_mouth(*points["outer_upper"])
-        _, lowv = self.to_mouth(*points["outer_lower"])
+        mouth = self._mouth_points(points)
+        (lu, lv), (ru, rv) = mouth["corner_left"], mouth["corner_right"]
+        uv, lowv = mouth["outer_upper"][1], mouth["outer_lower"][1]
         to_eyes = self.width / self.eyes
-        width = float(np.hypot(ru - lu, rv - lv)) * to_eyes
+        width = math.hypot(ru - lu, rv - lv) * to_eyes
         if not self.WIDTH_RANGE[0] <= width <= self.WIDTH_RANGE[1]:
             return f"mouth {width:.2f} times as wide as the eyes are apart"
         cu, cv = 0.5 * (lu + ru), 0.25 * (lv + rv) + 0.25 * (uv + lowv)
