@@ -228,22 +228,12 @@ def refine_corners(
     ``reach``: the first and last column a corner may reach (the face's own limits).
     """
     steps = int(np.ceil(MAX_EXTENSION * (box[2] - box[0] + 1)))
-    lines: dict[float, np.ndarray | None] = {}
     window = _search_window(luminance, box)  # the same for both sides
-    smooth, (sx0, sy0) = window
+    lines = _side_lines(luminance, box, skin_luminance, window)
     out = []
-    for corner, outward, skin in ((left, -1, skin_luminance[0]), (right, +1, skin_luminance[1])):
-        if skin not in lines:
-            lines[skin] = dark_line(luminance, box, skin, window)
-        line = lines[skin]
-        limit = steps
-        if reach is not None:
-            limit = max(0, min(steps, int(corner[0] - reach[0] if outward < 0 else reach[1] - corner[0])))
-        found = _walk(line, corner, outward, limit) if line is not None else None
-        found = found if found is not None else corner
-        used = int(abs(found[0] - corner[0]))
-        pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, limit - used)
-        out.append((pocket[0] + sx0, pocket[1] + sy0) if pocket is not None else found)
+    for corner, outward, line in ((left, -1, lines[0]), (right, +1, lines[1])):
+        limit = steps if reach is None else min(steps, _columns_left(corner[0], outward, reach))
+        out.append(_to_end(line, window, corner, outward, limit))
     return out[0], out[1]
 
 
@@ -262,20 +252,37 @@ def line_ends(
     middle, not from them."""
     x0, y0, x1, y1 = box
     window = _search_window(luminance, box)
-    smooth, (sx0, sy0) = window
     middle = 0.5 * (x0 + x1)
     out = []
-    for outward, skin in ((-1, skin_luminance[0]), (+1, skin_luminance[1])):
-        line = dark_line(luminance, box, skin, window)
+    for outward, line in zip((-1, +1), _side_lines(luminance, box, skin_luminance, window), strict=True):
         if line is None:
             return None
         column = np.flatnonzero(line[:, int(round(middle))])
         if column.size == 0:
             return None
         start = (middle, float(column[np.argmin(np.abs(column - 0.5 * (y0 + y1)))]))
-        limit = max(0, int(middle - reach[0] if outward < 0 else reach[1] - middle))
-        found = _walk(line, start, outward, limit) or start
-        used = int(abs(found[0] - middle))
-        pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, limit - used)
-        out.append((pocket[0] + sx0, pocket[1] + sy0) if pocket is not None else found)
+        out.append(_to_end(line, window, start, outward, _columns_left(middle, outward, reach)))
     return out[0], out[1]
+
+
+def _side_lines(luminance, box, skin_luminance, window) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The dark line thresholded against each side's own skin (one line when they are equal)."""
+    left = dark_line(luminance, box, skin_luminance[0], window)
+    if skin_luminance[1] == skin_luminance[0]:
+        return left, left
+    return left, dark_line(luminance, box, skin_luminance[1], window)
+
+
+def _columns_left(x: float, outward: int, reach: tuple[int, int]) -> int:
+    """How many columns from ``x`` outward (-1 left, +1 right) the reach allows."""
+    return max(0, int(x - reach[0] if outward < 0 else reach[1] - x))
+
+
+def _to_end(line, window, start: tuple[float, float], outward: int, limit: int) -> tuple[float, float]:
+    """From ``start`` the dark line followed outward for at most ``limit`` columns (``start``
+    itself where it holds none), then a shadow pocket within what is left of the limit."""
+    smooth, (sx0, sy0) = window
+    found = (_walk(line, start, outward, limit) if line is not None else None) or start
+    used = int(abs(found[0] - start[0]))
+    pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, limit - used)
+    return (pocket[0] + sx0, pocket[1] + sy0) if pocket is not None else found
