@@ -28,8 +28,9 @@ LANDMARKS = ("eye_left", "eye_right", "nose", "mouth_left", "mouth_right")
 
 #: The landmarks' usual place in a YuNet box (fractions of its width and height; the median
 #: over the 150 dev photos), for a face box given without landmarks (``--face``, a detector
-#: that found nothing in the box).
+#: that found nothing in the box), and those boxes' usual height over width.
 LANDMARKS_IN_BOX = np.array([[0.27, 0.385], [0.725, 0.386], [0.496, 0.592], [0.308, 0.74], [0.698, 0.735]])
+BOX_ASPECT = 1.3
 
 #: A whole frame is searched reduced to at most this many pixels on its longer side (YuNet
 #: finds faces of about 10 to 300 pixels at its input: 12 ms at 320 x 256 on one core), and,
@@ -63,7 +64,18 @@ class Face:
     def from_box(cls, box) -> Face:
         """A face box without landmarks: the landmarks where they usually lie in it."""
         x, y, w, h = (float(v) for v in box)
-        return cls((x, y, w, h), np.array([x, y]) + LANDMARKS_IN_BOX * [w, h], score=1.0)
+        return cls((x, y, w, h), np.array([x, y]) + LANDMARKS_IN_BOX * [w, h])
+
+    @staticmethod
+    def box_around_mouth(left, right) -> Box:
+        """The face box (x, y, w, h) whose usual landmarks (LANDMARKS_IN_BOX, BOX_ASPECT) put the
+        mouth corners at ``left`` and ``right`` (x, y): the face of a drawn mouth, around which no
+        detector finds one (the box may reach outside the picture)."""
+        (ul, vl), (ur, vr) = LANDMARKS_IN_BOX[3], LANDMARKS_IN_BOX[4]
+        w = (right[0] - left[0]) / (ur - ul)
+        h = BOX_ASPECT * w
+        y = 0.5 * (left[1] + right[1]) - 0.5 * (vl + vr) * h
+        return (round(left[0] - ul * w), round(y), round(w), round(h))
 
     @property
     def int_box(self) -> Box:
@@ -76,8 +88,7 @@ class Face:
     @property
     def roll(self) -> float:
         """The head's roll (radians, the image's y down): the line through the eyes."""
-        dx, dy = self.landmark("eye_right") - self.landmark("eye_left")
-        return math.atan2(dy, dx)
+        return eyes_roll(self.landmarks)
 
     def moved(self, matrix: np.ndarray) -> Face:
         """The face moved by a 2x3 similarity of the frame (the head tracker's step)."""
@@ -89,6 +100,12 @@ class Face:
         cx, cy = x + w / 2, y + h / 2
         cx, cy = a * cx + b * cy + tx, c * cx + d * cy + ty
         return Face((cx - scale * w / 2, cy - scale * h / 2, scale * w, scale * h), points, self.score)
+
+
+def eyes_roll(landmarks: np.ndarray) -> float:
+    """The roll (radians, the image's y down) of the line through the eyes of five landmarks."""
+    (lx, ly), (rx, ry) = landmarks[0], landmarks[1]
+    return math.atan2(ry - ly, rx - lx)
 
 
 def landmarks_json(landmarks: np.ndarray) -> dict:
@@ -222,13 +239,10 @@ class MouthPrior:
     #: Where the outer lips' middle usually is (see above), the centre of the first lip box.
     CENTRE_V = 0.14
 
-    #: The lips where a face's landmarks put them, in mouth coordinates: the corners' v, and
-    #: the outer upper and lower curves' v at the middle (the medians over the 150 dev photos:
-    #: corners 0.02-0.03, upper -0.05, lower 0.29) ...
-    TEMPLATE = (0.025, -0.05, 0.29)
-    #: ... and the six control points there (the inner ones' medians: 0.04, 0.12), with their
-    #: spread over faces and expressions (about half the 10th-90th percentiles' range of each
-    #: coordinate: 0.08-0.15).
+    #: The six control points where a face's landmarks put them, in mouth coordinates (the
+    #: medians over the 150 dev photos: corners' v 0.02-0.03, the outer upper and lower lips'
+    #: middle -0.05 and 0.29, the inner ones' 0.04 and 0.12), with their spread over faces and
+    #: expressions (about half the 10th-90th percentiles' range of each coordinate: 0.08-0.15).
     TEMPLATE_POINTS = {
         "corner_left": (-0.5, 0.025),
         "corner_right": (0.5, 0.025),
@@ -251,8 +265,10 @@ class MouthPrior:
 
     def template(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The template's outer curves at n abscissae from the left detected corner to the right
-        one (mouth coordinates u, upper v, lower v): parabolas through the corners."""
-        corner, upper, lower = self.TEMPLATE
+        one (mouth coordinates u, upper v, lower v): parabolas through the corners and the outer
+        middle points of TEMPLATE_POINTS."""
+        corner = self.TEMPLATE_POINTS["corner_left"][1]
+        upper, lower = self.TEMPLATE_POINTS["outer_upper"][1], self.TEMPLATE_POINTS["outer_lower"][1]
         u = np.linspace(-0.5, 0.5, n)
         rise = 1.0 - np.square(2.0 * u)
         return u, corner + (upper - corner) * rise, corner + (lower - corner) * rise
@@ -268,8 +284,7 @@ class MouthPrior:
         (el, er, nose, a, b) = p
         if a[0] > b[0]:  # a face upside down or mirrored by the detector: keep image left first
             a, b = b, a
-        roll = math.atan2(er[1] - el[1], er[0] - el[0])
-        return cls(a, b, nose, roll, max(1.0, float(np.hypot(*(er - el)))))
+        return cls(a, b, nose, eyes_roll(p), max(1.0, float(np.hypot(*(er - el)))))
 
     def __post_init__(self):
         # The maps' constants, computed once: the checks run on every frame.
@@ -282,12 +297,6 @@ class MouthPrior:
         object.__setattr__(self, "tilt", tilt)
         object.__setattr__(self, "width", float(max(1.0, math.hypot(d[0], d[1]))))
         object.__setattr__(self, "origin", 0.5 * (self.left + self.right))
-
-    @property
-    def axes(self) -> tuple[np.ndarray, np.ndarray]:
-        """Unit vectors along the mouth (image left to right) and across it (down the face)."""
-        c, s = math.cos(self.tilt), math.sin(self.tilt)
-        return np.array([c, s]), np.array([-s, c])
 
     def to_mouth(self, x, y) -> tuple[np.ndarray, np.ndarray]:
         """Frame pixels -> mouth coordinates (u, v)."""

@@ -74,6 +74,16 @@ MIN_FRAME_SIDE = 64
 STAGES = ("detection", "framing", "lux", "kmeans", "lipbox", "outer_snake", "inner_snake")
 
 Box = tuple[int, int, int, int]
+
+
+def _timed(timings: dict, stage: str, start: float) -> float:
+    """Add the time since ``start`` (perf_counter) to ``stage``'s milliseconds (a frame analysed
+    more than once adds up); returns now."""
+    now = _time.perf_counter()
+    timings[stage] = timings.get(stage, 0.0) + (now - start) * 1e3
+    return now
+
+
 _OPEN_KERNEL = np.ones((3, 3), np.uint8)
 
 
@@ -303,9 +313,9 @@ class Tracker:
                 result = FrameResult(frame=index, time=t, status="lost", source=source, timings=first.timings)
                 self._analyse(bgr, result, from_prior=True)
                 from_prior = result.tracked
+                prior = self._prior
                 if first.tracked and (
-                    not result.tracked
-                    or self._prior.deviation(first.points) <= self._prior.deviation(result.points)
+                    not result.tracked or prior.deviation(first.points) <= prior.deviation(result.points)
                 ):
                     result, from_prior = first, False
                     self._restore(kept)
@@ -526,7 +536,7 @@ class Tracker:
                 # The followed face is gone (its mouth lost, nothing near it): any face now.
                 self._detected = None
                 found = self._detect(bgr)
-            timings["detection"] = timings.get("detection", 0.0) + (_time.perf_counter() - start) * 1e3
+            _timed(timings, "detection", start)
             self._place_face(bgr, found)
             self._face_searched = True
             self._face_frame = self._count
@@ -591,7 +601,7 @@ class Tracker:
             result.face_geometry = (cx, cy, w, h, roll)
         # The mouth's tilt: the head's roll (the lips' own corners are far noisier, and a
         # region turned by their tilt would feed its errors back into the next tilt); at first
-        # sight the landmarks' (see MouthPrior.axes).
+        # sight the landmarks' (see MouthPrior.tilt).
         turned = math.radians(p.turn_above)
         tilt = self._face_geom[4] if self._face_geom is not None else 0.0
         link_box = None
@@ -628,13 +638,11 @@ class Tracker:
                 bx1, by1 = to_work(self._box[2], self._box[3])
                 link_box = (int(bx0), int(by0), int(np.ceil(bx1)), int(np.ceil(by1)))
 
-        t1 = _time.perf_counter()
-        detection = timings.get("detection", 0.0) - detected_before
-        timings["framing"] = timings.get("framing", 0.0) + (t1 - t0) * 1e3 - detection
+        t1 = _timed(timings, "framing", t0)
+        timings["framing"] -= timings.get("detection", 0.0) - detected_before  # timed apart
 
         luminance, hue, _lam = lux(image, p.dark_threshold)
-        t2 = _time.perf_counter()
-        timings["lux"] = timings.get("lux", 0.0) + (t2 - t1) * 1e3
+        t2 = _timed(timings, "lux", t1)
         stages = Stages(to_frame=to_frame, image=image, hue=hue) if self.debug else None
         result.stages = stages
 
@@ -649,13 +657,12 @@ class Tracker:
             # First sight: the classes start from this face's own lips and skin.
             centres = face_centres(hue, grid, p.kmeans)
         classes, self._centres = classify(
-            hue, centres, p.kmeans, _face_zone(grid) if grid is not None else None
+            hue, centres, p.kmeans, _inside(grid, FACE_ZONE) if grid is not None else None
         )
         # An opening removes speckle and the thin bridges (philtrum, nasolabial
         # shadows) that would join the mouth to other reddish areas.
         lip = cv2.morphologyEx((classes == LIPS).view(np.uint8), cv2.MORPH_OPEN, _OPEN_KERNEL) > 0
-        t3 = _time.perf_counter()
-        timings["kmeans"] = timings.get("kmeans", 0.0) + (t3 - t2) * 1e3
+        t3 = _timed(timings, "kmeans", t2)
 
         # The M filter localises the mouth at first sight; afterwards the box follows
         # the Lucas-Kanade points (the paper's discussion: "non linear filter for BB
@@ -670,17 +677,20 @@ class Tracker:
             region = follow_mouth(lip, np.stack([lx, ly], axis=1), link_box)
         else:
             m = m_filter(lip, p.m_filter)
-            region = locate_mouth(lip, m, _prior_weight(prior, grid), _mouth_zone(grid))
+            region = locate_mouth(lip, m, _prior_weight(prior, grid), _inside(grid, MOUTH_ZONE))
         if region is not None and template is None:
             centres = self._centres
             region = extend_corners(region, lambda window: lip_like(hue, classes, centres, p.kmeans, window))
         # The mouth's ends stay within reach of the face's detected corners (a fold of the
         # cheek or the chin joined to the lips is cut there).
-        reach = _corner_reach(prior, to_work, sx, hue.shape[1])
+        (dlx, drx), (dly, dry) = to_work(
+            np.array([prior.left[0], prior.right[0]]), np.array([prior.left[1], prior.right[1]])
+        )
+        detected = ((float(dlx), float(dly)), (float(drx), float(dry)))  # working pixels
+        reach = _corner_reach(detected, CORNER_SLACK * prior.width * sx, hue.shape[1])
         if region is not None:
             region = region.within_columns(*reach)
-        t4 = _time.perf_counter()
-        timings["lipbox"] = timings.get("lipbox", 0.0) + (t4 - t3) * 1e3
+        t4 = _timed(timings, "lipbox", t3)
         if stages:
             stages.classes, stages.m, stages.region = classes, m, region
         if region is None:
@@ -705,11 +715,8 @@ class Tracker:
             # First sight: the landmarks were detected on this very frame, a second measure of
             # the corners (while tracking they are a few frames old and the corners move).
             spread = CORNER_SPREAD * prior.width * sx
-            detected = to_work(
-                np.array([prior.left[0], prior.right[0]]), np.array([prior.left[1], prior.right[1]])
-            )
-            left = _fused_corner(left, (float(detected[0][0]), float(detected[1][0])), spread)
-            right = _fused_corner(right, (float(detected[0][1]), float(detected[1][1])), spread)
+            left = _fused_corner(left, detected[0], spread)
+            right = _fused_corner(right, detected[1], spread)
         if template is not None:
             outer0 = _between_corners(template, left, right)
         else:
@@ -723,14 +730,12 @@ class Tracker:
         if teeth > 0:
             outer = lift_outer_upper(outer, teeth + UPPER_LIP_ABOVE_TEETH, maps, centre_y, p.snake)
             middle = _middle_third(outer, region.mask, luminance, hue)
-        t5 = _time.perf_counter()
-        timings["outer_snake"] = timings.get("outer_snake", 0.0) + (t5 - t4) * 1e3
+        t5 = _timed(timings, "outer_snake", t4)
 
         up_t, lo_t = _lip_thickness(middle, skin_hue)
         inner0 = initial_inner(outer, up_t, lo_t, p.snake)
         inner, _ = converge_inner(inner0, outer, maps, centre_y, p.snake)
-        t6 = _time.perf_counter()
-        timings["inner_snake"] = timings.get("inner_snake", 0.0) + (t6 - t5) * 1e3
+        _timed(timings, "inner_snake", t5)
         if stages:
             stages.initial_outer, stages.outer = outer0, outer
             stages.initial_inner, stages.inner = inner0, inner
@@ -923,12 +928,10 @@ def _fused_corner(found, detected, spread: float) -> tuple[float, float]:
     return ((1 - w) * found[0] + w * detected[0], (1 - w) * found[1] + w * detected[1])
 
 
-def _corner_reach(prior: face_framing.MouthPrior, to_work, scale: float, width: int) -> tuple[int, int]:
-    """The working columns the mouth may span: CORNER_SLACK beyond the detected corners."""
-    slack = CORNER_SLACK * prior.width * scale
-    (lx, rx), _ = to_work(
-        np.array([prior.left[0], prior.right[0]]), np.array([prior.left[1], prior.right[1]])
-    )
+def _corner_reach(detected, slack: float, width: int) -> tuple[int, int]:
+    """The working columns the mouth may span: ``slack`` (working pixels, CORNER_SLACK of the
+    mouth) beyond the detected corners (working pixels)."""
+    (lx, _), (rx, _) = detected
     return max(0, int(math.floor(lx - slack))), min(width - 1, int(math.ceil(rx + slack)))
 
 
@@ -960,23 +963,16 @@ def middle_shift(face: face_framing.Face) -> float:
 #: semi-axes along and across the mouth). It holds the annotated outer contour of 91 % of the
 #: dev photos whole, and most of it on the rest (wide-open mouths).
 MOUTH_ZONE = (0.12, 0.8, 0.5)
-
-
-def _mouth_zone(grid) -> np.ndarray:
-    u, v = grid
-    c, a, b = MOUTH_ZONE
-    return np.square(u / a) + np.square((v - c) / b) <= 1.0
-
-
-#: The face's own pixels around its mouth (mouth coordinates): an ellipse about the lips' usual
-#: middle (its centre and semi-axes along and across the mouth), through the cheeks beside the
-#: corners and the chin, short of the background beside a face.
+#: The face's own pixels around its mouth: an ellipse as MOUTH_ZONE, through the cheeks beside
+#: the corners and the chin, short of the background beside a face.
 FACE_ZONE = (0.15, 1.0, 0.7)
 
 
-def _face_zone(grid) -> np.ndarray:
+def _inside(grid, zone: tuple[float, float, float]) -> np.ndarray:
+    """Which working pixels (their mouth coordinates ``grid``) lie in ``zone``: an ellipse's
+    centre across the mouth and its semi-axes along and across it."""
     u, v = grid
-    c, a, b = FACE_ZONE
+    c, a, b = zone
     return np.square(u / a) + np.square((v - c) / b) <= 1.0
 
 
@@ -1001,15 +997,7 @@ def compile_loops(notice: Callable[[], None] | None = None) -> None:
         timer.start()
     try:
         # A face box that puts the drawn mouth where a face's mouth corners usually are.
-        corners = face_framing.LANDMARKS_IN_BOX[3:, 0]
-        width = 60.0 / float(corners[1] - corners[0])
-        face = (
-            round(50 - corners[0] * width),
-            round(70 - 0.74 * 1.3 * width),
-            round(width),
-            round(1.3 * width),
-        )
-        tracker = Tracker(TrackerParams(face=face))
+        tracker = Tracker(TrackerParams(face=face_framing.Face.box_around_mouth((50, 70), (110, 70))))
         noise = np.random.default_rng(0).normal(0.0, 2.0, (120, 160, 3))
         for shift in range(3):  # the first frame finds the mouth, the next ones track it
             image = np.full((120, 160, 3), (120, 150, 200), np.float64)

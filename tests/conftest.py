@@ -105,16 +105,11 @@ def gltf_validate():
 
 
 def face_box_for(truth) -> tuple[int, int, int, int]:
-    """The face box in which a face's usual landmarks (face.LANDMARKS_IN_BOX) put the mouth
-    corners on ``truth``'s: the face of a drawn mouth, around which no detector finds one (the
-    box may reach outside the picture)."""
-    from liptrack.face import LANDMARKS_IN_BOX
+    """The face box whose usual landmarks put the mouth corners on ``truth``'s (see
+    face.Face.box_around_mouth): the face of a drawn mouth."""
+    from liptrack.face import Face
 
-    (lx, ly), (rx, ry) = truth["corner_left"], truth["corner_right"]
-    (ul, vl), (ur, vr) = LANDMARKS_IN_BOX[3], LANDMARKS_IN_BOX[4]
-    w = (rx - lx) / (ur - ul)
-    h = w * 1.3
-    return (round(lx - ul * w), round(0.5 * (ly + ry) - 0.5 * (vl + vr) * h), round(w), round(h))
+    return Face.box_around_mouth(truth["corner_left"], truth["corner_right"])
 
 
 def drawn_mouth(
