@@ -103,9 +103,13 @@ def run_clip(clip: str, ref: str, feedback: bool) -> dict:
     seconds = time.perf_counter() - t0
     reference = json.loads(Path(ref).read_text())
     cmp = compare_tracks(run.document, reference)
-    per_frame = np.nanmean(cmp["errors"], axis=1) if len(cmp["errors"]) else np.array([])
-    per_frame = np.where(np.isnan(cmp["errors"]).any(axis=1), np.nan, per_frame)
+    per_frame = cmp["errors"].mean(axis=1)  # NaN where the tracker lost the frame
     scored = per_frame[np.isfinite(per_frame)]
+    # The worst frames' entries, for the contact sheet (the frames lost when fewer are scored).
+    order = np.argsort(-np.nan_to_num(per_frame, nan=-1.0))
+    worst = [int(cmp["frames"][i]) for i in order[:WORST_FRAMES] if np.isfinite(per_frame[i])]
+    worst += [int(f) for f in cmp["lost"][: WORST_FRAMES - len(worst)]]
+    by_frame = {f["frame"]: f for f in run.document["frames"]}
     return {
         "frames": len(run.document["frames"]),
         "reference_frames": len(cmp["frames"]),
@@ -126,6 +130,7 @@ def run_clip(clip: str, ref: str, feedback: bool) -> dict:
             for f, e in zip(cmp["frames"], per_frame, strict=True)
         },
         "seconds": round(seconds, 2),
+        "worst": [by_frame[f] for f in sorted(worst)],
         "fps": footage.fps,
         "width": footage.width,
         "height": footage.height,
@@ -185,24 +190,22 @@ def _frames_of(clip: Path, wanted: set[int]) -> dict[int, np.ndarray]:
     return out
 
 
-def worst_clip_sheet(clip: Path, ref: Path, item: dict, feedback: bool) -> list[tuple[str, np.ndarray]]:
-    """The worst frames of one clip, tracked again (the same run: tracking is deterministic),
-    with the reference's points as crosses."""
-    per_frame = item["per_frame"]
-    scored = sorted(((e, f) for f, e in per_frame.items() if e is not None), reverse=True)
-    lost = [f for f, e in per_frame.items() if e is None]
-    chosen = [f for _, f in scored[:WORST_FRAMES]] + lost[: max(0, WORST_FRAMES - len(scored))]
-    footage = open_footage(clip)
-    run = track_footage(footage, feedback=FeedbackParams() if feedback else None, animation=None)
-    by_frame = {f["frame"]: f for f in run.document["frames"]}
+def worst_clip_sheet(clip: Path, ref: Path, item: dict) -> list[tuple[str, np.ndarray]]:
+    """The worst frames of one clip (their track entries kept by run_clip), drawn on the
+    footage with the reference's points as crosses."""
     reference = {f["frame"]: f for f in json.loads(ref.read_text())["frames"]}
-    images = _frames_of(clip, set(chosen))
+    images = _frames_of(clip, {entry["frame"] for entry in item["worst"]})
     cells = []
-    for f in sorted(chosen):
-        result = _result_from_json(by_frame[f])
-        truth = reference[f].get("points")
-        label = f"{clip.stem[:18]} #{f} " + (f"{per_frame[f]:.0f}%" if per_frame[f] is not None else "lost")
-        cells.append((label, mouth_closeup(images[f], result, truth, height=200)))
+    for entry in item["worst"]:
+        f = entry["frame"]
+        error = item["per_frame"][f]
+        label = f"{clip.stem[:18]} #{f} " + (f"{error:.0f}%" if error is not None else "lost")
+        cells.append(
+            (
+                label,
+                mouth_closeup(images[f], _result_from_json(entry), reference[f].get("points"), height=200),
+            )
+        )
     return cells
 
 
@@ -323,7 +326,7 @@ def main() -> int:
             Path(k).relative_to(dev).as_posix(): {kk: vv for kk, vv in v.items() if kk != "result"}
             for k, v in photos.items()
         },
-        "clips": clip_items,
+        "clips": {k: {kk: vv for kk, vv in v.items() if kk != "worst"} for k, v in clip_items.items()},
     }
     lines = [
         "# Corpus benchmark",
@@ -406,7 +409,7 @@ def main() -> int:
             pairs = {str(c.relative_to(dev)): (c, r) for c, r in clips}
             for name, item in worst[:WORST_CLIPS]:
                 clip, ref = pairs[name]
-                rows.append(worst_clip_sheet(clip, ref, item, feedback))
+                rows.append(worst_clip_sheet(clip, ref, item))
             cv2.imwrite(str(out / "corpus_worst_clips.png"), contact_sheet(rows, cell_height=200))
             lines += ["", f"![the worst frames of the {WORST_CLIPS} worst clips](corpus_worst_clips.png)"]
         plot_distributions(out / "corpus_distribution.png", photo_errors, clip_errors)
