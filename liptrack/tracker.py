@@ -236,20 +236,17 @@ class Tracker:
 
     def reset(self) -> None:
         """Forget everything carried between frames (a new shot, an unrelated still)."""
-        self._face: Box | None = self.params.face
-        # The face box in sub-pixels as the head moves it: centre x, y, width, height, roll.
-        self._face_exact = self._face  # the search face box in sub-pixels
         # The detected face (box and landmarks) as the head has moved it since, and the mouth
         # prior its landmarks give (face.MouthPrior): where the mouth may be.
         self._detected: face_framing.Face | None = None
         self._middle_shift = 0.0  # the lips' middle from the corners' midpoint (middle_shift)
         self._shifts: list[float] = []
-        self._lk_upper: np.ndarray | None = None  # which LK points are on the upper lip
         self._lk_joins: np.ndarray | None = None  # which join lip components (not the corners)
         self._head = HeadTracker()
         self._face_geom: tuple[float, float, float, float, float] | None = None
         self._face_searched = False
         self._face_frame = 0
+        self._head_frame = -1  # the frame the head was last followed on (once a frame)
         self._scale: float | None = None
         self._centres: np.ndarray | None = None
         self._box: tuple[float, float, float, float] | None = None  # last mouth box, frame px
@@ -337,7 +334,7 @@ class Tracker:
         return result
 
     #: What a first sight leaves for the next frames (see _state).
-    _CARRIED = ("_box", "_mouth_size", "_centres", "_lk_points", "_lk_upper", "_lk_joins", "_grey")
+    _CARRIED = ("_box", "_mouth_size", "_centres", "_lk_points", "_lk_joins", "_grey")
 
     def _state(self) -> dict:
         """The state a successful analysis leaves, to keep one of two analyses of a frame."""
@@ -390,9 +387,12 @@ class Tracker:
         followed or the followed face has drifted off it (detections jitter by a few pixels and
         per cent of size, which would show as head motion); the head's features are renewed."""
         if found is not None:
-            box = found.int_box
-            tracked = self._face
-            if tracked is None or self._face_geom is None or face_framing.overlap(tracked, box) < 0.5:
+            tracked = self._detected
+            if (
+                tracked is None
+                or self._face_geom is None
+                or face_framing.overlap(tracked.box, found.box) < 0.5
+            ):
                 x, y, w, h = found.box
                 self._face_geom = (x + w / 2, y + h / 2, float(w), float(h), found.roll)
             self._detected = found
@@ -401,8 +401,6 @@ class Tracker:
             # averaged over the shot's: one detection's nose is off by a few per cent.
             self._shifts.append(middle_shift(found))
             self._middle_shift = float(np.mean(self._shifts[-MIDDLE_SHIFT_DETECTIONS:]))
-            self._face = box
-            self._face_exact = box
         if self._face_geom is not None:
             self._seed_head(bgr)
 
@@ -529,7 +527,7 @@ class Tracker:
         face is found (no mouth is looked for outside a face)."""
         h, w = bgr.shape[:2]
         due = self.params.redetect_every and self._count - self._face_frame >= self.params.redetect_every
-        if self._face is None or not self._face_searched or due:
+        if self._detected is None or not self._face_searched or due:
             start = _time.perf_counter()
             found = self._detect(bgr)
             if found is None and self._box is None and self._detected is not None:
@@ -542,7 +540,7 @@ class Tracker:
             self._face_frame = self._count
         if self._detected is None:
             return None
-        face_w = self._face[2]
+        face_w = self._detected.box[2]
         if self._scale is None or self._box is None:
             scale = min(self.params.max_upscale, self.params.working_face_width / float(face_w))
             # Near 1, resampling costs time and blurs the lips for nothing.
@@ -577,24 +575,18 @@ class Tracker:
             shift = rigid_shift(self._lk_points, new, ok)
             x0, y0, x1, y1 = self._box
             self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
-            if self._face is not None:
-                # The search region follows the upper lip and the corners between detections.
-                # (The head's own motion, for the FAPs, is measured apart: _follow_head.)
-                upper = self._lk_upper
-                head = rigid_shift(self._lk_points[upper], new[upper], ok[upper])
-                fx, fy, fw, fh = self._face_exact
-                self._face_exact = (fx + head[0], fy + head[1], fw, fh)
-                self._face = tuple(round(v) for v in self._face_exact)
             links = new[ok & self._lk_joins]
-        if not relock:
+        if self._head_frame != self._count:
+            # Once a frame: a frame analysed again (a first sight zoomed, a retry) has no motion.
             self._follow_head(bgr)
+            self._head_frame = self._count
         framing = self._framing(bgr, timings)
         if framing is None:
             result.reason = "no face found"
             return
         roi, scale = framing
         prior = self._prior
-        result.face = self._face
+        result.face = self._detected.int_box
         result.landmarks = self._detected.landmarks.copy()
         if self._face_geom is not None:
             cx, cy, w, h, roll = self._face_geom
@@ -794,7 +786,6 @@ class Tracker:
         step = max(1, len(result.outer) // 8)
         taken = np.arange(0, len(result.outer), step)
         self._lk_points = result.outer[taken].astype(np.float32)
-        self._lk_upper = taken < len(outer.xs)
         # The corners move the box but join no lip component: one may sit in a commissure's
         # shadow beside the lip map (corners._pocket), and joining what it touches would take
         # that shadow and, through the next region, the folds beside it into the mouth.
@@ -802,8 +793,7 @@ class Tracker:
         window = self._lk_window(bgr.shape)
         if window is not None:
             wx, wy, ww, wh = window
-            face_width = self._face[2] if self._face is not None else 0.0
-            self._grey = GreyWindow(bgr, (wx, wy, wx + ww, wy + wh), halvings(face_width))
+            self._grey = GreyWindow(bgr, (wx, wy, wx + ww, wy + wh), halvings(self._detected.box[2]))
 
     def _implausible(
         self, region: LipRegion, lip: np.ndarray, scale: float, prior: face_framing.MouthPrior
