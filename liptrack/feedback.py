@@ -600,8 +600,10 @@ class LipFeedback:
                     check.tracked = None
             report.append(check)
         if any(c.action != "kept" for c in report[:2]):
-            # A corner moved: the mid-lip points belong at the new middle of the mouth.
-            x_mid = 0.5 * (result.points["corner_left"][0] + result.points["corner_right"][0])
+            # A corner moved: the mid-lip points belong at the new middle of the mouth, where the
+            # tracker puts it (moved by the head's turn: FrameResult.middle_shift).
+            left, right = result.points["corner_left"][0], result.points["corner_right"][0]
+            x_mid = 0.5 * (left + right) + result.middle_shift * (right - left)
             for check, curve in zip(report[2:], _curves(result), strict=True):
                 x, y = result.points[check.point]
                 if check.action == "kept":

@@ -171,6 +171,9 @@ class FrameResult:
     feedback: list | None = None
     #: The k-means class centres of this frame (the loop's re-runs start from them).
     centres: np.ndarray | None = None
+    #: Where the lips' middle lies from the corners' midpoint, a fraction of the mouth's width
+    #: along it (the head's turn: see middle_shift), for whoever moves the corners afterwards.
+    middle_shift: float = 0.0
 
     @property
     def tracked(self) -> bool:
@@ -774,6 +777,7 @@ class Tracker:
         (bx0, by0), (bx1, by1) = corners.min(axis=0).tolist(), corners.max(axis=0).tolist()
         result.status = "tracked"
         result.centres = self._centres
+        result.middle_shift = self._middle_shift
         result.points = points
         result.outer = mapped[10 : 10 + len(op)]
         result.inner = mapped[10 + len(op) :]
