@@ -257,7 +257,7 @@ def _compare_lines(old: dict, new: dict) -> list[str]:
             b = item.get("error", float("nan"))
             a = float("nan") if a is None else a
             b = float("nan") if b is None else b
-            if not (np.isfinite(a) and np.isfinite(b)) or abs(a - b) > 2.0:
+            if np.isfinite(a) != np.isfinite(b) or (np.isfinite(a) and abs(a - b) > 2.0):
                 changed.append((Path(name).name, a, b))
     if changed:
         lines += [
