@@ -22,6 +22,7 @@ test: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) scripts/benchmark_corpus.py
+	$(PY) scripts/benchmark_feedback_real.py
 	$(PY) scripts/benchmark_tracker.py
 	$(PY) scripts/benchmark_faps.py
 	$(PY) scripts/benchmark_bake.py

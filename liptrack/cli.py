@@ -102,11 +102,11 @@ def _summary(run, out: Path | None) -> str:
     corrected = sum(f["status"] == "corrected" for f in frames)
     where = f" -> {out}" if out else ""
     note = " (cancelled: partial results kept)" if run.cancelled else ""
-    loop = (
-        f", {corrected} corrected by the feedback loop"
-        if run.document.get("feedback", {}).get("enabled")
-        else ""
-    )
+    occluded = sum(bool(f.get("occluded")) for f in frames)
+    loop = ""
+    if run.document.get("feedback", {}).get("enabled"):
+        loop = f", {corrected} corrected by the feedback loop"
+        loop += f" ({occluded} with lips hidden, held)" if occluded else ""
     return f"{run.document['source']}: {tracked}/{len(frames)} frames tracked{loop}{where}{note}"
 
 

@@ -80,14 +80,15 @@ def median3(values: np.ndarray) -> np.ndarray:
 
 def fill_gaps(values: np.ndarray, known: np.ndarray) -> np.ndarray:
     """Channels (F, C) with the unknown frames filled: linear between known frames, held
-    at the ends; all zero (neutral) when nothing is known."""
+    at the ends; all zero (neutral) when nothing is known. ``known`` is per frame (F,) or
+    per frame and channel (F, C)."""
     out = np.zeros_like(values, dtype=float)
-    idx = np.flatnonzero(known)
-    if idx.size == 0:
-        return out
+    known = np.broadcast_to(np.asarray(known, bool).reshape(len(values), -1), values.shape)
     frames = np.arange(len(values))
     for c in range(values.shape[1]):
-        out[:, c] = np.interp(frames, idx, values[idx, c])
+        idx = np.flatnonzero(known[:, c])
+        if idx.size:
+            out[:, c] = np.interp(frames, idx, values[idx, c])
     return out
 
 

@@ -123,17 +123,28 @@ def points_to_faps(
 def track_faps(
     frames: list[dict], calibration: Calibration, mirrored: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Raw FAPs of every frame of a track: ``(values (F, len(FAPS)), tracked (F,) bool)``.
+    """Raw FAPs of every frame of a track: ``(values (F, len(FAPS)), known (F, len(FAPS)) bool)``.
 
-    Untracked frames are NaN.
-    """
+    Untracked frames are NaN, and so are the FAPs of points the feedback loop found
+    occluded (a frame's ``"occluded"``): their places were held, not seen, so the
+    dynamics bridge them from the frames around (dynamics.fill_gaps)."""
     values = np.full((len(frames), len(FAPS)), np.nan)
     tracked = np.array([f.get("status") in TRACKED for f in frames], bool)
     used = [f for f, t in zip(frames, tracked, strict=True) if t]
     if used:
         points = np.array([[f["points"][n] for n in POINT_NAMES] for f in used], float)
         values[tracked] = faps_from_points(points, calibration, head_poses(used, calibration), mirrored)
-    return values, tracked
+    for i, frame in enumerate(frames):
+        if tracked[i] and frame.get("occluded"):
+            values[i, fap_columns(tuple(frame["occluded"]), mirrored)] = np.nan
+    return values, np.isfinite(values)
+
+
+@lru_cache(maxsize=64)
+def fap_columns(points: tuple[str, ...], mirrored: bool = False) -> np.ndarray:
+    """The FAP columns (FAP_NUMBERS order) that control points ``points`` (tracker names) measure."""
+    measured = _projection(mirrored)[:, [POINT_NAMES.index(n) for n in points if n in POINT_NAMES]]
+    return np.flatnonzero(np.abs(measured).sum(axis=(1, 2)) > 0)
 
 
 @dataclass(frozen=True)
@@ -173,8 +184,9 @@ def add_faps(
         loop = (document.get("feedback") or {}).get("calibration_frames")
         frame_range = tuple(loop) if loop else None
     calibration = calibrate(frames, frame_range)
-    raw, tracked = track_faps(frames, calibration, mirrored)
-    filled = fill_gaps(raw, tracked)
+    raw, known = track_faps(frames, calibration, mirrored)
+    tracked = np.array([f.get("status") in TRACKED for f in frames], bool)
+    filled = fill_gaps(raw, known)
     filtered = filter_channels(filled, float(document.get("fps") or 25.0), dynamics)
     for fap in FAPS:
         if not fap.bidirectional:
@@ -195,8 +207,8 @@ def add_faps(
     raw_ints = np.rint(np.nan_to_num(raw)).astype(np.int64).tolist()
     for i, frame in enumerate(frames):
         frame["faps"] = dict(zip(keys, filtered_ints[i], strict=True))
-        if tracked[i]:
-            frame["faps_raw"] = dict(zip(keys, raw_ints[i], strict=True))
+        if tracked[i]:  # what was measured (an occluded point's FAPs were not)
+            frame["faps_raw"] = {k: v for k, v, m in zip(keys, raw_ints[i], known[i], strict=True) if m}
     return filtered
 
 

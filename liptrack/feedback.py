@@ -21,8 +21,17 @@ After the neutral frames have calibrated the face, each tracked frame goes throu
    model's prediction) is re-segmented in a zoomed region of
    interest, with tuning parameters chosen from what is there (a highlight, a beard,
    teeth or a dark gap: the model's ray cast and the pixels tell); the re-run is
-   accepted when it agrees with the model, the tracked point kept when the re-run
-   confirms it, and otherwise the model's point replaces it. One pass, no iteration.
+   taken when it agrees with the model, the tracked point kept when the re-run
+   confirms it, and otherwise the model's point is taken. One pass, no iteration.
+5. **Evidence**: the correction is kept only when it agrees better than the tracked
+   point with the model and with the neighbouring frames, and the pixels (this speaker's
+   lip and skin hues, LipEvidence) do not speak against it; else the tracked point stays.
+6. **Occlusion**: a lip part showing no lips where both the tracker and the previous
+   frame put it is hidden: its points are held, marked ``occluded``, until it shows.
+7. **Confidence**: how far the neutral can be trusted scales the threshold and the reach
+   of a correction (LipFeedback._confidence).
+
+Every point's report says why it was changed or kept (PointCheck.reason).
 
 The loop is causal: frames wait only until the neutral is known (at most
 ``FeedbackParams.max_wait`` frames), then each is checked as it comes.
@@ -57,7 +66,9 @@ from .tracker import FEATURE_POINTS, PAPER_POINTS, POINT_NAMES, FrameResult
 
 #: The curve each mid-lip point lies on (index into lipmodel.CURVES).
 CURVE_OF = {"outer_upper": 0, "outer_lower": 1, "inner_upper": 2, "inner_lower": 3}
-ACTIONS = ("kept", "resegmented", "replaced")
+#: What the loop did with a point: left it, found it again in a zoomed region, put the
+#: model's there, or held it where the neighbouring frames had it (no lip evidence: hidden).
+ACTIONS = ("kept", "resegmented", "replaced", "occluded")
 
 
 @dataclass(frozen=True)
@@ -115,6 +126,28 @@ class FeedbackParams:
     max_bad: int = 3
     #: Frames held back at most while waiting for the neutral.
     max_wait: int = NEUTRAL_SEARCH
+    #: A lip part shows less than this fraction of its neutral lip evidence, both where the
+    #: tracker and where the previous frame put it: hidden (a hand, a finger, a microphone).
+    occluded_evidence: float = 0.3
+    #: Lips whose hue stands out from the skin beside them by less than this (LUX hue
+    #: levels) give no evidence: occlusion is not judged.
+    min_hue_contrast: float = 6.0
+    #: A point is held at most this many frames (half a second at 25 fps: the mouth moves on
+    #: while hidden); then the tracker's is taken again, and the part is not held again until
+    #: its lips have shown (a lasting patch, a beard, is no passing occluder).
+    max_hold: int = 12
+    #: Neighbouring frames further apart than this say nothing about a point's place (the
+    #: previous frame, for holding an occluded point) ...
+    max_gap: int = 2
+    #: ... and a point trusted longer ago than this (frames) says nothing about where a
+    #: correction should put it (the model's own motion since is allowed for). Trusted: a
+    #: point within this fraction of its limit from the model.
+    trust_age: int = 50
+    trusted: float = 0.5
+    #: Below this confidence in the speaker model (LipFeedback._confidence) the loop
+    #: corrects nothing; above, its threshold grows and its reach shrinks as the
+    #: confidence falls.
+    min_confidence: float = 0.25
 
 
 @dataclass
@@ -125,6 +158,7 @@ class PointCheck:
     model: tuple[float, float]  # the model's position (frame pixels)
     context: str | None = None  # what the re-run was tuned for
     tracked: tuple[float, float] | None = None  # where the tracker had it, when it changed
+    reason: str = ""  # why it was changed or kept, for a person auditing the loop
 
     def to_json(self) -> dict:
         out = {
@@ -132,12 +166,166 @@ class PointCheck:
             "distance_mns": round(float(self.distance_mns), 4),
             "action": self.action,
             "model": [round(float(self.model[0]), 2), round(float(self.model[1]), 2)],
+            "reason": self.reason,
         }
         if self.context:
             out["context"] = self.context
         if self.tracked is not None:
             out["tracked"] = [round(float(self.tracked[0]), 2), round(float(self.tracked[1]), 2)]
         return out
+
+
+#: A neutral with the mouth not quite closed is trusted this much less (its inner contour
+#: and its lower lip are a guess at the closed mouth).
+OPEN_NEUTRAL = 0.7
+
+#: A corrected corner must show at least this share of the tracked corner's lip evidence
+#: just inside it.
+CORNER_EVIDENCE = 0.7
+
+#: A strip across the mouth with at least this share of the lips' evidence is lip.
+STRIP_EVIDENCE = 0.5
+
+#: A lip part is judged only when at least this share of its pixels is reddish (lip or skin).
+MIN_SEEN = 0.25
+
+#: The lip parts whose evidence is judged, and the part each control point belongs to.
+PARTS = ("upper lip", "lower lip", "left corner", "right corner")
+PART_OF = {
+    "corner_left": "left corner",
+    "corner_right": "right corner",
+    "outer_upper": "upper lip",
+    "inner_upper": "upper lip",
+    "outer_lower": "lower lip",
+    "inner_lower": "lower lip",
+}
+
+
+def _part_hues(
+    image: np.ndarray, points: dict, strips: tuple[tuple[float, float], ...] = ()
+) -> tuple[list[np.ndarray], np.ndarray] | None:
+    """LUX hues of the lip parts (PARTS order) where ``points`` put them, then of the
+    horizontal ``strips`` (first, last row) across the mouth's middle, and of the skin
+    beside the mouth (both cheeks); None for a mouth too small to tell."""
+    p = {k: np.asarray(v, float) for k, v in points.items()}
+    left, right = p["corner_left"], p["corner_right"]
+    width = float(np.hypot(*(right - left)))
+    if not np.isfinite(width) or width < 6.0:
+        return None
+    h, w = image.shape[:2]
+    ys = [v[1] for v in p.values()] + [y for strip in strips for y in strip]
+    x0, x1 = (
+        int(max(0, min(left[0], right[0]) - 0.6 * width)),
+        int(min(w, max(left[0], right[0]) + 0.6 * width)),
+    )
+    y0, y1 = int(max(0, min(ys) - 0.3 * width)), int(min(h, max(ys) + 0.3 * width))
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return None
+    _, hue, _ = lux(np.ascontiguousarray(image[y0:y1, x0:x1]))
+
+    def box(xa, xb, ya, yb) -> np.ndarray:
+        xa, xb = int(np.clip(round(xa) - x0, 0, x1 - x0)), int(np.clip(round(xb) - x0 + 1, 0, x1 - x0))
+        ya, yb = int(np.clip(round(ya) - y0, 0, y1 - y0)), int(np.clip(round(yb) - y0 + 1, 0, y1 - y0))
+        return hue[ya:yb, xa:xb].ravel()
+
+    mid = 0.5 * (left[0] + right[0])
+    half = 0.2 * width
+
+    def band(top: float, bottom: float) -> np.ndarray:
+        top, bottom = min(top, bottom), max(top, bottom)
+        pad = max(0.0, 1.0 - 0.5 * (bottom - top))  # at least two rows
+        return box(mid - half, mid + half, top - pad, bottom + pad)
+
+    r, ry = 0.12 * width, 0.05 * width
+    parts = [
+        band(p["outer_upper"][1], p["inner_upper"][1]),
+        band(p["inner_lower"][1], p["outer_lower"][1]),
+        box(left[0] + 0.04 * width, left[0] + 0.18 * width, left[1] - ry, left[1] + ry),
+        box(right[0] - 0.18 * width, right[0] - 0.04 * width, right[1] - ry, right[1] + ry),
+        *(band(*strip) for strip in strips),
+    ]
+    cheeks = [
+        box(
+            c[0] + side * 0.45 * width - r,
+            c[0] + side * 0.45 * width + r,
+            c[1] - 0.1 * width - r,
+            c[1] - 0.1 * width + r,
+        )
+        for c, side in ((left, -1), (right, 1))
+    ]
+    skin = np.concatenate(cheeks)
+    if skin.size == 0 or any(part.size == 0 for part in parts):
+        return None
+    return parts, skin
+
+
+class LipEvidence:
+    """How much lip shows where the lips should be, from this speaker's own colours.
+
+    At the neutral: the lips' LUX hue and the skin's beside the mouth, and per lip part
+    (PARTS) the share of its pixels on the lips' side of the midpoint between them. In a
+    frame: the same share, the midpoint taken from the frame's own skin (so a change of
+    light moves both), as a fraction of the neutral's. A hand or a finger over a lip
+    takes it to about 0."""
+
+    def __init__(self, contrast: float, neutral_share: np.ndarray):
+        self.contrast, self.neutral_share = contrast, neutral_share
+
+    @classmethod
+    def from_neutral(cls, images: list[np.ndarray], results: list[FrameResult], min_contrast: float):
+        measured = [_part_hues(image, r.points) for image, r in zip(images, results, strict=True)]
+        measured = [m for m in measured if m is not None]
+        if not measured:
+            return None
+        lips = np.concatenate([np.concatenate(parts) for parts, _ in measured])
+        skin = np.concatenate([s for _, s in measured])
+        lips, skin = lips[lips < 255.0], skin[skin < 255.0]
+        if lips.size == 0 or skin.size == 0:
+            return None
+        lips, skin = float(np.median(lips)), float(np.median(skin))
+        contrast = skin - lips
+        if contrast < min_contrast:
+            return None
+        evidence = cls(contrast, np.ones(len(PARTS)))
+        shares = np.array([evidence._shares(parts, s) for parts, s in measured])
+        with np.errstate(all="ignore"):
+            share = np.array([np.nanmedian(c) if np.isfinite(c).any() else np.nan for c in shares.T])
+        # A part that shows little lip at the neutral (a corner in shadow, lips too thin to
+        # sample) cannot lose it: never judged.
+        evidence.neutral_share = np.where(share >= 0.2, share, np.nan)  # NaN stays NaN
+        return evidence
+
+    def _shares(self, parts: list[np.ndarray], skin: np.ndarray) -> np.ndarray:
+        """Per part, the share of lip among its reddish pixels: teeth, the mouth's cavity and
+        shadows (hue 255: not reddish, or too dark) are neither lip nor skin, so an open
+        mouth loses no evidence; NaN where too few reddish pixels are left to tell."""
+        reddish = skin[skin < 255.0]
+        if reddish.size == 0:
+            return np.full(len(parts), np.nan)
+        split = float(np.median(reddish)) - 0.5 * self.contrast
+        out = np.full(len(parts), np.nan)
+        for k, part in enumerate(parts):
+            seen = part[part < 255.0]
+            if seen.size >= max(3, MIN_SEEN * part.size):
+                out[k] = float((seen < split).mean())
+        return out
+
+    def strip(self, image: np.ndarray, points: dict, name: str, rows: tuple[float, float]) -> float:
+        """The lip evidence (against the neutral's, of ``name``'s lip) of the strip of rows
+        ``rows`` across the mouth's middle; NaN where it cannot tell."""
+        measured = _part_hues(image, points, (rows,))
+        if measured is None:
+            return float("nan")
+        parts, skin = measured
+        share = self._shares(parts[-1:], skin)[0]
+        return float(share / self.neutral_share[PARTS.index(PART_OF[name])])
+
+    def measure(self, image: np.ndarray, points: dict) -> np.ndarray | None:
+        """Each part's share of lip pixels against the neutral's (NaN: not judged)."""
+        measured = _part_hues(image, points)
+        if measured is None:
+            return None
+        return self._shares(*measured) / self.neutral_share
 
 
 @dataclass
@@ -194,9 +382,19 @@ class LipFeedback:
         params: FeedbackParams,
         mirrored: bool = False,
         caster: RayCaster | None = None,
+        images: list[np.ndarray] | None = None,
     ):
+        """``neutral``: the tracked neutral frames, and ``images`` their pictures (for the
+        speaker's lip colours: without them occlusion is not judged)."""
         self.model, self.calibration, self.params, self.mirrored = model, calibration, params, mirrored
         self.caster = caster
+        #: The previous checked frame's final points (frame, (6, 2) neutral-frame pixels).
+        self.previous: tuple[int, np.ndarray] | None = None
+        self.held: dict[str, int] = {}  # frames each point has been held in a row
+        self.spent: set[str] = set()  # lip parts held their longest, not held again until seen
+        #: Per point, the last frame where it was trusted and its place (neutral-frame pixels).
+        self.trusted: dict[str, tuple[int, np.ndarray]] = {}
+        self.evidence = LipEvidence.from_neutral(images, neutral, params.min_hue_contrast) if images else None
         # In mirrored footage the image's left corner is the face's left (8.3).
         feature = dict(FEATURE_POINTS)
         if mirrored:
@@ -251,11 +449,17 @@ class LipFeedback:
         lo, hi = params.plausible_thickness
         self.thickness_scale = 1.0
         self.checked = list(POINT_NAMES)  # the points the loop may correct
+        self.unchecked_reason = ""
         self.notes: list[str] = []
+        if images and self.evidence is None:
+            self.notes.append(
+                "occlusion is not judged: the neutral's lips hardly differ in hue from the skin"
+            )
         ulo, uhi = params.usable_thickness
         if not ((ratio >= ulo) & (ratio <= uhi)).all():
             self.thickness_scale = params.loose_thickness
             self.checked = []
+            self.unchecked_reason = "the neutral is no model of these lips"
             self.notes.append(
                 "the neutral's lips are {:.1f} and {:.1f} times as thick as the model's: the neutral "
                 "is no model of these lips, so no point is corrected".format(*ratio)
@@ -263,12 +467,42 @@ class LipFeedback:
         elif not ((ratio >= lo) & (ratio <= hi)).all():
             self.thickness_scale = params.loose_thickness
             self.checked = list(PAPER_POINTS)
+            self.unchecked_reason = "the neutral's inner contour is doubtful"
             self.notes.append(
                 "the neutral's lips are {:.1f} and {:.1f} times as thick as the model's: its inner "
                 "contour is doubtful, so only the four outer points are corrected".format(*ratio)
             )
+        self.confidence, why = self._confidence(neutral)
+        if self.confidence < params.min_confidence and self.checked:
+            self.checked = []
+            self.unchecked_reason = f"the speaker model is too unsure ({why})"
+            self.notes.append(
+                f"the speaker model's confidence is {self.confidence:.2f} ({why}): no point is corrected"
+            )
         self._hypotheses = _hypotheses(self.checked)
         self._priors = self._make_priors()
+
+    def _confidence(self, neutral: list[FrameResult]) -> tuple[float, str]:
+        """How far the loop may trust its model of this speaker, 0..1, and why: the part of
+        the loop's threshold left over by the neutral's own uncertainty, the scatter of the
+        neutral frames' points about their median (a mouth that moved or was partly missed
+        while calibrating, the head's motion badly followed); less for a neutral that was
+        not closed. (How well the rig's mouth fits the neutral is no doubt: the speaker's
+        own shape is learnt from it.)"""
+        names = list(POINT_NAMES)
+        median = np.array([self.calibration.points[n] for n in names])
+        scatter = []
+        for result in neutral:
+            pose = head_pose(result.summary(), self.calibration)
+            points = pose.to_neutral(np.array([[result.points[n] for n in names]], float))[0]
+            scatter.append(np.hypot(*(points - median).T))
+        spread = float(np.median(scatter)) / self.mns if len(scatter) >= 2 else 0.0
+        confidence = float(np.clip(1.0 - spread / self.params.threshold, 0.0, 1.0))
+        why = f"the neutral frames' points scatter by {spread:.2f} MNS"
+        if not self.calibration.closed:
+            confidence *= OPEN_NEUTRAL
+            why += ", the mouth not closed"
+        return confidence, why
 
     def _make_priors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rows of the priors (A, b, sigma in pixels): the neutral lip thickness (upper,
@@ -451,14 +685,15 @@ class LipFeedback:
         for name, k in CURVE_OF.items():
             groups[name] = np.concatenate([middle & (curve_of == k), [False] * 4, none])
         groups["inner"] = groups["inner_upper"] | groups["inner_lower"]
+        # A model less sure of this speaker judges more leniently and reaches less far.
+        threshold = p.threshold * (2.0 - self.confidence)
+        reach = p.max_correction * self.confidence * self.mns
         limits = {}
         for name in POINT_NAMES:
             if name.startswith("corner"):
-                limits[name] = p.threshold * (0.5 + min(trust_outer, trust_inner))
+                limits[name] = threshold * (0.5 + min(trust_outer, trust_inner))
             else:
-                limits[name] = p.threshold * (
-                    0.5 + (trust_outer if name.startswith("outer") else trust_inner)
-                )
+                limits[name] = threshold * (0.5 + (trust_outer if name.startswith("outer") else trust_inner))
 
         def plausible(steps: np.ndarray) -> np.ndarray:
             """Per step (H, 8): lips in their order (outer upper above inner upper, and so
@@ -466,7 +701,7 @@ class LipFeedback:
             u = u0 + steps
             tol = 0.05 * self.mns
             ordered = (u[:, 4] <= u[:, 6] + tol) & (u[:, 6] <= u[:, 7] + tol) & (u[:, 7] <= u[:, 5] + tol)
-            return ordered & (np.abs(steps).max(axis=1) <= p.max_correction * self.mns)
+            return ordered & (np.abs(steps).max(axis=1) <= reach)
 
         # 1. Which points are out: the fewest whose removal makes the rest agree with the
         #    model (a chi-square test of each hypothesis, exclusion_cost per point left
@@ -555,61 +790,229 @@ class LipFeedback:
 
     def check(self, image: np.ndarray, result: FrameResult, forced: tuple[str, ...] = ()) -> list[PointCheck]:
         """Check ``result`` against the model; correct its points in place. Returns the
-        per-point report (every control point, in POINT_NAMES order)."""
+        per-point report (every control point, in POINT_NAMES order), each with its reason.
+
+        A correction must be borne out by the evidence: it is kept only when it lies nearer
+        the model *and* nearer where the neighbouring frames put the point than the tracked
+        point does (the model's point with the offset the point had from it when last
+        trusted, at most ``trust_age`` frames ago), and when the pixels do not speak against
+        it (a corner moved off the lips, a mid-lip point cutting off a strip of lip);
+        otherwise the tracker's point stays. A lip part that shows no lip where it should
+        is occluded: its points are held where the previous frame had them (moved with the
+        head) until the lips show again."""
         p = self.params
         pose = head_pose(result.summary(), self.calibration)
         fit = self.fit(result, pose, forced)
         names = list(POINT_NAMES)
         model_frame = pose.from_neutral(np.array([[fit.predicted[n] for n in names]]))[0]
+        tracked_neutral = pose.to_neutral(np.array([[result.points[n] for n in names]], float))[0]
+        # The previous frame's final points, in the neutral frame: the neighbouring evidence.
+        previous = None
+        if self.previous is not None and 0 < result.frame - self.previous[0] <= p.max_gap:
+            previous = self.previous[1]
         # The face's own landmarks are evidence the model has to agree with: a model out of
         # register with the face (a head pose the similarity cannot follow, a turn, a bad
         # neutral) corrects nothing, and a corner is only replaced by one nearer the face's.
         prior = MouthPrior.from_landmarks(result.landmarks) if result.landmarks is not None else None
         off_face = prior is not None and prior.disagreement(dict(zip(names, model_frame, strict=True)))
+        hidden, evidence = self._occluded(image, result, pose, previous, fit.bad) if not forced else ({}, {})
         report = []
         weights = None
         for i, name in enumerate(names):
             distance, limit = fit.distance[name], fit.limits[name]
             check = PointCheck(name, distance, "kept", tuple(model_frame[i]))
-            if off_face:
-                if name in fit.bad:
-                    check.context = f"model off the face: {off_face}"
-            elif name in fit.bad and not _nearer_the_face(prior, name, model_frame[i], result.points[name]):
-                check.context = "the model's corner is further from the face's than the tracked one"
-            elif name in fit.bad:
-                check.tracked = result.points[name]
+            bad = name in fit.bad
+            verdict = f"{distance:.2f} MNS from the model ({'beyond' if bad else 'within'} {limit:.2f})"
+            if name in hidden:
+                check.action, check.tracked = "occluded", result.points[name]
+                held = pose.from_neutral(previous[i][None, None])[0, 0]
+                result.points[name] = (float(held[0]), float(held[1]))
+                check.reason = f"occluded: {hidden[name]}; held where frame {self.previous[0]} had it"
+            elif name not in self.checked and not forced:
+                check.reason = f"{verdict}; not corrected: {self.unchecked_reason}"
+            elif off_face:
+                check.reason = f"{verdict}; not corrected: the model is off the face ({off_face})"
+            elif not bad:
+                check.reason = verdict
+            elif not _nearer_the_face(prior, name, model_frame[i], result.points[name]):
+                check.reason = (
+                    f"{verdict}; kept: the model's corner is further from the face's than the tracked one"
+                )
+            else:
                 if weights is None:
                     values = self._weights(fit.u[None])[0].tolist()
                     weights = dict(zip(self.model.mapping.names, values, strict=True))
                 camera = FrameCamera(self.camera, pose)
                 check.context = self._context(image, result, name, camera, weights)
                 found = resegment(image, result, name, model_frame[i], check.context)
+                to_model = to_tracked = np.inf
                 if found is not None:
                     f = pose.to_neutral(found[None, None])[0, 0]
                     to_model = _distance(name, f, fit.predicted[name]) / self.mns
                     to_tracked = float(np.hypot(*(f - fit.measured[i]))) / self.mns
                 if found is not None and to_model <= p.agree * limit:
-                    check.action = "resegmented"
-                    result.points[name] = (float(found[0]), float(found[1]))
-                elif found is not None and to_tracked <= p.confirm and distance <= 1.5 * limit:
-                    pass  # the re-run confirms the tracker, not far off: the model is off here
+                    candidate, action, how = found, "resegmented", f"re-segmented ({check.context})"
+                elif found is not None and to_tracked <= p.confirm and distance <= 1.5 * limit and not forced:
+                    candidate, action = None, "kept"
+                    check.reason = (
+                        f"{verdict}; kept: the zoomed re-run ({check.context}) confirms the tracker"
+                    )
                 else:
-                    check.action = "replaced"
-                    result.points[name] = (float(model_frame[i, 0]), float(model_frame[i, 1]))
-                if check.action == "kept":
-                    check.tracked = None
+                    candidate, action, how = model_frame[i], "replaced", "replaced by the model's"
+                if candidate is not None:
+                    c = pose.to_neutral(np.asarray(candidate, float)[None, None])[0, 0]
+                    model_gain = _distance(name, c, fit.predicted[name]) < _distance(
+                        name, tracked_neutral[i], fit.predicted[name]
+                    )
+                    anchor = self._anchor(name, result.frame)
+                    if anchor is not None:
+                        # Where the neighbouring frames put the point now: the model's point
+                        # with the offset the trusted point had from it then (the mouth has
+                        # moved since, and the model with it).
+                        expected = fit.predicted[name] + anchor[1]
+                        to_prev = _distance(name, c, expected) / self.mns
+                        tracked_prev = _distance(name, tracked_neutral[i], expected) / self.mns
+                    if name.startswith("corner"):
+                        lip_lost = self._corner_off_lip(image, result, name, np.asarray(candidate, float))
+                    else:
+                        lip_lost = self._cuts_lips(image, result, name, np.asarray(candidate, float))
+                    if forced and name in forced:
+                        check.action, check.reason = action, f"{verdict}; {how}: asked for"
+                    elif not model_gain:
+                        check.reason = f"{verdict}; kept: {how} would lie no nearer the model"
+                    elif lip_lost:
+                        check.reason = f"{verdict}; kept: {how} goes against the pixels ({lip_lost})"
+                    elif anchor is None:
+                        check.reason = f"{verdict}; kept: no neighbouring frame to confirm the correction"
+                    elif to_prev >= tracked_prev:
+                        check.reason = (
+                            f"{verdict}; kept: {how} would lie further from frame {anchor[0]}'s point "
+                            f"({to_prev:.2f} against {tracked_prev:.2f} MNS)"
+                        )
+                    else:
+                        check.action = action
+                        check.reason = (
+                            f"{verdict}; {how}: nearer the model and frame {anchor[0]}'s point "
+                            f"({to_prev:.2f} against {tracked_prev:.2f} MNS)"
+                        )
+                    if check.action != "kept":
+                        check.tracked = result.points[name]
+                        result.points[name] = (float(candidate[0]), float(candidate[1]))
             report.append(check)
-        if any(c.action != "kept" for c in report[:2]):
+        if evidence:
+            for check in report:
+                part = PART_OF[check.point]
+                if part in evidence:
+                    check.reason += f"; lip evidence {evidence[part]:.2f} of the neutral's"
+        result.occluded = tuple(c.point for c in report if c.action == "occluded")
+        if any(c.action in ("resegmented", "replaced") for c in report[:2]):
             # A corner moved: the mid-lip points belong at the new middle of the mouth, where the
             # tracker puts it (moved by the head's turn: FrameResult.middle_shift).
             left, right = result.points["corner_left"][0], result.points["corner_right"][0]
             x_mid = 0.5 * (left + right) + result.middle_shift * (right - left)
             for check, curve in zip(report[2:], _curves(result), strict=True):
+                if check.action == "occluded":
+                    continue  # held where it was
                 x, y = result.points[check.point]
                 if check.action == "kept":
                     y = float(np.interp(x_mid, curve[:, 0], curve[:, 1]))
                 result.points[check.point] = (float(x_mid), y)
+        if not forced:
+            final = pose.to_neutral(np.array([[result.points[n] for n in names]], float))[0]
+            self.previous = (result.frame, final)
+            for i, check in enumerate(report):
+                self.held[check.point] = (
+                    self.held.get(check.point, 0) + 1 if check.action == "occluded" else 0
+                )
+                # The last place the point was trusted: the model agreed well (a point just
+                # inside the limit may already carry a failure's pull), or it was corrected.
+                if check.action in ("resegmented", "replaced") or (
+                    check.action == "kept"
+                    and fit.distance[check.point] <= p.trusted * fit.limits[check.point]
+                ):
+                    self.trusted[check.point] = (result.frame, final[i] - fit.predicted[check.point])
         return report
+
+    def _cuts_lips(self, image, result, name: str, candidate: np.ndarray) -> str:
+        """Why moving mid-lip point ``name`` to ``candidate`` goes against the pixels (empty:
+        it does not): the strip it would add to its lip must show lips, and the strip it
+        would take off must not (a pale or glossy part of a lip is still lip)."""
+        if self.evidence is None:
+            return ""
+        y_from, y_to = result.points[name][1], float(candidate[1])
+        if abs(y_to - y_from) < 1.0:
+            return ""
+        share = self.evidence.strip(image, result.points, name, (y_from, y_to))
+        if not np.isfinite(share):
+            return ""
+        # Outer points bound their lip from outside (upper: above), inner ones from inside.
+        lip_side = {"outer_upper": 1, "inner_upper": -1, "outer_lower": -1, "inner_lower": 1}[name]
+        grows = (y_to - y_from) * lip_side < 0  # the move adds the strip to the lip
+        lip = share >= STRIP_EVIDENCE
+        if not grows and lip:
+            return f"it would cut off a strip of lip ({share:.2f} of the lip evidence)"
+        return ""
+
+    def _corner_off_lip(self, image, result, name: str, corner: np.ndarray) -> str:
+        """Why a corrected corner would lie off the lips (empty: it would not): the lip
+        evidence just inside it, against the tracked corner's (a model's corner pushed out
+        onto the cheek has skin there)."""
+        if self.evidence is None:
+            return ""
+        k = PARTS.index(PART_OF[name])
+        moved = dict(result.points)
+        moved[name] = (float(corner[0]), float(corner[1]))
+        now, then = self.evidence.measure(image, moved), self.evidence.measure(image, result.points)
+        if now is None or then is None or not np.isfinite(then[k]):
+            return ""
+        if not np.isfinite(now[k]) or now[k] < CORNER_EVIDENCE * then[k]:
+            return f"lip evidence {now[k]:.2f} inside it against {then[k]:.2f}"
+        return ""
+
+    def _anchor(self, name: str, frame: int) -> tuple[int, np.ndarray] | None:
+        """When ``name`` was last trusted and its offset then from the model's point (frame,
+        neutral-frame pixels), if recently enough to say where it should be now: the
+        neighbouring evidence a correction must agree with. (Not simply the previous frame:
+        after a failure began, the previous frames carry the same error.)"""
+        trusted = self.trusted.get(name)
+        if trusted is None or not 0 <= frame - trusted[0] <= self.params.trust_age:
+            return None
+        return trusted
+
+    def _occluded(self, image, result, pose, previous, bad) -> tuple[dict[str, str], dict[str, float]]:
+        """The points whose lip part shows no lips (name -> why), and each part's lip
+        evidence (part -> fraction of the neutral's). A part is hidden only when the lips
+        are missing both where the tracker and where the previous frame put them (so a
+        mouth that moved while hidden is found again as soon as it shows), and it becomes
+        hidden only when the model also disagrees with one of its tracked points (``bad``):
+        lips that look pale for a frame but are tracked where the model expects them are
+        no occlusion. At most max_hold frames in a row."""
+        if self.evidence is None or previous is None:
+            return {}, {}
+        if not bad and not any(self.held.values()):
+            return {}, {}  # nothing can become or stay hidden: not measured (it costs a millisecond)
+        tracked = self.evidence.measure(image, result.points)
+        held_points = pose.from_neutral(previous[None])[0]
+        held = self.evidence.measure(image, dict(zip(POINT_NAMES, held_points, strict=True)))
+        if tracked is None or held is None:
+            return {}, {}
+        both = np.fmax(tracked, held)
+        evidence = {part: float(both[k]) for k, part in enumerate(PARTS) if np.isfinite(both[k])}
+        hidden = {}
+        for part, value in evidence.items():
+            names = [n for n in POINT_NAMES if PART_OF[n] == part]
+            if value >= self.params.occluded_evidence:
+                self.spent.discard(part)  # the lips show: a later occluder may be held again
+                continue
+            going_on = any(self.held.get(n, 0) > 0 for n in names)
+            if part in self.spent or not (going_on or any(n in bad for n in names)):
+                continue
+            if any(self.held.get(n, 0) >= self.params.max_hold for n in names):
+                self.spent.add(part)
+                continue
+            for name in names:
+                hidden[name] = f"the {part} shows {value:.2f} of its neutral lip evidence"
+        return hidden, evidence
 
     def _context(self, image, result, name, camera: FrameCamera, weights) -> str:
         """What is at a bad point: the model's part under it (ray cast) and the pixels."""
@@ -630,9 +1033,12 @@ class LipFeedback:
         dark = top < 0.35 * float(np.median(image[int(y)].max(axis=1)))
         if name.startswith("corner"):
             return "beard" if dark.mean() > 0.2 else "plain"
+        on_lip = part == "lips" or (part is None and not name.startswith("inner"))
+        if not on_lip and bright.mean() > 0.05:
+            # Bright at an inner point, where the model has teeth or the mouth: teeth. (Where
+            # the model has lip, the bright spot is on the lip: a highlight, below.)
+            return "teeth"
         if part in ("teeth", "cavity") or name.startswith("inner"):
-            if bright.mean() > 0.05:
-                return "teeth"
             if dark.mean() > 0.2:
                 return "dark_gap"
         if bright.mean() > 0.02:
@@ -833,6 +1239,8 @@ class FeedbackLoop:
             }
             out["calibration_frames"] = list(self.feedback.calibration.frames)
             out["checked_points"] = list(self.feedback.checked)
+            out["confidence"] = round(self.feedback.confidence, 3)
+            out["occlusion_judged"] = self.feedback.evidence is not None
         notes = ([self.note] if self.note else []) + (self.feedback.notes if self.feedback else [])
         if notes:
             out["notes"] = notes
@@ -858,9 +1266,21 @@ class FeedbackLoop:
         except CalibrationError as exc:
             self.note = f"feedback off until a neutral is seen: {exc}"
             return waiting
-        used = [r for r in tracked if calibration.frames[0] <= r.frame <= calibration.frames[1]]
+        used = [
+            (i, r)
+            for i, r in waiting
+            if r.tracked and calibration.frames[0] <= r.frame <= calibration.frames[1]
+        ]
         self.feedback = LipFeedback(
-            self.model, calibration, used, self.width, self.height, self.params, self.mirrored, self.caster
+            self.model,
+            calibration,
+            [r for _, r in used],
+            self.width,
+            self.height,
+            self.params,
+            self.mirrored,
+            self.caster,
+            images=[i for i, _ in used],
         )
         for image, result in waiting:
             self.apply(image, result)

@@ -40,7 +40,7 @@ import numpy as np
 from .calibration import head_pose
 from .dynamics import DynamicsParams, StreamFilter
 from .fapfile import FAP_COUNT, FapStream
-from .faps import FAP_NUMBERS, points_to_faps
+from .faps import FAP_NUMBERS, fap_columns, points_to_faps
 from .feedback import ACTIONS
 from .tracker import POINT_NAMES
 
@@ -153,11 +153,16 @@ class Animator:
         return points_to_faps(result.points, calibration, pose, self.mirrored)
 
     def __call__(self, result, calibration) -> tuple[dict[int, float], dict | None]:
-        """The frame's filtered FAPs (a lost frame holds the last pose), and its raw ones."""
+        """The frame's filtered FAPs (a lost frame holds the last pose, and so do the FAPs
+        of points the loop found occluded), and its raw ones."""
         raw = None
         if result.tracked and calibration is not None:
             raw = self.raw(result, calibration)
-            values = self.filter(np.array([raw[n] for n in FAP_NUMBERS]))
+            measured = np.array([raw[n] for n in FAP_NUMBERS])
+            if result.occluded:
+                held = fap_columns(tuple(result.occluded), self.mirrored)
+                measured[held] = [self.last[FAP_NUMBERS[c]] for c in held]
+            values = self.filter(measured)
             self.last = dict(zip(FAP_NUMBERS, values.tolist(), strict=True))
         return self.last, raw
 

@@ -14,6 +14,8 @@ OUTER_COLOUR = (0, 255, 0)
 INNER_COLOUR = (0, 220, 255)
 POINT_COLOUR = (0, 0, 255)
 CORRECTED_COLOUR = (255, 0, 255)
+OCCLUDED_COLOUR = (170, 170, 170)  # points the loop holds: the lips are hidden there
+MODEL_COLOUR = (0, 150, 255)  # the loop's model, where it puts each point
 FACE_COLOUR = (200, 200, 200)
 LANDMARK_COLOUR = (255, 255, 0)  # the face detector's eyes, nose tip and mouth corners
 CLASS_COLOURS = {LIPS: (60, 40, 200), FACE: (140, 190, 230), BACKGROUND: (90, 60, 30)}
@@ -36,10 +38,12 @@ def draw_result(
     result: FrameResult,
     corrected: set[str] | None = None,
     view: tuple[float, float, float] | None = None,
+    model: bool = False,
 ) -> np.ndarray:
     """A copy of ``image`` with the face box, lip box, contours and control points drawn;
     points the feedback loop corrected (``corrected``) in magenta, with a ring where the
-    tracker had them. ``view`` (x0, y0, scale): ``image`` is the frame's part from (x0, y0)
+    tracker had them; points it holds as occluded as grey rings; with ``model``, the loop's
+    model points as orange diamonds. ``view`` (x0, y0, scale): ``image`` is the frame's part from (x0, y0)
     enlarged by ``scale`` (see mouth_closeup), and everything is drawn at its place there."""
     out = image.copy()
     thick = max(1, round(min(out.shape[:2]) / 300))
@@ -78,7 +82,17 @@ def draw_result(
             a, b = at(check.tracked)[0, 0], at(result.points[check.point])[0, 0]
             cv2.line(out, a, b, CORRECTED_COLOUR, 1, cv2.LINE_AA, _SHIFT)
             cv2.circle(out, a, (thick + 1) << _SHIFT, CORRECTED_COLOUR, 1, cv2.LINE_AA, _SHIFT)
+    if model:
+        for check in result.feedback or ():
+            x, y = at(check.model)[0, 0] >> _SHIFT
+            cv2.drawMarker(
+                out, (int(x), int(y)), MODEL_COLOUR, cv2.MARKER_DIAMOND, 4 * thick + 4, 1, cv2.LINE_AA
+            )
+    hidden = set(result.occluded)
     for name, xy in result.points.items():
+        if name in hidden:
+            cv2.circle(out, at(xy)[0, 0], (thick + 2) << _SHIFT, OCCLUDED_COLOUR, thick, cv2.LINE_AA, _SHIFT)
+            continue
         colour = CORRECTED_COLOUR if name in corrected else POINT_COLOUR
         cv2.circle(out, at(xy)[0, 0], (thick + 1) << _SHIFT, colour, -1, cv2.LINE_AA, _SHIFT)
     return out
@@ -90,6 +104,7 @@ def mouth_closeup(
     truth: dict[str, tuple[float, float]] | None = None,
     corrected: set[str] | None = None,
     height: int = 200,
+    model: bool = False,
 ) -> np.ndarray:
     """The mouth enlarged to ``height`` pixels with the result drawn on it (thin lines on the
     enlarged picture, not an enlarged drawing), and ``truth`` points (name -> (x, y), frame
@@ -110,7 +125,7 @@ def mouth_closeup(
     to_picture = np.array([[scale, 0.0, (0.5 - ox) * scale - 0.5], [0.0, scale, (0.5 - oy) * scale - 0.5]])
     size = (round(2 * half_w * scale), height)
     pic = cv2.warpAffine(image, to_picture, size, flags=cv2.INTER_CUBIC, borderValue=(40, 40, 40))
-    out = draw_result(pic, result, corrected, view=(ox, oy, scale))
+    out = draw_result(pic, result, corrected, view=(ox, oy, scale), model=model)
     for x, y in (truth or {}).values():
         u, v = to_picture @ (x, y, 1.0)
         cv2.drawMarker(out, (round(u), round(v)), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 12, 1)

@@ -174,6 +174,9 @@ class FrameResult:
     #: Where the lips' middle lies from the corners' midpoint, a fraction of the mouth's width
     #: along it (the head's turn: see middle_shift), for whoever moves the corners afterwards.
     middle_shift: float = 0.0
+    #: Control points the feedback loop found hidden (no lip evidence where the model puts
+    #: lips: a hand, a finger, a microphone): their places are the model's, held.
+    occluded: tuple[str, ...] = ()
 
     @property
     def tracked(self) -> bool:
@@ -218,6 +221,8 @@ class FrameResult:
         out["outer"] = [[r(x), r(y)] for x, y in self.outer]
         out["inner"] = [[r(x), r(y)] for x, y in self.inner]
         out["bbox"] = [r(v) for v in self.bbox]
+        if self.occluded:
+            out["occluded"] = list(self.occluded)
         if self.feedback is not None:
             out["feedback"] = [c.to_json() for c in self.feedback]
         return out

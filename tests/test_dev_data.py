@@ -70,16 +70,22 @@ def test_the_dev_photos_faces_nobody_tuned_on(dev_data):
     assert np.mean(errors > 25.0) < 0.06
 
 
-@pytest.mark.parametrize("clip", (*GRID, "tpsmm_driving.mp4"))
+@pytest.mark.parametrize(
+    "clip",
+    (*GRID, "tpsmm_driving.mp4", "clips/sadtalker_RD_Radio34_000.mp4", "clips/styleheat_demo_video.mp4"),
+)
 def test_the_feedback_loop_never_makes_a_dev_clip_worse(dev_data, clip):
-    """As `liptrack track` runs it (the loop on), against the chain alone: a clip whose neutral
-    is no model of the speaker's lips must be left as the chain tracked it."""
+    """As `liptrack track` runs it (the loop on), against the chain alone, the median error of
+    the frames within 0.2 % of the mouth width (issue 19's bound; the two clips from clips/ were
+    made worse by 0.5 and 0.1 before corrections had to be borne out by the neighbouring frames):
+    a clip whose neutral is no model of the speaker's lips must be left as the chain tracked it."""
     from liptrack.session import track_footage
 
-    reference = json.loads((dev_data / "reference" / (clip.split(".")[0] + ".dlib68.json")).read_text())
+    video = dev_data / clip
+    reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
 
     def median(**kw):
-        doc = track_footage(open_footage(dev_data / clip), animation=None, **kw).document
+        doc = track_footage(open_footage(video), animation=None, **kw).document
         return float(np.nanmedian(compare_tracks(doc, reference)["errors"]))
 
-    assert median() <= median(feedback=None) + 0.3
+    assert median() <= median(feedback=None) + 0.2

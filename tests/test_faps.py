@@ -12,7 +12,7 @@ from liptrack.calibration import (
     head_pose,
     neutral_settled,
 )
-from liptrack.dynamics import DynamicsParams, filter_channels
+from liptrack.dynamics import DynamicsParams, fill_gaps, filter_channels
 from liptrack.faps import FAP_NUMBERS, add_faps, points_to_faps
 
 NEUTRAL = {
@@ -205,3 +205,29 @@ def test_the_faps_start_from_the_feedback_loops_neutral():
     assert doc["calibration"]["frames"] == [8, 11]
     add_faps(doc, frame_range=(4, 7))
     assert doc["calibration"]["frames"] == [4, 7]
+
+
+def test_the_faps_of_occluded_points_are_bridged_not_measured():
+    """Points the loop held as occluded were not seen: their FAPs are left out of the raw
+    values and filled from the frames around (the others are measured as usual)."""
+    frames = [frame(i) for i in range(5)]
+    frames += [frame(5 + i, moved(outer_lower=(0, 2 * i), inner_lower=(0, 2 * i))) for i in range(10)]
+    for f in frames[8:11]:
+        f["occluded"] = ["outer_lower", "inner_lower"]
+        f["points"] = dict(frames[7]["points"])  # held where frame 7 had them
+    doc = {"format": "liptrack.track/1", "fps": 25.0, "frames": frames}
+    add_faps(doc, dynamics=DynamicsParams(time_constant=0.0))
+    assert "52" not in frames[9]["faps_raw"] and "4" in frames[9]["faps_raw"]
+    assert "52" in frames[7]["faps_raw"] and "52" in frames[11]["faps_raw"]
+    # Bridged between frames 7 and 11, not held at frame 7's value.
+    opening = [frames[i]["faps"]["52"] for i in range(7, 12)]
+    assert all(a > b for a, b in zip(opening, opening[1:], strict=False)), opening
+
+
+def test_fill_gaps_per_channel():
+    values = np.array([[0.0, 0.0], [np.nan, 1.0], [2.0, np.nan], [3.0, 3.0]])
+    known = np.isfinite(values)
+    np.testing.assert_allclose(fill_gaps(values, known), [[0, 0], [1, 1], [2, 2], [3, 3]])
+    np.testing.assert_allclose(
+        fill_gaps(values, np.array([True, False, False, True])), [[0, 0], [1, 1], [2, 2], [3, 3]]
+    )

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from liptrack.camera import align_camera
-from liptrack.feedback import FeedbackLoop, FeedbackParams
+from liptrack.feedback import ACTIONS, FeedbackLoop, FeedbackParams, LipFeedback
 from liptrack.footage import open_footage
+from liptrack.injected import KINDS, paint, window
 from liptrack.lipmodel import CURVES, SAMPLES, LipModel, MeshCaster
 from liptrack.metrics import point_errors
 from liptrack.rig import Rig, load_rig
@@ -195,7 +196,7 @@ def test_a_model_off_the_face_corrects_nothing(checked):
     pushed = bad.points["outer_lower"]
     report = {c.point: c for c in loop.feedback.check(images[frame], bad)}
     assert all(c.action == "kept" for c in report.values())
-    assert report["outer_lower"].context.startswith("model off the face")
+    assert "the model is off the face" in report["outer_lower"].reason
     assert bad.points["outer_lower"] == pushed
     # A corner pushed out, with the face's detected corner put beyond it: the model's corner,
     # further from the face's than the tracked one, does not replace it.
@@ -206,7 +207,7 @@ def test_a_model_off_the_face_corrects_nothing(checked):
     bad.landmarks[4] = (x + 0.35 * width, y)
     report = {c.point: c for c in loop.feedback.check(images[frame], bad)}
     assert report["corner_right"].action == "kept"
-    assert "further from the face's" in (report["corner_right"].context or "")
+    assert "further from the face's" in report["corner_right"].reason
 
 
 def _inner_on_outer(result, lip: str):
@@ -291,7 +292,7 @@ def test_corrected_frames_in_the_track_file(rendered, tmp_path):
     for f in on["frames"]:
         assert [c["point"] for c in f["feedback"]] == list(POINT_NAMES)
         for c in f["feedback"]:
-            assert c["action"] in ("kept", "resegmented", "replaced") and c["distance_mns"] >= 0
+            assert c["action"] in ACTIONS and c["distance_mns"] >= 0 and c["reason"]
             assert ("tracked" in c) == (c["action"] != "kept")
 
     # The loop brings the lower lip back: less error than without it.
@@ -329,3 +330,130 @@ def test_injected_failures_land_on_the_mouth(rig):
         np.testing.assert_array_equal(inject_failure(image, frame, name, 3), image)  # not in the neutral
     with pytest.raises(ValueError, match="unknown failure"):
         inject_failure(image, frame, "rain", 20)
+
+
+# -- the loop on real footage: failures painted where the lips are -----------------------
+
+
+def _loop_run(video, kind=None, reference=None):
+    """``video`` tracked (a painted ``kind`` where ``reference`` puts the lips) through the
+    loop: (results, loop)."""
+    footage = open_footage(video)
+    tracker = Tracker(fps=footage.fps)
+    loop = FeedbackLoop(footage.width, footage.height)
+    out = []
+    for frame in footage:
+        image = frame.image
+        if kind is not None:
+            image = paint(image, reference.get(frame.index, {}), kind, frame.index, footage.frame_count)
+        out += [r for _, r in loop.push(image, tracker.track(image, frame.index, frame.time))]
+    out += [r for _, r in loop.finish()]
+    return out, loop
+
+
+@pytest.fixture(scope="module")
+def carphone_runs(carphone):
+    """The carphone clip through the loop clean, and with a finger over the upper lip and a
+    hand crossing the mouth painted where the clean run's own track puts the lips."""
+    clean, loop = _loop_run(carphone)
+    reference = {r.frame: r.summary() for r in clean if r.tracked}
+    runs = {"clean": (clean, loop)}
+    for kind in ("lip_occlusion", "hand"):
+        runs[kind] = _loop_run(carphone, kind, reference)
+    return runs
+
+
+def test_painted_failures_land_where_the_reference_puts_the_lips(carphone):
+    footage = open_footage(carphone)
+    frame = next(iter(footage))
+    result = Tracker(fps=footage.fps).track(frame.image, 0, 0.0)
+    reference = result.summary()
+    x0, y0, x1, y1 = result.bbox
+    frames = 120
+    for kind in KINDS:
+        first, last = window(kind, frames)
+        assert 0 < first < last <= frames, kind
+        np.testing.assert_array_equal(paint(frame.image, reference, kind, first - 1, frames), frame.image)
+        middle = (first + last) // 2  # the hand crosses the mouth: over it half way
+        painted = paint(frame.image, reference, kind, middle, frames)
+        changed = np.abs(painted.astype(int) - frame.image).sum(axis=2) > 12
+        if kind == "teeth_gap":  # only in an open mouth
+            assert not changed.any()
+            p = dict(reference["points"])
+            p["inner_lower"] = (p["inner_lower"][0], p["inner_upper"][1] + 6)
+            painted = paint(frame.image, {"points": p}, kind, middle, frames)
+            changed = np.abs(painted.astype(int) - frame.image).sum(axis=2) > 12
+        assert changed.sum() > 10, kind
+        if kind in ("lighting", "jpeg"):
+            continue  # the whole frame
+        ys, xs = np.nonzero(changed)
+        margin = 0.6 * (x1 - x0)
+        assert x0 - margin <= xs.mean() <= x1 + margin and y0 - margin <= ys.mean() <= y1 + margin, kind
+    with pytest.raises(ValueError, match="unknown failure"):
+        paint(frame.image, reference, "smudge", 50, frames)
+
+
+def test_every_point_of_every_checked_frame_says_why(carphone_runs):
+    results, loop = carphone_runs["clean"]
+    checked = [r for r in results if r.feedback is not None]
+    assert len(checked) > 0.8 * len(results)
+    for r in checked:
+        assert [c.point for c in r.feedback] == list(POINT_NAMES)
+        for c in r.feedback:
+            assert c.action in ACTIONS and c.reason, (r.frame, c)
+            doc = c.to_json()
+            assert doc["reason"] == c.reason and doc["action"] == c.action
+            if c.action in ("resegmented", "replaced"):
+                # Borne out by the evidence: nearer the model and the previous frame.
+                assert "nearer the model and frame" in c.reason, c.reason
+    described = loop.describe()
+    assert 0.0 <= described["confidence"] <= 1.0 and described["occlusion_judged"]
+
+
+def test_a_hidden_lip_is_occluded_held_and_tracked_again(carphone_runs):
+    clean_occluded = {r.frame for r in carphone_runs["clean"][0] if r.occluded}
+    assert len(clean_occluded) <= 0.05 * len(carphone_runs["clean"][0])  # clean lips are seen
+    for kind in ("lip_occlusion", "hand"):
+        results, _ = carphone_runs[kind]
+        first, last = window(kind, 120)
+        occluded = [r for r in results if r.occluded]
+        inside = [r for r in occluded if first <= r.frame < last]
+        assert inside, kind
+        # Resumed when the lips show again: none after the painting but where the clean run had some.
+        stray = {r.frame for r in occluded} - set(range(first, last + 2)) - clean_occluded
+        assert not stray, (kind, sorted(stray))
+        by_frame = {r.frame: r for r in results}
+        for r in inside:
+            checks = {c.point: c for c in r.feedback}
+            doc = r.to_json()
+            assert doc["occluded"] == list(r.occluded)
+            for name in r.occluded:
+                assert checks[name].action == "occluded" and checks[name].tracked is not None
+                assert "occluded" in checks[name].reason
+                if kind == "lip_occlusion":
+                    assert name in ("outer_upper", "inner_upper", "corner_left", "corner_right"), name
+            previous = by_frame.get(r.frame - 1)
+            if previous is not None and previous.face_geometry == r.face_geometry:
+                for name in r.occluded:  # held where the previous frame had it (the head still)
+                    np.testing.assert_allclose(r.points[name], previous.points[name], atol=1e-6)
+
+
+def test_a_speaker_model_from_a_scattered_neutral_corrects_nothing(carphone_runs):
+    """A neutral whose frames disagree (a mouth that moved while calibrating) is a model the
+    loop cannot trust: its confidence falls below the least, and no point is corrected."""
+    results, loop = carphone_runs["clean"]
+    feedback = loop.feedback
+    first, last = feedback.calibration.frames
+    neutral = [copy.deepcopy(r) for r in results if first <= r.frame <= last and r.tracked]
+    assert len(neutral) >= 3
+    rng = np.random.default_rng(1)
+    for r in neutral:
+        r.points = {n: tuple(np.add(xy, rng.normal(0, 0.5 * feedback.mns, 2))) for n, xy in r.points.items()}
+    unsure = LipFeedback(
+        feedback.model, feedback.calibration, neutral, 176, 144, feedback.params, caster=feedback.caster
+    )
+    assert unsure.confidence < feedback.params.min_confidence <= feedback.confidence
+    assert unsure.checked == [] and any("confidence" in n for n in unsure.notes)
+    frame = copy.deepcopy(results[60])
+    frame.points["outer_lower"] = (frame.points["outer_lower"][0], frame.points["outer_lower"][1] + 6)
+    assert all(c.action == "kept" for c in unsure.check(np.zeros((144, 176, 3), np.uint8), frame))

@@ -239,3 +239,28 @@ def test_a_late_receiver_numbers_frames_by_the_stream_clock():
     assert take.unwrap(904, arrived=200.0) == 5000
     take.highest = 5000
     assert take.unwrap(5001 & 0xFFF) == 5001 and take.unwrap(4095) == 4095  # a late one from before
+
+
+def test_occluded_points_travel_and_hold_their_faps(carphone):
+    """An ANSWER carries the loop's "occluded" action, and the streamed FAPs of points the
+    loop holds as occluded stay where they were (the filter sees no new measurement)."""
+    from liptrack.calibration import calibrate
+    from liptrack.live import Animator
+    from liptrack.tracker import Tracker
+
+    points = [("inner_upper", "occluded", 10.5, 20.25)]
+    assert decode_answer(encode_answer(7, 42, points, {}))[2] == points
+    footage = open_footage(carphone)
+    tracker = Tracker(fps=footage.fps)
+    results = [tracker.track(f.image, f.index, f.time) for f in footage]
+    calibration = calibrate([r.summary() for r in results[:20]])
+    animator = Animator(footage.fps)
+    for r in results[:40]:
+        animator(r, calibration)
+    before = dict(animator.last)
+    hidden = results[40]
+    hidden.points["outer_lower"] = (hidden.points["outer_lower"][0], hidden.points["outer_lower"][1] + 8)
+    hidden.occluded = ("outer_lower", "inner_lower")
+    after, raw = animator(hidden, calibration)
+    assert raw[52] < before[52] - 100  # the held point would open the jaw a lot ...
+    assert abs(after[52] - before[52]) < 10  # ... but its FAP holds (the filter coasting a little)

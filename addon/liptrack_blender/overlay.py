@@ -1,5 +1,6 @@
 """Contours and control points over the footage in the Clip Editor (gpu module); points the
-feedback loop corrected in magenta. Registered only with a screen: in background mode
+feedback loop corrected in magenta, points it holds as occluded (the lips hidden there) in
+grey. Registered only with a screen: in background mode
 there is nothing to draw on and GPU drawing raises."""
 
 import bpy
@@ -8,7 +9,7 @@ _handle = None
 _cache: dict = {}  # clip name -> (text length, frames by footage index)
 
 COLOURS = {"outer": (0.0, 1.0, 0.0, 1.0), "inner": (1.0, 0.86, 0.0, 1.0)}
-POINT, CORRECTED = (1.0, 0.0, 0.0, 1.0), (1.0, 0.0, 1.0, 1.0)
+POINT, CORRECTED, OCCLUDED = (1.0, 0.0, 0.0, 1.0), (1.0, 0.0, 1.0, 1.0), (0.67, 0.67, 0.67, 1.0)
 
 
 def _frames(clip):
@@ -59,11 +60,13 @@ def _draw():
         batch = batch_for_shader(shader, "LINE_STRIP", {"pos": pts})
         shader.uniform_float("color", COLOURS[name])
         batch.draw(shader)
-    corrected = {c["point"] for c in frame.get("feedback", []) if c["action"] != "kept"}
+    occluded = set(frame.get("occluded", []))
+    corrected = {c["point"] for c in frame.get("feedback", []) if c["action"] != "kept"} - occluded
     gpu.state.point_size_set(7.0)
     for colour, names in (
-        (POINT, [n for n in frame["points"] if n not in corrected]),
+        (POINT, [n for n in frame["points"] if n not in corrected | occluded]),
         (CORRECTED, corrected),
+        (OCCLUDED, occluded),
     ):
         if names:
             batch = batch_for_shader(
