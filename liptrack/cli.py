@@ -184,9 +184,12 @@ def cmd_bake(args) -> int:
 def _address(text: str, default_port: int) -> tuple[str, int]:
     host, _, port = text.rpartition(":") if ":" in text else (text, "", str(default_port))
     try:
-        return host or "127.0.0.1", int(port)
+        port = int(port)
     except ValueError:
         raise UsageError(f"{text!r}: expected HOST:PORT, e.g. 127.0.0.1:{default_port}") from None
+    if not 0 < port < 65536:
+        raise UsageError(f"{text!r}: the port must be 1..65535")
+    return host or "127.0.0.1", port
 
 
 def cmd_live(args) -> int:
@@ -197,7 +200,9 @@ def cmd_live(args) -> int:
 
     if (args.camera is None) == (args.video is None):
         raise UsageError("give --camera N or --video FILE")
-    address = _address(args.to, LIVE_PORT)
+    from .live import resolve
+
+    address = resolve(_address(args.to, LIVE_PORT))  # an unknown host fails here, before any work
     frames = CameraFrames(args.camera) if args.camera is not None else open_footage(args.video)
     animation = _animation(args)
     stats = send(
@@ -225,6 +230,8 @@ def cmd_receive(args) -> int:
 
     from .live import Receiver, receive, write_takes
 
+    if not 0 <= args.port < 65536:
+        raise UsageError(f"--port {args.port}: the port must be 0..65535 (0: any free one)")
     for path in (args.out, args.usd):
         if path:
             check_writable(path)
@@ -237,9 +244,13 @@ def cmd_receive(args) -> int:
         print(
             f"  take {take.session:08x}: {len(take.frames)} frames (up to #{take.highest}), "
             f"{take.duplicates} duplicates, {len(take.corrected)} corrected by ROI answers, "
+            f"from {take.address[0]}:{take.address[1]}, "
             f"latency {np.median(latency):.1f} ms median",
             file=sys.stderr,
         )
+    if receiver.dropped:
+        reasons = ", ".join(f"{n} {why}" for why, n in receiver.dropped.most_common(3))
+        print(f"  dropped {sum(receiver.dropped.values())} packets ({reasons})", file=sys.stderr)
     for path in written:
         print(f"  wrote {path}", file=sys.stderr)
     return 0

@@ -24,8 +24,9 @@ After the neutral frames have calibrated the face, each tracked frame goes throu
    taken when it agrees with the model, the tracked point kept when the re-run
    confirms it, and otherwise the model's point is taken. One pass, no iteration.
 5. **Evidence**: the correction is kept only when it agrees better than the tracked
-   point with the model and with the neighbouring frames, and the pixels (this speaker's
-   lip and skin hues, LipEvidence) do not speak against it; else the tracked point stays.
+   point with the model and with the neighbouring frames, and (for a corner) the pixels
+   (this speaker's lip and skin hues, LipEvidence) do not speak against it; else the
+   tracked point stays.
 6. **Occlusion**: a lip part showing no lips where both the tracker and the previous
    frame put it is hidden: its points are held, marked ``occluded``, until it shows.
 7. **Confidence**: how far the neutral can be trusted scales the threshold and the reach
@@ -183,9 +184,6 @@ OPEN_NEUTRAL = 0.7
 #: just inside it.
 CORNER_EVIDENCE = 0.7
 
-#: A strip across the mouth with at least this share of the lips' evidence is lip.
-STRIP_EVIDENCE = 0.5
-
 #: A lip part is judged only when at least this share of its pixels is reddish (lip or skin).
 MIN_SEEN = 0.25
 
@@ -201,11 +199,8 @@ PART_OF = {
 }
 
 
-def _part_hues(
-    image: np.ndarray, points: dict, strips: tuple[tuple[float, float], ...] = ()
-) -> tuple[list[np.ndarray], np.ndarray] | None:
-    """LUX hues of the lip parts (PARTS order) where ``points`` put them, then of the
-    horizontal ``strips`` (first, last row) across the mouth's middle, and of the skin
+def _part_hues(image: np.ndarray, points: dict) -> tuple[list[np.ndarray], np.ndarray] | None:
+    """LUX hues of the lip parts (PARTS order) where ``points`` put them, and of the skin
     beside the mouth (both cheeks); None for a mouth too small to tell."""
     p = {k: np.asarray(v, float) for k, v in points.items()}
     left, right = p["corner_left"], p["corner_right"]
@@ -213,7 +208,7 @@ def _part_hues(
     if not np.isfinite(width) or width < 6.0:
         return None
     h, w = image.shape[:2]
-    ys = [v[1] for v in p.values()] + [y for strip in strips for y in strip]
+    ys = [v[1] for v in p.values()]
     x0, x1 = (
         int(max(0, min(left[0], right[0]) - 0.6 * width)),
         int(min(w, max(left[0], right[0]) + 0.6 * width)),
@@ -242,7 +237,6 @@ def _part_hues(
         band(p["inner_lower"][1], p["outer_lower"][1]),
         box(left[0] + 0.04 * width, left[0] + 0.18 * width, left[1] - ry, left[1] + ry),
         box(right[0] - 0.18 * width, right[0] - 0.04 * width, right[1] - ry, right[1] + ry),
-        *(band(*strip) for strip in strips),
     ]
     cheeks = [
         box(
@@ -309,16 +303,6 @@ class LipEvidence:
             if seen.size >= max(3, MIN_SEEN * part.size):
                 out[k] = float((seen < split).mean())
         return out
-
-    def strip(self, image: np.ndarray, points: dict, name: str, rows: tuple[float, float]) -> float:
-        """The lip evidence (against the neutral's, of ``name``'s lip) of the strip of rows
-        ``rows`` across the mouth's middle; NaN where it cannot tell."""
-        measured = _part_hues(image, points, (rows,))
-        if measured is None:
-            return float("nan")
-        parts, skin = measured
-        share = self._shares(parts[-1:], skin)[0]
-        return float(share / self.neutral_share[PARTS.index(PART_OF[name])])
 
     def measure(self, image: np.ndarray, points: dict) -> np.ndarray | None:
         """Each part's share of lip pixels against the neutral's (NaN: not judged)."""
@@ -795,8 +779,8 @@ class LipFeedback:
         A correction must be borne out by the evidence: it is kept only when it lies nearer
         the model *and* nearer where the neighbouring frames put the point than the tracked
         point does (the model's point with the offset the point had from it when last
-        trusted, at most ``trust_age`` frames ago), and when the pixels do not speak against
-        it (a corner moved off the lips, a mid-lip point cutting off a strip of lip);
+        trusted, at most ``trust_age`` frames ago), and, for a corner, when the pixels do not
+        speak against it (a corner moved off the lips);
         otherwise the tracker's point stays. A lip part that shows no lip where it should
         is occluded: its points are held where the previous frame had them (moved with the
         head) until the lips show again."""
@@ -872,10 +856,9 @@ class LipFeedback:
                         expected = fit.predicted[name] + anchor[1]
                         to_prev = _distance(name, c, expected) / self.mns
                         tracked_prev = _distance(name, tracked_neutral[i], expected) / self.mns
-                    if name.startswith("corner"):
-                        lip_lost = self._corner_off_lip(image, result, name, np.asarray(candidate, float))
-                    else:
-                        lip_lost = self._cuts_lips(image, result, name, np.asarray(candidate, float))
+                    lip_lost = name.startswith("corner") and self._corner_off_lip(
+                        image, result, name, np.asarray(candidate, float)
+                    )
                     if forced and name in forced:
                         check.action, check.reason = action, f"{verdict}; {how}: asked for"
                     elif not model_gain:
@@ -932,26 +915,6 @@ class LipFeedback:
                 ):
                     self.trusted[check.point] = (result.frame, final[i] - fit.predicted[check.point])
         return report
-
-    def _cuts_lips(self, image, result, name: str, candidate: np.ndarray) -> str:
-        """Why moving mid-lip point ``name`` to ``candidate`` goes against the pixels (empty:
-        it does not): the strip it would add to its lip must show lips, and the strip it
-        would take off must not (a pale or glossy part of a lip is still lip)."""
-        if self.evidence is None:
-            return ""
-        y_from, y_to = result.points[name][1], float(candidate[1])
-        if abs(y_to - y_from) < 1.0:
-            return ""
-        share = self.evidence.strip(image, result.points, name, (y_from, y_to))
-        if not np.isfinite(share):
-            return ""
-        # Outer points bound their lip from outside (upper: above), inner ones from inside.
-        lip_side = {"outer_upper": 1, "inner_upper": -1, "outer_lower": -1, "inner_lower": 1}[name]
-        grows = (y_to - y_from) * lip_side < 0  # the move adds the strip to the lip
-        lip = share >= STRIP_EVIDENCE
-        if not grows and lip:
-            return f"it would cut off a strip of lip ({share:.2f} of the lip evidence)"
-        return ""
 
     def _corner_off_lip(self, image, result, name: str, corner: np.ndarray) -> str:
         """Why a corrected corner would lie off the lips (empty: it would not): the lip

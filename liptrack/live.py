@@ -99,12 +99,22 @@ def encode_hello(session: int, fps: float, start_us: int) -> bytes:
     return HELLO + body
 
 
+HELLO_BYTES = 21 + 2 * len(FAP_ORDER)
+MAX_FPS = 240.0
+
+
 def decode_hello(packet: bytes) -> tuple[int, float, int]:
+    """(session, fps, stream start in microseconds) of a HELLO; ProtocolError for anything
+    malformed (its length, a frame rate that is no rate, another FAP order)."""
+    if len(packet) != HELLO_BYTES or packet[:4] != HELLO:
+        raise ProtocolError(f"a HELLO is {HELLO_BYTES} bytes starting {HELLO!r}, not {len(packet)}")
     session, fps, start, count = struct.unpack_from(">IfQB", packet, 4)
+    if not (np.isfinite(fps) and 0.0 < fps <= MAX_FPS):
+        raise ProtocolError(f"a HELLO with {fps} frames a second")
     order = tuple(packet[21 : 21 + count])
     if order != FAP_ORDER:
         raise ProtocolError(f"the stream carries FAPs {order}; this receiver reads {FAP_ORDER}")
-    return session, fps, start
+    return session, float(fps), start
 
 
 def encode_roi(session: int, frame: int, points: list[str]) -> bytes:
@@ -112,8 +122,15 @@ def encode_roi(session: int, frame: int, points: list[str]) -> bytes:
     return ROI + struct.pack(">IIB", session, frame, mask)
 
 
+ROI_BYTES = 13
+
+
 def decode_roi(packet: bytes) -> tuple[int, int, list[str]]:
+    if len(packet) != ROI_BYTES or packet[:4] != ROI:
+        raise ProtocolError(f"an ROI request is {ROI_BYTES} bytes starting {ROI!r}, not {len(packet)}")
     session, frame, mask = struct.unpack_from(">IIB", packet, 4)
+    if mask == 0 or mask >> len(POINT_NAMES):
+        raise ProtocolError(f"an ROI request for points {mask:#x}")
     return session, frame, [n for i, n in enumerate(POINT_NAMES) if mask >> i & 1]
 
 
@@ -121,18 +138,31 @@ def encode_answer(session: int, frame: int, points: list[tuple[str, str, float, 
     body = struct.pack(">IIB", session, frame, len(points))
     for name, action, x, y in points:
         body += struct.pack(">BBff", POINT_NAMES.index(name), ACTIONS.index(action), x, y)
-    body += struct.pack(f">{len(FAP_ORDER)}h", *(int(round(faps.get(n, 0))) for n in FAP_ORDER))
+    values = (int(np.clip(round(faps.get(n, 0)), -32 * STEPS[n], 31 * STEPS[n])) for n in FAP_ORDER)
+    body += struct.pack(f">{len(FAP_ORDER)}h", *values)
     return ANSWER + body
 
 
 def decode_answer(packet: bytes) -> tuple[int, int, list[tuple[str, str, float, float]], dict[int, int]]:
+    """An ANSWER's session, frame, points and FAPs; ProtocolError for anything malformed:
+    its length, a point or an action that does not exist, a position that is no number,
+    FAP values beyond the wire's range."""
+    if len(packet) < 13 or packet[:4] != ANSWER:
+        raise ProtocolError(f"an ANSWER is at least 13 bytes starting {ANSWER!r}, not {len(packet)}")
     session, frame, count = struct.unpack_from(">IIB", packet, 4)
+    if count > len(POINT_NAMES) or len(packet) != 13 + 10 * count + 2 * len(FAP_ORDER):
+        raise ProtocolError(f"an ANSWER of {len(packet)} bytes for {count} points")
     offset, points = 13, []
     for _ in range(count):
         index, action, x, y = struct.unpack_from(">BBff", packet, offset)
+        if index >= len(POINT_NAMES) or action >= len(ACTIONS) or not (np.isfinite(x) and np.isfinite(y)):
+            raise ProtocolError(f"an ANSWER with point {index}, action {action}, at ({x}, {y})")
         points.append((POINT_NAMES[index], ACTIONS[action], x, y))
         offset += 10
     values = struct.unpack_from(f">{len(FAP_ORDER)}h", packet, offset)
+    for n, v in zip(FAP_ORDER, values, strict=True):
+        if not -32 * STEPS[n] <= v <= 31 * STEPS[n]:
+            raise ProtocolError(f"an ANSWER with FAP {n} = {v}, beyond what the wire carries")
     return session, frame, points, complete(dict(zip(FAP_ORDER, values, strict=True)))
 
 
@@ -186,9 +216,12 @@ class Sender:
         from .feedback import FeedbackLoop
         from .tracker import Tracker
 
-        self.address = address
+        self.address = resolve(address)
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.socket.bind(("127.0.0.1" if address[0] in ("127.0.0.1", "localhost") else "", 0))
+        # Connected: bound to the interface that reaches the receiver (not every interface),
+        # and the system passes on only the receiver's packets (ROI requests from anyone
+        # else never arrive).
+        self.socket.connect(self.address)
         self.socket.setblocking(False)
         self.session = int.from_bytes(np.random.default_rng().bytes(4), "big") | 1
         self.fps = fps
@@ -201,11 +234,13 @@ class Sender:
         self.sent = 0
         self.bytes = 0
         self.answered = 0
+        self.dropped: collections.Counter = collections.Counter()
+        self._answer_times: collections.deque = collections.deque(maxlen=ROI_RATE)
         self.capture_times: dict[int, float] = {}
 
     def _send(self, packet: bytes) -> None:
         try:
-            self.socket.sendto(packet, self.address)
+            self.socket.send(packet)
         except OSError:
             return  # no receiver yet (connection refused on loopback): the stream goes on
         self.bytes += len(packet)
@@ -242,18 +277,27 @@ class Sender:
         while len(self.held) > self.keep:
             self.held.popitem(last=False)
 
-    def poll(self) -> None:
-        """Answer the ROI requests that arrived."""
-        while True:
+    def poll(self, budget: int = 100) -> None:
+        """Answer the ROI requests that arrived (from the receiver only: the socket is
+        connected to it), at most ROI_RATE a second; anything else is counted and dropped."""
+        for _ in range(budget):
             try:
-                packet, _ = self.socket.recvfrom(2048)
+                packet = self.socket.recv(2048)
             except (BlockingIOError, ConnectionRefusedError, OSError):
                 return
-            if packet[:4] != ROI:
+            try:
+                session, frame, points = decode_roi(packet)
+            except ProtocolError as exc:
+                self.dropped[str(exc)[:40]] += 1
                 continue
-            session, frame, points = decode_roi(packet)
             if session != self.session or frame not in self.held or self.loop.feedback is None:
+                self.dropped["an ROI request for no frame held"] += 1
                 continue
+            now = time.monotonic()
+            if len(self._answer_times) == ROI_RATE and now - self._answer_times[0] < 1.0:
+                self.dropped["ROI requests beyond the rate"] += 1
+                continue
+            self._answer_times.append(now)
             self._answer(self.held[frame], points)
 
     def _answer(self, held: SentFrame, names: list[str]) -> None:
@@ -267,6 +311,22 @@ class Sender:
         self.answered += 1
 
 
+#: ROI requests answered at most this many a second (each is a zoomed re-segmentation).
+ROI_RATE = 25
+
+
+def resolve(address: tuple[str, int]) -> tuple[str, int]:
+    """``(host, port)`` with the host resolved to an IPv4 address; ValueError naming the
+    problem for a port out of range or a host that does not resolve."""
+    host, port = address
+    if not isinstance(port, int) or not 0 < port < 65536:
+        raise ValueError(f"{host}:{port}: the port must be 1..65535")
+    try:
+        return socket.gethostbyname(host), port
+    except (OSError, UnicodeError) as exc:
+        raise ValueError(f"{host}: cannot be resolved ({exc})") from None
+
+
 # -- the receiver ----------------------------------------------------------------------------------
 
 
@@ -277,6 +337,7 @@ class Take:
     session: int
     fps: float
     start_us: int
+    address: tuple | None = None  # the sender's: only its packets belong to the take
     frames: dict[int, dict] = field(default_factory=dict)
     latency_ms: dict[int, float] = field(default_factory=dict)
     corrected: dict[int, list] = field(default_factory=dict)
@@ -296,13 +357,27 @@ class Take:
         candidates = [c for c in (base - 4096 + frame12, base + frame12, base + 4096 + frame12) if c >= 0]
         return min(candidates, key=lambda c: abs(c - near))
 
+    def accepts(self, frame: int, arrived: float) -> str:
+        """Why ``frame`` cannot belong to the take (empty: it can). A frame far beyond the
+        newest must agree with the stream's clock, and a take spans at most MAX_TAKE_SECONDS:
+        so memory grows with the packets a sender sends, not with the numbers it writes."""
+        if self.frames and frame - min(self.frames) >= MAX_TAKE_SECONDS * self.fps:
+            return "beyond the longest take"
+        if self.highest >= 0 and frame > self.highest + MAX_AHEAD_SECONDS * self.fps:
+            clock = (arrived - self.start_us / 1e6) * self.fps
+            if abs(frame - clock) > CLOCK_SLACK_SECONDS * self.fps:
+                return "far ahead of the stream and of its clock"
+        return ""
+
     def fap_stream(self, name: str) -> FapStream:
-        """The frames that arrived, in order, as a .fap stream (missing frames hold the last)."""
-        count = self.highest + 1 if self.frames else 0
+        """The frames that arrived, in order from the first, as a .fap stream (missing frames
+        hold the last)."""
+        first = min(self.frames) if self.frames else 0
+        count = self.highest + 1 - first if self.frames else 0
         values = np.zeros((count, FAP_COUNT), np.int32)
         last = {n: 0 for n in FAP_NUMBERS}
         for i in range(count):
-            last = self.frames.get(i, last)
+            last = self.frames.get(first + i, last)
             for n, v in last.items():
                 values[i, n - 1] = v
         mask = np.zeros(FAP_COUNT, bool)
@@ -316,6 +391,12 @@ class Receiver:
 
     ``poll()`` reads what has arrived (never blocks); ``newest`` is the latest frame's FAPs
     (the one to show: a slow display skips, the recording does not).
+
+    It survives anything the network brings: every packet that is malformed, out of range
+    or from another address than its take's sender is counted in ``dropped`` (by reason)
+    and dropped; the takes (at most MAX_TAKES) grow with the packets their senders send,
+    not with the numbers the packets carry. There is no authentication: a host that can
+    forge the sender's address can feed frames (see the README).
     """
 
     def __init__(self, port: int = 0, host: str = "127.0.0.1", check: bool = True, queue: int = 64):
@@ -324,12 +405,13 @@ class Receiver:
         self.socket.setblocking(False)
         self.port = self.socket.getsockname()[1]
         self.takes: list[Take] = []
-        self.pending: collections.deque = collections.deque(maxlen=queue)  # packets before their HELLO
+        # Packets before their HELLO (a receiver that joined late): (packet, arrived, address).
+        self.pending: collections.deque = collections.deque(maxlen=queue)
         self.newest: tuple[int, dict] | None = None
         self.check = check
-        self.requested: set[tuple[int, int]] = set()
-        self.sender = None
+        self.requested: set[tuple] = set()  # (sender address, session, frame) asked for
         self.received = 0
+        self.dropped: collections.Counter = collections.Counter()
 
     @property
     def take(self) -> Take | None:
@@ -345,33 +427,49 @@ class Receiver:
                 break
             handled += 1
             self.received += 1
-            self.sender = address
             now = time.time()
-            if packet[:4] == HELLO:
-                self._hello(packet)
-            elif packet[:4] == ANSWER:
-                self._answer(packet)
-            elif len(packet) == FAP_BYTES:
-                self.pending.append((packet, now))
+            try:
+                if packet[:4] == HELLO:
+                    self._hello(packet, address, now)
+                elif packet[:4] == ANSWER:
+                    self._answer(packet, address)
+                elif len(packet) == FAP_BYTES:
+                    self.pending.append((packet, now, address))
+                else:
+                    raise ProtocolError("not a packet of this link")
+            except ProtocolError as exc:
+                self.dropped[str(exc).split(":")[0][:60]] += 1
             self._drain()
         return handled
 
-    def _hello(self, packet: bytes) -> None:
+    def _hello(self, packet: bytes, address, now: float) -> None:
         session, fps, start = decode_hello(packet)
-        if not any(t.session == session for t in self.takes):
-            self.takes.append(Take(session, fps, start))  # a new sender, or one restarted
+        if abs(start / 1e6 - now) > MAX_CLOCK_SKEW_SECONDS:
+            raise ProtocolError("a HELLO whose stream start is days away from this clock")
+        if any(t.session == session and t.address == address for t in self.takes):
+            return
+        if len(self.takes) >= MAX_TAKES:
+            raise ProtocolError(f"a HELLO beyond the {MAX_TAKES} takes a receiver keeps")
+        self.takes.append(Take(session, fps, start, address))  # a new sender, or one restarted
 
     def _drain(self) -> None:
         keep = collections.deque(maxlen=self.pending.maxlen)
         while self.pending:
-            packet, arrived = self.pending.popleft()
+            packet, arrived, address = self.pending.popleft()
             session4 = packet[0] >> 4
-            take = next((t for t in reversed(self.takes) if t.session & 0xF == session4), None)
+            take = next(
+                (t for t in reversed(self.takes) if t.session & 0xF == session4 and t.address == address),
+                None,
+            )
             if take is None:
-                keep.append((packet, arrived))  # its HELLO has not come yet
+                keep.append((packet, arrived, address))  # its HELLO has not come yet
                 continue
             _, frame12, offset, faps = decode_fap(packet)
             frame = take.unwrap(frame12, arrived)
+            refused = take.accepts(frame, arrived)
+            if refused:
+                self.dropped[f"a frame {refused}"] += 1
+                continue
             if frame in take.frames:
                 take.duplicates += 1
                 continue
@@ -387,7 +485,8 @@ class Receiver:
 
     def _check(self, take: Take, frame: int, faps: dict) -> None:
         """The model's rules on the FAPs alone: lips keep their thickness (inner and outer
-        mid-lip FAPs move together), corners move alike. A frame that breaks one is sent back."""
+        mid-lip FAPs move together), corners move alike. A frame that breaks one is sent
+        back, to the take's sender only."""
         points = []
         if abs(faps[4] - faps[51]) > CHECK_LIMIT:
             points += ["outer_upper", "inner_upper"]
@@ -395,17 +494,36 @@ class Receiver:
             points += ["outer_lower", "inner_lower"]
         if abs(faps[53] - faps[54]) > CHECK_LIMIT or abs(faps[59] - faps[60]) > CHECK_LIMIT:
             points += ["corner_left", "corner_right"]
-        if points and (take.session, frame) not in self.requested and self.sender is not None:
-            self.requested.add((take.session, frame))
-            self.socket.sendto(encode_roi(take.session, frame, points), self.sender)
+        key = (take.address, take.session, frame)
+        if points and key not in self.requested and take.address is not None:
+            if len(self.requested) >= MAX_REQUESTS:
+                self.requested.clear()  # the oldest requests' answers are long due
+            self.requested.add(key)
+            try:
+                self.socket.sendto(encode_roi(take.session, frame, points), take.address)
+            except OSError:
+                pass  # the sender is gone: its take stays as it is
 
-    def _answer(self, packet: bytes) -> None:
+    def _answer(self, packet: bytes, address) -> None:
         session, frame, points, faps = decode_answer(packet)
-        take = next((t for t in self.takes if t.session == session), None)
-        if take is not None:
-            take.frames[frame] = faps
-            take.corrected[frame] = points
+        take = next((t for t in self.takes if t.session == session and t.address == address), None)
+        if take is None or (address, session, frame) not in self.requested:
+            raise ProtocolError("an ANSWER to no request of this receiver")
+        take.frames[frame] = faps
+        take.corrected[frame] = points
 
+
+#: The most takes (sender sessions) one receiver keeps and writes.
+MAX_TAKES = 16
+#: A take spans at most this long (its .fap and memory with it).
+MAX_TAKE_SECONDS = 3600.0
+#: A frame this far beyond the newest must agree with the stream's clock within CLOCK_SLACK.
+MAX_AHEAD_SECONDS = 2.0
+CLOCK_SLACK_SECONDS = 10.0
+#: A HELLO's stream start must lie within this of the receiver's clock.
+MAX_CLOCK_SKEW_SECONDS = 86400.0
+#: ROI requests awaiting an answer, at most.
+MAX_REQUESTS = 4096
 
 #: FAPU: beyond this the receiver's rules call a frame inconsistent (0.3 MNS).
 CHECK_LIMIT = 300
@@ -519,7 +637,8 @@ def write_takes(receiver: Receiver, fap=None, usd=None, rig=None) -> list:
     from .retarget import load_mapping
 
     written = []
-    for k, take in enumerate(receiver.takes):
+    # A take without a frame (a HELLO alone) writes nothing.
+    for k, take in enumerate(t for t in receiver.takes if t.frames):
         suffix = "" if k == 0 else f".take{k + 1}"
         stream = take.fap_stream(f"live {take.session:08x}")
         if fap is not None:

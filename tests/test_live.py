@@ -264,3 +264,161 @@ def test_occluded_points_travel_and_hold_their_faps(carphone):
     after, raw = animator(hidden, calibration)
     assert raw[52] < before[52] - 100  # the held point would open the jaw a lot ...
     assert abs(after[52] - before[52]) < 10  # ... but its FAP holds (the filter coasting a little)
+
+
+# -- a hostile network -------------------------------------------------------------------
+
+
+def _udp():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    return s
+
+
+def _hello_now(session: int, fps: float = 25.0) -> bytes:
+    import time
+
+    return encode_hello(session, fps, int(time.time() * 1e6))
+
+
+def _deliver(receiver, sock, packets, port=None):
+    for packet in packets:
+        sock.sendto(packet, ("127.0.0.1", port or receiver.port))
+        if len(packets) > 200:
+            receiver.poll()
+    _drain(receiver, rounds=10)
+
+
+def test_the_wire_decoders_refuse_garbage_with_a_protocol_error():
+    """A seeded corpus of truncated, padded and random packets: each decoder answers or
+    raises ProtocolError, never anything else."""
+    from liptrack.live import ANSWER, HELLO, ROI, ProtocolError
+
+    rng = np.random.default_rng(7)
+    valid = [
+        _hello_now(5),
+        encode_roi(5, 9, ["corner_left"]),
+        encode_answer(5, 9, [("outer_lower", "replaced", 1.0, 2.0)], {52: -100}),
+        encode_fap(5, 9, 0.0, {52: -100}),
+    ]
+    corpus = []
+    for packet in valid:
+        corpus += [packet[:n] for n in range(len(packet))] + [packet + b"\0", packet + bytes(40)]
+        for _ in range(200):
+            flipped = bytearray(packet)
+            flipped[rng.integers(len(packet))] ^= 1 << int(rng.integers(8))
+            corpus.append(bytes(flipped))
+    for _ in range(2000):
+        magic = [HELLO, ROI, ANSWER, b""][rng.integers(4)]
+        corpus.append(magic + rng.bytes(int(rng.integers(0, 60))))
+    answered = 0
+    for packet in corpus:
+        for decode in (decode_hello, decode_roi, decode_answer, decode_fap):
+            try:
+                decode(packet)
+                answered += 1
+            except ProtocolError:
+                pass
+    assert answered > 100  # the valid ones and many flipped values still decode
+
+
+def test_the_receiver_survives_anything_and_counts_what_it_drops(tmp_path):
+    from liptrack.live import ANSWER, HELLO, MAX_TAKES, ROI
+
+    receiver = Receiver(check=True)
+    attacker = _udp()
+    rng = np.random.default_rng(11)
+    packets = [b"LTH1", _hello_now(3)[:30], b"LTA1abc", encode_roi(3, 1, ["corner_left"]), b""]
+    packets += [encode_hello(1, 0.0, 0), encode_hello(2, float("inf"), 0), encode_hello(4, 25.0, 0)]
+    packets += [
+        [HELLO, ROI, ANSWER, b"LTX1"][rng.integers(4)] + rng.bytes(int(rng.integers(60))) for _ in range(500)
+    ]
+    _deliver(receiver, attacker, packets)
+    assert receiver.received == len(packets) and sum(receiver.dropped.values()) >= len(packets) - 30
+    assert len(receiver.takes) <= MAX_TAKES
+    # 20,000 HELLOs: at most MAX_TAKES takes, and takes without frames write nothing.
+    flooded = Receiver(check=False)
+    _deliver(flooded, attacker, [_hello_now(1000 + i) for i in range(20_000)])
+    assert len(flooded.takes) == MAX_TAKES and flooded.dropped
+    assert write_takes(flooded, fap=tmp_path / "take.fap") == [] and not list(tmp_path.iterdir())
+
+
+def test_frame_numbers_cannot_make_the_receiver_allocate():
+    """Frame numbers jumping by 2047 a packet (the most a 12-bit number can say) after a
+    HELLO: refused beyond what the stream's clock allows, the take stays small."""
+    receiver = Receiver(check=False)
+    sender = _udp()
+    packets = [_hello_now(9)] + [encode_fap(9, (2047 * i) & 0xFFF, 0.0, {}) for i in range(1000)]
+    _deliver(receiver, sender, packets)
+    take = receiver.take
+    assert take is not None and take.fap_stream("x").frame_count < 300
+    assert sum(n for why, n in receiver.dropped.items() if "far ahead" in why) > 900
+
+
+def test_a_take_belongs_to_its_sender(carphone):
+    """Another host cannot hijack a live take: its HELLOs (one per 4-bit session nibble),
+    frames and answers do not enter the real sender's take, and the receiver's ROI requests
+    go to the real sender only."""
+    receiver = Receiver(check=True)
+    sender, sent = _stream(carphone, receiver.port, limit=40, receiver=receiver)
+    _drain(receiver, sender)
+    real = receiver.take
+    frames_before = dict(real.frames)
+    forger = _udp()
+    forger.settimeout(0.05)
+    forged = [_hello_now((sender.session & ~0xF) | k) for k in range(16)]
+    forged += [encode_fap(sender.session, f, 0.0, {4: 500, 51: -500}) for f in range(40)]
+    forged += [
+        encode_answer(sender.session, f, [("outer_lower", "replaced", 0.0, 0.0)], {52: -800})
+        for f in range(40)
+    ]
+    _deliver(receiver, forger, forged)
+    assert real.frames == frames_before and real.address == sender.socket.getsockname()
+    # The forger's frames (inconsistent on purpose) are in its own takes, and the ROI requests
+    # they prompted went to the forger itself, never to the real sender's address.
+    assert all(t.address == forger.getsockname() for t in receiver.takes if t is not real)
+    # Answers from a host that was asked nothing are dropped.
+    stranger = _udp()
+    answers = [
+        encode_answer(sender.session, f, [("outer_lower", "replaced", 0.0, 0.0)], {52: -800})
+        for f in range(40)
+    ]
+    _deliver(receiver, stranger, answers)
+    assert real.frames == frames_before
+    assert sum(n for why, n in receiver.dropped.items() if "ANSWER to no request" in why) == 40
+
+
+def test_the_sender_survives_bad_requests_and_answers_only_its_receiver(carphone):
+    from liptrack.live import ROI_RATE
+
+    receiver = Receiver(check=False)
+    sender, _ = _stream(carphone, receiver.port, limit=40, receiver=receiver)
+    assert sender.loop.feedback is not None
+    # From the receiver's own socket: garbage, then a flood of valid requests.
+    receiver.socket.sendto(b"LTR1", sender.socket.getsockname())
+    for _ in range(200):
+        receiver.socket.sendto(encode_roi(sender.session, 30, ["outer_lower"]), sender.socket.getsockname())
+    # From a third party: never answered (the sender's socket takes only its receiver's).
+    third = _udp()
+    for _ in range(50):
+        third.sendto(encode_roi(sender.session, 31, ["outer_lower"]), sender.socket.getsockname())
+    sender.poll(budget=1000)
+    assert 0 < sender.answered <= ROI_RATE
+    assert sender.dropped["ROI requests beyond the rate"] >= 200 - ROI_RATE - 1
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["receive", "--port", "99999"], "the port must be 0..65535"),
+        (["live", "--video", "x.mp4", "--to", "127.0.0.1:99999"], "the port must be 1..65535"),
+        (["live", "--video", "x.mp4", "--to", "127.0.0.1:0"], "the port must be 1..65535"),
+        (["live", "--video", "x.mp4", "--to", "no-such-host.invalid:9817"], "cannot be resolved"),
+    ],
+)
+def test_bad_addresses_fail_in_one_line(args, message, capsys):
+    from liptrack.cli import main
+
+    assert main(args) != 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("liptrack: ") and message in lines[0], lines
