@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import OutputError, atomic_path, check_writable
+from .atomic import OutputError, atomic_path, check_outputs, check_writable
 from .export import (
     GLTF_SUFFIXES,
     USD_SUFFIXES,
@@ -90,6 +90,16 @@ def bake(
     """
     animation = animation or AnimationParams()
     feedback = FeedbackParams() if feedback is None else feedback
+    texts = [p for p in outputs if Path(p).suffix.lower() == ".usda"]
+    usda = [sublayer(p) for p in texts]
+    for text, layer in zip(texts, usda, strict=True):
+        if any(os.path.realpath(layer) == os.path.realpath(p) for p in outputs):
+            raise OutputError(f"{layer}: the rig sublayer of {text} goes there; it cannot be an output too")
+    mapping = animation.mapping if isinstance(animation.mapping, (str, os.PathLike)) else None
+    check_outputs(
+        [*outputs, *usda, overlay, preview, stages],
+        [getattr(footage, "path", None), rig_path, mapping if mapping and Path(mapping).is_file() else None],
+    )
     kinds = [(check_writable(p), output_kind(p)) for p in outputs]
     for path, _ in kinds:
         if path.suffix.lower() == ".usda":  # its rig goes in a binary sublayer beside it

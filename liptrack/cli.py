@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-from .atomic import OutputError, check_writable
+from .atomic import OutputError, check_outputs, check_writable
 from .bake import bake
 from .calibration import CalibrationError
 from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
@@ -74,8 +74,24 @@ def _frame_range(text: str | None) -> tuple[int, int] | None:
     return (first, last)
 
 
+def _fps(fps: float | None) -> float | None:
+    """--fps: a frame rate, finite and above 0 (at most MAX_FPS), or None."""
+    if fps is not None and not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise UsageError(f"--fps {fps}: a frame rate must be above 0 and at most {MAX_FPS:g}")
+    return fps
+
+
+MAX_FPS = 1000.0
+
+
+def _mapping_file(args) -> Path | None:
+    """The --mapping table when it is a file (not a built-in table's name): an input."""
+    mapping = getattr(args, "mapping", None)
+    return Path(mapping) if mapping and Path(mapping).is_file() else None
+
+
 def _animation(args) -> AnimationParams:
-    if args.time_constant < 0 or not 0 < args.damping <= 5:
+    if not (math.isfinite(args.time_constant) and args.time_constant >= 0) or not 0 < args.damping <= 5:
         raise UsageError("--time-constant must be >= 0 seconds and --damping in (0, 5]")
     mapping = load_mapping(args.mapping)
     gains = parse_gains(args.gain)
@@ -111,7 +127,7 @@ def _summary(run, out: Path | None) -> str:
 
 
 def cmd_track(args) -> int:
-    footage = open_footage(args.input, fps=args.fps)
+    footage = open_footage(args.input, fps=_fps(args.fps))
     face = _face_box(args.face, footage.path, footage.width, footage.height) if args.face else None
     out = Path(args.output) if args.output else Path(footage.path.stem + ".track.json")
     outputs = TrackOutputs(
@@ -121,6 +137,7 @@ def cmd_track(args) -> int:
         sheet=Path(args.debug) / "stages.png" if args.debug else None,
         fap=Path(args.fap) if args.fap else None,
     )
+    check_outputs([outputs.json, outputs.overlay, outputs.fap], [_mapping_file(args)])
     run = track_footage(
         footage,
         TrackerParams(face=face),
@@ -140,7 +157,9 @@ def cmd_calibrate(args) -> int:
     """Recompute the calibration and FAPs of an existing track from a chosen frame range."""
     document = read_track(args.track)
     animation = _animation(args)
-    out = Path(args.output) if args.output else Path(args.track)
+    out = Path(args.output) if args.output else Path(args.track)  # in place by default
+    check_outputs([args.fap], [args.track, out, _mapping_file(args)])
+    check_outputs([out], [_mapping_file(args)])
     check_writable(out)
     if args.fap:
         check_writable(args.fap)
@@ -159,9 +178,10 @@ def cmd_calibrate(args) -> int:
 
 def cmd_bake(args) -> int:
     """Footage to animated rig files (USD, glTF, .fap, JSON, CSV) in one command."""
-    footage = open_footage(args.input, fps=args.fps)
+    footage = open_footage(args.input, fps=_fps(args.fps))
     face = _face_box(args.face, footage.path, footage.width, footage.height) if args.face else None
     outs = args.out or [footage.path.stem + ".usdc"]
+    check_outputs([*outs, args.overlay, args.preview], [_mapping_file(args)])
     run = bake(
         footage,
         outs,
@@ -200,6 +220,8 @@ def cmd_live(args) -> int:
 
     if (args.camera is None) == (args.video is None):
         raise UsageError("give --camera N or --video FILE")
+    if args.frames is not None and args.frames < 1:
+        raise UsageError(f"--frames {args.frames}: must be at least 1")
     from .live import resolve
 
     address = resolve(_address(args.to, LIVE_PORT))  # an unknown host fails here, before any work
@@ -230,6 +252,10 @@ def cmd_receive(args) -> int:
 
     from .live import Receiver, receive, write_takes
 
+    for name in ("seconds", "idle"):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise UsageError(f"--{name} {value}: must be a finite number of seconds above 0")
     if not 0 <= args.port < 65536:
         raise UsageError(f"--port {args.port}: the port must be 0..65535 (0: any free one)")
     for path in (args.out, args.usd):

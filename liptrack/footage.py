@@ -76,10 +76,15 @@ class Footage:
         self.path = Path(path)
         if not self.path.exists():
             raise FootageError(f"{self.path}: no such file or folder")
+        if not (self.path.is_dir() or self.path.is_file()):
+            # A pipe would hang the decoder, a device never end.
+            raise FootageError(f"{self.path}: not a regular file or folder (a pipe or a device)")
         self.images: list[Path] | None = None
         if self.path.is_dir():
             self.kind = "folder"
-            self.images = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            self.images = sorted(
+                p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()
+            )
             if not self.images:
                 raise FootageError(f"{self.path}: the folder holds no image files")
             first = _read_image(self.images[0])

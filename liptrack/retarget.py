@@ -18,13 +18,18 @@ Table file (JSON)::
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
+from .atomic import atomic_path, read_json
+
+#: A mapping table is a few kilobytes: one this large is no table (``/dev/zero`` is refused
+#: as no regular file before that).
+MAX_MAPPING_BYTES = 16 << 20
 
 FORMAT = "liptrack.mapping/1"
 RIGS = Path(__file__).resolve().parents[1] / "rigs"
@@ -130,6 +135,8 @@ def parse_gains(items) -> dict[str, float]:
             gains[name.strip()] = float(value)
         except ValueError:
             raise MappingError(f"gain {item!r}: expected CHANNEL=NUMBER, e.g. jawOpen=1.2") from None
+        if not math.isfinite(gains[name.strip()]):
+            raise MappingError(f"gain {item!r}: the gain must be a finite number")
     return gains
 
 
@@ -142,13 +149,10 @@ def write_mapping(path: str | os.PathLike, mapping: Mapping) -> None:
 def load_mapping(source: str | os.PathLike = "default") -> Mapping:
     """A table by built-in name (``default``, ``arkit``) or from a JSON file."""
     path = BUILTIN.get(str(source), Path(source))
-    try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
+    if not Path(path).exists():
         known = ", ".join(BUILTIN)
-        raise MappingError(f"{path}: no such mapping table (built-in tables: {known})") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise MappingError(f"{path}: not a readable mapping table ({exc})") from None
+        raise MappingError(f"{path}: no such mapping table (built-in tables: {known})")
+    doc = read_json(path, "mapping table", MappingError, limit=MAX_MAPPING_BYTES)
     if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("channels"), dict):
         raise MappingError(f"{path}: not a {FORMAT} table")
     channels = {}
@@ -162,6 +166,11 @@ def load_mapping(source: str | os.PathLike = "default") -> Mapping:
                 float(ch.get("min", 0.0)),
                 float(ch.get("max", float("inf"))),
             )
+            c = channels[name]
+            if not all(math.isfinite(v) for v in (*faps.values(), c.gain, c.offset, c.min)) or math.isnan(
+                c.max
+            ):
+                raise ValueError("its coefficients, gain, offset and min must be finite numbers")
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise MappingError(f"{path}: channel {name!r} is malformed ({exc})") from None
     return Mapping(str(doc.get("name", Path(path).stem)), channels)

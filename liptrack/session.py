@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .atomic import OutputError, atomic_path, check_writable
+from .atomic import OutputError, atomic_path, check_outputs, check_writable
 from .calibration import CalibrationError
 from .fapfile import write_fap
 from .faps import AnimationParams, add_faps, fap_stream
@@ -216,6 +216,9 @@ def _track_steps(
     """The tracking loop as a generator: yields the number of frames done after each
     frame, returns the TrackRun (see track_footage for the arguments)."""
     outputs = outputs or TrackOutputs()
+    check_outputs(
+        [outputs.json, outputs.overlay, outputs.fap, outputs.sheet], [getattr(footage, "path", None)]
+    )
     for p in (outputs.json, outputs.sheet, outputs.fap):
         if p is not None and p.parent != outputs.debug:
             check_writable(p)

@@ -1,0 +1,194 @@
+"""Hostile input through the command line: each case ends in one line on stderr naming the
+problem, the right exit status (1: bad input, 2: bad arguments), no traceback, no hang, and
+no file created or changed (issue 20). The cases fail before any tracking, so they are fast."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+
+import pytest
+
+from liptrack.cli import main
+
+VALID_TRACK = {
+    "format": "liptrack.track/1",
+    "fps": 25.0,
+    "frames": [
+        {
+            "frame": i,
+            "status": "tracked",
+            "points": {
+                "corner_left": [150.0, 200.0],
+                "corner_right": [200.0, 200.0],
+                "outer_upper": [175.0, 192.0],
+                "outer_lower": [175.0, 210.0],
+                "inner_upper": [175.0, 200.0],
+                "inner_lower": [175.0, 200.5],
+            },
+        }
+        for i in range(5)
+    ],
+}
+
+
+def _track(**change) -> dict:
+    doc = json.loads(json.dumps(VALID_TRACK))
+    for key, value in change.items():
+        if key == "frame0":
+            doc["frames"][0] = value
+        else:
+            doc[key] = value
+    return doc
+
+
+def _with_points(points) -> dict:
+    frame = dict(VALID_TRACK["frames"][0])
+    frame["points"] = points
+    return frame
+
+
+@pytest.fixture
+def workdir(tmp_path, carphone, monkeypatch):
+    """A folder with a clip, a picture, a folder of pictures, a FIFO and a few track files."""
+    import cv2
+
+    shutil.copy(carphone, tmp_path / "in.mp4")
+    capture = cv2.VideoCapture(str(carphone))
+    _, image = capture.read()
+    cv2.imwrite(str(tmp_path / "face.png"), image)
+    (tmp_path / "imgs").mkdir()
+    cv2.imwrite(str(tmp_path / "imgs" / "f000.png"), image)
+    os.mkfifo(tmp_path / "pipe")
+    os.symlink("elsewhere.json", tmp_path / "link.json")
+    (tmp_path / "t.json").write_text(json.dumps(VALID_TRACK))
+    (tmp_path / "deep.json").write_text("[" * 100_000)
+    mapping = {
+        "format": "liptrack.mapping/1",
+        "name": "x",
+        "channels": {"jawOpen": {"faps": {"3": 0.001}, "gain": float("nan")}},
+    }
+    (tmp_path / "nan_gain.json").write_text(json.dumps(mapping))
+    bad_tracks = {
+        "ints.json": _track(frames=[1, 2, 3]),
+        "nopoints.json": _track(frame0={"frame": 0, "status": "tracked"}),
+        "noframe.json": _track(frame0={"status": "tracked", "points": VALID_TRACK["frames"][0]["points"]}),
+        "strframe.json": _track(frame0={**VALID_TRACK["frames"][0], "frame": "0"}),
+        "strpoints.json": _track(
+            frame0=_with_points({**VALID_TRACK["frames"][0]["points"], "corner_left": "a"})
+        ),
+        "3dpoints.json": _track(
+            frame0=_with_points({**VALID_TRACK["frames"][0]["points"], "corner_left": [1, 2, 3]})
+        ),
+        "nanpoints.json": _track(
+            frame0=_with_points({**VALID_TRACK["frames"][0]["points"], "corner_left": [float("nan"), 1]})
+        ),
+        "hugepoints.json": _track(
+            frame0=_with_points({**VALID_TRACK["frames"][0]["points"], "corner_left": [1e308 * 10, 1]})
+        ),
+        "nanfps.json": _track(fps=float("nan")),
+        "negfps.json": _track(fps=-1),
+        "notrack.json": {"hello": 1},
+    }
+    for name, doc in bad_tracks.items():
+        (tmp_path / name).write_text(json.dumps(doc))
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def _snapshot(folder):
+    out = {}
+    for root, _, files in os.walk(folder):
+        for name in files:
+            path = os.path.join(root, name)
+            info = os.lstat(path)
+            out[path] = (info.st_size, info.st_mtime_ns, info.st_mode)
+    return out
+
+
+CASES = [
+    # outputs that would destroy an input or a device
+    (["track", "in.mp4", "-o", "in.mp4"], 1, "is an input of this run"),
+    (["track", "in.mp4", "--overlay", "in.mp4"], 1, "is an input of this run"),
+    (["track", "face.png", "--overlay", "face.png"], 1, "is an input of this run"),
+    (["track", "face.png", "-o", "face.png"], 1, "is an input of this run"),
+    (["track", "imgs", "--stills", "--fap", "imgs/f000.png"], 1, "is an input of this run"),
+    (["track", "in.mp4", "--fap", "t.json", "-o", "t.json"], 1, "given twice"),
+    (["calibrate", "t.json", "--fap", "t.json"], 1, "is an input of this run"),
+    (["bake", "in.mp4", "--out", "x.usda", "--out", "x.rig.usdc"], 1, "rig sublayer of x.usda"),
+    (["bake", "in.mp4", "--out", "in.mp4.usdc", "--overlay", "in.mp4"], 1, "is an input of this run"),
+    (["bake", "in.mp4", "--out", "a.usdc", "--out", "./a.usdc"], 1, "given twice"),
+    (["track", "in.mp4", "-o", "/dev/null"], 1, "not a regular file"),
+    (["track", "in.mp4", "-o", "/dev/full"], 1, "not a regular file"),
+    (["track", "in.mp4", "-o", "link.json"], 1, "not a regular file"),
+    (["track", "in.mp4", "--fap", "pipe"], 1, "not a regular file"),
+    (["track", "in.mp4", "--mapping", "nan_gain.json", "-o", "nan_gain.json"], 1, "is an input of this run"),
+    # numbers that are no numbers
+    (["track", "imgs", "--fps", "nan"], 2, "a frame rate must be above 0"),
+    (["track", "imgs", "--fps", "inf"], 2, "a frame rate must be above 0"),
+    (["track", "imgs", "--fps", "-1"], 2, "a frame rate must be above 0"),
+    (["track", "imgs", "--fps", "0"], 2, "a frame rate must be above 0"),
+    (["bake", "imgs", "--fps", "nan"], 2, "a frame rate must be above 0"),
+    (["track", "in.mp4", "--gain", "jawOpen=nan"], 1, "must be a finite number"),
+    (["track", "in.mp4", "--gain", "jawOpen=inf"], 1, "must be a finite number"),
+    (["track", "in.mp4", "--gain", "jawOpen=x"], 1, "expected CHANNEL=NUMBER"),
+    (["track", "in.mp4", "--time-constant", "nan"], 2, "--time-constant"),
+    (["track", "in.mp4", "--time-constant", "-1"], 2, "--time-constant"),
+    (["track", "in.mp4", "--damping", "nan"], 2, "--damping"),
+    (["track", "in.mp4", "--feedback-threshold", "nan"], 2, "--feedback-threshold"),
+    (["track", "in.mp4", "--face", "inf,0,10,10"], 2, "expected X,Y,W,H"),
+    (["track", "in.mp4", "--face", "nan,nan,nan,nan"], 2, "expected X,Y,W,H"),
+    (["track", "in.mp4", "--face", "0,0,-5,10"], 2, "the box is empty"),
+    (["track", "in.mp4", "--calibration", "9:3"], 2, "must run forward"),
+    (["track", "in.mp4", "--mapping", "nan_gain.json"], 1, "must be finite numbers"),
+    (["calibrate", "t.json", "--time-constant", "nan"], 2, "--time-constant"),
+    # inputs that would hang or read without end
+    (["track", "pipe"], 1, "not a regular file or folder"),
+    (["track", "in.mp4", "--mapping", "pipe"], 1, "not a regular file"),
+    (["track", "in.mp4", "--mapping", "/dev/zero"], 1, "not a regular file"),
+    (["calibrate", "pipe"], 1, "not a regular file"),
+    (["calibrate", "/dev/zero"], 1, "not a regular file"),
+    (["calibrate", "imgs"], 1, "not a regular file"),
+    # track files that are not
+    (["calibrate", "deep.json"], 1, "nested too deep"),
+    (["calibrate", "ints.json"], 1, "a frame must be an object"),
+    (["calibrate", "nopoints.json"], 1, "needs 'points'"),
+    (["calibrate", "noframe.json"], 1, "'frame' must be a whole number"),
+    (["calibrate", "strframe.json"], 1, "'frame' must be a whole number"),
+    (["calibrate", "strpoints.json"], 1, "must be two finite numbers"),
+    (["calibrate", "3dpoints.json"], 1, "must be two finite numbers"),
+    (["calibrate", "nanpoints.json"], 1, "must be two finite numbers"),
+    (["calibrate", "hugepoints.json"], 1, "must be two finite numbers"),
+    (["calibrate", "nanfps.json"], 1, "a frame rate must be a number above 0"),
+    (["calibrate", "negfps.json"], 1, "a frame rate must be a number above 0"),
+    (["calibrate", "notrack.json"], 1, "not a liptrack.track/1 document"),
+    (["calibrate", "missing.json"], 1, "no such file"),
+    (["calibrate", "in.mp4"], 1, "not a readable"),
+    (["track", "missing.mp4"], 1, "no such file"),
+    # the live link's addresses and numbers
+    (["receive", "--port", "99999"], 2, "the port must be 0..65535"),
+    (["receive", "--port", "-1"], 2, "the port must be 0..65535"),
+    (["receive", "--seconds", "nan"], 2, "--seconds nan"),
+    (["receive", "--idle", "-3"], 2, "--idle -3"),
+    (["live", "--video", "in.mp4", "--to", "127.0.0.1:99999"], 2, "the port must be 1..65535"),
+    (["live", "--video", "in.mp4", "--to", "127.0.0.1:0"], 2, "the port must be 1..65535"),
+    (["live", "--video", "in.mp4", "--to", "nowhere.invalid:9817"], 1, "cannot be resolved"),
+    (["live", "--video", "in.mp4", "--frames", "0"], 2, "--frames 0"),
+    (["live", "--video", "pipe"], 1, "not a regular file or folder"),
+]
+
+
+@pytest.mark.parametrize("args, status, message", CASES, ids=[" ".join(c[0]) for c in CASES])
+def test_hostile_input_fails_in_one_line_and_touches_nothing(workdir, capsys, args, status, message):
+    before = _snapshot(workdir)
+    assert main(args) == status
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("liptrack: ") and message in lines[0], lines
+    assert "Traceback" not in err
+    assert _snapshot(workdir) == before  # nothing created, nothing changed
+
+
+def test_at_least_sixty_cases():
+    assert len(CASES) >= 60
