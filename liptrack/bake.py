@@ -31,7 +31,7 @@ from .feedback import FeedbackParams
 from .footage import Footage
 from .retarget import Mapping, load_mapping
 from .rig import DEFAULT_RIG, Rig, load_rig
-from .session import TrackOutputs, TrackRun, check_overlay_path, track_footage
+from .session import TrackOutputs, TrackRun, check_overlay_path, check_picture_path, track_footage
 from .tracker import TrackerParams
 
 #: Output types by suffix.
@@ -108,7 +108,7 @@ def bake(
         check_overlay_path(overlay)
     for picture in (preview, stages):
         if picture is not None:
-            check_writable(picture)
+            check_picture_path(picture)
     rig, table = rig_and_mapping(rig_path, animation.mapping)
     animation = AnimationParams(animation.frame_range, animation.mirrored, animation.dynamics, table)
     by_kind = {k: p for p, k in kinds}

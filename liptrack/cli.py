@@ -148,6 +148,9 @@ def cmd_track(args) -> int:
         feedback=_feedback(args),
     )
     print(_summary(run, out), file=sys.stderr)
+    if args.fap and "calibration" not in run.document and not run.cancelled:
+        print(f"liptrack: {args.fap} not written: {run.warning or 'no FAPs'}", file=sys.stderr)
+        return EXIT_INPUT
     if run.warning:
         print(f"liptrack: warning: {run.warning}", file=sys.stderr)
     return 0
@@ -194,10 +197,16 @@ def cmd_bake(args) -> int:
         progress=not args.quiet,
     )
     print(_summary(run.track, None), file=sys.stderr)
-    if run.track.warning:
-        print(f"liptrack: warning: {run.track.warning}", file=sys.stderr)
     for path in run.written:
         print(f"  wrote {path}", file=sys.stderr)
+    written = {os.path.realpath(p) for p in run.written}
+    missing = [str(p) for p in [*outs, args.preview] if p is not None and os.path.realpath(p) not in written]
+    if missing and not run.track.cancelled:
+        why = run.track.warning or "nothing to animate"
+        print(f"liptrack: {', '.join(missing)} not written: {why}", file=sys.stderr)
+        return EXIT_INPUT
+    if run.track.warning:
+        print(f"liptrack: warning: {run.track.warning}", file=sys.stderr)
     return 0
 
 
@@ -258,9 +267,11 @@ def cmd_receive(args) -> int:
             raise UsageError(f"--{name} {value}: must be a finite number of seconds above 0")
     if not 0 <= args.port < 65536:
         raise UsageError(f"--port {args.port}: the port must be 0..65535 (0: any free one)")
-    for path in (args.out, args.usd):
+    for path, suffixes in ((args.out, (".fap",)), (args.usd, (".usd", ".usda", ".usdc"))):
         if path:
             check_writable(path)
+            if Path(path).suffix.lower() not in suffixes:
+                raise UsageError(f"{path}: the suffix must be {' or '.join(suffixes)}")
     receiver = Receiver(port=args.port, host=args.host, check=not args.no_check)
     print(f"liptrack receive: listening on {args.host}:{receiver.port}", file=sys.stderr)
     receive(receiver, seconds=args.seconds, idle=args.idle)

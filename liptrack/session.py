@@ -113,6 +113,16 @@ def check_overlay_path(path: str | os.PathLike) -> Path:
     return path
 
 
+def check_picture_path(path: str | os.PathLike) -> Path:
+    """A picture output (a preview, a contact sheet): writable, with a suffix OpenCV writes."""
+    path = check_writable(path)
+    suffix = path.suffix.lower()
+    if suffix not in IMAGE_OUT_SUFFIXES:
+        known = ", ".join(sorted(IMAGE_OUT_SUFFIXES))
+        raise OutputError(f"{path}: a picture needs one of the suffixes {known}, not '{suffix}'")
+    return path
+
+
 def track_footage(
     footage: Footage,
     params: TrackerParams | None = None,
@@ -219,9 +229,11 @@ def _track_steps(
     check_outputs(
         [outputs.json, outputs.overlay, outputs.fap, outputs.sheet], [getattr(footage, "path", None)]
     )
-    for p in (outputs.json, outputs.sheet, outputs.fap):
-        if p is not None and p.parent != outputs.debug:
+    for p in (outputs.json, outputs.fap):
+        if p is not None:
             check_writable(p)
+    if outputs.sheet is not None and outputs.sheet.parent != outputs.debug:
+        check_picture_path(outputs.sheet)
     if outputs.overlay is not None:
         check_overlay_path(outputs.overlay)
     if outputs.debug is not None:

@@ -143,6 +143,10 @@ CASES = [
     (["track", "in.mp4", "--calibration", "9:3"], 2, "must run forward"),
     (["track", "in.mp4", "--mapping", "nan_gain.json"], 1, "must be finite numbers"),
     (["calibrate", "t.json", "--time-constant", "nan"], 2, "--time-constant"),
+    (["bake", "in.mp4", "--preview", "pv.txt"], 1, "a picture needs one of the suffixes"),
+    (["bake", "in.mp4", "--preview", "pv"], 1, "a picture needs one of the suffixes"),
+    (["receive", "--usd", "t.abc"], 2, "the suffix must be .usd"),
+    (["receive", "--out", "t.json"], 2, "the suffix must be .fap"),
     # inputs that would hang or read without end
     (["track", "pipe"], 1, "not a regular file or folder"),
     (["track", "in.mp4", "--mapping", "pipe"], 1, "not a regular file"),
@@ -192,3 +196,15 @@ def test_hostile_input_fails_in_one_line_and_touches_nothing(workdir, capsys, ar
 
 def test_at_least_sixty_cases():
     assert len(CASES) >= 60
+
+
+def test_asked_for_outputs_that_cannot_be_made_exit_1(workdir, capsys):
+    """A neutral range with no tracked frame: no FAPs, so no animation. The command says which
+    outputs it could not make and why, and exits 1 (the track it could make is written)."""
+    assert main(["bake", "in.mp4", "--calibration", "500:600", "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "in.usdc not written: no FAPs" in err and not (workdir / "in.usdc").exists()
+    assert main(["track", "in.mp4", "--calibration", "500:600", "--fap", "x.fap", "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "x.fap not written" in err and not (workdir / "x.fap").exists()
+    assert (workdir / "in.track.json").exists()
