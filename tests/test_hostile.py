@@ -208,3 +208,59 @@ def test_asked_for_outputs_that_cannot_be_made_exit_1(workdir, capsys):
     err = capsys.readouterr().err
     assert "x.fap not written" in err and not (workdir / "x.fap").exists()
     assert (workdir / "in.track.json").exists()
+
+
+def _mutations(data: bytes, rng, count: int) -> list[bytes]:
+    """``count`` damaged copies of ``data``: bytes flipped, cut short, runs repeated, digits
+    swapped for letters and huge numbers."""
+    out = []
+    for _ in range(count):
+        b = bytearray(data)
+        kind = rng.integers(5)
+        if kind == 0:
+            for _ in range(int(rng.integers(1, 8))):
+                b[rng.integers(len(b))] = int(rng.integers(256))
+        elif kind == 1:
+            b = b[: rng.integers(len(b))]
+        elif kind == 2:
+            i = int(rng.integers(len(b)))
+            b[i:i] = b[i : i + int(rng.integers(1, 40))] * int(rng.integers(1, 50))
+        elif kind == 3:
+            digits = [i for i, c in enumerate(b) if chr(c).isdigit()]
+            for i in rng.choice(digits, size=min(5, len(digits)), replace=False):
+                b[i] = ord("x")
+        else:
+            i = int(rng.integers(len(b)))
+            b[i:i] = b"99999999999999999999999"
+        out.append(bytes(b))
+    return out
+
+
+def test_the_fap_and_track_readers_refuse_damage_with_their_own_error(tmp_path):
+    """Fuzz (seeded): damaged .fap and track files are read or refused with FapFileError /
+    TrackFileError, never another exception."""
+    import numpy as np
+
+    from liptrack.fapfile import FapFileError, FapStream, read_fap, write_fap
+    from liptrack.trackfile import TrackFileError, read_track
+
+    rng = np.random.default_rng(3)
+    mask = np.zeros(68, bool)
+    mask[[2, 3, 4, 50, 51, 52, 53]] = True
+    stream = FapStream("fuzz", 25.0, mask, rng.integers(-500, 500, (20, 68)).astype(np.int32))
+    write_fap(tmp_path / "ok.fap", stream)
+    (tmp_path / "ok.json").write_text(json.dumps(VALID_TRACK))
+    for reader, error, source in (
+        (read_fap, FapFileError, tmp_path / "ok.fap"),
+        (read_track, TrackFileError, tmp_path / "ok.json"),
+    ):
+        reader(source)  # the undamaged one reads
+        refused = 0
+        for k, data in enumerate(_mutations(source.read_bytes(), rng, 400)):
+            damaged = tmp_path / f"damaged{k}{source.suffix}"
+            damaged.write_bytes(data)
+            try:
+                reader(damaged)
+            except error:
+                refused += 1
+        assert refused > 100, (reader.__name__, refused)
