@@ -31,7 +31,14 @@ from .feedback import FeedbackParams
 from .footage import Footage
 from .retarget import Mapping, load_mapping
 from .rig import DEFAULT_RIG, Rig, load_rig
-from .session import TrackOutputs, TrackRun, check_overlay_path, check_picture_path, track_footage
+from .session import (
+    Cancelled,
+    TrackOutputs,
+    TrackRun,
+    check_overlay_path,
+    check_picture_path,
+    track_footage,
+)
 from .tracker import TrackerParams
 
 #: Output types by suffix.
@@ -132,7 +139,7 @@ def bake(
     written += [Path(p) for p in (overlay, stages) if p is not None and Path(p).exists()]
     if "calibration" not in track.document:
         if track.interrupted:
-            raise KeyboardInterrupt
+            raise Cancelled(len(track.document["frames"]))
         return BakeRun(track, None, written)
     anim = Animation.from_document(track.document)
     steps = [(p, k) for p, k in kinds if k in ("usd", "gltf", "csv")]
@@ -155,7 +162,7 @@ def bake(
         write_preview(preview, footage, track, rig)
         written.append(Path(preview))
     if track.interrupted:
-        raise KeyboardInterrupt
+        raise Cancelled(len(track.document["frames"]))
     return BakeRun(track, anim, written)
 
 

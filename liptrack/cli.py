@@ -9,7 +9,9 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .atomic import OutputError, check_outputs, check_writable
@@ -23,7 +25,7 @@ from .feedback import FeedbackParams
 from .footage import FootageError, open_footage, sample_clip
 from .retarget import MappingError, load_mapping, parse_gains
 from .rig import RigError
-from .session import TrackOutputs, track_footage
+from .session import Cancelled, CancelledEarly, TrackOutputs, track_footage
 from .tracker import TRACKED, TrackerParams
 from .trackfile import TrackFileError, read_track, write_track
 
@@ -442,9 +444,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminated(signum, frame):
+    """SIGTERM (a job killed, a session closed) ends the run as Ctrl-C does: the frames done
+    are written and no temporary file is left behind."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminated)
     # FFmpeg, inside OpenCV, writes its own lines about damaged frames; the command line
     # reports input problems itself, one line each. (Set the variable to see FFmpeg's.)
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
@@ -469,6 +479,17 @@ def main(argv: list[str] | None = None) -> int:
         name = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"liptrack: {name}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_INPUT
+    except CancelledEarly:
+        print("liptrack: cancelled before the first frame; nothing was written", file=sys.stderr)
+        return EXIT_CANCELLED
+    except Cancelled as exc:
+        done = (
+            f"after {exc.frames} frames; their outputs were written"
+            if exc.frames
+            else ("before the first frame was done; the track file holds no frame")
+        )
+        print(f"liptrack: cancelled {done}", file=sys.stderr)
+        return EXIT_CANCELLED
     except KeyboardInterrupt:
         print("liptrack: cancelled; the frames done so far were written", file=sys.stderr)
         return EXIT_CANCELLED

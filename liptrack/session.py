@@ -113,6 +113,18 @@ def check_overlay_path(path: str | os.PathLike) -> Path:
     return path
 
 
+class Cancelled(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) stopped a run after ``frames`` frames, whose outputs were written."""
+
+    def __init__(self, frames: int):
+        super().__init__(frames)
+        self.frames = frames
+
+
+class CancelledEarly(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) before the first frame was done: nothing was written."""
+
+
 def check_picture_path(path: str | os.PathLike) -> Path:
     """A picture output (a preview, a contact sheet): writable, with a suffix OpenCV writes."""
     path = check_writable(path)
@@ -165,11 +177,13 @@ def track_footage(
         job.cancel()
         while not job.done:
             job.step()
+        if job.result is None:  # interrupted while setting up: nothing was done nor written
+            raise CancelledEarly from None
         job.result.cancelled = job.result.interrupted = True
         if reraise:
-            raise
+            raise Cancelled(len(job.result.document["frames"])) from None
     if job.result.interrupted and reraise:
-        raise KeyboardInterrupt
+        raise Cancelled(len(job.result.document["frames"]))
     return job.result
 
 

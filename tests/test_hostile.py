@@ -264,3 +264,34 @@ def test_the_fap_and_track_readers_refuse_damage_with_their_own_error(tmp_path):
             except error:
                 refused += 1
         assert refused > 100, (reader.__name__, refused)
+
+
+@pytest.mark.parametrize("delay", [0.3, 2.5])
+def test_sigterm_leaves_complete_outputs_and_no_temporary(workdir, delay):
+    """SIGTERM during set-up or during tracking: exit 130 with one line (or a finished run if
+    it was quicker), never a traceback; the outputs that exist are complete, and no hidden
+    temporary file stays behind."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "liptrack", "track", "in.mp4", "--overlay", "ov.mp4", "-o", "s.json", "-q"],
+        cwd=workdir,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(delay)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    # Killed outright (-15) only while Python is still importing, before any file is opened.
+    assert proc.returncode in (0, 130, -signal.SIGTERM), err
+    assert "Traceback" not in err
+    if proc.returncode == -signal.SIGTERM:
+        assert not (workdir / "s.json").exists() and not (workdir / "ov.mp4").exists()
+    if proc.returncode == 130:
+        assert err.strip().splitlines()[-1].startswith("liptrack: cancelled"), err
+    assert not [p for p in os.listdir(workdir) if ".part" in p]
+    if (workdir / "s.json").exists():
+        json.loads((workdir / "s.json").read_text())  # complete
