@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from .calibration import NEUTRAL_SEARCH
-from .synthetic import _blob
+from .synthetic import _blob, paint_highlight, paint_teeth_gap
 
 KINDS = ("highlight", "beard", "teeth_gap", "lip_occlusion", "hand", "lighting", "jpeg")
 #: The kinds that hide the lips: the loop should call their points occluded.
@@ -94,11 +94,7 @@ def paint(image: np.ndarray, frame: dict, kind: str, index: int, frames: int, se
     width = float(np.linalg.norm(p["corner_right"] - p["corner_left"]))
     mid_x = 0.5 * (p["corner_left"][0] + p["corner_right"][0])
     if kind == "highlight":
-        lower = p["outer_lower"][1] - p["inner_lower"][1]
-        y = p["inner_lower"][1] + 0.45 * max(lower, 2.0)
-        return _blob(
-            image, (mid_x + 0.04 * width, y), (0.13 * width, max(1.2, 0.22 * lower)), (250, 250, 255)
-        )
+        return paint_highlight(image, p)
     skin = skin_colour(image, frame)
     if kind == "beard":
         # Stubble: dark hair over the skin, with grain.
@@ -114,14 +110,7 @@ def paint(image: np.ndarray, frame: dict, kind: str, index: int, frames: int, se
         mask = np.abs(out.astype(np.int16) - image.astype(np.int16)).max(axis=2, keepdims=True) > 8
         return np.clip(out + grain * mask, 0, 255).astype(np.uint8)
     if kind == "teeth_gap":
-        top, bottom = p["inner_upper"][1], p["inner_lower"][1]
-        gap = bottom - top
-        if gap < 3.0:
-            return image
-        centre = (mid_x, 0.5 * (top + bottom))
-        half = 0.5 * (p["corner_right"][0] - p["corner_left"][0])
-        out = _blob(image, centre, (0.55 * half, 0.42 * gap), (225, 235, 240), softness=0.15)
-        return _blob(out, centre, (0.5 * half, max(0.8, 0.08 * gap)), (20, 20, 25), softness=0.2)
+        return paint_teeth_gap(image, p)
     if kind == "lip_occlusion":
         # The whole upper lip's middle, edges and all (a finger laid across it).
         upper = p["outer_upper"][1], p["inner_upper"][1]

@@ -253,3 +253,26 @@ def rig_sheet(
         )
         rows.append([(f"footage #{index}", shown), (f"rig {rig.name}", posed)])
     return contact_sheet(rows, cell_height=height)
+
+
+def off_on_plot(rows: list[tuple[str, int, int]], path, ylabel: str, size=(7, 3.2)) -> None:
+    """A bar plot of counts with the feedback loop off (grey) and on (magenta), per row
+    (label, off, on), written to ``path`` (PNG): the loop benchmarks' picture."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .atomic import atomic_path
+
+    fig, ax = plt.subplots(figsize=size)
+    x = np.arange(len(rows))
+    ax.bar(x - 0.2, [r[1] for r in rows], 0.4, label="loop off", color="#999999")
+    ax.bar(x + 0.2, [r[2] for r in rows], 0.4, label="loop on", color="#cc33cc")
+    ax.set_xticks(x, [r[0] for r in rows], rotation=20 if len(rows) > 4 else 0)
+    ax.set_ylabel(ylabel)
+    ax.legend()
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)

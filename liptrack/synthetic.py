@@ -278,6 +278,28 @@ def _blob(
     return np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
 
+def paint_highlight(image: np.ndarray, p: dict[str, np.ndarray]) -> np.ndarray:
+    """A bright specular spot on the lower lip of the mouth whose six points are ``p``."""
+    width = float(np.linalg.norm(p["corner_right"] - p["corner_left"]))
+    mid_x = 0.5 * (p["corner_left"][0] + p["corner_right"][0])
+    lower = p["outer_lower"][1] - p["inner_lower"][1]
+    y = p["inner_lower"][1] + 0.45 * max(lower, 2.0)
+    return _blob(image, (mid_x + 0.04 * width, y), (0.13 * width, max(1.2, 0.22 * lower)), (250, 250, 255))
+
+
+def paint_teeth_gap(image: np.ndarray, p: dict[str, np.ndarray]) -> np.ndarray:
+    """White teeth with a dark gap between the rows in the mouth's opening (``image`` as it
+    is when the mouth is closed)."""
+    top, bottom = p["inner_upper"][1], p["inner_lower"][1]
+    gap = bottom - top
+    if gap < 3.0:
+        return image
+    centre = (0.5 * (p["corner_left"][0] + p["corner_right"][0]), 0.5 * (top + bottom))
+    half = 0.5 * (p["corner_right"][0] - p["corner_left"][0])
+    out = _blob(image, centre, (0.55 * half, 0.42 * gap), (225, 235, 240), softness=0.15)
+    return _blob(out, centre, (0.5 * half, max(0.8, 0.08 * gap)), (20, 20, 25), softness=0.2)
+
+
 def inject_failure(
     image: np.ndarray, truth_frame: dict, failure: str, frame: int, neutral: int = 14
 ) -> np.ndarray:
@@ -295,13 +317,8 @@ def inject_failure(
         return image
     p = {k: np.asarray(v, float) for k, v in truth_frame["points"].items()}
     width = float(np.linalg.norm(p["corner_right"] - p["corner_left"]))
-    mid_x = 0.5 * (p["corner_left"][0] + p["corner_right"][0])
     if failure == "highlight":
-        lower = p["outer_lower"][1] - p["inner_lower"][1]
-        y = p["inner_lower"][1] + 0.45 * max(lower, 2.0)
-        return _blob(
-            image, (mid_x + 0.04 * width, y), (0.13 * width, max(1.2, 0.22 * lower)), (250, 250, 255)
-        )
+        return paint_highlight(image, p)
     if failure == "beard":
         corner = p["corner_right"]
         return _blob(
@@ -311,14 +328,7 @@ def inject_failure(
             (38, 48, 62),
         )
     if failure == "teeth_gap":
-        top, bottom = p["inner_upper"][1], p["inner_lower"][1]
-        gap = bottom - top
-        if gap < 3.0:
-            return image
-        centre = (mid_x, 0.5 * (top + bottom))
-        half = 0.5 * (p["corner_right"][0] - p["corner_left"][0])
-        out = _blob(image, centre, (0.55 * half, 0.42 * gap), (225, 235, 240), softness=0.15)
-        return _blob(out, centre, (0.5 * half, max(0.8, 0.08 * gap)), (20, 20, 25), softness=0.2)
+        return paint_teeth_gap(image, p)
     first, last = OCCLUSION_FRAMES
     if not first <= frame <= last:
         return image

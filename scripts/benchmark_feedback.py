@@ -42,7 +42,7 @@ from liptrack.atomic import atomic_path  # noqa: E402
 from liptrack.feedback import FeedbackLoop  # noqa: E402
 from liptrack.footage import open_footage  # noqa: E402
 from liptrack.metrics import point_errors  # noqa: E402
-from liptrack.overlay import contact_sheet, mouth_closeup  # noqa: E402
+from liptrack.overlay import contact_sheet, mouth_closeup, off_on_plot  # noqa: E402
 from liptrack.synthetic import CONDITIONS, FAILURES, inject_failure  # noqa: E402
 from liptrack.tracker import POINT_NAMES, Tracker  # noqa: E402
 
@@ -136,24 +136,6 @@ def loop_costs(clips, repeat: int) -> list[tuple[float, float]]:
     return out
 
 
-def plot(rows: list[tuple[str, int, int]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3.2))
-    x = np.arange(len(rows))
-    ax.bar(x - 0.2, [r[1] for r in rows], 0.4, label="loop off", color="#999999")
-    ax.bar(x + 0.2, [r[2] for r in rows], 0.4, label="loop on", color="#cc33cc")
-    ax.set_xticks(x, [r[0] for r in rows])
-    ax.set_ylabel("points beyond 10 % of the mouth width")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", default=str(ROOT / "out" / "synthetic"))
@@ -207,7 +189,7 @@ def main() -> int:
         f"(target ≥ 40 %: {verdict}).",
         "",
     ]
-    plot(bars, out / "feedback_failures.png")
+    off_on_plot(bars, out / "feedback_failures.png", "points beyond 10 % of the mouth width")
     lines += ["![points beyond 10 %](feedback_failures.png)", ""]
 
     lines += [

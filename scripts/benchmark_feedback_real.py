@@ -42,7 +42,7 @@ from liptrack.feedback import FeedbackLoop  # noqa: E402
 from liptrack.footage import open_footage  # noqa: E402
 from liptrack.injected import KINDS, paint, window  # noqa: E402
 from liptrack.metrics import point_errors  # noqa: E402
-from liptrack.overlay import contact_sheet, mouth_closeup  # noqa: E402
+from liptrack.overlay import contact_sheet, mouth_closeup, off_on_plot  # noqa: E402
 from liptrack.tracker import POINT_NAMES, Tracker  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -157,25 +157,6 @@ def run_clip(name: str, video: str, reference: str, kinds: list[str]) -> dict:
     return {"clip": name, "frames": frames, "kinds": runs}
 
 
-def plot(rows: list[tuple[str, int, int]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 3.2))
-    x = np.arange(len(rows))
-    ax.bar(x - 0.2, [r[1] for r in rows], 0.4, label="loop off", color="#999999")
-    ax.bar(x + 0.2, [r[2] for r in rows], 0.4, label="loop on", color="#cc33cc")
-    ax.set_xticks(x, [r[0] for r in rows], rotation=20)
-    ax.set_ylabel(f"points beyond {BAD:.0f} % of the mouth width")
-    ax.legend()
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-
-
 def report(results: list[dict], kinds: list[str], out: Path, sheets: bool) -> str:
     lines = [
         "# The feedback loop on real footage: failures painted on the dev clips",
@@ -256,7 +237,7 @@ def report(results: list[dict], kinds: list[str], out: Path, sheets: bool) -> st
         f"median change {float(np.nanmedian(changes)):+.2f}.",
         "",
     ]
-    plot(bars, out / "feedback_real.png")
+    off_on_plot(bars, out / "feedback_real.png", f"points beyond {BAD:.0f} % of the mouth width", (8, 3.2))
     if sheets:
         cells = []
         for res in results:
