@@ -62,7 +62,7 @@ from .kmeans import LIPS, KMeansParams, classify
 from .lipmodel import SAMPLES, LipModel, MeshCaster, ModelError, RayCaster
 from .lux import lux
 from .retarget import Mapping, default_rig_mapping
-from .rig import DEFAULT_RIG, Rig, load_rig
+from .rig import DEFAULT_RIG, Rig, RigError, load_rig
 from .tracker import FEATURE_POINTS, PAPER_POINTS, POINT_NAMES, FrameResult
 
 #: The curve each mid-lip point lies on (index into lipmodel.CURVES).
@@ -1168,7 +1168,12 @@ class FeedbackLoop:
                 raise ModelError(
                     f"rig {self.rig.name!r}: no mapping table drives its shape keys, so the loop has no model"
                 )
-            self.model = LipModel.from_rig(self.rig, mapping)
+            try:
+                self.model = LipModel.from_rig(self.rig, mapping)
+                for name in FEATURE_POINTS.values():  # the camera is aligned on them
+                    self.model.feature(name)
+            except RigError as exc:  # a rig without the feature points the model is made of
+                raise ModelError(str(exc)) from None
         if self.caster is None:
             self.caster = MeshCaster(self.model.rig)
 

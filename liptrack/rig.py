@@ -15,6 +15,7 @@ Key names: ``fap<NN>_<name>`` for a unidirectional FAP, ``fap<NN>_<name>_pos`` a
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,6 +59,11 @@ class Rig:
 
     def feature(self, name: str, points: np.ndarray | None = None) -> np.ndarray:
         """Position (3,) of a feature point in ``points`` (default: the neutral)."""
+        if name not in self.feature_points:
+            raise RigError(
+                f"rig {self.name!r}: no MPEG-4 feature point {name} (liptrack's customData "
+                "'featurePoints' names the vertex of each; see the README's rig section)"
+            )
         return (self.points if points is None else points)[self.feature_points[name]]
 
     @property
@@ -195,16 +201,48 @@ def _first_mesh(stage):
     return None
 
 
+def pxr_reason(exc: Exception) -> str:
+    """The message inside a pxr error (its text holds C++ function names, files and line
+    numbers over several lines): the first quoted reason, on one line."""
+    text = str(exc)
+    quoted = re.findall(r": '([^']+)'", text)
+    reason = quoted[0] if quoted else " ".join(text.split())
+    return reason[:200]
+
+
+def _layout_problem(points, counts, indices, shape_indices, shape_offsets, features) -> str:
+    """What makes a mesh no rig (empty: nothing): points that are no numbers, faces or
+    shapes or feature points that name vertices the mesh has not."""
+    n = len(points)
+    if n == 0 or points.ndim != 2 or points.shape[1] != 3 or not np.isfinite(points).all():
+        return "the mesh's points are missing or not finite numbers"
+    if counts.sum() != len(indices) or (len(indices) and (indices.min() < 0 or indices.max() >= n)):
+        return "the mesh's faces name vertices it has not"
+    for k, (idx, off) in enumerate(zip(shape_indices, shape_offsets, strict=True)):
+        if (
+            len(idx) != len(off)
+            or (len(idx) and (idx.min() < 0 or idx.max() >= n))
+            or not np.isfinite(off).all()
+        ):
+            return f"shape key {k} names vertices the mesh has not (or its offsets are no numbers)"
+    for name, vertex in features.items():
+        if not isinstance(vertex, int) or isinstance(vertex, bool) or not 0 <= vertex < n:
+            return f"feature point {name} is vertex {vertex!r}, past the mesh's {n} vertices"
+    return ""
+
+
 def load_rig(path: str | os.PathLike = DEFAULT_RIG) -> Rig:
     """Read a rig written by :func:`write_rig` (or any UsdSkel mesh with blend shapes)."""
     Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt = _usd()
     path = Path(path)
     if not path.exists():
         raise RigError(f"{path}: no such rig file")
+    if not path.is_file():
+        raise RigError(f"{path}: not a regular file (a folder, a pipe or a device)")
     try:
         stage = Usd.Stage.Open(str(path))
     except Exception as exc:  # pxr raises Tf.ErrorException for unreadable layers
-        raise RigError(f"{path}: not a readable USD file ({exc})") from None
+        raise RigError(f"{path}: not a readable USD file ({pxr_reason(exc)})") from None
     if stage is None:
         raise RigError(f"{path}: not a readable USD file")
     prim = _first_mesh(stage)
@@ -245,6 +283,10 @@ def load_rig(path: str | os.PathLike = DEFAULT_RIG) -> Rig:
         value = np.array(primvar.Get(), np.float32)
         if value.shape == points.shape:
             colours = value
+    features = {k: v for k, v in dict(data.get("featurePoints", {})).items()}
+    problem = _layout_problem(points, counts, indices, shape_indices, shape_offsets, features)
+    if problem:
+        raise RigError(f"{path}: {problem}")
     return Rig(
         points=points,
         face_counts=counts,
@@ -252,7 +294,7 @@ def load_rig(path: str | os.PathLike = DEFAULT_RIG) -> Rig:
         shape_names=names,
         shape_indices=shape_indices,
         shape_offsets=shape_offsets,
-        feature_points={k: int(v) for k, v in dict(data.get("featurePoints", {})).items()},
+        feature_points={k: int(v) for k, v in features.items()},
         references={k: float(v) for k, v in dict(data.get("references", {})).items()},
         colours=colours,
         materials=materials,

@@ -93,8 +93,29 @@ def workdir(tmp_path, carphone, monkeypatch):
     }
     for name, doc in bad_tracks.items():
         (tmp_path / name).write_text(json.dumps(doc))
+    (tmp_path / "bad.usda").write_text("not usd\n")
+    _damaged_rigs(tmp_path)
     monkeypatch.chdir(tmp_path)
     return tmp_path
+
+
+def _damaged_rigs(folder):
+    """The default head without liptrack's customData, and with a feature point past its mesh."""
+    from pxr import Usd
+
+    from liptrack.rig import DEFAULT_RIG
+
+    for name in ("head_nocd.usda", "head_past.usda"):
+        Usd.Stage.Open(str(DEFAULT_RIG)).Export(str(folder / name))
+        stage = Usd.Stage.Open(str(folder / name))
+        prim = next(p for p in stage.Traverse() if p.GetTypeName() == "Mesh")
+        if name == "head_nocd.usda":
+            prim.ClearCustomDataByKey("liptrack")
+        else:
+            data = dict(prim.GetCustomDataByKey("liptrack"))
+            data["featurePoints"] = {**dict(data["featurePoints"]), "8.4": 10**7}
+            prim.SetCustomDataByKey("liptrack", data)
+        stage.GetRootLayer().Save()
 
 
 def _snapshot(folder):
@@ -147,6 +168,12 @@ CASES = [
     (["bake", "in.mp4", "--preview", "pv"], 1, "a picture needs one of the suffixes"),
     (["receive", "--usd", "t.abc"], 2, "the suffix must be .usd"),
     (["receive", "--out", "t.json"], 2, "the suffix must be .fap"),
+    # rigs that are not
+    (["bake", "in.mp4", "--rig", "bad.usda", "--out", "o.usdc"], 1, "not a readable USD file (<"),
+    (["bake", "in.mp4", "--rig", "in.mp4", "--out", "o.usdc"], 1, "not a readable USD file"),
+    (["bake", "in.mp4", "--rig", "pipe", "--out", "o.usdc"], 1, "not a regular file"),
+    (["bake", "in.mp4", "--rig", "head_past.usda", "--out", "o.usdc"], 1, "past the mesh's"),
+    (["bake", "in.mp4", "--rig", "head_past.usda", "--out", "head_past.usda"], 1, "is an input of this run"),
     # inputs that would hang or read without end
     (["track", "pipe"], 1, "not a regular file or folder"),
     (["track", "in.mp4", "--mapping", "pipe"], 1, "not a regular file"),
@@ -295,3 +322,12 @@ def test_sigterm_leaves_complete_outputs_and_no_temporary(workdir, delay):
     assert not [p for p in os.listdir(workdir) if ".part" in p]
     if (workdir / "s.json").exists():
         json.loads((workdir / "s.json").read_text())  # complete
+
+
+def test_a_rig_without_feature_points_is_baked_without_the_loop(workdir, capsys):
+    """The loop's model is made of the rig's MPEG-4 feature points; a rig without them (no
+    liptrack customData) still gets its keys animated, the loop off with a warning saying why."""
+    assert main(["bake", "in.mp4", "--rig", "head_nocd.usda", "--out", "o.usdc", "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "no feedback loop" in err and "no MPEG-4 feature point 8.4" in err and "Traceback" not in err
+    assert (workdir / "o.usdc").exists()
