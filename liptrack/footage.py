@@ -69,8 +69,17 @@ def _read_image(path: Path) -> np.ndarray:
     return image
 
 
+#: A video that decodes fewer than this share of the frames its container announces is
+#: reported as damaged (containers' counts are estimates, a few frames off).
+SHORT_TOLERANCE = 0.98
+
+
 class Footage:
-    """An opened input. Iterate it for :class:`Frame` objects; frames are decoded lazily."""
+    """An opened input. Iterate it for :class:`Frame` objects; frames are decoded lazily.
+    After a video was read, ``short`` says (when it did) that it decoded fewer frames than
+    it announced."""
+
+    short: str | None = None
 
     def __init__(self, path: str | os.PathLike, fps: float | None = None):
         self.path = Path(path)
@@ -134,10 +143,20 @@ class Footage:
                 ok, image = capture.read()
                 if not ok or image is None:
                     break
-                yield Frame(i, i / self.fps, image)
+                if image.shape[:2] != (self.height, self.width):  # a damaged or spliced stream
+                    h, w = image.shape[:2]
+                    problem = f"the frame is {w}x{h}, not {self.width}x{self.height} like the first"
+                    yield Frame(i, i / self.fps, None, f"frame {i}", problem=problem)
+                else:
+                    yield Frame(i, i / self.fps, image)
                 i += 1
         finally:
             capture.release()
+        # The container announced more frames than could be decoded (a damaged or cut file):
+        # said in the run's warning, not silently a shorter clip.
+        self.decoded = i
+        if i < SHORT_TOLERANCE * self.frame_count - 1:
+            self.short = f"only {i} of the {self.frame_count} frames the video announces could be decoded"
 
 
 def open_footage(path: str | os.PathLike, fps: float | None = None) -> Footage:

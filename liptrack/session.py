@@ -328,10 +328,12 @@ def _track_steps(
             if stills:
                 tracker.reset()
             image = frame.image
-            if image is None:  # a folder's picture that cannot be read: lost, the run goes on
+            if image is None:  # a picture or a frame that cannot be read: lost, the run goes on
                 result = FrameResult(frame.index, frame.time, "lost", frame.problem, source=frame.source)
                 image = np.zeros((footage.height, footage.width, 3), np.uint8)
                 unreadable.append(frame.source)
+                if footage.is_video:
+                    result.source = None
             else:
                 result = tracker.track(image, frame.index, frame.time, frame.source)
             ready = loop.push(image, result) if loop is not None else [(image, result)]
@@ -373,7 +375,10 @@ def _track_steps(
     if unreadable:
         n = len(unreadable)
         shown = ", ".join(unreadable[:3]) + (f" and {n - 3} more" if n > 3 else "")
-        warnings.append(f"{n} unreadable picture{'s' if n > 1 else ''} kept as lost frames: {shown}")
+        what = "frame" if footage.is_video else "picture"
+        warnings.append(f"{n} unreadable {what}{'s' if n > 1 else ''} kept as lost frames: {shown}")
+    if getattr(footage, "short", None) and not cancelled:
+        warnings.append(f"{footage.path.name}: {footage.short} (damaged?)")
     warning = "; ".join(warnings) or None
     if outputs.json is not None:
         write_track(outputs.json, document)

@@ -331,3 +331,24 @@ def test_a_rig_without_feature_points_is_baked_without_the_loop(workdir, capsys)
     err = capsys.readouterr().err
     assert "no feedback loop" in err and "no MPEG-4 feature point 8.4" in err and "Traceback" not in err
     assert (workdir / "o.usdc").exists()
+
+
+def test_a_damaged_video_is_reported_not_silently_shorter(workdir, capsys):
+    """A video cut short (its header announces 120 frames, 71 decode): the run says so."""
+    import cv2
+
+    capture = cv2.VideoCapture("in.mp4")
+    writer = cv2.VideoWriter("m.avi", cv2.VideoWriter_fourcc(*"MJPG"), 25, (176, 144))
+    while True:
+        ok, image = capture.read()
+        if not ok:
+            break
+        writer.write(image)
+    writer.release()
+    data = (workdir / "m.avi").read_bytes()
+    (workdir / "cut.avi").write_bytes(data[: int(len(data) * 0.6)])
+    assert main(["track", "cut.avi", "-q", "--no-feedback", "-o", "cut.json"]) == 0
+    err = capsys.readouterr().err
+    assert "frames the video announces could be decoded (damaged?)" in err
+    assert main(["track", "m.avi", "-q", "--no-feedback", "-o", "m.json"]) == 0
+    assert "damaged" not in capsys.readouterr().err
