@@ -16,6 +16,7 @@ frame, at the footage's rate). Every writer is bpy-free and atomic.
 from __future__ import annotations
 
 import base64
+import contextlib
 import csv
 import json
 import os
@@ -25,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .rig import Rig, RigError, build_stage
+from .atomic import OutputError, atomic_path
+from .rig import Rig, RigError, build_stage, pxr_reason
 
 USD_SUFFIXES = {".usd", ".usda", ".usdc"}
 GLTF_SUFFIXES = {".glb", ".gltf"}
@@ -71,6 +72,18 @@ def check_shapes(rig: Rig, animation: Animation, source: str = "rig") -> None:
 # -- USD ------------------------------------------------------------------------------------
 
 
+@contextlib.contextmanager
+def _usd_errors(path: Path):
+    """pxr's errors while writing (a full disk, a folder gone: Tf.ErrorException, several
+    lines of C++ context) as one OutputError naming the file; the temporary goes with it."""
+    try:
+        yield
+    except Exception as exc:
+        if type(exc).__module__.startswith("pxr"):
+            raise OutputError(f"{path}: cannot be written ({pxr_reason(exc)})") from None
+        raise
+
+
 def write_usd(path: str | os.PathLike, rig: Rig, animation: Animation) -> None:
     """The rig and its animation as USD, atomically: one file for .usd and .usdc; for
     .usda the animation in text over the rig in a binary sublayer NAME.rig.usdc beside
@@ -82,11 +95,11 @@ def write_usd(path: str | os.PathLike, rig: Rig, animation: Animation) -> None:
     path = Path(path)
     if path.suffix.lower() == ".usda":
         rig_path = sublayer(path)
-        with atomic_path(rig_path) as tmp:
+        with atomic_path(rig_path) as tmp, _usd_errors(rig_path):
             stage = Usd.Stage.CreateNew(tmp)
             build_stage(rig, stage)
             stage.GetRootLayer().Save()
-    with atomic_path(path) as tmp:
+    with atomic_path(path) as tmp, _usd_errors(path):
         # The temporary name keeps the suffix, which picks the file format; it sits beside
         # the final one, so the sublayer's relative path resolves.
         stage = Usd.Stage.CreateNew(tmp)
