@@ -27,7 +27,7 @@ from .retarget import MappingError, load_mapping, parse_gains
 from .rig import RigError
 from .session import Cancelled, CancelledEarly, TrackOutputs, track_footage
 from .tracker import TRACKED, TrackerParams
-from .trackfile import TrackFileError, read_track, write_track
+from .trackfile import TrackFileError, dumps, read_track, write_track
 
 EXIT_USAGE, EXIT_INPUT, EXIT_CANCELLED = 2, 1, 130
 
@@ -131,7 +131,8 @@ def _summary(run, out: Path | None) -> str:
 def cmd_track(args) -> int:
     footage = open_footage(args.input, fps=_fps(args.fps))
     face = _face_box(args.face, footage.path, footage.width, footage.height) if args.face else None
-    out = Path(args.output) if args.output else Path(footage.path.stem + ".track.json")
+    to_stdout = args.output == "-"  # the track on standard output, for a pipe
+    out = None if to_stdout else Path(args.output) if args.output else Path(footage.path.stem + ".track.json")
     outputs = TrackOutputs(
         json=out,
         overlay=Path(args.overlay) if args.overlay else None,
@@ -149,6 +150,9 @@ def cmd_track(args) -> int:
         animation=_animation(args),
         feedback=_feedback(args),
     )
+    if to_stdout:
+        sys.stdout.buffer.write(dumps(run.document) + b"\n")
+        sys.stdout.flush()
     print(_summary(run, out), file=sys.stderr)
     if args.fap and "calibration" not in run.document and not run.cancelled:
         print(f"liptrack: {args.fap} not written: {run.warning or 'no FAPs'}", file=sys.stderr)
@@ -379,7 +383,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     t = sub.add_parser("track", help="track the lips in a video, an image or a folder of images")
     t.add_argument("input", help="video file, image file, or folder of images")
-    t.add_argument("-o", "--output", help="track JSON to write (default: INPUT_NAME.track.json here)")
+    t.add_argument(
+        "-o",
+        "--output",
+        help="track JSON to write (default: INPUT_NAME.track.json here; - for standard output)",
+    )
     t.add_argument("--face", metavar="X,Y,W,H", help=FACE_HELP)
     t.add_argument(
         "--overlay", metavar="OUT.mp4|OUT.png", help="draw box, contours and points on the footage"

@@ -352,3 +352,22 @@ def test_a_damaged_video_is_reported_not_silently_shorter(workdir, capsys):
     assert "frames the video announces could be decoded (damaged?)" in err
     assert main(["track", "m.avi", "-q", "--no-feedback", "-o", "m.json"]) == 0
     assert "damaged" not in capsys.readouterr().err
+
+
+def test_the_track_goes_to_standard_output_with_a_dash(workdir):
+    """`-o -` writes the track on standard output (for a pipe) and no file; messages stay on stderr."""
+    import subprocess
+    import sys
+
+    before = _snapshot(workdir)
+    done = subprocess.run(
+        [sys.executable, "-m", "liptrack", "track", "in.mp4", "-o", "-", "-q", "--no-feedback"],
+        cwd=workdir,
+        capture_output=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    doc = json.loads(done.stdout)
+    assert doc["format"] == "liptrack.track/1" and len(doc["frames"]) == 120
+    assert b"frames tracked" in done.stderr
+    assert _snapshot(workdir) == before
