@@ -157,6 +157,9 @@ def cmd_track(args) -> int:
     if args.fap and "calibration" not in run.document and not run.cancelled:
         print(f"liptrack: {args.fap} not written: {run.warning or 'no FAPs'}", file=sys.stderr)
         return EXIT_INPUT
+    if args.overlay and not Path(args.overlay).exists() and not run.cancelled:
+        print(f"liptrack: {run.warning or args.overlay + ': not written'}", file=sys.stderr)
+        return EXIT_INPUT
     if run.warning:
         print(f"liptrack: warning: {run.warning}", file=sys.stderr)
     return 0
@@ -206,7 +209,11 @@ def cmd_bake(args) -> int:
     for path in run.written:
         print(f"  wrote {path}", file=sys.stderr)
     written = {os.path.realpath(p) for p in run.written}
-    missing = [str(p) for p in [*outs, args.preview] if p is not None and os.path.realpath(p) not in written]
+    missing = [
+        str(p)
+        for p in [*outs, args.preview, args.overlay]
+        if p is not None and os.path.realpath(p) not in written
+    ]
     if missing and not run.track.cancelled:
         why = run.track.warning or "nothing to animate"
         print(f"liptrack: {', '.join(missing)} not written: {why}", file=sys.stderr)

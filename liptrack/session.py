@@ -84,13 +84,27 @@ class _OverlayWriter:
                 raise OSError(f"{self.path}: OpenCV cannot write this picture format")
         self._written = True
 
-    def close(self, ok: bool = True) -> None:
+    def close(self, ok: bool = True) -> str | None:
+        """Finish the file (``ok``) or drop it; returns why it could not be made, if so."""
         if self._writer is not None:
             self._writer.release()
-        if ok and self._written:
+        problem = None
+        if ok and self._written and self._writer is not None and not _decodes(self._tmp):
+            # OpenCV's writer says nothing when the disk fills: read the file back.
+            problem = f"{self.path}: not written: the video OpenCV wrote does not decode (a full disk?)"
+        if ok and self._written and problem is None:
             self._stack.close()
         else:
             self._stack.__exit__(RuntimeError, RuntimeError("cancelled"), None)
+        return problem
+
+
+def _decodes(path: str) -> bool:
+    capture = cv2.VideoCapture(path)
+    try:
+        return capture.isOpened() and capture.read()[0]
+    finally:
+        capture.release()
 
 
 def _letterbox(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -360,7 +374,9 @@ def _track_steps(
         feedback=loop.describe() if loop is not None else {"enabled": False},
     )
     if overlay is not None:
-        overlay.close(ok=bool(frames_json))
+        problem = overlay.close(ok=bool(frames_json))
+        if problem:
+            warnings.append(problem)
     if animation is not None and frames_json:
         try:
             add_faps(

@@ -371,3 +371,24 @@ def test_the_track_goes_to_standard_output_with_a_dash(workdir):
     assert doc["format"] == "liptrack.track/1" and len(doc["frames"]) == 120
     assert b"frames tracked" in done.stderr
     assert _snapshot(workdir) == before
+
+
+def test_an_overlay_on_a_full_disk_is_no_silent_success(workdir, tmp_path_factory, capsys):
+    """OpenCV's video writer says nothing when the disk fills; the run reads the file back
+    and exits 1 naming it, leaving no file there. (Needs a small tmpfs: root.)"""
+    import subprocess
+
+    small = tmp_path_factory.mktemp("small")
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=100k", "tmpfs", str(small)], capture_output=True
+    )
+    if mounted.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (not root)")
+    try:
+        code = main(["track", "in.mp4", "--overlay", str(small / "ov.mp4"), "-q", "--no-feedback"])
+        err = capsys.readouterr().err
+        assert code == 1 and "ov.mp4: not written" in err, err
+        assert os.listdir(small) == []  # nothing left: no file, no temporary
+        assert (workdir / "in.track.json").exists()  # the track it could write is there
+    finally:
+        subprocess.run(["umount", str(small)], capture_output=True)
