@@ -383,9 +383,10 @@ def test_a_take_belongs_to_its_sender(carphone):
         encode_answer(sender.session, f, [("outer_lower", "replaced", 0.0, 0.0)], {52: -800})
         for f in range(40)
     ]
+    refused_before = receiver.dropped["an ANSWER to no request of this receiver"]
     _deliver(receiver, stranger, answers)
     assert real.frames == frames_before
-    assert sum(n for why, n in receiver.dropped.items() if "ANSWER to no request" in why) == 40
+    assert receiver.dropped["an ANSWER to no request of this receiver"] - refused_before == 40
 
 
 def test_the_sender_survives_bad_requests_and_answers_only_its_receiver(carphone):
