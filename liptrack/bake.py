@@ -29,7 +29,7 @@ from .export import (
 from .faps import AnimationParams
 from .feedback import FeedbackParams
 from .footage import Footage
-from .retarget import Mapping, load_mapping
+from .retarget import Mapping, load_mapping, mapping_source
 from .rig import DEFAULT_RIG, Rig, load_rig
 from .session import (
     Cancelled,
@@ -102,10 +102,9 @@ def bake(
     for text, layer in zip(texts, usda, strict=True):
         if any(os.path.realpath(layer) == os.path.realpath(p) for p in outputs):
             raise OutputError(f"{layer}: the rig sublayer of {text} goes there; it cannot be an output too")
-    mapping = animation.mapping if isinstance(animation.mapping, (str, os.PathLike)) else None
     check_outputs(
         [*outputs, *usda, overlay, preview, stages],
-        [getattr(footage, "path", None), rig_path, mapping if mapping and Path(mapping).is_file() else None],
+        [getattr(footage, "path", None), rig_path, mapping_source(animation.mapping)],
     )
     kinds = [(check_writable(p), output_kind(p)) for p in outputs]
     for path, _ in kinds:

@@ -23,7 +23,7 @@ from .fapfile import FapFileError, write_fap
 from .faps import AnimationParams, fap_stream, recalibrate
 from .feedback import FeedbackParams
 from .footage import FootageError, open_footage, sample_clip
-from .retarget import MappingError, load_mapping, parse_gains
+from .retarget import MappingError, load_mapping, mapping_source, parse_gains
 from .rig import RigError
 from .session import Cancelled, CancelledEarly, TrackOutputs, track_footage
 from .tracker import TRACKED, TrackerParams
@@ -86,12 +86,6 @@ def _fps(fps: float | None) -> float | None:
 MAX_FPS = 1000.0
 
 
-def _mapping_file(args) -> Path | None:
-    """The --mapping table when it is a file (not a built-in table's name): an input."""
-    mapping = getattr(args, "mapping", None)
-    return Path(mapping) if mapping and Path(mapping).is_file() else None
-
-
 def _animation(args) -> AnimationParams:
     if not (math.isfinite(args.time_constant) and args.time_constant >= 0) or not 0 < args.damping <= 5:
         raise UsageError("--time-constant must be >= 0 seconds and --damping in (0, 5]")
@@ -140,7 +134,6 @@ def cmd_track(args) -> int:
         sheet=Path(args.debug) / "stages.png" if args.debug else None,
         fap=Path(args.fap) if args.fap else None,
     )
-    check_outputs([outputs.json, outputs.overlay, outputs.fap], [_mapping_file(args)])
     run = track_footage(
         footage,
         TrackerParams(face=face),
@@ -170,8 +163,9 @@ def cmd_calibrate(args) -> int:
     document = read_track(args.track)
     animation = _animation(args)
     out = Path(args.output) if args.output else Path(args.track)  # in place by default
-    check_outputs([args.fap], [args.track, out, _mapping_file(args)])
-    check_outputs([out], [_mapping_file(args)])
+    table = mapping_source(animation.mapping)
+    check_outputs([args.fap], [args.track, out, table])
+    check_outputs([out], [table])
     check_writable(out)
     if args.fap:
         check_writable(args.fap)
@@ -193,7 +187,6 @@ def cmd_bake(args) -> int:
     footage = open_footage(args.input, fps=_fps(args.fps))
     face = _face_box(args.face, footage.path, footage.width, footage.height) if args.face else None
     outs = args.out or [footage.path.stem + ".usdc"]
-    check_outputs([*outs, args.overlay, args.preview], [_mapping_file(args)])
     run = bake(
         footage,
         outs,

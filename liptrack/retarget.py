@@ -69,6 +69,7 @@ class Channel:
 class Mapping:
     name: str
     channels: dict[str, Channel] = field(default_factory=dict)
+    source: Path | None = None  # the file it was read from (an input no output may replace)
 
     @property
     def names(self) -> list[str]:
@@ -114,7 +115,7 @@ class Mapping:
             n: Channel(dict(c.faps), gains.get(n, c.gain), c.offset, c.min, c.max)
             for n, c in self.channels.items()
         }
-        return Mapping(self.name, channels)
+        return Mapping(self.name, channels, self.source)
 
     def to_json(self) -> dict:
         return {
@@ -173,7 +174,17 @@ def load_mapping(source: str | os.PathLike = "default") -> Mapping:
                 raise ValueError("its coefficients, gain, offset and min must be finite numbers")
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise MappingError(f"{path}: channel {name!r} is malformed ({exc})") from None
-    return Mapping(str(doc.get("name", Path(path).stem)), channels)
+    return Mapping(str(doc.get("name", Path(path).stem)), channels, Path(path))
+
+
+def mapping_source(mapping: Mapping | str | os.PathLike | None) -> Path | None:
+    """The file a mapping table comes from (a table, a built-in name or a path), if any."""
+    if isinstance(mapping, Mapping):
+        return mapping.source
+    if mapping is None:
+        return None
+    path = BUILTIN.get(str(mapping), Path(mapping))
+    return Path(path) if Path(path).is_file() else None
 
 
 def default_rig_mapping(references: dict[str, float]) -> Mapping:

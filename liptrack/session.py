@@ -25,7 +25,7 @@ from .feedback import FeedbackLoop, FeedbackParams
 from .footage import Footage
 from .lipmodel import ModelError
 from .overlay import draw_result, enlargement, stage_images, stages_sheet
-from .retarget import Mapping, load_mapping
+from .retarget import Mapping, load_mapping, mapping_source
 from .tracker import FrameResult, Tracker, TrackerParams, compile_loops
 from .trackfile import track_document, write_track
 
@@ -254,8 +254,10 @@ def _track_steps(
     """The tracking loop as a generator: yields the number of frames done after each
     frame, returns the TrackRun (see track_footage for the arguments)."""
     outputs = outputs or TrackOutputs()
+    mapping = (animation or DEFAULT_ANIMATION).mapping
     check_outputs(
-        [outputs.json, outputs.overlay, outputs.fap, outputs.sheet], [getattr(footage, "path", None)]
+        [outputs.json, outputs.overlay, outputs.fap, outputs.sheet],
+        [getattr(footage, "path", None), mapping_source(mapping)],
     )
     for p in (outputs.json, outputs.fap):
         if p is not None:

@@ -70,6 +70,9 @@ def workdir(tmp_path, carphone, monkeypatch):
         "channels": {"jawOpen": {"faps": {"3": 0.001}, "gain": float("nan")}},
     }
     (tmp_path / "nan_gain.json").write_text(json.dumps(mapping))
+    from liptrack.retarget import load_mapping, write_mapping
+
+    write_mapping(tmp_path / "table.json", load_mapping("default"))
     bad_tracks = {
         "ints.json": _track(frames=[1, 2, 3]),
         "nopoints.json": _track(frame0={"frame": 0, "status": "tracked"}),
@@ -144,7 +147,8 @@ CASES = [
     (["track", "in.mp4", "-o", "/dev/full"], 1, "not a regular file"),
     (["track", "in.mp4", "-o", "link.json"], 1, "not a regular file"),
     (["track", "in.mp4", "--fap", "pipe"], 1, "not a regular file"),
-    (["track", "in.mp4", "--mapping", "nan_gain.json", "-o", "nan_gain.json"], 1, "is an input of this run"),
+    (["track", "in.mp4", "--mapping", "table.json", "-o", "table.json"], 1, "is an input of this run"),
+    (["bake", "in.mp4", "--mapping", "table.json", "--out", "table.json"], 1, "is an input of this run"),
     # numbers that are no numbers
     (["track", "imgs", "--fps", "nan"], 2, "a frame rate must be above 0"),
     (["track", "imgs", "--fps", "inf"], 2, "a frame rate must be above 0"),
