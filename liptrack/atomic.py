@@ -58,7 +58,7 @@ def check_outputs(outputs, inputs=()) -> None:
             )
         key = os.path.realpath(out)
         if key in taken:
-            where = "" if taken[key] == Path(key) or taken[key] == out else f" (in {taken[key]})"
+            where = f" (in {taken[key]})" if taken[key].is_dir() else ""
             raise OutputError(f"{out}: is an input of this run{where}; writing it would destroy it")
         if key in seen:
             raise OutputError(f"{out}: given twice as an output (also as {seen[key]})")

@@ -789,7 +789,6 @@ class LipFeedback:
         fit = self.fit(result, pose, forced)
         names = list(POINT_NAMES)
         model_frame = pose.from_neutral(np.array([[fit.predicted[n] for n in names]]))[0]
-        tracked_neutral = pose.to_neutral(np.array([[result.points[n] for n in names]], float))[0]
         # The previous frame's final points, in the neutral frame: the neighbouring evidence.
         previous = None
         if self.previous is not None and 0 < result.frame - self.previous[0] <= p.max_gap:
@@ -835,18 +834,23 @@ class LipFeedback:
                     to_model = _distance(name, f, fit.predicted[name]) / self.mns
                     to_tracked = float(np.hypot(*(f - fit.measured[i]))) / self.mns
                 if found is not None and to_model <= p.agree * limit:
-                    candidate, action, how = found, "resegmented", f"re-segmented ({check.context})"
+                    candidate, c, action, how = found, f, "resegmented", f"re-segmented ({check.context})"
                 elif found is not None and to_tracked <= p.confirm and distance <= 1.5 * limit and not forced:
                     candidate, action = None, "kept"
                     check.reason = (
                         f"{verdict}; kept: the zoomed re-run ({check.context}) confirms the tracker"
                     )
                 else:
-                    candidate, action, how = model_frame[i], "replaced", "replaced by the model's"
+                    candidate, c, action, how = (
+                        model_frame[i],
+                        fit.predicted[name],
+                        "replaced",
+                        "replaced by the model's",
+                    )
                 if candidate is not None:
-                    c = pose.to_neutral(np.asarray(candidate, float)[None, None])[0, 0]
+                    # c: the candidate in the neutral frame (fit.measured: the tracked point there).
                     model_gain = _distance(name, c, fit.predicted[name]) < _distance(
-                        name, tracked_neutral[i], fit.predicted[name]
+                        name, fit.measured[i], fit.predicted[name]
                     )
                     anchor = self._anchor(name, result.frame)
                     if anchor is not None:
@@ -855,7 +859,7 @@ class LipFeedback:
                         # moved since, and the model with it).
                         expected = fit.predicted[name] + anchor[1]
                         to_prev = _distance(name, c, expected) / self.mns
-                        tracked_prev = _distance(name, tracked_neutral[i], expected) / self.mns
+                        tracked_prev = _distance(name, fit.measured[i], expected) / self.mns
                     lip_lost = name.startswith("corner") and self._corner_off_lip(
                         image, result, name, np.asarray(candidate, float)
                     )

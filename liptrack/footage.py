@@ -154,7 +154,6 @@ class Footage:
             capture.release()
         # The container announced more frames than could be decoded (a damaged or cut file):
         # said in the run's warning, not silently a shorter clip.
-        self.decoded = i
         if i < SHORT_TOLERANCE * self.frame_count - 1:
             self.short = f"only {i} of the {self.frame_count} frames the video announces could be decoded"
 

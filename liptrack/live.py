@@ -57,6 +57,11 @@ class ProtocolError(ValueError):
     pass
 
 
+def _reason(exc: ProtocolError) -> str:
+    """A dropped packet's reason, as counted: the message's opening words."""
+    return str(exc).split(":")[0][:60]
+
+
 # -- encoding ----------------------------------------------------------------------------------
 
 
@@ -288,7 +293,7 @@ class Sender:
             try:
                 session, frame, points = decode_roi(packet)
             except ProtocolError as exc:
-                self.dropped[str(exc)[:40]] += 1
+                self.dropped[_reason(exc)] += 1
                 continue
             if session != self.session or frame not in self.held or self.loop.feedback is None:
                 self.dropped["an ROI request for no frame held"] += 1
@@ -338,6 +343,7 @@ class Take:
     fps: float
     start_us: int
     address: tuple | None = None  # the sender's: only its packets belong to the take
+    first: int | None = None  # the lowest frame that arrived
     frames: dict[int, dict] = field(default_factory=dict)
     latency_ms: dict[int, float] = field(default_factory=dict)
     corrected: dict[int, list] = field(default_factory=dict)
@@ -361,7 +367,7 @@ class Take:
         """Why ``frame`` cannot belong to the take (empty: it can). A frame far beyond the
         newest must agree with the stream's clock, and a take spans at most MAX_TAKE_SECONDS:
         so memory grows with the packets a sender sends, not with the numbers it writes."""
-        if self.frames and frame - min(self.frames) >= MAX_TAKE_SECONDS * self.fps:
+        if self.first is not None and frame - self.first >= MAX_TAKE_SECONDS * self.fps:
             return "beyond the longest take"
         if self.highest >= 0 and frame > self.highest + MAX_AHEAD_SECONDS * self.fps:
             clock = (arrived - self.start_us / 1e6) * self.fps
@@ -372,7 +378,7 @@ class Take:
     def fap_stream(self, name: str) -> FapStream:
         """The frames that arrived, in order from the first, as a .fap stream (missing frames
         hold the last)."""
-        first = min(self.frames) if self.frames else 0
+        first = self.first if self.first is not None else 0
         count = self.highest + 1 - first if self.frames else 0
         values = np.zeros((count, FAP_COUNT), np.int32)
         last = {n: 0 for n in FAP_NUMBERS}
@@ -438,7 +444,7 @@ class Receiver:
                 else:
                     raise ProtocolError("not a packet of this link")
             except ProtocolError as exc:
-                self.dropped[str(exc).split(":")[0][:60]] += 1
+                self.dropped[_reason(exc)] += 1
             self._drain()
         return handled
 
@@ -474,6 +480,7 @@ class Receiver:
                 take.duplicates += 1
                 continue
             take.frames[frame] = faps
+            take.first = frame if take.first is None else min(take.first, frame)
             captured = take.start_us / 1e6 + frame / take.fps + offset / 1000.0
             take.latency_ms[frame] = (arrived - captured) * 1000.0
             if frame > take.highest:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .atomic import atomic_path
 from .kmeans import BACKGROUND, FACE, LIPS
 from .tracker import FrameResult, Stages
 
@@ -262,8 +263,6 @@ def off_on_plot(rows: list[tuple[str, int, int]], path, ylabel: str, size=(7, 3.
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from .atomic import atomic_path
 
     fig, ax = plt.subplots(figsize=size)
     x = np.arange(len(rows))

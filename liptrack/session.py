@@ -345,11 +345,10 @@ def _track_steps(
                 tracker.reset()
             image = frame.image
             if image is None:  # a picture or a frame that cannot be read: lost, the run goes on
-                result = FrameResult(frame.index, frame.time, "lost", frame.problem, source=frame.source)
+                source = None if footage.is_video else frame.source  # a video's frames have no file
+                result = FrameResult(frame.index, frame.time, "lost", frame.problem, source=source)
                 image = np.zeros((footage.height, footage.width, 3), np.uint8)
                 unreadable.append(frame.source)
-                if footage.is_video:
-                    result.source = None
             else:
                 result = tracker.track(image, frame.index, frame.time, frame.source)
             ready = loop.push(image, result) if loop is not None else [(image, result)]

@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 
 from .atomic import atomic_path, read_json
+from .tracker import POINT_NAMES, TRACKED
 
 FORMAT = "liptrack.track/1"
 
@@ -63,8 +64,6 @@ def read_track(path: str | os.PathLike) -> dict:
     fps = doc.get("fps", 25.0)
     if fps is not None and not (_number(fps) and 0 < fps <= 1000):
         raise TrackFileError(f"{path}: fps {fps!r}: a frame rate must be a number above 0 and at most 1000")
-    from .tracker import POINT_NAMES, TRACKED
-
     for i, frame in enumerate(doc["frames"]):
         where = f"{path}: frames[{i}]"
         if not isinstance(frame, dict):

@@ -98,7 +98,7 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
         if not first <= result.frame < last:
             return
         counts["corrected"] += result.status == "corrected"
-        counts["occluded"] += bool(getattr(result, "occluded", ()))
+        counts["occluded"] += bool(result.occluded)
         changed = [c for c in result.feedback or () if c.action != "kept"]
         if not changed:
             return
