@@ -87,13 +87,15 @@ def bake(
     stages: str | os.PathLike | None = None,
     progress: bool = False,
     cancel: Callable[[], bool] | None = None,
+    on_frame: Callable | None = None,
 ) -> BakeRun:
     """Track ``footage`` and write every file of ``outputs`` (their suffixes say what).
 
     ``animation`` (calibration range, mirroring, dynamics, mapping) defaults to
     AnimationParams(); ``overlay`` is the tracking drawn over the footage; ``preview``
     a picture of a few frames next to the rig posed with their weights; ``stages`` a
-    contact sheet of the analysis stages (the paper's figures 2-5).
+    contact sheet of the analysis stages (the paper's figures 2-5); ``cancel`` and
+    ``on_frame`` as for track_footage.
     """
     animation = animation or AnimationParams()
     feedback = FeedbackParams() if feedback is None else feedback
@@ -129,6 +131,7 @@ def bake(
         ),
         progress=progress,
         cancel=cancel,
+        on_frame=on_frame,
         animation=animation,
         feedback=feedback,
         rig=rig,

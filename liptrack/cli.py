@@ -16,6 +16,7 @@ from pathlib import Path
 
 from .atomic import OutputError, check_outputs, check_writable
 from .bake import bake
+from .batch import BatchError
 from .calibration import CalibrationError
 from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
 from .face import clip_box
@@ -122,7 +123,92 @@ def _summary(run, out: Path | None) -> str:
     return f"{run.document['source']}: {tracked}/{len(frames)} frames tracked{loop}{where}{note}"
 
 
+def _batch_mode(args) -> bool:
+    """Several inputs, or --out-dir: a batch (see batch.py)."""
+    if args.out_dir is None and len(args.input) > 1:
+        raise UsageError(f"{len(args.input)} inputs: give --out-dir DIR for their outputs (one set per take)")
+    for name in ("jobs", "force", "cluster"):
+        if args.out_dir is None and getattr(args, name) not in (None, False):
+            raise UsageError(f"--{name} is for batches: give --out-dir DIR")
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    return args.out_dir is not None
+
+
+def _suffix(text: str, option: str, kinds=None) -> str:
+    """A batch's output suffix (.usdc): each take's file is TAKE + it."""
+    if not text.startswith(".") or "/" in text or os.sep in text or len(text) < 2:
+        raise UsageError(
+            f"{option} {text}: with --out-dir, give each take's suffix (such as .usdc), not a file"
+        )
+    if kinds is not None and text.lower() not in kinds:
+        raise UsageError(f"{option} {text}: unknown output type (use one of {', '.join(sorted(kinds))})")
+    return text
+
+
+def _run_batch(args, command: str, suffixes: list[str], options: dict, refused: dict) -> int:
+    """Run a batch of takes and print its summary table (exit 1 when a take failed)."""
+    from .batch import TakeJob, find_takes, run_batch, summary_table
+
+    for option, value in refused.items():
+        if value:
+            raise UsageError(f"{option} names one take's file; in a batch use {refused_hint(option)}")
+    out_dir = Path(args.out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(f"--out-dir {out_dir}: is a file, not a folder")
+    takes = find_takes(args.input)
+    jobs = []
+    for take in takes:
+        outputs = [out_dir / f"{take.name}{s}" for s in suffixes]
+        take_options = dict(options)
+        for key, suffix in (
+            ("overlay", getattr(args, "overlay", None)),
+            ("preview", getattr(args, "preview", None)),
+        ):
+            if suffix:
+                take_options[key] = out_dir / f"{take.name}.{key}{_suffix(suffix, '--' + key)}"
+                outputs.append(take_options[key])
+        jobs.append(TakeJob(take, command, outputs, take_options, fps=_fps(args.fps)))
+    extra = [getattr(args, "rig", None), mapping_source(options["animation"].mapping)]
+    run = run_batch(
+        jobs,
+        out_dir,
+        n_jobs=args.jobs,
+        cluster=args.cluster,
+        force=args.force,
+        extra_inputs=extra,
+        progress=not args.quiet,
+    )
+    print(summary_table(run.results))
+    print(f"summary: {', '.join(str(p) for p in run.summary)}", file=sys.stderr)
+    if run.cancelled:
+        print(
+            "liptrack: cancelled; the finished takes are complete, the stopped ones left nothing",
+            file=sys.stderr,
+        )
+        return EXIT_CANCELLED
+    return EXIT_INPUT if run.failed else 0
+
+
+def refused_hint(option: str) -> str:
+    return {
+        "-o": "--out-dir (each take's TAKE.track.json)",
+        "--face": "one command per take (faces differ between takes)",
+    }.get(option, "liptrack bake --out-dir DIR --out .json --out .fap --overlay .mp4")
+
+
 def cmd_track(args) -> int:
+    if _batch_mode(args):
+        options = {"animation": _animation(args), "feedback": _feedback(args), "stills": args.stills}
+        refused = {
+            "-o": args.output,
+            "--face": args.face,
+            "--overlay": args.overlay,
+            "--debug": args.debug,
+            "--fap": args.fap,
+        }
+        return _run_batch(args, "track", [".track.json"], options, refused)
+    args.input = args.input[0]
     footage = open_footage(args.input, fps=_fps(args.fps))
     face = _face_box(args.face, footage.path, footage.width, footage.height) if args.face else None
     to_stdout = args.output == "-"  # the track on standard output, for a pipe
@@ -184,6 +270,17 @@ def cmd_calibrate(args) -> int:
 
 def cmd_bake(args) -> int:
     """Footage to animated rig files (USD, glTF, .fap, JSON, CSV) in one command."""
+    if _batch_mode(args):
+        from .bake import KINDS
+
+        suffixes = [_suffix(s, "--out", KINDS) for s in args.out or [".usdc"]]
+        options = {
+            "rig_path": args.rig,
+            "animation": _animation(args),
+            "feedback": _feedback(args),
+        }
+        return _run_batch(args, "bake", suffixes, options, {"--face": args.face})
+    args.input = args.input[0]
     footage = open_footage(args.input, fps=_fps(args.fps))
     face = _face_box(args.face, footage.path, footage.width, footage.height) if args.face else None
     outs = args.out or [footage.path.stem + ".usdc"]
@@ -378,11 +475,26 @@ FACE_HELP = (
 )
 
 
+def _batch_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("batches", "many takes, one set of outputs each (see the README)")
+    g.add_argument("--out-dir", metavar="DIR", help="a batch: each take's outputs go here, named after it")
+    g.add_argument("--jobs", type=int, metavar="N", help="takes at once on this machine (default: its cores)")
+    g.add_argument("--force", action="store_true", help="redo takes whose outputs are up to date")
+    g.add_argument(
+        "--cluster", metavar="ADDRESS", help="run the takes on a Dask cluster (tcp://scheduler:8786)"
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="liptrack", description=__doc__.splitlines()[0].replace("``", ""))
     sub = parser.add_subparsers(dest="command", required=True)
     t = sub.add_parser("track", help="track the lips in a video, an image or a folder of images")
-    t.add_argument("input", help="video file, image file, or folder of images")
+    t.add_argument(
+        "input",
+        nargs="+",
+        help="video file, image file, or folder of images; several (or folders of takes, "
+        "list files) with --out-dir",
+    )
     t.add_argument(
         "-o",
         "--output",
@@ -403,6 +515,7 @@ def build_parser() -> argparse.ArgumentParser:
     _animation_options(t)
     _feedback_options(t)
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _batch_options(t)
     t.set_defaults(func=cmd_track)
     c = sub.add_parser("calibrate", help="recompute the neutral and the FAPs of a track from chosen frames")
     c.add_argument("track", help="a liptrack.track/1 JSON file")
@@ -411,13 +524,17 @@ def build_parser() -> argparse.ArgumentParser:
     _animation_options(c)
     c.set_defaults(func=cmd_calibrate)
     b = sub.add_parser("bake", help="track a video and write the animated rig: USD, glTF, .fap, JSON, CSV")
-    b.add_argument("input", help="video file or folder of images")
+    b.add_argument(
+        "input",
+        nargs="+",
+        help="video file or folder of images; several (or folders of takes, list files) with --out-dir",
+    )
     b.add_argument(
         "--out",
         action="append",
         metavar="FILE",
         help="output, by suffix: .usd .usda .usdc .glb .gltf .fap .json .csv (repeatable; "
-        "default INPUT_NAME.usdc here)",
+        "default INPUT_NAME.usdc here); with --out-dir, each take's suffix (--out .glb)",
     )
     b.add_argument("--rig", metavar="RIG.usd", help="the rig to animate (default: the default head)")
     b.add_argument("--overlay", metavar="OUT.mp4", help="also draw the tracking over the footage")
@@ -427,6 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
     _animation_options(b)
     _feedback_options(b)
     b.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    _batch_options(b)
     b.set_defaults(func=cmd_bake)
     lv = sub.add_parser("live", help="track a camera or a video and stream FAPs to a receiver (UDP)")
     lv.add_argument("--camera", type=int, metavar="N", help="camera number (OpenCV)")
@@ -479,6 +597,7 @@ def main(argv: list[str] | None = None) -> int:
         CalibrationError,
         MappingError,
         RigError,
+        BatchError,
         ValueError,
     ) as exc:
         print(f"liptrack: {exc}", file=sys.stderr)

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from numba import njit
+
+from .kernels import kernel
 
 #: How far beyond the lip map's corners the dark line may reach, as a fraction of
 #: the lip map's width.
@@ -51,7 +52,7 @@ def dark_line(
     return out
 
 
-@njit(cache=True)
+@kernel
 def _dark_region(window, mid0, mid1, skin_luminance):
     """dark_line in the search window, compiled: the 8-connected region of pixels darker than
     the threshold that holds the darkest pixel of the middle columns (the first of equals in
@@ -93,7 +94,7 @@ def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps
     return None if found[0] < 0 else (float(found[0]), float(found[1]))
 
 
-@njit(cache=True)
+@kernel
 def _walk_line(line, cx, cy, outward, max_steps):
     """_walk compiled (a few cells a column): the end (x, y), or (-1, -1) when the corner's
     column has no dark row."""
@@ -153,7 +154,7 @@ def _pocket(smooth: np.ndarray, corner: tuple[float, float], outward: int, max_s
     return (x, y) if depth >= POCKET_DEPTH else None
 
 
-@njit(cache=True)
+@kernel
 def _valley(smooth, x, y, outward, max_steps):
     """_pocket compiled (a few cells a column): the deepest dip (x, y) and its depth below the
     faintest point before it (0 when there is none)."""
@@ -188,7 +189,7 @@ def side_skin(luminance: np.ndarray, skin: np.ndarray, box: tuple[int, int, int,
     return left, right
 
 
-@njit(cache=True)
+@kernel
 def _side_means(luminance, skin, middle):
     """side_skin compiled: one pass summing the skin's luminance left and right of ``middle``."""
     h, w = luminance.shape

@@ -44,7 +44,6 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from numba import njit
 
 from .calibration import (
     NEUTRAL_SEARCH,
@@ -58,6 +57,7 @@ from .calibration import (
 from .camera import PinholeCamera, align_camera
 from .face import MouthPrior
 from .faps import FAP_NUMBERS, FAPS, faps_from_points
+from .kernels import kernel
 from .kmeans import LIPS, KMeansParams, classify
 from .lipmodel import SAMPLES, LipModel, MeshCaster, ModelError, RayCaster
 from .lux import lux
@@ -1341,7 +1341,7 @@ def _side(value: np.ndarray) -> np.ndarray:
     return np.where(value > 1e-9, 1.0, np.where(value < -1e-9, 0.0, 0.5))
 
 
-@njit(cache=True)
+@kernel
 def _interp_linearised(curves, d_curves, x):
     """y of curves (K, S, 2) at abscissae x (K, Q), and its derivatives (K, Q, n) given
     the curves' (K, S, 2, n): a sample moving sideways changes y at a fixed abscissa

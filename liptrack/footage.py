@@ -23,6 +23,22 @@ import numpy as np  # noqa: E402
 from .lux import is_colour  # noqa: E402
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
+#: Videos among a folder's files, when a folder of takes is searched (any other file given
+#: by name is opened as a video too).
+VIDEO_SUFFIXES = {
+    ".mp4",
+    ".mov",
+    ".m4v",
+    ".avi",
+    ".mkv",
+    ".webm",
+    ".mpg",
+    ".mpeg",
+    ".mts",
+    ".mxf",
+    ".wmv",
+    ".y4m",
+}
 MIN_SIDE = 64
 
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit
+
+from .kernels import kernel
 
 LIPS, FACE, BACKGROUND = 0, 1, 2
 CLASS_NAMES = ("lips", "face", "background")
@@ -161,36 +162,21 @@ MEAN_STEP, DEV_STEP = 1, 4
 _DEV_BINS = 128 // DEV_STEP
 
 
-@njit(cache=True)
 def _histogram(mean, deviation):
     """Each pixel's bin in the 2-D histogram of the features, and the bins' counts. Both
     features lie in 0..255 (the deviation is capped at the last bin); the bins start at the
     lowest mean present (``low``), so the histogram spans only the hues there are. (In single
-    precision, as the features are.)"""
-    h, w = mean.shape
-    levels = np.empty((h, w), np.int32)
-    low = np.int32(2**31 - 1)
-    for r in range(h):
-        for c in range(w):
-            # U lies in 0..255 (Eq. 2); anything else (NaN) would index outside the counts.
-            if not (0.0 <= mean[r, c] <= 255.0 and 0.0 <= deviation[r, c]):
-                raise ValueError("hue features outside 0..255")
-            levels[r, c] = np.int32(mean[r, c] * np.float32(1.0 / MEAN_STEP) + np.float32(0.5))
-            low = min(low, levels[r, c])
-    keys = np.empty((h, w), np.int32)
-    top = 0
-    for r in range(h):
-        for c in range(w):
-            deviation_bin = min(
-                deviation[r, c] * np.float32(1.0 / DEV_STEP) + np.float32(0.5), np.float32(_DEV_BINS - 1)
-            )
-            keys[r, c] = (levels[r, c] - low) * _DEV_BINS + np.int32(deviation_bin)
-            top = max(top, keys[r, c])
-    counts = np.zeros(top + 1, np.int64)
-    for r in range(h):
-        for c in range(w):
-            counts[keys[r, c]] += 1
-    return keys, int(low), counts
+    precision, as the features are; the casts truncate, as C's do.)"""
+    # U lies in 0..255 (Eq. 2); anything else (NaN) would index outside the counts.
+    if not ((mean >= 0.0) & (mean <= 255.0) & (deviation >= 0.0)).all():
+        raise ValueError("hue features outside 0..255")
+    levels = (mean * np.float32(1.0 / MEAN_STEP) + np.float32(0.5)).astype(np.int32)
+    low = int(levels.min())
+    deviation_bin = np.minimum(
+        deviation * np.float32(1.0 / DEV_STEP) + np.float32(0.5), np.float32(_DEV_BINS - 1)
+    )
+    keys = (levels - np.int32(low)) * np.int32(_DEV_BINS) + deviation_bin.astype(np.int32)
+    return keys, low, np.bincount(keys.ravel())
 
 
 def classify(
@@ -224,7 +210,7 @@ def classify(
     return table[keys], new
 
 
-@njit(cache=True)
+@kernel
 def _lloyd_steps(m, d, weight, c, unscale, iterations, tolerance):
     """Weighted Lloyd iterations from centres ``c`` (3, 2, in the scaled feature space) over
     bins with features (m, d) and counts ``weight``; the background centre stays at (255, 0).

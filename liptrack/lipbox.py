@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit
+
+from .kernels import kernel
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,7 @@ def m_filter(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.nda
     return _m_filter(lip, p.left, p.upper_left, p.up, p.upper_right).astype(np.float32)
 
 
-@njit(cache=True)
+@kernel
 def _m_filter(lip, left, upper_left, up, upper_right):
     h, w = lip.shape
     m = np.zeros((h + 1, w + 2))  # a row above and a column each side, all zero
@@ -165,7 +166,7 @@ def follow_mouth(
     return LipRegion(box=box, mask=keep[labels], peak=None)
 
 
-@njit(cache=True)
+@kernel
 def _linked_components(labels, stats, points, link_box, min_area):
     """follow_mouth's choice, compiled: which components are kept (those within 2 pixels of a
     point, since the points sit on the contour, the edge of a component; those of at least
@@ -231,7 +232,7 @@ def extend_corners(
     return LipRegion(box=(min(x0, left + bx0), y0, max(x1, right + bx0), y1), mask=mask, peak=region.peak)
 
 
-@njit(cache=True)
+@kernel
 def _grow_band(mask, mouth, labels, stats):
     """extend_corners' growth, compiled: the band's components that hold mouth pixels added to
     ``mask`` (in place), and their leftmost and rightmost columns."""

@@ -42,7 +42,7 @@ from .dynamics import DynamicsParams, StreamFilter
 from .fapfile import FAP_COUNT, FapStream
 from .faps import FAP_NUMBERS, fap_columns, points_to_faps
 from .feedback import ACTIONS
-from .tracker import POINT_NAMES
+from .tracker import POINT_NAMES, compile_loops
 
 #: The FAPs on the wire, and the FAPU per step of each (52 moves most: the jaw).
 FAP_ORDER = (4, 5, 51, 52, 53, 54, 59, 60)
@@ -231,6 +231,7 @@ class Sender:
         self.session = int.from_bytes(np.random.default_rng().bytes(4), "big") | 1
         self.fps = fps
         self.start_us = time.time_ns() // 1000
+        compile_loops()  # a stream is long work: compiled before its first frame (kernels)
         self.tracker = Tracker(fps=fps)
         self.loop = FeedbackLoop(width, height, **loop)
         self.animator = Animator(fps, loop.get("mirrored", False))

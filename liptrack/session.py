@@ -23,13 +23,15 @@ from .fapfile import write_fap
 from .faps import AnimationParams, add_faps, fap_stream
 from .feedback import FeedbackLoop, FeedbackParams
 from .footage import Footage
+from .kernels import worth_compiling
 from .lipmodel import ModelError
 from .overlay import draw_result, enlargement, stage_images, stages_sheet
 from .retarget import Mapping, load_mapping, mapping_source
 from .tracker import FrameResult, Tracker, TrackerParams, compile_loops
 from .trackfile import track_document, write_track
 
-VIDEO_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v"}
+#: The videos an overlay can be (the containers OpenCV writes here).
+VIDEO_OUT_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v"}
 IMAGE_OUT_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 DEFAULT_ANIMATION = AnimationParams()
 DEFAULT_FEEDBACK = FeedbackParams()
@@ -61,7 +63,7 @@ class _OverlayWriter:
     def __init__(self, path: Path, fps: float, size: tuple[int, int]):
         self.path = path
         self.size = tuple(size)
-        self.is_video = path.suffix.lower() in VIDEO_SUFFIXES
+        self.is_video = path.suffix.lower() in VIDEO_OUT_SUFFIXES
         self._stack = contextlib.ExitStack()
         self._tmp = self._stack.enter_context(atomic_path(path))
         self._writer = None
@@ -121,8 +123,8 @@ def _letterbox(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 def check_overlay_path(path: str | os.PathLike) -> Path:
     path = check_writable(path)
     suffix = path.suffix.lower()
-    if suffix not in VIDEO_SUFFIXES | IMAGE_OUT_SUFFIXES:
-        known = ", ".join(sorted(VIDEO_SUFFIXES | IMAGE_OUT_SUFFIXES))
+    if suffix not in VIDEO_OUT_SUFFIXES | IMAGE_OUT_SUFFIXES:
+        known = ", ".join(sorted(VIDEO_OUT_SUFFIXES | IMAGE_OUT_SUFFIXES))
         raise ValueError(f"{path}: unknown overlay type '{suffix}' (use one of {known})")
     return path
 
@@ -324,13 +326,17 @@ def _track_steps(
         if on_frame is not None:
             on_frame(result)
 
-    if progress:
+    if worth_compiling(footage.frame_count):
         # Compiled (or loaded) before the first frame, which would otherwise stall silently,
-        # and the bar with it.
+        # and the bar with it; a short job runs them interpreted (kernels).
         compile_loops(
-            lambda: print(
-                "compiling the tracker's loops (once after installing, about 10 s) ...", file=sys.stderr
+            (
+                lambda: print(
+                    "compiling the tracker's loops (once after installing, about 10 s) ...", file=sys.stderr
+                )
             )
+            if progress
+            else None
         )
     if progress and footage.is_video:
         from tqdm import tqdm

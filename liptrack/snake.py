@@ -24,8 +24,8 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
-from numba import njit
 
+from .kernels import kernel
 from .small import interp
 
 
@@ -106,7 +106,7 @@ def gradient_maps(hue: np.ndarray, luminance: np.ndarray, smoothing: float):
     return hue_dy, lum_dy, lum_smooth / lum_scale
 
 
-@njit(cache=True)
+@kernel
 def _force(potentials, curve, x0, fx, y):
     """-dP/dy of curve ``curve``'s potential at (x0 + fx, y): central differences down the
     column (interpolated linearly in x), zero on the first and last rows, interpolated
@@ -123,7 +123,7 @@ def _force(potentials, curve, x0, fx, y):
     return slope(row) + (slope(row + 1) - slope(row)) * (y - row)
 
 
-@njit(cache=True)
+@kernel
 def _iterate_pair(y, potentials, xs, free, keep, constant, floor, ceiling, iterations, tolerance):
     """converge_pair's iterations on ``y`` (2n: the upper curve, then the lower), in place:
     the semi-implicit step new = free @ (keep y + f(y)) + constant, then the curves kept in
@@ -298,12 +298,12 @@ def initial_outer(
     return Contour(xs, upper, np.maximum(lower, upper))
 
 
-@njit(cache=True)
+@kernel
 def _cubic(coef, t):
     return ((coef[0] * t + coef[1]) * t + coef[2]) * t + coef[3]
 
 
-@njit(cache=True)
+@kernel
 def _add_row(normal, rhs, t, y, sign):
     """The normal equations of a cubic plus (sign 1) or less (-1) the point (t, y)."""
     terms = (t * t * t, t * t, t, 1.0)
@@ -313,7 +313,7 @@ def _add_row(normal, rhs, t, y, sign):
             normal[i, j] += sign * terms[i] * terms[j]
 
 
-@njit(cache=True)
+@kernel
 def _solve_cholesky(a, b):
     """``a`` x = ``b`` for a symmetric positive definite 4 x 4 ``a`` (a cubic's normal equations)."""
     lower = np.zeros((4, 4))
@@ -338,7 +338,7 @@ def _solve_cholesky(a, b):
     return x
 
 
-@njit(cache=True)
+@kernel
 def _fit_cubic(profile, x0, left_x, left_y, right_x, right_y, xs):
     """A profile's least-squares cubic at ``xs``: its columns (NaN ones left out) and the two
     corners, each weighing as three columns, in the centred and scaled abscissa t (for the

@@ -28,10 +28,10 @@ from typing import NamedTuple
 
 import cv2
 import numpy as np
-from numba import njit
 
 from . import face as face_framing
 from .corners import line_ends, refine_corners, side_skin
+from .kernels import compile_kernels, kernel
 from .kmeans import FACE, LIPS, KMeansParams, classify, face_centres, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
@@ -986,15 +986,16 @@ def _prior_weight(prior: face_framing.MouthPrior, grid) -> np.ndarray:
 
 
 def compile_loops(notice: Callable[[], None] | None = None) -> None:
-    """Track a drawn mouth for three frames, so that the chain's compiled loops (numba) are
-    compiled, on the first run after installing (about 10 s), or loaded from their cache (a
-    third of a second), before the real work and its progress bar start. ``notice`` is called
-    when that takes over a second, to say why nothing moves."""
+    """Compile the chain's loops (kernels.compile_kernels) and track a drawn mouth for three
+    frames, so that each is compiled, on the first run after installing (about 10 s), or
+    loaded from numba's cache (a third of a second), before the real work and its progress
+    bar start. ``notice`` is called when that takes over a second, to say why nothing moves."""
     timer = threading.Timer(1.0, notice) if notice is not None else None
     if timer is not None:
         timer.daemon = True
         timer.start()
     try:
+        compile_kernels()
         # A face box that puts the drawn mouth where a face's mouth corners usually are.
         tracker = Tracker(TrackerParams(face=face_framing.Face.box_around_mouth((50, 70), (110, 70))))
         noise = np.random.default_rng(0).normal(0.0, 2.0, (120, 160, 3))
@@ -1015,7 +1016,7 @@ def _corners_and_profiles(mask: np.ndarray, box):
     return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
 
 
-@njit(cache=True)
+@kernel
 def _lip_profiles(mask, x0, x1):
     """Per column from x0 to x1, the first and last lip row (NaN without), and the corners'
     ordinates: the middle of the lip pixels in the outermost columns (a twentieth of the
@@ -1080,7 +1081,7 @@ def _middle_third(
 # where numpy's per-call cost is most of the work (see snake._iterate_pair).
 
 
-@njit(cache=True)
+@kernel
 def _lip_luminance(mask, luminance, first, top, bottom):
     """Per column, the mean luminance of the lip pixels between the outer curves (0 without)."""
     out = np.empty(top.size)
@@ -1094,7 +1095,7 @@ def _lip_luminance(mask, luminance, first, top, bottom):
     return out
 
 
-@njit(cache=True)
+@kernel
 def _teeth_runs(hue, luminance, lip_luminance, first, top, hue_above, reach):
     """Per column, how far the run of teeth that starts within ``reach`` rows above the outer
     upper curve reaches above it (rows), or -1 where none does. Teeth: a hue above
@@ -1118,7 +1119,7 @@ def _teeth_runs(hue, luminance, lip_luminance, first, top, hue_above, reach):
     return out
 
 
-@njit(cache=True)
+@kernel
 def _lip_runs(mask, luminance, hue, lip_luminance, first, top, bottom, skin_hue):
     """Per column at least two rows tall, the upper and lower lips' thickness (see
     _lip_thickness): from the outer curves to the gap in the lip map when it is an opening,

@@ -1,0 +1,59 @@
+"""The chain's loops over pixels and points: compiled (numba) for long work, plain Python
+for a few frames.
+
+Compiled, these loops run the chain at about 2 ms a frame; but a process pays about 0.8 s
+to import numba and load them from its cache (about 10 s to compile them after installing),
+which is most of the wall time of a photo or a short clip. Interpreted, the same functions
+cost a few milliseconds more a frame and nothing to start. So a loop is declared with
+``@kernel`` (it stays a plain function), and ``compile_kernels()`` swaps every declared
+loop in its module for its numba version, once per process, when the work is long enough
+to repay it (``worth_compiling``). Both give the same numbers: the functions use only
+what numba and Python compute alike (checked by the tests on real footage).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from collections.abc import Callable
+
+#: Below this many frames a job runs its loops interpreted: about 0.8 s of numba's start
+#: against a few milliseconds a frame more (measured in scripts/benchmark_job.py).
+COMPILE_FROM_FRAMES = 3
+
+_declared: list[Callable] = []  # in declaration order: a helper before the loops calling it
+_lock = threading.Lock()
+_compiled = False
+
+
+def kernel(func: Callable) -> Callable:
+    """Declare ``func`` (a module-level function numba can compile) as one of the chain's
+    loops; it is returned unchanged and called interpreted until compile_kernels()."""
+    _declared.append(func)
+    return func
+
+
+def compiled() -> bool:
+    """Whether this process runs the loops compiled."""
+    return _compiled
+
+
+def worth_compiling(frames: int | None) -> bool:
+    """Whether a job of ``frames`` frames (None: unknown or unbounded, as a live stream)
+    should compile its loops."""
+    return frames is None or frames >= COMPILE_FROM_FRAMES
+
+
+def compile_kernels() -> None:
+    """Replace every declared loop in its module by its numba version (loaded from numba's
+    cache, or compiled into it on the first run). The swap is by module attribute, so
+    callers, Python or compiled, find the compiled loop at their next call."""
+    global _compiled
+    with _lock:
+        if _compiled:
+            return
+        from numba import njit
+
+        for func in _declared:
+            setattr(sys.modules[func.__module__], func.__name__, njit(cache=True)(func))
+        _compiled = True
