@@ -28,6 +28,7 @@ bench: $(VENV)/.installed
 	$(PY) scripts/benchmark_bake.py
 	$(PY) scripts/benchmark_blender.py
 	$(PY) scripts/benchmark_live.py
+	$(PY) scripts/benchmark_job.py
 
 bench-synthetic: $(VENV)/.installed
 	$(PY) scripts/benchmark_synthetic.py

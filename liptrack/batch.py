@@ -16,11 +16,9 @@ and CSV beside the outputs.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import csv
 import io
 import json
-import multiprocessing
 import os
 import shutil
 import signal
@@ -336,6 +334,19 @@ class BatchRun:
         return [r for r in self.results if r.status == "failed"]
 
 
+def _cost(job: TakeJob) -> int:
+    """About how long a take will take: its footage's bytes (a folder's images summed),
+    which grow with its frames and their size; reading every container first would cost
+    more on a batch of thousands."""
+    source = job.take.source
+    try:
+        if source.is_dir():
+            return sum(p.stat().st_size for p in source.iterdir() if p.is_file())
+        return source.stat().st_size
+    except OSError:
+        return 0
+
+
 def check_batch(jobs: list[TakeJob], out_dir: Path, inputs: Iterable[str | os.PathLike | None] = ()) -> None:
     """Before any work: no output of any take may be an input of any take (or the rig, the
     mapping table), a device or a link, or another output."""
@@ -369,6 +380,9 @@ def run_batch(
             )
         else:
             todo.append(job)
+    # The dearest takes first, so that the last ones to finish are short (a long take
+    # started last would leave the other workers idle).
+    todo.sort(key=_cost, reverse=True)
     cancelled = False
     if todo:
         with _Progress(len(jobs), len(jobs) - len(todo), progress) as bars:
@@ -390,6 +404,8 @@ def run_batch(
 def _gather(futures: dict, results, bars, drain, stop) -> bool:
     """Wait for the takes, showing their progress; on Ctrl-C ``stop`` them and keep
     waiting for those running (they stop within POLL_S). True when stopped."""
+    import concurrent.futures as cf
+
     stopping = False
     pending = set(futures)
     while pending:
@@ -420,6 +436,9 @@ def _gather(futures: dict, results, bars, drain, stop) -> bool:
 
 
 def _on_pool(jobs, n_jobs, results, bars) -> bool:
+    import concurrent.futures as cf
+    import multiprocessing
+
     context = multiprocessing.get_context("spawn")  # no inherited threads or locks
     queue, stop = context.Queue(), context.Event()
     with cf.ProcessPoolExecutor(

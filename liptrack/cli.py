@@ -15,7 +15,6 @@ import threading
 from pathlib import Path
 
 from .atomic import OutputError, check_outputs, check_writable
-from .bake import bake
 from .batch import BatchError
 from .calibration import CalibrationError
 from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
@@ -270,9 +269,9 @@ def cmd_calibrate(args) -> int:
 
 def cmd_bake(args) -> int:
     """Footage to animated rig files (USD, glTF, .fap, JSON, CSV) in one command."""
-    if _batch_mode(args):
-        from .bake import KINDS
+    from .bake import KINDS, bake  # USD and glTF writers: only for the commands that bake
 
+    if _batch_mode(args):
         suffixes = [_suffix(s, "--out", KINDS) for s in args.out or [".usdc"]]
         options = {
             "rig_path": args.rig,
@@ -402,6 +401,8 @@ LIVE_PORT = 9817
 def cmd_demo(args) -> int:
     """The README's main job: bake the bundled sample clip onto the default rig, with
     pictures to look at."""
+    from .bake import bake
+
     folder = Path(args.out)
     folder.mkdir(parents=True, exist_ok=True)
     footage = open_footage(sample_clip())
@@ -622,5 +623,21 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_CANCELLED
 
 
+def run() -> None:
+    """The ``liptrack`` command: main(), then out without the interpreter's teardown, which
+    spends a quarter of a second unloading numba's compiled code after every output was
+    written and closed. (A batch's process pool leaves the normal way: its queues'
+    semaphores are released by their finalisers.)"""
+    code = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except OSError:  # a closed pipe: nothing more to say
+        code = code or EXIT_INPUT
+    if "multiprocessing.resource_tracker" in sys.modules or "distributed" in sys.modules:
+        sys.exit(code)
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -64,13 +64,18 @@ def _check_image(image: np.ndarray, path: str) -> None:
         raise FootageError(
             f"{path}: frames are {image.shape[1]}x{image.shape[0]} pixels, smaller than {MIN_SIDE}"
         )
-    if int((image.max(axis=(0, 1)).astype(int) - image.min(axis=(0, 1))).max()) <= 2:
+    if _flat(image[::8, ::8]) and _flat(image):  # the sample first: most pictures are not flat
         # One flat colour: what a truncated or damaged file decodes to (not "greyscale").
         raise FootageError(
             f"{path}: the picture is blank (one flat colour); is the file damaged or cut short?"
         )
     if not is_colour(image):
         raise FootageError(f"{path}: the footage is greyscale; LUX hue needs colour footage")
+
+
+def _flat(image: np.ndarray) -> bool:
+    """Whether every channel spans at most 2 levels."""
+    return int((image.max(axis=(0, 1)).astype(int) - image.min(axis=(0, 1))).max()) <= 2
 
 
 def _read_image(path: Path) -> np.ndarray:
@@ -96,6 +101,7 @@ class Footage:
     it announced."""
 
     short: str | None = None
+    _first: np.ndarray | None = None
 
     def __init__(self, path: str | os.PathLike, fps: float | None = None):
         self.path = Path(path)
@@ -119,6 +125,7 @@ class Footage:
             self.kind = "image"
             self.images = [self.path]
             first = _read_image(self.path)
+            self._first = first  # decoded once: a photo's whole footage
             self.fps = float(fps or 25.0)
             self.frame_count = 1
         else:
@@ -146,7 +153,8 @@ class Footage:
             for i, p in enumerate(self.images):
                 source = p.name if self.kind == "folder" else None
                 try:
-                    yield Frame(i, i / self.fps, _read_image(p), source)
+                    image = self._first if self.kind == "image" else _read_image(p)
+                    yield Frame(i, i / self.fps, image, source)
                 except FootageError as exc:
                     if self.kind != "folder":
                         raise

@@ -44,16 +44,29 @@ def worth_compiling(frames: int | None) -> bool:
     return frames is None or frames >= COMPILE_FROM_FRAMES
 
 
-def compile_kernels() -> None:
-    """Replace every declared loop in its module by its numba version (loaded from numba's
-    cache, or compiled into it on the first run). The swap is by module attribute, so
-    callers, Python or compiled, find the compiled loop at their next call."""
+def compile_kernels(warm_up: Callable[[], None] | None = None) -> None:
+    """Replace every declared loop in its module by its numba version, and run ``warm_up``
+    (work that calls them all), which loads each from numba's cache or compiles it into it
+    on the first run; without it each loads at its first call. The swap is by module
+    attribute, so callers, Python or compiled, find the compiled loop at their next call."""
     global _compiled
     with _lock:
-        if _compiled:
-            return
-        from numba import njit
+        if not _compiled:
+            from numba import njit
+            from numba.core.registry import cpu_target
 
-        for func in _declared:
-            setattr(sys.modules[func.__module__], func.__name__, njit(cache=True)(func))
-        _compiled = True
+            for func in _declared:
+                setattr(sys.modules[func.__module__], func.__name__, njit(cache=True)(func))
+            # numba looks for a BLAS (scipy's) when it sets up its compiler: a quarter of a
+            # second where scipy is installed, and no loop of ours calls one.
+            blocked = not any(name.startswith("scipy.linalg") for name in sys.modules)
+            if blocked:
+                sys.modules["scipy.linalg.cython_blas"] = None  # importing it fails: "no BLAS"
+            try:
+                cpu_target.target_context.refresh()  # the set-up, now rather than at a first call
+            finally:
+                if blocked:
+                    sys.modules.pop("scipy.linalg.cython_blas", None)
+            _compiled = True
+        if warm_up is not None:
+            warm_up()

@@ -177,7 +177,8 @@ def track_footage(
     ``animation``: calibrate on the track and add FAPs (see faps.add_faps); None skips it.
     ``feedback``: the loop that checks every frame against the 3-D model (``rig``, the
     default rig when None) and corrects bad points (see feedback.py); None or
-    ``enabled=False`` turns it off, and it is off for ``stills``; ``model`` and ``caster``
+    ``enabled=False`` turns it off, and it is off for ``stills`` and a single picture;
+    ``model`` and ``caster``
     give the loop its lip model and ray caster (Blender passes its own).
     When nothing can be calibrated (no tracked frame), the track has no FAPs and
     ``TrackRun.warning`` says why.
@@ -292,7 +293,9 @@ def _track_steps(
     loop = None
     warnings: list[str] = []
     unreadable: list[str] = []
-    if feedback is not None and feedback.enabled and not stills:
+    # One picture is its own neutral: the model calibrated on it can only agree with it, so
+    # the loop (its rig, its model: most of a photo's time) has nothing to check.
+    if feedback is not None and feedback.enabled and not stills and footage.frame_count > 1:
         anim = animation or DEFAULT_ANIMATION
         mapping = anim.mapping if isinstance(anim.mapping, Mapping) else load_mapping(anim.mapping)
         try:
@@ -336,7 +339,8 @@ def _track_steps(
                 )
             )
             if progress
-            else None
+            else None,
+            warm_up=progress,
         )
     if progress and footage.is_video:
         from tqdm import tqdm

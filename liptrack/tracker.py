@@ -985,28 +985,34 @@ def _prior_weight(prior: face_framing.MouthPrior, grid) -> np.ndarray:
     return weight
 
 
-def compile_loops(notice: Callable[[], None] | None = None) -> None:
-    """Compile the chain's loops (kernels.compile_kernels) and track a drawn mouth for three
-    frames, so that each is compiled, on the first run after installing (about 10 s), or
-    loaded from numba's cache (a third of a second), before the real work and its progress
-    bar start. ``notice`` is called when that takes over a second, to say why nothing moves."""
+def compile_loops(notice: Callable[[], None] | None = None, warm_up: bool = True) -> None:
+    """Compile the chain's loops (kernels.compile_kernels) and, with ``warm_up``, track a
+    drawn mouth for three frames, so that each is compiled, on the first run after
+    installing (about 10 s), or loaded from numba's cache (a fifth of a second in all),
+    before the real work and its progress bar start; without, each loads at its first call
+    (a job without a bar to stall: only the loops the footage needs are loaded). ``notice``
+    is called when that takes over a second, to say why nothing moves."""
     timer = threading.Timer(1.0, notice) if notice is not None else None
     if timer is not None:
         timer.daemon = True
         timer.start()
     try:
-        compile_kernels()
-        # A face box that puts the drawn mouth where a face's mouth corners usually are.
-        tracker = Tracker(TrackerParams(face=face_framing.Face.box_around_mouth((50, 70), (110, 70))))
-        noise = np.random.default_rng(0).normal(0.0, 2.0, (120, 160, 3))
-        for shift in range(3):  # the first frame finds the mouth, the next ones track it
-            image = np.full((120, 160, 3), (120, 150, 200), np.float64)
-            cv2.ellipse(image, (80 + shift, 70), (30, 9), 0, 0, 360, (95, 90, 170), -1, cv2.LINE_AA)
-            cv2.line(image, (52 + shift, 70), (108 + shift, 70), (60, 55, 100), 1, cv2.LINE_AA)
-            tracker.track(np.clip(image + noise, 0, 255).astype(np.uint8), shift)
+        compile_kernels(_track_a_drawn_mouth if warm_up else None)
     finally:
         if timer is not None:
             timer.cancel()
+
+
+def _track_a_drawn_mouth() -> None:
+    """Three frames of a drawn mouth: through every loop of the chain."""
+    # A face box that puts the drawn mouth where a face's mouth corners usually are.
+    tracker = Tracker(TrackerParams(face=face_framing.Face.box_around_mouth((50, 70), (110, 70))))
+    noise = np.random.default_rng(0).normal(0.0, 2.0, (120, 160, 3))
+    for shift in range(3):  # the first frame finds the mouth, the next ones track it
+        image = np.full((120, 160, 3), (120, 150, 200), np.float64)
+        cv2.ellipse(image, (80 + shift, 70), (30, 9), 0, 0, 360, (95, 90, 170), -1, cv2.LINE_AA)
+        cv2.line(image, (52 + shift, 70), (108 + shift, 70), (60, 55, 100), 1, cv2.LINE_AA)
+        tracker.track(np.clip(image + noise, 0, 255).astype(np.uint8), shift)
 
 
 def _corners_and_profiles(mask: np.ndarray, box):

@@ -21,13 +21,18 @@ def test_the_filter_is_eq3_computed_by_hand():
 
 
 def test_the_compiled_filter_equals_the_same_loop_in_plain_python():
+    from numba import njit
+
+    plain = getattr(_m_filter, "py_func", _m_filter)  # interpreted, or swapped for numba's
+    compiled = njit(plain)
     rng = np.random.default_rng(3)
     a = MFilterParams()
     for density in (0.3, 0.6, 0.9):
         lip = rng.random((23, 31)) < density
         lip[[0, 5, 6, 12, 22]] = False  # rows without lip pixels between and after lip rows
-        plain = _m_filter.py_func(lip, a.left, a.upper_left, a.up, a.upper_right)
-        np.testing.assert_allclose(m_filter(lip), plain, rtol=1e-6)
+        args = (lip, a.left, a.upper_left, a.up, a.upper_right)
+        np.testing.assert_allclose(compiled(*args), plain(*args), rtol=1e-6)
+        np.testing.assert_allclose(m_filter(lip), plain(*args), rtol=1e-6)
 
 
 def test_non_lip_pixels_are_zero_and_isolated_pixels_one():

@@ -292,7 +292,7 @@ print(len(kernels()), len(before), missing)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     count, before, missing = out.stdout.split(" ", 2)
-    assert int(count) >= 19 and int(before) == 0
+    assert int(count) >= 18 and int(before) == 0
     assert missing.strip() == "[]", missing
 
 

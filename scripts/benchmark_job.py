@@ -1,0 +1,314 @@
+"""The whole job as a user waits for it: commands' wall time, where it goes, batches.
+
+    python scripts/benchmark_job.py [--dev ../shared/data/dev] [--out out/bench] [--repeat 3]
+                                    [--no-peer] [--no-batch]
+
+Measured side by side in one run, each command in a fresh process (its wall time, the median
+of --repeat runs):
+
+* ``liptrack track`` on a webcam-sized clip (ggress, 640x480, 140 frames) and on the longest
+  dev clip (yiranran, 1280x720, 607 frames), loop on, against the peer the dev references
+  come from: dlib's HOG face detector and 68-point predictor on every frame, as its examples
+  run it (upsampled once) and without upsampling; the whole process too (imports, models,
+  decoding). Target: 15 times faster. The peer needs ``pip install '.[peer]'``.
+* one photo (``liptrack track photo.jpg``; target 0.8 s) and ``liptrack bake`` of the 75 GRID
+  frames to USD + GLB + .fap (target 1.5 s).
+* where a track's time goes: imports, compiled loops, set-up (rig, model, loop), decoding,
+  the chain, the loop, writing.
+* a batch of the 18 dev clips (``bake --out-dir``, .usdc + .fap): --jobs 1, --jobs 2 (target
+  1.8 times faster) and a 2-worker local Dask cluster (target within 15 % of --jobs 2).
+
+Writes out/bench/job.md, job.json and job.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+WEBCAM = "clips/ggress_1749044539.mp4"
+LONG = "clips/yiranran_31.mp4"
+PHOTO = "300w_helen_297461011_1.jpg"
+GRID = "grid_bbaf2n.mpg"
+
+#: The peer: dlib on every frame, the whole process (imports, models, decoding) timed by the caller.
+PEER = """
+import sys, cv2, dlib, face_recognition_models as models
+detector = dlib.get_frontal_face_detector()
+predictor = dlib.shape_predictor(models.pose_predictor_model_location())
+upsample = int(sys.argv[2])
+video = cv2.VideoCapture(sys.argv[1])
+frames = found = 0
+while True:
+    ok, image = video.read()
+    if not ok:
+        break
+    faces = detector(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), upsample)
+    if faces:
+        shape = predictor(image, faces[0])
+        found += 1
+    frames += 1
+print("PEER", frames, found)
+"""
+
+#: Where one track's time goes, in one process, in the order the command runs it.
+BREAKDOWN = """
+import sys, time
+t0 = time.perf_counter()
+from liptrack.faps import add_faps
+from liptrack.feedback import FeedbackLoop
+from liptrack.footage import open_footage
+from liptrack.tracker import Tracker, compile_loops
+from liptrack.trackfile import track_document, write_track
+t1 = time.perf_counter()
+compile_loops()
+t2 = time.perf_counter()
+footage = open_footage(sys.argv[1])
+tracker = Tracker(fps=footage.fps)
+loop = FeedbackLoop(footage.width, footage.height)
+t3 = time.perf_counter()
+decode = chain = check = 0.0
+done = []
+frames = iter(footage)
+while True:
+    a = time.perf_counter()
+    frame = next(frames, None)
+    if frame is None:
+        break
+    b = time.perf_counter()
+    result = tracker.track(frame.image, frame.index, frame.time)
+    c = time.perf_counter()
+    done += [r for _, r in loop.push(frame.image, result)]
+    decode, chain, check = decode + b - a, chain + c - b, check + time.perf_counter() - c
+a = time.perf_counter()
+done += [r for _, r in loop.finish()]
+check += time.perf_counter() - a
+a = time.perf_counter()
+frames = [r.to_json() for r in done]
+document = track_document(str(footage.path), footage.width, footage.height, footage.fps, frames)
+add_faps(document)
+write_track(sys.argv[2], document)
+t4 = time.perf_counter()
+print("BREAKDOWN", len(done), t1 - t0, t2 - t1, t3 - t2, decode, chain, check, t4 - a)
+"""
+PARTS = ("imports", "compiled loops", "set-up", "decoding", "chain", "loop", "writing")
+
+
+def wall(command: list[str], repeat: int = 1, env=None) -> float:
+    """The median wall time of ``command`` (seconds); a failure stops the benchmark."""
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        out = subprocess.run(command, capture_output=True, text=True, env=env)
+        times.append(time.perf_counter() - start)
+        if out.returncode != 0:
+            raise SystemExit(f"{' '.join(command)} failed:\n{out.stderr[-2000:]}")
+    return statistics.median(times)
+
+
+def liptrack(*args) -> list[str]:
+    return [sys.executable, "-m", "liptrack", *map(str, args)]
+
+
+def tracks(dev: Path, tmp: Path, repeat: int, peer: bool) -> list[dict]:
+    rows = []
+    for clip in (WEBCAM, LONG):
+        path = dev / clip
+        ours = wall(liptrack("track", path, "-o", tmp / "t.json", "-q"), repeat)
+        frames = len(json.loads((tmp / "t.json").read_text())["frames"])
+        row = {"clip": path.name, "frames": frames, "liptrack_s": ours}
+        if peer:
+            for upsample in (1, 0):
+                seconds = wall([sys.executable, "-c", PEER, str(path), str(upsample)])
+                row[f"dlib_up{upsample}_s"] = seconds
+                row[f"speedup_up{upsample}"] = seconds / ours
+        rows.append(row)
+        print(f"  track {path.name}: {ours:.2f} s" + (f", dlib {row['dlib_up1_s']:.1f} s" if peer else ""))
+    return rows
+
+
+def breakdown(dev: Path, tmp: Path) -> dict:
+    out = {}
+    for clip in (WEBCAM, LONG):
+        text = subprocess.run(
+            [sys.executable, "-c", BREAKDOWN, str(dev / clip), str(tmp / "b.json")],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        values = next(line for line in text.splitlines() if line.startswith("BREAKDOWN")).split()[1:]
+        frames, seconds = int(values[0]), [float(v) for v in values[1:]]
+        out[Path(clip).name] = {"frames": frames, **dict(zip(PARTS, seconds, strict=True))}
+    return out
+
+
+def batch(dev: Path, tmp: Path) -> dict:
+    clips = sorted((dev / "clips").glob("*.mp4")) + [
+        dev / GRID,
+        dev / "grid_lbax4n.mpg",
+        dev / "tpsmm_driving.mp4",
+    ]
+    listing = tmp / "takes.txt"
+    listing.write_text("\n".join(map(str, clips)) + "\n")
+    common = ["bake", listing, "--out", ".usdc", "--out", ".fap", "-q", "--force"]
+    out = {"takes": len(clips)}
+    for jobs in (1, 2):
+        out[f"jobs{jobs}_s"] = wall(liptrack(*common, "--out-dir", tmp / f"jobs{jobs}", "--jobs", jobs))
+        print(f"  batch --jobs {jobs}: {out[f'jobs{jobs}_s']:.1f} s")
+    from distributed import LocalCluster
+
+    start = time.perf_counter()
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        out["cluster_start_s"] = time.perf_counter() - start
+        address = cluster.scheduler_address
+        out["cluster_s"] = wall(liptrack(*common, "--out-dir", tmp / "cluster", "--cluster", address))
+    print(f"  batch on a 2-worker cluster: {out['cluster_s']:.1f} s")
+    same = all(
+        (tmp / "cluster" / f"{c.stem}.fap").read_bytes() == (tmp / "jobs1" / f"{c.stem}.fap").read_bytes()
+        for c in clips
+    )
+    out["same_outputs"] = same
+    out["speedup_jobs2"] = out["jobs1_s"] / out["jobs2_s"]
+    out["cluster_vs_jobs2"] = out["cluster_s"] / out["jobs2_s"] - 1.0
+    return out
+
+
+def plot(result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    ax = axes[0]
+    names = list(result["breakdown"])
+    left = [0.0] * len(names)
+    for part in PARTS:
+        values = [result["breakdown"][n][part] for n in names]
+        ax.barh(names, values, left=left, label=part)
+        left = [a + b for a, b in zip(left, values, strict=True)]
+    ax.set_xlabel("seconds")
+    ax.set_title("where a track's time goes (one process)")
+    ax.legend(fontsize=8, loc="lower right")
+    ax = axes[1]
+    labels, values, colours = [], [], []
+    for row in result["tracks"]:
+        labels += [f"liptrack {row['clip'][:12]}"]
+        values += [row["liptrack_s"]]
+        colours += ["tab:blue"]
+        if "dlib_up1_s" in row:
+            labels += [f"dlib {row['clip'][:12]}"]
+            values += [row["dlib_up1_s"]]
+            colours += ["tab:grey"]
+    ax.barh(labels, values, color=colours)
+    ax.set_xscale("log")
+    ax.set_xlabel("wall time of the command, seconds (log)")
+    ax.set_title("liptrack track vs dlib on every frame")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def report(result: dict) -> str:
+    lines = ["# The whole job: wall time as a user waits for it", ""]
+    lines += [
+        f"Machine: {os.cpu_count()} cores; each figure the median of {result['repeat']} fresh processes.",
+        "",
+    ]
+    lines += ["| clip | frames | liptrack track | dlib (upsampled once) | x | dlib (no upsampling) | x |"]
+    lines += ["|---|---|---|---|---|---|---|"]
+    for r in result["tracks"]:
+        peer = "- | - | - | -"
+        if "dlib_up1_s" in r:
+            peer = f"{r['dlib_up1_s']:.1f} s | {r['speedup_up1']:.1f} | "
+            peer += f"{r['dlib_up0_s']:.1f} s | {r['speedup_up0']:.1f}"
+        lines.append(f"| {r['clip']} | {r['frames']} | {r['liptrack_s']:.2f} s | {peer} |")
+    lines += ["", "Target: 15 times dlib's wall time, loop on.", ""]
+    lines += ["| command | wall time | target |", "|---|---|---|"]
+    lines.append(f"| `liptrack track {PHOTO}` | {result['photo_s']:.2f} s | 0.8 s |")
+    lines.append(
+        f"| `liptrack bake {GRID} --out .usda --out .glb --out .fap` | {result['bake_s']:.2f} s | 1.5 s |"
+    )
+    lines += [
+        "",
+        "## Where a track's time goes",
+        "",
+        "| clip | frames | " + " | ".join(PARTS) + " | ms a frame |",
+    ]
+    lines.append("|---|---|" + "---|" * (len(PARTS) + 1))
+    for name, b in result["breakdown"].items():
+        per_frame = 1e3 * (b["decoding"] + b["chain"] + b["loop"]) / b["frames"]
+        cells = " | ".join(f"{b[p]:.2f}" for p in PARTS)
+        lines.append(f"| {name} | {b['frames']} | {cells} | {per_frame:.1f} |")
+    if "batch" in result:
+        b = result["batch"]
+        lines += ["", f"## A batch: the {b['takes']} dev clips to .usdc + .fap", ""]
+        lines += ["| run | wall time | against --jobs 2 |", "|---|---|---|"]
+        lines.append(f"| --jobs 1 | {b['jobs1_s']:.1f} s | |")
+        lines.append(
+            f"| --jobs 2 | {b['jobs2_s']:.1f} s | {b['speedup_jobs2']:.2f} x faster than --jobs 1 "
+            "(target 1.8) |"
+        )
+        lines.append(
+            f"| 2-worker local Dask cluster | {b['cluster_s']:.1f} s | {100 * b['cluster_vs_jobs2']:+.1f} % "
+            f"(target within 15 %; the cluster's own start, {b['cluster_start_s']:.1f} s, not counted) |"
+        )
+        lines.append("")
+        lines.append(f"The cluster's outputs equal the local run's: {'yes' if b['same_outputs'] else 'NO'}.")
+    lines += ["", "![breakdown and peer](job.png)", ""]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dev", default=str(ROOT.parent / "shared" / "data" / "dev"))
+    ap.add_argument("--out", default=str(ROOT / "out" / "bench"))
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-peer", action="store_true", help="skip dlib (minutes on the long clip)")
+    ap.add_argument("--no-batch", action="store_true", help="skip the batch of 18 clips")
+    args = ap.parse_args()
+    dev, out = Path(args.dev), Path(args.out)
+    if not dev.is_dir():
+        print(f"benchmark_job: the development data folder {dev} is absent", file=sys.stderr)
+        return 1
+    peer = not args.no_peer
+    if peer:
+        try:
+            import dlib  # noqa: F401
+            import face_recognition_models  # noqa: F401
+        except ImportError:
+            print(
+                "benchmark_job: no dlib peer (pip install '.[peer]'); measuring liptrack alone",
+                file=sys.stderr,
+            )
+            peer = False
+    out.mkdir(parents=True, exist_ok=True)
+    result = {"repeat": args.repeat}
+    with tempfile.TemporaryDirectory() as folder:
+        tmp = Path(folder)
+        wall(liptrack("track", dev / GRID, "-o", tmp / "warm.json", "-q"))  # numba's cache, the disk cache
+        result["tracks"] = tracks(dev, tmp, args.repeat, peer)
+        result["photo_s"] = wall(liptrack("track", dev / PHOTO, "-o", tmp / "p.json", "-q"), args.repeat)
+        print(f"  one photo: {result['photo_s']:.2f} s")
+        outs = [a for s in (".usda", ".glb", ".fap") for a in ("--out", tmp / f"grid{s}")]
+        result["bake_s"] = wall(liptrack("bake", dev / GRID, *outs, "-q"), args.repeat)
+        print(f"  bake GRID: {result['bake_s']:.2f} s")
+        result["breakdown"] = breakdown(dev, tmp)
+        if not args.no_batch:
+            result["batch"] = batch(dev, tmp)
+    (out / "job.json").write_text(json.dumps(result, indent=1) + "\n")
+    plot(result, out / "job.png")
+    (out / "job.md").write_text(report(result))
+    print(report(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
