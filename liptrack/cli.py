@@ -19,8 +19,8 @@ from .batch import BatchError
 from .calibration import CalibrationError
 from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
 from .face import clip_box
-from .fapfile import FapFileError, write_fap
-from .faps import AnimationParams, fap_stream, recalibrate
+from .fapfile import FapFileError, fap_stream, write_fap
+from .faps import AnimationParams, recalibrate
 from .feedback import FeedbackParams
 from .footage import FootageError, open_footage, sample_clip
 from .retarget import MappingError, load_mapping, mapping_source, parse_gains

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_path
+from .faps import FAP_NUMBERS
 
 VERSION = "2.1"
 FAP_COUNT = 68
@@ -172,3 +173,20 @@ def read_fap(path: str | os.PathLike) -> FapStream:
         raise FapFileError(f"{path}: the header says {count} frames, the file has {frame_count}")
     mask = seen
     return FapStream(name=name, fps=fps, mask=mask, values=values)
+
+
+def fap_stream(document: dict, name: str | None = None) -> FapStream:
+    """A track document's filtered FAPs (faps.add_faps) as a .fap stream (every frame,
+    supported FAPs masked)."""
+    values = np.zeros((len(document["frames"]), FAP_COUNT), np.int32)
+    for i, frame in enumerate(document["frames"]):
+        for key, v in frame.get("faps", {}).items():
+            values[i, int(key) - 1] = v
+    mask = np.zeros(FAP_COUNT, bool)
+    mask[[n - 1 for n in document.get("faps_supported", FAP_NUMBERS)]] = True
+    return FapStream(
+        name=name or document.get("source", "liptrack"),
+        fps=float(document.get("fps") or 25.0),
+        mask=mask,
+        values=values,
+    )

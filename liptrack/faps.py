@@ -19,7 +19,6 @@ import numpy as np
 
 from .calibration import Calibration, HeadPose, calibrate, head_poses
 from .dynamics import DynamicsParams, fill_gaps, filter_channels
-from .fapfile import FAP_COUNT, FapStream
 from .retarget import Mapping, load_mapping
 from .tracker import POINT_NAMES, TRACKED
 
@@ -222,19 +221,3 @@ def recalibrate(document: dict, animation: AnimationParams) -> np.ndarray:
             frame.pop(key, None)
     a = animation
     return add_faps(document, a.frame_range, a.mirrored, a.dynamics, a.mapping)
-
-
-def fap_stream(document: dict, name: str | None = None) -> FapStream:
-    """The document's filtered FAPs as a .fap stream (every frame, supported FAPs masked)."""
-    values = np.zeros((len(document["frames"]), FAP_COUNT), np.int32)
-    for i, frame in enumerate(document["frames"]):
-        for key, v in frame.get("faps", {}).items():
-            values[i, int(key) - 1] = v
-    mask = np.zeros(FAP_COUNT, bool)
-    mask[[n - 1 for n in document.get("faps_supported", FAP_NUMBERS)]] = True
-    return FapStream(
-        name=name or document.get("source", "liptrack"),
-        fps=float(document.get("fps") or 25.0),
-        mask=mask,
-        values=values,
-    )

@@ -19,8 +19,8 @@ import numpy as np
 
 from .atomic import OutputError, atomic_path, check_outputs, check_writable
 from .calibration import CalibrationError
-from .fapfile import write_fap
-from .faps import AnimationParams, add_faps, fap_stream
+from .fapfile import fap_stream, write_fap
+from .faps import AnimationParams, add_faps
 from .feedback import FeedbackLoop, FeedbackParams
 from .footage import Footage
 from .kernels import worth_compiling

@@ -243,8 +243,7 @@ class LIPTRACK_OT_export(bpy.types.Operator, ExportHelper, _Reporting):
     def execute(self, context):
         def work(context):
             from liptrack.export import GLTF_SUFFIXES, USD_SUFFIXES, Animation, write_animation
-            from liptrack.fapfile import write_fap
-            from liptrack.faps import fap_stream
+            from liptrack.fapfile import fap_stream, write_fap
 
             settings = _settings(context)
             document = adapters.load_document(settings.clip)
