@@ -4,8 +4,8 @@ After Luthon & Beaumesnil, *Real-Time Liptracking for Synthetic Face Animation
 with Feedback Loop*, VISAPP 2006.
 """
 
-from .footage import Footage, FootageError, open_footage
-from .tracker import PAPER_POINTS, POINT_NAMES, FrameResult, Tracker, TrackerParams
+from .analysis.tracker import PAPER_POINTS, POINT_NAMES, FrameResult, Tracker, TrackerParams
+from .io.footage import Footage, FootageError, open_footage
 
 __all__ = [
     "Footage",

@@ -14,8 +14,10 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from .errors import LiptrackError
 
-class OutputError(Exception):
+
+class OutputError(LiptrackError):
     """An output that cannot be written; the message names the path."""
 
 

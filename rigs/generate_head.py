@@ -31,8 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from liptrack.retarget import default_rig_mapping, write_mapping  # noqa: E402
-from liptrack.rig import Material, Rig, write_rig  # noqa: E402
+from liptrack.model.retarget import default_rig_mapping, write_mapping  # noqa: E402
+from liptrack.model.rig import Material, Rig, write_rig  # noqa: E402
 
 OUT = ROOT / "rigs" / "default_head.usdc"
 MAP_OUT = ROOT / "rigs" / "default_head.map.json"

@@ -25,21 +25,20 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from liptrack.export import Animation, write_csv, write_gltf, write_usd  # noqa: E402
-from liptrack.fapfile import FAP_COUNT, FapStream, write_fap  # noqa: E402
-from liptrack.faps import FAP_NUMBERS  # noqa: E402
-from liptrack.retarget import load_mapping  # noqa: E402
-from liptrack.rig import load_rig  # noqa: E402
-from liptrack.trackfile import track_document, write_track  # noqa: E402
+from liptrack.io.export import Animation, write_csv, write_gltf, write_usd  # noqa: E402
+from liptrack.io.fapfile import FAP_COUNT, FapStream, write_fap  # noqa: E402
+from liptrack.io.trackfile import track_document, write_track  # noqa: E402
+from liptrack.model.faps import FAP_NUMBERS  # noqa: E402
+from liptrack.model.retarget import load_mapping  # noqa: E402
+from liptrack.model.rig import load_rig  # noqa: E402
 
 GRID = "grid_bbaf2n.mpg"
 #: Runs a bake in this process and prints its peak resident memory (kB) and whether bpy was loaded.
 MEASURED = """
 import resource, sys, time
 t0 = time.perf_counter()
-from liptrack.cli import main
+from liptrack.app.cli import main
 code = main(sys.argv[1:])
 print("RESULT", code, time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
       "bpy" in sys.modules)
@@ -113,7 +112,7 @@ def measured_bake(video: Path, folder: Path) -> tuple[float, float, int, bool]:
 def long_clip(video: Path, times: int, path: Path) -> int:
     import cv2
 
-    from liptrack.footage import open_footage
+    from liptrack.io.footage import open_footage
 
     footage = open_footage(video)
     frames = [f.image for f in footage]

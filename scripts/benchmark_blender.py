@@ -59,7 +59,7 @@ def main() -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     sys.path.insert(0, str(ROOT))
-    from liptrack.footage import sample_clip
+    from liptrack.io.footage import sample_clip
 
     proc = subprocess.run(
         [sys.executable, "-c", BAKE_1000, str(ROOT), str(sample_clip())], capture_output=True, text=True

@@ -21,11 +21,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from liptrack.faps import FAP_NUMBERS, add_faps  # noqa: E402
-from liptrack.footage import open_footage, sample_clip  # noqa: E402
-from liptrack.session import track_footage  # noqa: E402
+from liptrack.app.session import track_footage  # noqa: E402
+from liptrack.io.footage import open_footage, sample_clip  # noqa: E402
+from liptrack.model.faps import FAP_NUMBERS, add_faps  # noqa: E402
 
 MAIN = (3, 51, 52, 53, 54, 59, 60)
 CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")

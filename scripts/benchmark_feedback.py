@@ -3,12 +3,12 @@
     python scripts/benchmark_feedback.py [--clips out/synthetic] [--dev ../shared/data/dev]
                                          [--out out/bench] [--repeat 3]
 
-* Injected failures (liptrack.synthetic.FAILURES) painted on the clean render: a
+* Injected failures (liptrack.bench.synthetic.FAILURES) painted on the clean render: a
   highlight on the lower lip, a beard-coloured patch at a corner, teeth with a dark gap
   in the open mouth, a hand over a corner for half a second. Mean control-point error
   and the points beyond 10 % of the mouth width, loop off and on (target: at least 40 %
   fewer such points with the loop on).
-* Clean renders (every condition of liptrack.synthetic.CONDITIONS) and the dev clips
+* Clean renders (every condition of liptrack.bench.synthetic.CONDITIONS) and the dev clips
   against the reference landmarker: the loop must not make things worse (mean within
   0.3 % of the mouth width, median agreement not lower).
 * Cost per frame of the loop on the GRID clips (target: at most 1 ms), one core.
@@ -36,15 +36,14 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
+from liptrack.analysis.tracker import POINT_NAMES, Tracker  # noqa: E402
 from liptrack.atomic import atomic_path  # noqa: E402
-from liptrack.feedback import FeedbackLoop  # noqa: E402
-from liptrack.footage import open_footage  # noqa: E402
-from liptrack.metrics import point_errors  # noqa: E402
-from liptrack.overlay import contact_sheet, mouth_closeup, off_on_plot  # noqa: E402
-from liptrack.synthetic import CONDITIONS, FAILURES, inject_failure  # noqa: E402
-from liptrack.tracker import POINT_NAMES, Tracker  # noqa: E402
+from liptrack.bench.metrics import point_errors  # noqa: E402
+from liptrack.bench.synthetic import CONDITIONS, FAILURES, inject_failure  # noqa: E402
+from liptrack.io.footage import open_footage  # noqa: E402
+from liptrack.loop.feedback import FeedbackLoop  # noqa: E402
+from liptrack.viz.overlay import contact_sheet, mouth_closeup, off_on_plot  # noqa: E402
 
 DEV_CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")
 

@@ -4,7 +4,7 @@
                                               [--jobs 2] [--kinds highlight,beard] [--clips NAME,..]
 
 Every dev clip (``clips/`` and the top-level ones) is tracked clean and with each kind of
-liptrack.injected failure painted where its reference track puts the lips (highlight,
+liptrack.bench.injected failure painted where its reference track puts the lips (highlight,
 beard, teeth and dark gap, skin over one lip, a hand crossing the mouth, a lighting
 change, heavy JPEG). Each run is tracked once; the loop works on copies of the same
 results, so off and on differ by the loop alone. Scored against the clean clip's
@@ -37,13 +37,13 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from liptrack.analysis.tracker import POINT_NAMES, Tracker  # noqa: E402
 from liptrack.atomic import atomic_path  # noqa: E402
-from liptrack.feedback import FeedbackLoop  # noqa: E402
-from liptrack.footage import open_footage  # noqa: E402
-from liptrack.injected import KINDS, paint, window  # noqa: E402
-from liptrack.metrics import point_errors  # noqa: E402
-from liptrack.overlay import contact_sheet, mouth_closeup, off_on_plot  # noqa: E402
-from liptrack.tracker import POINT_NAMES, Tracker  # noqa: E402
+from liptrack.bench.injected import KINDS, paint, window  # noqa: E402
+from liptrack.bench.metrics import point_errors  # noqa: E402
+from liptrack.io.footage import open_footage  # noqa: E402
+from liptrack.loop.feedback import FeedbackLoop  # noqa: E402
+from liptrack.viz.overlay import contact_sheet, mouth_closeup, off_on_plot  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BAD = 10.0  # % of the mouth width

@@ -63,11 +63,11 @@ print("PEER", frames, found)
 BREAKDOWN = """
 import sys, time
 t0 = time.perf_counter()
-from liptrack.faps import add_faps
-from liptrack.feedback import FeedbackLoop
-from liptrack.footage import open_footage
-from liptrack.tracker import Tracker, compile_loops
-from liptrack.trackfile import track_document, write_track
+from liptrack.model.faps import add_faps
+from liptrack.loop.feedback import FeedbackLoop
+from liptrack.io.footage import open_footage
+from liptrack.analysis.tracker import Tracker, compile_loops
+from liptrack.io.trackfile import track_document, write_track
 t1 = time.perf_counter()
 compile_loops()
 t2 = time.perf_counter()

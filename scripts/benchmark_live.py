@@ -25,10 +25,9 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from liptrack.footage import open_footage, sample_clip  # noqa: E402
-from liptrack.live import Receiver, receive, send  # noqa: E402
+from liptrack.app.live import Receiver, receive, send  # noqa: E402
+from liptrack.io.footage import open_footage, sample_clip  # noqa: E402
 
 
 def session(video: Path, realtime: bool):

@@ -3,7 +3,7 @@
     python scripts/benchmark_synthetic.py [--clips out/synthetic] [--render] [--samples 8]
                                           [--dev ../shared/data/dev] [--out out/bench]
 
-For each condition of liptrack.synthetic.CONDITIONS (rendering it first with
+For each condition of liptrack.bench.synthetic.CONDITIONS (rendering it first with
 scripts/render_synthetic.py when --render is given or the clip is missing):
 mean and 95th-percentile error of each control point in % of the mouth width,
 the fraction of points beyond 10 %, and the FAP error (RMS, FAPU) per channel,
@@ -22,15 +22,14 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from liptrack.footage import open_footage  # noqa: E402
-from liptrack.lux import lux  # noqa: E402
-from liptrack.metrics import compare_tracks, read_pts  # noqa: E402
-from liptrack.overlay import contact_sheet, mouth_closeup  # noqa: E402
-from liptrack.session import track_footage  # noqa: E402
-from liptrack.synthetic import CONDITIONS  # noqa: E402
-from liptrack.tracker import POINT_NAMES  # noqa: E402
+from liptrack.analysis.lux import lux  # noqa: E402
+from liptrack.analysis.tracker import POINT_NAMES  # noqa: E402
+from liptrack.app.session import track_footage  # noqa: E402
+from liptrack.bench.metrics import compare_tracks, read_pts  # noqa: E402
+from liptrack.bench.synthetic import CONDITIONS  # noqa: E402
+from liptrack.io.footage import open_footage  # noqa: E402
+from liptrack.viz.overlay import contact_sheet, mouth_closeup  # noqa: E402
 
 MAIN_FAPS = (3, 51, 52, 53, 54)
 TARGETS = {"clean": 3.0, "lamp_switch": 6.0, "side_light": 6.0}

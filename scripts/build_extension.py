@@ -21,7 +21,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 OPENCV = "opencv-python-headless==4.11.0.86"
 #: Blender platform -> pip platform tag of the OpenCV wheel (abi3: any CPython 3).

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from liptrack.footage import sample_clip
+from liptrack.io.footage import sample_clip
 
 ROOT = Path(__file__).resolve().parents[1]
 DEV = ROOT.parent / "shared" / "data" / "dev"
@@ -107,7 +107,7 @@ def gltf_validate():
 def face_box_for(truth) -> tuple[int, int, int, int]:
     """The face box whose usual landmarks put the mouth corners on ``truth``'s (see
     face.Face.box_around_mouth): the face of a drawn mouth."""
-    from liptrack.face import Face
+    from liptrack.analysis.face import Face
 
     return Face.box_around_mouth(truth["corner_left"], truth["corner_right"])
 

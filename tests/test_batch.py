@@ -1,4 +1,4 @@
-"""Batches of takes (liptrack/batch.py): many inputs, a process pool or a Dask cluster, staged
+"""Batches of takes (liptrack/app/batch.py): many inputs, a process pool or a Dask cluster, staged
 outputs, skipping what is up to date, failures that stop nothing, Ctrl-C that keeps only
 whole takes. Real footage: the carphone clip, cut into takes; the dev clips where present."""
 
@@ -17,9 +17,9 @@ from pathlib import Path
 import cv2
 import pytest
 
-from liptrack.batch import STAGING, SUMMARY, BatchError, find_takes
-from liptrack.cli import main
-from liptrack.fapfile import read_fap
+from liptrack.app.batch import STAGING, SUMMARY, BatchError, find_takes
+from liptrack.app.cli import main
+from liptrack.io.fapfile import read_fap
 
 
 def _frames(clip: Path, folder: Path, first: int, count: int) -> Path:

@@ -74,7 +74,7 @@ from bl_ext.user_default.liptrack import adapters as live_adapters
 table = live_adapters.mapping(settings)
 live_faps = {3: 300, 52: -300, 53: 120, 54: 120, 59: 40, 60: 40}
 live_adapters.apply_faps(head, live_faps, table)
-from liptrack.faps import FAP_NUMBERS
+from liptrack.model.faps import FAP_NUMBERS
 row = [[live_faps.get(n, 0) for n in FAP_NUMBERS]]
 expected = dict(zip(table.names, table.apply(row, FAP_NUMBERS)[0].tolist()))
 result["live_keys"] = [[head.data.shape_keys.key_blocks[n].value, expected[n]] for n in table.names]
@@ -218,8 +218,8 @@ def test_calibrate_operator_takes_the_chosen_frames(in_blender):
 def test_exported_files_validate(in_blender, gltf_validate):
     from test_export import _validate_usd
 
-    from liptrack.export import gltf_weights, read_glb
-    from liptrack.fapfile import read_fap
+    from liptrack.io.export import gltf_weights, read_glb
+    from liptrack.io.fapfile import read_fap
 
     result, out = in_blender
     for clip in result["clips"]:

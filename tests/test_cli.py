@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from conftest import drawn_mouth, face_box_for
 
-from liptrack.cli import main
-from liptrack.fapfile import read_fap
-from liptrack.tracker import POINT_NAMES, TRACKED
+from liptrack.analysis.tracker import POINT_NAMES, TRACKED
+from liptrack.app.cli import main
+from liptrack.io.fapfile import read_fap
 
 
 def run_cli(*args, cwd=None):
@@ -355,8 +355,8 @@ def test_no_face_found_is_lost_unless_a_face_box_is_given(tmp_path):
 
 
 def test_cancel_keeps_the_frames_done(carphone, tmp_path):
-    from liptrack.footage import open_footage
-    from liptrack.session import TrackOutputs, track_footage
+    from liptrack.app.session import TrackOutputs, track_footage
+    from liptrack.io.footage import open_footage
 
     done = []
     run = track_footage(

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from liptrack.corners import refine_corners
+from liptrack.analysis.corners import refine_corners
 
 
 def side_lit_mouth():

@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from liptrack.footage import open_footage
-from liptrack.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts
-from liptrack.tracker import Tracker
+from liptrack.analysis.tracker import Tracker
+from liptrack.bench.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts
+from liptrack.io.footage import open_footage
 
 GRID = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg")
 
@@ -28,7 +28,7 @@ def test_grid_clips_agree_with_the_reference_landmarker(dev_data, clip):
 
 @pytest.mark.parametrize("clip", GRID)
 def test_grid_faps_start_neutral_and_open(dev_data, clip):
-    from liptrack.session import track_footage
+    from liptrack.app.session import track_footage
 
     doc = track_footage(open_footage(dev_data / clip)).document
     first, last = doc["calibration"]["frames"]
@@ -53,7 +53,7 @@ def test_the_dev_photos_faces_nobody_tuned_on(dev_data):
     distribution of the six-point error, bounds a little looser than measured (median 6.6 %,
     73 % under 10 %, 3 % beyond 25 % or lost: see scripts/benchmark_corpus.py), so a change that
     costs the corpus fails here even where it helps one photo."""
-    from liptrack.session import track_footage
+    from liptrack.app.session import track_footage
 
     folder = dev_data / "photos"
     run = track_footage(open_footage(folder), stills=True, animation=None, feedback=None)
@@ -79,7 +79,7 @@ def test_the_feedback_loop_never_makes_a_dev_clip_worse(dev_data, clip):
     the frames within 0.2 % of the mouth width (issue 19's bound; the two clips from clips/ were
     made worse by 0.5 and 0.1 before corrections had to be borne out by the neighbouring frames):
     a clip whose neutral is no model of the speaker's lips must be left as the chain tracked it."""
-    from liptrack.session import track_footage
+    from liptrack.app.session import track_footage
 
     video = dev_data / clip
     reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())

@@ -10,15 +10,15 @@ import sys
 import numpy as np
 import pytest
 
-from liptrack.bake import bake
-from liptrack.cli import main
-from liptrack.export import Animation, gltf_weights, read_glb, write_gltf, write_usd
-from liptrack.fapfile import read_fap
-from liptrack.faps import FAP_NUMBERS, AnimationParams
-from liptrack.footage import open_footage
-from liptrack.retarget import Channel, Mapping, load_mapping
-from liptrack.rig import Rig, load_rig, write_rig
-from liptrack.tracker import POINT_NAMES
+from liptrack.analysis.tracker import POINT_NAMES
+from liptrack.app.bake import bake
+from liptrack.app.cli import main
+from liptrack.io.export import Animation, gltf_weights, read_glb, write_gltf, write_usd
+from liptrack.io.fapfile import read_fap
+from liptrack.io.footage import open_footage
+from liptrack.model.faps import FAP_NUMBERS, AnimationParams
+from liptrack.model.retarget import Channel, Mapping, load_mapping
+from liptrack.model.rig import Rig, load_rig, write_rig
 
 OUTPUTS = ("usdc", "usda", "usd", "glb", "gltf", "fap", "json", "csv")
 
@@ -167,7 +167,7 @@ def _custom_rig(rig: Rig, path):
 def test_custom_rig_keeps_its_own_key_names(rig, carphone, tmp_path):
     custom, mapping = _custom_rig(rig, tmp_path / "custom.usda")
     table = tmp_path / "custom.map.json"
-    from liptrack.retarget import write_mapping
+    from liptrack.model.retarget import write_mapping
 
     write_mapping(table, mapping)
     run = bake(
@@ -292,7 +292,7 @@ def test_blender_imports_the_animation(baked, tmp_path, kind):
 def test_the_bake_never_imports_bpy(carphone, tmp_path):
     code = (
         "import sys\n"
-        "from liptrack.cli import main\n"
+        "from liptrack.app.cli import main\n"
         f"assert main(['bake', {str(carphone)!r}, '--out', {str(tmp_path / 'a.usdc')!r}, '--out', "
         f"{str(tmp_path / 'a.glb')!r}, '-q']) == 0\n"
         "assert 'bpy' not in sys.modules, 'the bake imported bpy'\n"

@@ -6,10 +6,18 @@ import cv2
 import numpy as np
 import pytest
 
-from liptrack.face import LANDMARKS, SEARCH_SIDES, Face, FaceDetector, MouthPrior, detect_face, overlap
-from liptrack.footage import open_footage
-from liptrack.motion import HeadTracker
-from liptrack.tracker import Tracker, TrackerParams
+from liptrack.analysis.face import (
+    LANDMARKS,
+    SEARCH_SIDES,
+    Face,
+    FaceDetector,
+    MouthPrior,
+    detect_face,
+    overlap,
+)
+from liptrack.analysis.motion import HeadTracker
+from liptrack.analysis.tracker import Tracker, TrackerParams
+from liptrack.io.footage import open_footage
 
 
 def first_frame(path):
@@ -174,7 +182,7 @@ def test_the_tracker_renews_head_features_before_they_run_out(carphone):
     """RANSAC drops features on every frame; new ones are picked on the frame where fewer
     than MIN_FEATURES are left, its motion measured, so no frame's head motion is lost
     waiting for the features to fail (tpsmm lost five frames so, and its head pose drifted)."""
-    from liptrack.tracker import Tracker
+    from liptrack.analysis.tracker import Tracker
 
     frames = list(open_footage(carphone))[:3]
     tracker = Tracker()
@@ -194,7 +202,7 @@ def test_the_detector_ships_inside_the_package_with_its_licence():
     provenance beside it, and is the copy the provenance names."""
     import hashlib
 
-    from liptrack.face import MODEL
+    from liptrack.analysis.face import MODEL
 
     folder = MODEL.parent
     assert MODEL.is_file() and MODEL.stat().st_size == 232_589

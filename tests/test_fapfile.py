@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from liptrack.fapfile import FAP_COUNT, FapFileError, FapStream, read_fap, write_fap
+from liptrack.io.fapfile import FAP_COUNT, FapFileError, FapStream, read_fap, write_fap
 
 
 def stream(frames=5, faps=(3, 4, 5, 51, 52), seed=0):

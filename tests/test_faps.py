@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from liptrack.calibration import (
+from liptrack.model.calibration import (
     MIN_NEUTRAL_RUN,
     MNS_PER_MW,
     NEUTRAL_SEARCH,
@@ -12,8 +12,8 @@ from liptrack.calibration import (
     head_pose,
     neutral_settled,
 )
-from liptrack.dynamics import DynamicsParams, fill_gaps, filter_channels
-from liptrack.faps import FAP_NUMBERS, add_faps, points_to_faps
+from liptrack.model.dynamics import DynamicsParams, fill_gaps, filter_channels
+from liptrack.model.faps import FAP_NUMBERS, add_faps, points_to_faps
 
 NEUTRAL = {
     "corner_left": (150.0, 200.0),

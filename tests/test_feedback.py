@@ -8,16 +8,16 @@ import cv2
 import numpy as np
 import pytest
 
-from liptrack.camera import align_camera
-from liptrack.feedback import ACTIONS, FeedbackLoop, FeedbackParams, LipFeedback
-from liptrack.footage import open_footage
-from liptrack.injected import KINDS, paint, window
-from liptrack.lipmodel import CURVES, SAMPLES, LipModel, MeshCaster
-from liptrack.metrics import point_errors
-from liptrack.rig import Rig, load_rig
-from liptrack.session import track_footage
-from liptrack.synthetic import FAILURES, inject_failure, render_camera
-from liptrack.tracker import FEATURE_POINTS, POINT_NAMES, Tracker
+from liptrack.analysis.tracker import FEATURE_POINTS, POINT_NAMES, Tracker
+from liptrack.app.session import track_footage
+from liptrack.bench.injected import KINDS, paint, window
+from liptrack.bench.metrics import point_errors
+from liptrack.bench.synthetic import FAILURES, inject_failure, render_camera
+from liptrack.io.footage import open_footage
+from liptrack.loop.feedback import ACTIONS, FeedbackLoop, FeedbackParams, LipFeedback
+from liptrack.model.camera import align_camera
+from liptrack.model.lipmodel import CURVES, SAMPLES, LipModel, MeshCaster
+from liptrack.model.rig import Rig, load_rig
 
 
 @pytest.fixture(scope="module")
@@ -231,7 +231,7 @@ def test_an_inner_contour_on_the_lower_lip_gets_the_least_trust(checked):
     left): its points get the least trust, so they cannot pull the model, and the good
     outer points stay. The same closed mouth with its real inner contour is trusted fully
     (a closed mouth's inner line is its best-measured part)."""
-    from liptrack.calibration import head_pose
+    from liptrack.model.calibration import head_pose
 
     images, truth, looped, plain, loop = checked
     frame = len(images) - 1

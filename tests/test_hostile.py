@@ -10,7 +10,7 @@ import shutil
 
 import pytest
 
-from liptrack.cli import main
+from liptrack.app.cli import main
 
 VALID_TRACK = {
     "format": "liptrack.track/1",
@@ -70,7 +70,7 @@ def workdir(tmp_path, carphone, monkeypatch):
         "channels": {"jawOpen": {"faps": {"3": 0.001}, "gain": float("nan")}},
     }
     (tmp_path / "nan_gain.json").write_text(json.dumps(mapping))
-    from liptrack.retarget import load_mapping, write_mapping
+    from liptrack.model.retarget import load_mapping, write_mapping
 
     write_mapping(tmp_path / "table.json", load_mapping("default"))
     bad_tracks = {
@@ -106,7 +106,7 @@ def _damaged_rigs(folder):
     """The default head without liptrack's customData, and with a feature point past its mesh."""
     from pxr import Usd
 
-    from liptrack.rig import DEFAULT_RIG
+    from liptrack.model.rig import DEFAULT_RIG
 
     for name in ("head_nocd.usda", "head_past.usda"):
         Usd.Stage.Open(str(DEFAULT_RIG)).Export(str(folder / name))
@@ -272,8 +272,8 @@ def test_the_fap_and_track_readers_refuse_damage_with_their_own_error(tmp_path):
     TrackFileError, never another exception."""
     import numpy as np
 
-    from liptrack.fapfile import FapFileError, FapStream, read_fap, write_fap
-    from liptrack.trackfile import TrackFileError, read_track
+    from liptrack.io.fapfile import FapFileError, FapStream, read_fap, write_fap
+    from liptrack.io.trackfile import TrackFileError, read_track
 
     rng = np.random.default_rng(3)
     mask = np.zeros(68, bool)
@@ -396,3 +396,25 @@ def test_an_overlay_on_a_full_disk_is_no_silent_success(workdir, tmp_path_factor
         assert (workdir / "in.track.json").exists()  # the track it could write is there
     finally:
         subprocess.run(["umount", str(small)], capture_output=True)
+
+
+def test_every_user_facing_error_is_a_liptrack_error():
+    """One family: the command line and the Blender extension catch LiptrackError (not
+    ValueError, which would turn a bug into a one-line message)."""
+    from liptrack.app.batch import BatchError
+    from liptrack.app.cli import UsageError
+    from liptrack.app.live import LinkError
+    from liptrack.atomic import OutputError
+    from liptrack.errors import AnalysisError, LiptrackError
+    from liptrack.io.fapfile import FapFileError
+    from liptrack.io.footage import FootageError
+    from liptrack.io.trackfile import TrackFileError
+    from liptrack.model.calibration import CalibrationError
+    from liptrack.model.lipmodel import ModelError
+    from liptrack.model.retarget import MappingError
+    from liptrack.model.rig import RigError
+
+    family = (BatchError, UsageError, LinkError, OutputError, FapFileError, FootageError, TrackFileError)
+    family += (CalibrationError, ModelError, MappingError, RigError)
+    assert all(issubclass(e, LiptrackError) and not issubclass(e, ValueError) for e in family)
+    assert not issubclass(AnalysisError, (LiptrackError, ValueError))  # a lost frame, not the user's

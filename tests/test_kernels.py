@@ -1,4 +1,4 @@
-"""The chain's loops (liptrack/kernels.py) give the same track interpreted and compiled, so a
+"""The chain's loops (liptrack/analysis/kernels.py) give the same track interpreted and compiled, so a
 photo (interpreted) and a clip (compiled) are tracked by one chain."""
 
 from __future__ import annotations
@@ -7,13 +7,13 @@ import json
 import subprocess
 import sys
 
-from liptrack import kernels
+from liptrack.analysis import kernels
 
 SAME_TRACK = """
 import json, sys
-from liptrack import kernels
-from liptrack.footage import open_footage
-from liptrack.tracker import Tracker, compile_loops
+from liptrack.analysis import kernels
+from liptrack.io.footage import open_footage
+from liptrack.analysis.tracker import Tracker, compile_loops
 
 def track():
     tracker = Tracker(fps=25.0)
@@ -53,7 +53,7 @@ def test_a_photo_is_tracked_without_loading_numba(carphone, tmp_path):
     assert ok
     cv2.imwrite(str(tmp_path / "face.png"), image)
     script = (
-        "import sys; from liptrack.cli import main;"
+        "import sys; from liptrack.app.cli import main;"
         "code = main(['track', sys.argv[1], '-o', sys.argv[2], '-q']);"
         "print(code, 'numba' in sys.modules, 'pxr' in sys.modules)"
     )

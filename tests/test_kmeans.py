@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from conftest import LIP, SKIN, drawn_mouth, face_box_for
 
-from liptrack.face import Face, MouthPrior
-from liptrack.kmeans import (
+from liptrack.analysis.face import Face, MouthPrior
+from liptrack.analysis.kmeans import (
     BACKGROUND,
     FACE,
     LIPS,
@@ -13,7 +13,8 @@ from liptrack.kmeans import (
     hue_features,
     initial_centres,
 )
-from liptrack.lux import lux
+from liptrack.analysis.lux import lux
+from liptrack.errors import AnalysisError
 
 
 def three_regions(lip=150.0, face=200.0, seed=0):
@@ -82,7 +83,7 @@ def test_a_drifted_warm_start_is_abandoned():
 def test_the_lloyd_steps_are_lloyds_on_weighted_bins():
     """The compiled steps against Lloyd's algorithm written out with numpy: the same labels
     (nearest centre, the first of equals) and centres (weighted means; background pinned)."""
-    from liptrack.kmeans import _lloyd_steps
+    from liptrack.analysis.kmeans import _lloyd_steps
 
     rng = np.random.default_rng(4)
     m = np.concatenate([rng.normal(160, 6, 80), rng.normal(200, 4, 300), np.full(20, 255.0)])
@@ -106,10 +107,10 @@ def test_the_lloyd_steps_are_lloyds_on_weighted_bins():
 
 def test_a_hue_map_outside_its_range_is_refused_not_binned():
     """The compiled histogram indexes its counts by the features: a NaN (or a hue beyond
-    255) raises the chain's ValueError, which the tracker makes a lost frame."""
+    255) raises the chain's AnalysisError, which the tracker makes a lost frame."""
     hue, _ = three_regions()
     hue[40, 60] = np.nan
-    with pytest.raises(ValueError, match="outside"):
+    with pytest.raises(AnalysisError, match="outside"):
         classify(hue)
 
 

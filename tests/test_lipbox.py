@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from liptrack.lipbox import MFilterParams, _m_filter, follow_mouth, locate_mouth, m_filter
+from liptrack.analysis.lipbox import MFilterParams, _m_filter, follow_mouth, locate_mouth, m_filter
 
 
 def ellipse(mask, centre, axes):
@@ -102,7 +102,7 @@ def test_corners_extend_sideways_into_faded_lip_only():
     """The lip class stops short of the corners; lip-like pixels beside the box, in its
     rows and touching the mouth, are taken in. Lip-like skin above the mouth, a patch
     beside it that does not touch it and anything beyond the reach stay out."""
-    from liptrack.lipbox import LipRegion, extend_corners
+    from liptrack.analysis.lipbox import LipRegion, extend_corners
 
     lip = ellipse(np.zeros((60, 120), np.uint8), (60, 30), (24, 8)).astype(bool)
     ys, xs = np.nonzero(lip)

@@ -8,10 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from liptrack.fapfile import read_fap
-from liptrack.faps import FAP_NUMBERS
-from liptrack.footage import open_footage
-from liptrack.live import (
+from liptrack.app.live import (
     FAP_BYTES,
     FAP_ORDER,
     STEPS,
@@ -27,6 +24,9 @@ from liptrack.live import (
     encode_roi,
     write_takes,
 )
+from liptrack.io.fapfile import read_fap
+from liptrack.io.footage import open_footage
+from liptrack.model.faps import FAP_NUMBERS
 
 
 def test_wire_format_round_trips():
@@ -224,7 +224,7 @@ def test_roi_round_trip_changes_the_corrected_points(carphone):
     ],
 )
 def test_live_commands_fail_in_one_line(args, message, capsys):
-    from liptrack.cli import main
+    from liptrack.app.cli import main
 
     assert main(args) != 0
     lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
@@ -232,7 +232,7 @@ def test_live_commands_fail_in_one_line(args, message, capsys):
 
 
 def test_a_late_receiver_numbers_frames_by_the_stream_clock():
-    from liptrack.live import Take
+    from liptrack.app.live import Take
 
     take = Take(session=1, fps=25.0, start_us=0)
     # Frame 5000 arrives (5000 mod 4096 = 904 on the wire) 200 s into the stream.
@@ -244,9 +244,9 @@ def test_a_late_receiver_numbers_frames_by_the_stream_clock():
 def test_occluded_points_travel_and_hold_their_faps(carphone):
     """An ANSWER carries the loop's "occluded" action, and the streamed FAPs of points the
     loop holds as occluded stay where they were (the filter sees no new measurement)."""
-    from liptrack.calibration import calibrate
-    from liptrack.live import Animator
-    from liptrack.tracker import Tracker
+    from liptrack.analysis.tracker import Tracker
+    from liptrack.app.live import Animator
+    from liptrack.model.calibration import calibrate
 
     points = [("inner_upper", "occluded", 10.5, 20.25)]
     assert decode_answer(encode_answer(7, 42, points, {}))[2] == points
@@ -292,7 +292,7 @@ def _deliver(receiver, sock, packets, port=None):
 def test_the_wire_decoders_refuse_garbage_with_a_protocol_error():
     """A seeded corpus of truncated, padded and random packets: each decoder answers or
     raises ProtocolError, never anything else."""
-    from liptrack.live import ANSWER, HELLO, ROI, ProtocolError
+    from liptrack.app.live import ANSWER, HELLO, ROI, ProtocolError
 
     rng = np.random.default_rng(7)
     valid = [
@@ -323,7 +323,7 @@ def test_the_wire_decoders_refuse_garbage_with_a_protocol_error():
 
 
 def test_the_receiver_survives_anything_and_counts_what_it_drops(tmp_path):
-    from liptrack.live import ANSWER, HELLO, MAX_TAKES, ROI
+    from liptrack.app.live import ANSWER, HELLO, MAX_TAKES, ROI
 
     receiver = Receiver(check=True)
     attacker = _udp()
@@ -390,7 +390,7 @@ def test_a_take_belongs_to_its_sender(carphone):
 
 
 def test_the_sender_survives_bad_requests_and_answers_only_its_receiver(carphone):
-    from liptrack.live import ROI_RATE
+    from liptrack.app.live import ROI_RATE
 
     receiver = Receiver(check=False)
     sender, _ = _stream(carphone, receiver.port, limit=40, receiver=receiver)
@@ -418,7 +418,7 @@ def test_the_sender_survives_bad_requests_and_answers_only_its_receiver(carphone
     ],
 )
 def test_bad_addresses_fail_in_one_line(args, message, capsys):
-    from liptrack.cli import main
+    from liptrack.app.cli import main
 
     assert main(args) != 0
     lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]

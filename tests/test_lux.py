@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from liptrack.lux import (
+from liptrack.analysis.lux import (
     HUE_BLUE_WEIGHT,
     LAMBDA_MAX,
     LAMBDA_MIN,
@@ -86,7 +86,7 @@ def test_default_lambda_follows_the_luminance_and_is_bounded():
 def test_lambda_follows_the_local_light():
     """Side light: a dark-red lip in the shaded half is a lip, not a cavity; a black gap
     in the lit half is a cavity."""
-    from liptrack.lux import local_lambda
+    from liptrack.analysis.lux import local_lambda
 
     img = np.zeros((60, 120, 3), np.uint8)
     img[:, :60] = (20, 30, 70)  # shaded half: dim skin

@@ -5,9 +5,9 @@ import cv2
 import numpy as np
 import pytest
 
-from liptrack.footage import open_footage
-from liptrack.motion import TRACKING_FACE_WIDTH, GreyWindow, halvings
-from liptrack.tracker import POINT_NAMES, Tracker
+from liptrack.analysis.motion import TRACKING_FACE_WIDTH, GreyWindow, halvings
+from liptrack.analysis.tracker import POINT_NAMES, Tracker
+from liptrack.io.footage import open_footage
 
 
 def test_faces_are_halved_down_to_the_tracking_width_and_no_further():

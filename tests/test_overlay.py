@@ -3,8 +3,8 @@
 import numpy as np
 from conftest import drawn_mouth, face_box_for
 
-from liptrack.overlay import OUTER_COLOUR, draw_result, mouth_closeup, stage_images
-from liptrack.tracker import Tracker, TrackerParams
+from liptrack.analysis.tracker import Tracker, TrackerParams
+from liptrack.viz.overlay import OUTER_COLOUR, draw_result, mouth_closeup, stage_images
 
 #: The face of the default drawn mouth (no detector finds one on plain skin).
 FACE = face_box_for(drawn_mouth()[1])

@@ -4,8 +4,8 @@ footage: the pixels they reduce averaged, not skipped, and at the places the map
 import numpy as np
 import pytest
 
-from liptrack.resample import halve, halvings_below
-from liptrack.tracker import Tracker
+from liptrack.analysis.resample import halve, halvings_below
+from liptrack.analysis.tracker import Tracker
 
 
 def test_a_halving_is_the_mean_of_each_2x2_block_and_leaves_out_an_odd_edge():

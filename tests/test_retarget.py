@@ -4,9 +4,9 @@ import json
 
 import pytest
 
-from liptrack.faps import FAP_NUMBERS
-from liptrack.retarget import Mapping, MappingError, load_mapping
-from liptrack.rig import load_rig
+from liptrack.model.faps import FAP_NUMBERS
+from liptrack.model.retarget import Mapping, MappingError, load_mapping
+from liptrack.model.rig import load_rig
 
 ARKIT = [
     "jawOpen",

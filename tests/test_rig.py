@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from liptrack.calibration import calibrate
-from liptrack.camera import front_camera
-from liptrack.faps import FAP_NUMBERS, corner_names, points_to_faps
-from liptrack.retarget import load_mapping
-from liptrack.rig import DEFAULT_RIG, load_rig
-from liptrack.tracker import FEATURE_POINTS as CONTROL
-from liptrack.tracker import POINT_NAMES
+from liptrack.analysis.tracker import FEATURE_POINTS as CONTROL
+from liptrack.analysis.tracker import POINT_NAMES
+from liptrack.model.calibration import calibrate
+from liptrack.model.camera import front_camera
+from liptrack.model.faps import FAP_NUMBERS, corner_names, points_to_faps
+from liptrack.model.retarget import load_mapping
+from liptrack.model.rig import DEFAULT_RIG, load_rig
 
 
 @pytest.fixture(scope="module")
@@ -149,7 +149,7 @@ def test_round_trip_through_the_rig(rig, fap, value):
     frame = {"frame": 0, "status": "tracked", "points": neutral}
     cal = calibrate([frame])
     # What the tracker reports when the FAP's control point moves by `value` FAPU.
-    from liptrack.faps import FAP_BY_NUMBER, _face_vector
+    from liptrack.model.faps import FAP_BY_NUMBER, _face_vector
 
     spec = FAP_BY_NUMBER[fap]
     point = corner_names(False).get(spec.point, spec.point)

@@ -6,12 +6,19 @@ import cv2
 import numpy as np
 import pytest
 
-from liptrack.camera import PinholeCamera
-from liptrack.footage import open_footage
-from liptrack.metrics import compare_tracks
-from liptrack.rig import load_rig
-from liptrack.session import track_footage
-from liptrack.synthetic import CONDITIONS, FPS, SyntheticClip, degrade, sequence_numbers, viseme_sequence
+from liptrack.app.session import track_footage
+from liptrack.bench.metrics import compare_tracks
+from liptrack.bench.synthetic import (
+    CONDITIONS,
+    FPS,
+    SyntheticClip,
+    degrade,
+    sequence_numbers,
+    viseme_sequence,
+)
+from liptrack.io.footage import open_footage
+from liptrack.model.camera import PinholeCamera
+from liptrack.model.rig import load_rig
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +87,7 @@ def test_head_motion_moves_the_truth(rig):
 
 
 def test_degrade_adds_noise_and_compression():
-    from liptrack.synthetic import Condition
+    from liptrack.bench.synthetic import Condition
 
     image = np.full((64, 64, 3), 128, np.uint8)
     noisy = degrade(image, Condition(noise=4.0), 3)
@@ -101,7 +108,7 @@ def test_cycles_render_and_truth(rendered):
     truth = json.loads(truth_path.read_text())
     assert len(truth["frames"]) == 14
     # The lips are where the truth says: redder (lower LUX hue) than the skin around them.
-    from liptrack.lux import lux
+    from liptrack.analysis.lux import lux
 
     p = truth["frames"][0]["points"]
     _, hue, _ = lux(frame)

@@ -5,10 +5,9 @@ import numpy as np
 import pytest
 from conftest import drawn_mouth, face_box_for
 
-from liptrack.face import MouthPrior, detect_face
-from liptrack.footage import open_footage
-from liptrack.lux import lux
-from liptrack.snake import (
+from liptrack.analysis.face import MouthPrior, detect_face
+from liptrack.analysis.lux import lux
+from liptrack.analysis.snake import (
     Contour,
     SnakeParams,
     converge_outer,
@@ -18,7 +17,16 @@ from liptrack.snake import (
     initial_outer,
     lift_outer_upper,
 )
-from liptrack.tracker import POINT_NAMES, Tracker, TrackerParams, _lip_thickness, _middle_third, _teeth_above
+from liptrack.analysis.tracker import (
+    POINT_NAMES,
+    Tracker,
+    TrackerParams,
+    _lip_thickness,
+    _middle_third,
+    _teeth_above,
+)
+from liptrack.errors import AnalysisError
+from liptrack.io.footage import open_footage
 
 #: The face of the default drawn mouth (no detector finds one on plain skin).
 FACE = face_box_for(drawn_mouth()[1])
@@ -255,7 +263,7 @@ def test_a_lifted_outer_upper_curve_converges_on_the_upper_lip():
 
 
 def test_a_snake_that_is_not_a_number_is_reported_not_run():
-    """A start with NaN (a diverged fit upstream) raises the chain's ValueError, which the
+    """A start with NaN (a diverged fit upstream) raises the chain's AnalysisError, which the
     tracker turns into a lost frame, instead of reading the force maps at an undefined row."""
     maps = np.zeros((2, 40, 60), np.float32)
     xs = np.linspace(10, 50, 16)
@@ -263,7 +271,7 @@ def test_a_snake_that_is_not_a_number_is_reported_not_run():
     up, lo, it = converge_pair(upper, lower, xs, maps, 20.0, SnakeParams())
     assert np.isfinite(up).all() and np.isfinite(lo).all() and it >= 1
     upper[5] = np.nan
-    with pytest.raises(ValueError, match="diverged"):
+    with pytest.raises(AnalysisError, match="diverged"):
         converge_pair(upper, lower, xs, maps, 20.0, SnakeParams())
 
 
@@ -275,17 +283,17 @@ def test_compile_loops_compiles_every_loop_the_chain_runs():
     import sys
 
     script = """
+import importlib
 from numba.core.registry import CPUDispatcher
-import liptrack.corners, liptrack.kmeans, liptrack.lipbox, liptrack.snake, liptrack.tracker
-modules = (liptrack.snake, liptrack.kmeans, liptrack.corners, liptrack.lipbox, liptrack.tracker)
+names = ("snake", "kmeans", "corners", "lipbox", "tracker")
+modules = [importlib.import_module(f"liptrack.analysis.{n}") for n in names]
 def kernels():
     return {f"{m.__name__}.{n}": k for m in modules for n, k in vars(m).items()
             if isinstance(k, CPUDispatcher) and k.__module__ == m.__name__}
 before = [n for n, k in kernels().items() if k.signatures]
-liptrack.tracker.compile_loops()
+modules[-1].compile_loops()
 # The helpers the kernels call are compiled into them (no signature of their own).
-helpers = {"liptrack.snake._force", "liptrack.snake._cubic", "liptrack.snake._add_row",
-           "liptrack.snake._solve_cholesky"}
+helpers = {f"liptrack.analysis.snake.{n}" for n in ("_force", "_cubic", "_add_row", "_solve_cholesky")}
 missing = [n for n, k in kernels().items() if n not in helpers and not k.signatures]
 print(len(kernels()), len(before), missing)
 """

@@ -9,11 +9,12 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from liptrack.dynamics import DynamicsParams
-from liptrack.faps import AnimationParams
-from liptrack.feedback import FeedbackParams
-from liptrack.retarget import load_mapping, parse_gains
-from liptrack.rig import Material, Rig
+from liptrack.errors import LiptrackError
+from liptrack.loop.feedback import FeedbackParams
+from liptrack.model.dynamics import DynamicsParams
+from liptrack.model.faps import AnimationParams
+from liptrack.model.retarget import load_mapping, parse_gains
+from liptrack.model.rig import Material, Rig
 
 HERE = Path(__file__).resolve().parent
 # The built extension carries the rig's files; run from the source tree, they are the repo's.
@@ -24,7 +25,7 @@ MAPPING_FILES = {"DEFAULT": RIGS / "default_head.map.json", "ARKIT": RIGS / "ark
 FEATURES_PROP, REFERENCES_PROP = "liptrack_feature_points", "liptrack_references"
 
 
-class AddonError(Exception):
+class AddonError(LiptrackError):
     """Something the user must fix; the operators report it as one line."""
 
 
@@ -290,7 +291,7 @@ def clear_animation(obj) -> None:
 
 def write_tracks(clip, document: dict) -> int:
     """One 2D track per control point, a marker on every frame that has the point."""
-    from liptrack.tracker import POINT_NAMES
+    from liptrack.analysis.tracker import POINT_NAMES
 
     width, height = document["width"], document["height"]
     tracks = clip.tracking.tracks
@@ -346,7 +347,7 @@ def camera_object(rig_obj, camera, clip, scene, name: str = "Liptrack camera"):
 
 def apply_faps(obj, faps: dict, table) -> None:
     """Shape-key values of ``obj`` from one frame's FAPs through the mapping ``table``."""
-    from liptrack.faps import FAP_NUMBERS
+    from liptrack.model.faps import FAP_NUMBERS
 
     blocks = obj.data.shape_keys.key_blocks
     values = table.apply(np.array([[faps.get(n, 0) for n in FAP_NUMBERS]], float), FAP_NUMBERS)[0]

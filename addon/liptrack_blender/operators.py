@@ -8,26 +8,14 @@ from pathlib import Path
 import bpy
 from bpy_extras.io_utils import ExportHelper
 
-from liptrack.calibration import CalibrationError
-from liptrack.footage import FootageError
-from liptrack.lipmodel import ModelError
-from liptrack.retarget import MappingError
-from liptrack.rig import RigError
+from liptrack.errors import LiptrackError
 
 from . import adapters
 from .adapters import AddonError
 
-#: What a user can cause (a missing file, a rig without the keys ...): one line, no traceback.
-USER_ERRORS = (
-    AddonError,
-    CalibrationError,
-    FootageError,
-    MappingError,
-    ModelError,
-    RigError,
-    OSError,
-    ValueError,
-)
+#: What the operators report as one line: the core's user-facing errors, the extension's own,
+#: and files the system refuses. (Anything else is a bug: Blender shows its traceback.)
+USER_ERRORS = (LiptrackError, OSError)  # AddonError is one
 
 
 def _settings(context):
@@ -91,9 +79,9 @@ class LIPTRACK_OT_track(bpy.types.Operator, _Reporting):
     _clip = None
 
     def _start(self, context):
-        from liptrack.footage import open_footage
-        from liptrack.lipmodel import LipModel
-        from liptrack.session import TrackJob, TrackOutputs
+        from liptrack.app.session import TrackJob, TrackOutputs
+        from liptrack.io.footage import open_footage
+        from liptrack.model.lipmodel import LipModel
 
         settings = _settings(context)
         clip = settings.clip
@@ -183,7 +171,7 @@ class LIPTRACK_OT_calibrate(bpy.types.Operator, _Reporting):
 
     def execute(self, context):
         def work(context):
-            from liptrack.faps import recalibrate
+            from liptrack.model.faps import recalibrate
 
             settings = _settings(context)
             document = adapters.load_document(settings.clip)
@@ -242,8 +230,8 @@ class LIPTRACK_OT_export(bpy.types.Operator, ExportHelper, _Reporting):
 
     def execute(self, context):
         def work(context):
-            from liptrack.export import GLTF_SUFFIXES, USD_SUFFIXES, Animation, write_animation
-            from liptrack.fapfile import fap_stream, write_fap
+            from liptrack.io.export import GLTF_SUFFIXES, USD_SUFFIXES, Animation, write_animation
+            from liptrack.io.fapfile import fap_stream, write_fap
 
             settings = _settings(context)
             document = adapters.load_document(settings.clip)
@@ -318,7 +306,7 @@ class LIPTRACK_OT_live_link(bpy.types.Operator, _Reporting):
                 raise AddonError(
                     "the live link needs Blender's interface (timers do not run in background mode)"
                 )
-            from liptrack.live import Receiver
+            from liptrack.app.live import Receiver
 
             target = _target(settings)
             _live.update(receiver=Receiver(port=settings.live_port, host="0.0.0.0"), target=target.name)

@@ -2,6 +2,12 @@
 
 import bpy
 
+from liptrack.app.live import LIVE_PORT
+from liptrack.loop.feedback import FeedbackParams
+from liptrack.model.dynamics import DAMPING, TIME_CONSTANT
+
+DEFAULT_THRESHOLD = FeedbackParams().threshold  # the core's defaults, not copies
+
 MAPPINGS = [
     ("DEFAULT", "Default rig", "The default head's keys: a key per FAP direction"),
     ("ARKIT", "ARKit-style", "jawOpen, mouthSmileLeft ...: for rigs named the ARKit way"),
@@ -27,17 +33,17 @@ class LiptrackSettings(bpy.types.PropertyGroup):
     )
     calibration_end: bpy.props.IntProperty(name="to", default=-1, min=-1)
     time_constant: bpy.props.FloatProperty(
-        name="Time constant", default=0.03, min=0.0, max=1.0, unit="TIME_ABSOLUTE"
+        name="Time constant", default=TIME_CONSTANT, min=0.0, max=1.0, unit="TIME_ABSOLUTE"
     )
-    damping: bpy.props.FloatProperty(name="Damping", default=0.8, min=0.05, max=5.0)
+    damping: bpy.props.FloatProperty(name="Damping", default=DAMPING, min=0.05, max=5.0)
     gains: bpy.props.StringProperty(
         name="Gains", description="Per-channel gain, e.g. fap03_open_jaw=1.2, jawOpen=0.9"
     )
     mirrored: bpy.props.BoolProperty(name="Mirrored (selfie)", default=False)
     feedback: bpy.props.BoolProperty(name="Feedback loop", default=True)
-    threshold: bpy.props.FloatProperty(name="Threshold (MNS)", default=0.25, min=0.01, max=5.0)
+    threshold: bpy.props.FloatProperty(name="Threshold (MNS)", default=DEFAULT_THRESHOLD, min=0.01, max=5.0)
     status: bpy.props.StringProperty(name="Status", default="")
-    live_port: bpy.props.IntProperty(name="Port", default=9817, min=1024, max=65535)
+    live_port: bpy.props.IntProperty(name="Port", default=LIVE_PORT, min=1024, max=65535)
     live: bpy.props.BoolProperty(name="Live", default=False, description="The live link is receiving")
 
 

@@ -20,7 +20,7 @@ import numpy as np
 
 Box = tuple[int, int, int, int]  # x, y, w, h in frame pixels
 
-MODEL = Path(__file__).resolve().parent / "models" / "face_detection_yunet_2023mar.onnx"
+MODEL = Path(__file__).resolve().parents[1] / "models" / "face_detection_yunet_2023mar.onnx"
 
 #: YuNet's five landmarks, named by the image's sides (``mouth_left`` is the image's left
 #: corner, the subject's right, as ``corner_left`` of the control points).

@@ -20,7 +20,8 @@ os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .lux import is_colour  # noqa: E402
+from ..analysis.lux import is_colour  # noqa: E402
+from ..errors import LiptrackError
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
 #: Videos among a folder's files, when a folder of takes is searched (any other file given
@@ -42,7 +43,7 @@ VIDEO_SUFFIXES = {
 MIN_SIDE = 64
 
 
-class FootageError(Exception):
+class FootageError(LiptrackError):
     """Footage that cannot be analysed; the message names the file and the problem."""
 
 

@@ -25,14 +25,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path, read_json
+from ..atomic import atomic_path, read_json
+from ..errors import LiptrackError
 
 #: A mapping table is a few kilobytes: one this large is no table (``/dev/zero`` is refused
 #: as no regular file before that).
 MAX_MAPPING_BYTES = 16 << 20
 
 FORMAT = "liptrack.mapping/1"
-RIGS = Path(__file__).resolve().parents[1] / "rigs"
+RIGS = Path(__file__).resolve().parents[2] / "rigs"
 #: The tables that ship with liptrack, by name (``--mapping NAME``).
 BUILTIN = {"default": RIGS / "default_head.map.json", "arkit": RIGS / "arkit.map.json"}
 
@@ -41,7 +42,7 @@ BUILTIN = {"default": RIGS / "default_head.map.json", "arkit": RIGS / "arkit.map
 ZERO_WEIGHT = 1e-9
 
 
-class MappingError(Exception):
+class MappingError(LiptrackError):
     """A mapping table that cannot be used; the message names the file and the channel."""
 
 

@@ -37,20 +37,27 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .calibration import head_pose
-from .dynamics import DynamicsParams, StreamFilter
-from .fapfile import FAP_COUNT, FapStream
-from .faps import FAP_NUMBERS, fap_columns, points_to_faps
-from .feedback import ACTIONS
-from .tracker import POINT_NAMES, compile_loops
+from ..analysis.tracker import POINT_NAMES, compile_loops
+from ..errors import LiptrackError
+from ..io.fapfile import FAP_COUNT, FapStream
+from ..loop.feedback import ACTIONS
+from ..model.calibration import head_pose
+from ..model.dynamics import DynamicsParams, StreamFilter
+from ..model.faps import FAP_NUMBERS, fap_columns, points_to_faps
 
 #: The FAPs on the wire, and the FAPU per step of each (52 moves most: the jaw).
+#: The receiver's UDP port unless told otherwise.
+LIVE_PORT = 9817
 FAP_ORDER = (4, 5, 51, 52, 53, 54, 59, 60)
 STEPS = {4: 16, 5: 16, 51: 16, 52: 32, 53: 16, 54: 16, 59: 16, 60: 16}
 HELLO_EVERY = 100  # frames (4 s at 25 fps: 74 bit/s of the budget)
 OFFSET_UNIT_MS = 2.0
 FAP_BYTES = 9
 HELLO, ROI, ANSWER = b"LTH1", b"LTR1", b"LTA1"
+
+
+class LinkError(LiptrackError):
+    """A live link that cannot be set up (an address that does not resolve, a bad port)."""
 
 
 class ProtocolError(ValueError):
@@ -218,8 +225,8 @@ class Sender:
     def __init__(
         self, address: tuple[str, int], fps: float, width: int, height: int, keep: int = 100, **loop
     ):
-        from .feedback import FeedbackLoop
-        from .tracker import Tracker
+        from ..analysis.tracker import Tracker
+        from ..loop.feedback import FeedbackLoop
 
         self.address = resolve(address)
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -323,14 +330,14 @@ ROI_RATE = 25
 
 def resolve(address: tuple[str, int]) -> tuple[str, int]:
     """``(host, port)`` with the host resolved to an IPv4 address; ValueError naming the
-    problem for a port out of range or a host that does not resolve."""
+    problem for a port out of range or a host that does not resolve (LinkError)."""
     host, port = address
     if not isinstance(port, int) or not 0 < port < 65536:
-        raise ValueError(f"{host}:{port}: the port must be 1..65535")
+        raise LinkError(f"{host}:{port}: the port must be 1..65535")
     try:
         return socket.gethostbyname(host), port
     except (OSError, UnicodeError) as exc:
-        raise ValueError(f"{host}: cannot be resolved ({exc})") from None
+        raise LinkError(f"{host}: cannot be resolved ({exc})") from None
 
 
 # -- the receiver ----------------------------------------------------------------------------------
@@ -560,7 +567,7 @@ class CameraFrames:
         self.frame_count = 0
 
     def __iter__(self):
-        from .footage import Frame
+        from ..io.footage import Frame
 
         index, image = 0, self._first
         while image is not None:
@@ -640,9 +647,9 @@ def write_takes(receiver: Receiver, fap=None, usd=None, rig=None) -> list:
     """Each take's frames as .fap and USD (take 2 onwards: NAME.take2.fap ...)."""
     from pathlib import Path
 
-    from .export import Animation, write_usd
-    from .fapfile import write_fap
-    from .retarget import load_mapping
+    from ..io.export import Animation, write_usd
+    from ..io.fapfile import write_fap
+    from ..model.retarget import load_mapping
 
     written = []
     # A take without a frame (a HELLO alone) writes nothing.
@@ -654,7 +661,7 @@ def write_takes(receiver: Receiver, fap=None, usd=None, rig=None) -> list:
             write_fap(path, stream)
             written.append(path)
         if usd is not None and stream.frame_count:
-            from .rig import load_rig
+            from ..model.rig import load_rig
 
             rig = rig or load_rig()
             mapping = load_mapping("default")

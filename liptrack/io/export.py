@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import OutputError, atomic_path
-from .rig import Rig, RigError, build_stage, pxr_reason
+from ..atomic import OutputError, atomic_path
+from ..model.rig import Rig, RigError, build_stage, pxr_reason
 
 USD_SUFFIXES = {".usd", ".usda", ".usdc"}
 GLTF_SUFFIXES = {".glb", ".gltf"}
@@ -52,7 +52,7 @@ class Animation:
         """The weights of a track document with FAPs (faps.add_faps), every frame."""
         frames = document["frames"]
         if not frames or "weights" not in frames[0]:
-            raise ValueError(f"{document.get('source', 'track')}: the track has no shape-key weights")
+            raise OutputError(f"{document.get('source', 'track')}: the track has no shape-key weights")
         names = list(frames[0]["weights"])
         weights = np.array([[f["weights"][n] for n in names] for f in frames], np.float32)
         return cls(names, weights, float(document.get("fps") or 25.0))
@@ -128,7 +128,7 @@ def write_animation(path: str | os.PathLike, rig: Rig, animation: Animation) -> 
     if suffix in GLTF_SUFFIXES:
         write_gltf(path, rig, animation)
         return [path]
-    raise ValueError(f"{path}: not a USD or glTF file name")
+    raise OutputError(f"{path}: not a USD or glTF file name")
 
 
 def sublayer(path: str | os.PathLike) -> Path:
@@ -373,8 +373,8 @@ def gltf_weights(doc: dict, data: bytes) -> tuple[np.ndarray, np.ndarray]:
 
 def write_csv(path: str | os.PathLike, document: dict) -> None:
     """Control points and FAPs of every frame, one row each, for spreadsheets."""
-    from .faps import FAP_NUMBERS
-    from .tracker import POINT_NAMES
+    from ..analysis.tracker import POINT_NAMES
+    from ..model.faps import FAP_NUMBERS
 
     header = ["frame", "time", "status"]
     header += [f"{n}_{axis}" for n in POINT_NAMES for axis in "xy"]

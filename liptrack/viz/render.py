@@ -10,7 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .camera import PinholeCamera
+from ..model.camera import PinholeCamera
 
 LIGHT = np.array([-0.35, -0.8, 0.5])  # toward the light: front, a little left and above
 AMBIENT = 0.35

@@ -29,6 +29,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from ..errors import AnalysisError
 from . import face as face_framing
 from .corners import line_ends, refine_corners, side_skin
 from .kernels import compile_kernels, kernel
@@ -335,7 +336,7 @@ class Tracker:
                 if not result.tracked:
                     result = first
                     self._box = first.bbox
-        except (cv2.error, ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+        except (cv2.error, AnalysisError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
             self._lose()

@@ -13,13 +13,14 @@ import math
 import os
 from pathlib import Path
 
-from .atomic import atomic_path, read_json
-from .tracker import POINT_NAMES, TRACKED
+from ..analysis.tracker import POINT_NAMES, TRACKED
+from ..atomic import atomic_path, read_json
+from ..errors import LiptrackError
 
 FORMAT = "liptrack.track/1"
 
 
-class TrackFileError(Exception):
+class TrackFileError(LiptrackError):
     """A track file that cannot be read; the message names the file."""
 
 

@@ -14,25 +14,24 @@ import sys
 import threading
 from pathlib import Path
 
-from .atomic import OutputError, check_outputs, check_writable
-from .batch import BatchError
-from .calibration import CalibrationError
-from .dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
-from .face import clip_box
-from .fapfile import FapFileError, fap_stream, write_fap
-from .faps import AnimationParams, recalibrate
-from .feedback import FeedbackParams
-from .footage import FootageError, open_footage, sample_clip
-from .retarget import MappingError, load_mapping, mapping_source, parse_gains
-from .rig import RigError
+from ..analysis.face import clip_box
+from ..analysis.tracker import TRACKED, TrackerParams
+from ..atomic import check_outputs, check_writable
+from ..errors import LiptrackError
+from ..io.fapfile import fap_stream, write_fap
+from ..io.footage import open_footage, sample_clip
+from ..io.trackfile import dumps, read_track, write_track
+from ..loop.feedback import FeedbackParams
+from ..model.dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
+from ..model.faps import AnimationParams, recalibrate
+from ..model.retarget import load_mapping, mapping_source, parse_gains
+from .live import LIVE_PORT
 from .session import Cancelled, CancelledEarly, TrackOutputs, track_footage
-from .tracker import TRACKED, TrackerParams
-from .trackfile import TrackFileError, dumps, read_track, write_track
 
 EXIT_USAGE, EXIT_INPUT, EXIT_CANCELLED = 2, 1, 130
 
 
-class UsageError(Exception):
+class UsageError(LiptrackError):
     pass
 
 
@@ -395,9 +394,6 @@ def cmd_receive(args) -> int:
     return 0
 
 
-LIVE_PORT = 9817
-
-
 def cmd_demo(args) -> int:
     """The README's main job: bake the bundled sample clip onto the default rig, with
     pictures to look at."""
@@ -590,17 +586,7 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"liptrack: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except (
-        FootageError,
-        OutputError,
-        TrackFileError,
-        FapFileError,
-        CalibrationError,
-        MappingError,
-        RigError,
-        BatchError,
-        ValueError,
-    ) as exc:
+    except LiptrackError as exc:  # the input's problem; anything else is a bug and shows as one
         print(f"liptrack: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except OSError as exc:

@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera import PinholeCamera, front_camera
-from .faps import FAP_NUMBERS
-from .retarget import load_mapping
-from .rig import Rig
-from .tracker import FEATURE_POINTS, POINT_NAMES
-from .trackfile import track_document
+from ..analysis.tracker import FEATURE_POINTS, POINT_NAMES
+from ..io.trackfile import track_document
+from ..model.camera import PinholeCamera, front_camera
+from ..model.faps import FAP_NUMBERS
+from ..model.retarget import load_mapping
+from ..model.rig import Rig
 
 WIDTH, HEIGHT, FPS = 360, 288, 25.0
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..errors import AnalysisError
 from .kernels import kernel
 
 LIPS, FACE, BACKGROUND = 0, 1, 2
@@ -169,7 +170,7 @@ def _histogram(mean, deviation):
     precision, as the features are; the casts truncate, as C's do.)"""
     # U lies in 0..255 (Eq. 2); anything else (NaN) would index outside the counts.
     if not ((mean >= 0.0) & (mean <= 255.0) & (deviation >= 0.0)).all():
-        raise ValueError("hue features outside 0..255")
+        raise AnalysisError("hue features outside 0..255")
     levels = (mean * np.float32(1.0 / MEAN_STEP) + np.float32(0.5)).astype(np.int32)
     low = int(levels.min())
     deviation_bin = np.minimum(

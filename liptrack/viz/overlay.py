@@ -5,9 +5,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .atomic import atomic_path
-from .kmeans import BACKGROUND, FACE, LIPS
-from .tracker import FrameResult, Stages
+from ..analysis.kmeans import BACKGROUND, FACE, LIPS
+from ..analysis.tracker import FrameResult, Stages
+from ..atomic import atomic_path
 
 # BGR colours, one per thing drawn, so every picture reads the same way.
 BOX_COLOUR = (255, 160, 0)
@@ -240,7 +240,7 @@ def rig_sheet(
 ) -> np.ndarray:
     """Footage next to the rig posed with that frame's weights: one row per
     (frame number, BGR image, result or None, weights)."""
-    from .camera import front_camera
+    from ..model.camera import front_camera
     from .render import render
 
     camera = front_camera(rig.points, width=round(height * 0.85), height=height, distance=0.55)

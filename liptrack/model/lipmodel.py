@@ -22,6 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
+from ..errors import LiptrackError
 from .retarget import Mapping, default_rig_mapping
 from .rig import Rig
 
@@ -36,7 +37,7 @@ FEATURE_CURVES = {
 }
 
 
-class ModelError(Exception):
+class ModelError(LiptrackError):
     """A rig the loop cannot use (no lips, no feature points)."""
 
 

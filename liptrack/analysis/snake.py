@@ -25,6 +25,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from ..errors import AnalysisError
 from .kernels import kernel
 from .small import interp
 
@@ -211,7 +212,7 @@ def converge_pair(
         params.tolerance,
     )
     if it < 0:
-        raise ValueError("snake diverged")
+        raise AnalysisError("snake diverged")
     return y[:n], y[n:], it
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .calibration import NEUTRAL_SEARCH
+from ..model.calibration import NEUTRAL_SEARCH
 from .synthetic import _blob, paint_highlight, paint_teeth_gap
 
 KINDS = ("highlight", "beard", "teeth_gap", "lip_occlusion", "hand", "lighting", "jpeg")

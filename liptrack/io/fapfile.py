@@ -1,4 +1,4 @@
-"""MPEG-4 ASCII FAP files, version 2.1 (see shared/docs/fap-reference.md).
+"""MPEG-4 ASCII FAP files, version 2.1 (ISO/IEC 14496-2; the layout is in the README).
 
     2.1 <name> <fps> <nframes>
     <68 tokens 0|1: the mask of FAPs 1..68>                      } two lines
@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .faps import FAP_NUMBERS
+from ..atomic import atomic_path
+from ..errors import LiptrackError
+from ..model.faps import FAP_NUMBERS
 
 VERSION = "2.1"
 FAP_COUNT = 68
@@ -33,7 +34,7 @@ UNPORTABLE = (1, 2)
 MAX_FRAMES = 10_000_000
 
 
-class FapFileError(Exception):
+class FapFileError(LiptrackError):
     """A .fap file that cannot be read or written; the message names the file and line."""
 
 

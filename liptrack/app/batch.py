@@ -29,8 +29,9 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from .atomic import OutputError, atomic_path, check_outputs
-from .footage import IMAGE_SUFFIXES, VIDEO_SUFFIXES, FootageError
+from ..atomic import OutputError, atomic_path, check_outputs
+from ..errors import LiptrackError
+from ..io.footage import IMAGE_SUFFIXES, VIDEO_SUFFIXES, FootageError
 
 #: Take lists: a text file, one path per line (relative to the list's folder; # comments).
 LIST_SUFFIXES = {".txt", ".list"}
@@ -43,7 +44,7 @@ POLL_S = 0.25
 STATUSES = ("done", "up to date", "failed", "cancelled")
 
 
-class BatchError(ValueError):
+class BatchError(LiptrackError):
     """A batch that cannot start (no takes, two takes of one name, a bad list file)."""
 
 
@@ -236,10 +237,10 @@ def _init_pool_worker(queue, stop) -> None:
 def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
     """Run one take (in a worker): its outputs staged, then moved into place when it has
     finished; any failure is the take's result, never the batch's end."""
+    from ..analysis.tracker import TRACKED
+    from ..io.footage import open_footage
     from .bake import bake
-    from .footage import open_footage
     from .session import track_footage
-    from .tracker import TRACKED
 
     channel = channel or _pool_channel
     start = time.perf_counter()

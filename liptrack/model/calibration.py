@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .tracker import POINT_NAMES, TRACKED
+from ..analysis.tracker import POINT_NAMES, TRACKED
+from ..errors import LiptrackError
 
 #: MNS0 / MW0. MNS is the distance from the nose base (9.15) to the middle of the
 #: upper lip (2.2), about subnasale-stomion (about 21 mm in adults, Farkas'
@@ -36,7 +37,7 @@ CLOSED_GAP = 0.08
 MAX_ROLL = 0.35
 
 
-class CalibrationError(Exception):
+class CalibrationError(LiptrackError):
     """No neutral can be measured (no tracked frame in the range)."""
 
 

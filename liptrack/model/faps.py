@@ -1,5 +1,5 @@
 """Control points to MPEG-4 FAPs: the analysis half of the paper's "simple system of
-linear equations" (section 2.2), in MPEG-4 terms (shared/docs/fap-reference.md).
+linear equations" (section 2.2), in MPEG-4 terms (MPEG-4 Visual, ISO/IEC 14496-2, and its FAP units).
 
 Each supported FAP is the displacement of one control point from its neutral
 position, along one axis of the face, in the FAP's unit (MNS or MW of the neutral
@@ -17,10 +17,10 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..analysis.tracker import POINT_NAMES, TRACKED
 from .calibration import Calibration, HeadPose, calibrate, head_poses
 from .dynamics import DynamicsParams, fill_gaps, filter_channels
 from .retarget import Mapping, load_mapping
-from .tracker import POINT_NAMES, TRACKED
 
 
 @dataclass(frozen=True)

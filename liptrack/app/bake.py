@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import OutputError, atomic_path, check_outputs, check_writable
-from .export import (
+from ..analysis.tracker import TrackerParams
+from ..atomic import OutputError, atomic_path, check_outputs, check_writable
+from ..io.export import (
     GLTF_SUFFIXES,
     USD_SUFFIXES,
     Animation,
@@ -26,11 +27,11 @@ from .export import (
     write_animation,
     write_csv,
 )
-from .faps import AnimationParams
-from .feedback import FeedbackParams
-from .footage import Footage
-from .retarget import Mapping, load_mapping, mapping_source
-from .rig import DEFAULT_RIG, Rig, load_rig
+from ..io.footage import Footage
+from ..loop.feedback import FeedbackParams
+from ..model.faps import AnimationParams
+from ..model.retarget import Mapping, load_mapping, mapping_source
+from ..model.rig import DEFAULT_RIG, Rig, load_rig
 from .session import (
     Cancelled,
     TrackOutputs,
@@ -39,7 +40,6 @@ from .session import (
     check_picture_path,
     track_footage,
 )
-from .tracker import TrackerParams
 
 #: Output types by suffix.
 KINDS = {**{s: "usd" for s in USD_SUFFIXES}, **{s: "gltf" for s in GLTF_SUFFIXES}, ".fap": "fap"}
@@ -173,7 +173,7 @@ def write_preview(path: str | os.PathLike, footage: Footage, run: TrackRun, rig:
     neutral, the widest jaw opening, the strongest smile and the middle of the clip."""
     import cv2
 
-    from .overlay import rig_sheet
+    from ..viz.overlay import rig_sheet
 
     frames = run.document["frames"]
     if not frames or "weights" not in frames[0]:

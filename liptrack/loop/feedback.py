@@ -45,7 +45,12 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from .calibration import (
+from ..analysis.face import MouthPrior
+from ..analysis.kernels import kernel
+from ..analysis.kmeans import LIPS, KMeansParams, classify
+from ..analysis.lux import lux
+from ..analysis.tracker import FEATURE_POINTS, PAPER_POINTS, POINT_NAMES, FrameResult
+from ..model.calibration import (
     NEUTRAL_SEARCH,
     Calibration,
     CalibrationError,
@@ -54,16 +59,11 @@ from .calibration import (
     head_pose,
     neutral_settled,
 )
-from .camera import PinholeCamera, align_camera
-from .face import MouthPrior
-from .faps import FAP_NUMBERS, FAPS, faps_from_points
-from .kernels import kernel
-from .kmeans import LIPS, KMeansParams, classify
-from .lipmodel import SAMPLES, LipModel, MeshCaster, ModelError, RayCaster
-from .lux import lux
-from .retarget import Mapping, default_rig_mapping
-from .rig import DEFAULT_RIG, Rig, RigError, load_rig
-from .tracker import FEATURE_POINTS, PAPER_POINTS, POINT_NAMES, FrameResult
+from ..model.camera import PinholeCamera, align_camera
+from ..model.faps import FAP_NUMBERS, FAPS, faps_from_points
+from ..model.lipmodel import SAMPLES, LipModel, MeshCaster, ModelError, RayCaster
+from ..model.retarget import Mapping, default_rig_mapping
+from ..model.rig import DEFAULT_RIG, Rig, RigError, load_rig
 
 #: The curve each mid-lip point lies on (index into lipmodel.CURVES).
 CURVE_OF = {"outer_upper": 0, "outer_lower": 1, "inner_upper": 2, "inner_lower": 3}

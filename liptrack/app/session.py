@@ -17,18 +17,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .atomic import OutputError, atomic_path, check_outputs, check_writable
-from .calibration import CalibrationError
-from .fapfile import fap_stream, write_fap
-from .faps import AnimationParams, add_faps
-from .feedback import FeedbackLoop, FeedbackParams
-from .footage import Footage
-from .kernels import worth_compiling
-from .lipmodel import ModelError
-from .overlay import draw_result, enlargement, stage_images, stages_sheet
-from .retarget import Mapping, load_mapping, mapping_source
-from .tracker import FrameResult, Tracker, TrackerParams, compile_loops
-from .trackfile import track_document, write_track
+from ..analysis.kernels import worth_compiling
+from ..analysis.tracker import FrameResult, Tracker, TrackerParams, compile_loops
+from ..atomic import OutputError, atomic_path, check_outputs, check_writable
+from ..io.fapfile import fap_stream, write_fap
+from ..io.footage import Footage
+from ..io.trackfile import track_document, write_track
+from ..loop.feedback import FeedbackLoop, FeedbackParams
+from ..model.calibration import CalibrationError
+from ..model.faps import AnimationParams, add_faps
+from ..model.lipmodel import ModelError
+from ..model.retarget import Mapping, load_mapping, mapping_source
+from ..viz.overlay import draw_result, enlargement, stage_images, stages_sheet
 
 #: The videos an overlay can be (the containers OpenCV writes here).
 VIDEO_OUT_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v"}
@@ -125,7 +125,7 @@ def check_overlay_path(path: str | os.PathLike) -> Path:
     suffix = path.suffix.lower()
     if suffix not in VIDEO_OUT_SUFFIXES | IMAGE_OUT_SUFFIXES:
         known = ", ".join(sorted(VIDEO_OUT_SUFFIXES | IMAGE_OUT_SUFFIXES))
-        raise ValueError(f"{path}: unknown overlay type '{suffix}' (use one of {known})")
+        raise OutputError(f"{path}: unknown overlay type '{suffix}' (use one of {known})")
     return path
 
 

@@ -1,0 +1,1 @@
+"""The benchmarks' own parts: synthetic sequences and their truth, painted failures, scores."""
