@@ -475,7 +475,10 @@ def _on_cluster(jobs, address, results, bars) -> bool:
     queue, stop = Queue(name, client=client), Event(name, client=client)
     try:
         executor = client.get_executor(pure=False)  # a concurrent.futures.Executor
-        futures = {executor.submit(run_take, job, channel): job for job in jobs}
+        # Dearest first, as on the pool: the scheduler's priorities keep the order.
+        futures = {
+            executor.submit(run_take, job, channel, priority=len(jobs) - k): job for k, job in enumerate(jobs)
+        }
 
         def drain():
             try:
