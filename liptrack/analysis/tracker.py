@@ -77,14 +77,6 @@ STAGES = ("detection", "framing", "lux", "kmeans", "lipbox", "outer_snake", "inn
 Box = tuple[int, int, int, int]
 
 
-def _timed(timings: dict, stage: str, start: float) -> float:
-    """Add the time since ``start`` (perf_counter) to ``stage``'s milliseconds (a frame analysed
-    more than once adds up); returns now."""
-    now = _time.perf_counter()
-    timings[stage] = timings.get(stage, 0.0) + (now - start) * 1e3
-    return now
-
-
 _OPEN_KERNEL = np.ones((3, 3), np.uint8)
 
 
@@ -227,6 +219,53 @@ class FrameResult:
         if self.feedback is not None:
             out["feedback"] = [c.to_json() for c in self.feedback]
         return out
+
+
+class _StageClock:
+    """Times the chain's stages into a frame's timings (milliseconds; a frame analysed more
+    than once adds up): each lap is the time since the last, the face detector's share apart
+    (it is its own stage, "detection")."""
+
+    def __init__(self, timings: dict):
+        self.timings = timings
+        self.start = _time.perf_counter()
+        self.detection = timings.get("detection", 0.0)
+
+    def lap(self, stage: str) -> None:
+        now = _time.perf_counter()
+        detected = self.timings.get("detection", 0.0) - self.detection
+        self.timings[stage] = self.timings.get(stage, 0.0) + (now - self.start) * 1e3 - detected
+        self.start, self.detection = now, self.detection + detected
+
+
+@dataclass
+class _Work:
+    """One frame's working region (level with the head, at the working scale) and what the
+    stages find in it, in working pixels."""
+
+    prior: face_framing.MouthPrior
+    image: np.ndarray
+    to_frame: Callable
+    to_work: Callable
+    sx: float  # working pixels per frame pixel
+    link_box: Box | None  # the last mouth box, for following the lip components
+    stages: Stages | None = None  # the pictures, in debug mode
+    luminance: np.ndarray | None = None
+    hue: np.ndarray | None = None
+    grid: tuple | None = None  # mouth coordinates of the working pixels (first sight)
+    classes: np.ndarray | None = None
+    lip: np.ndarray | None = None
+    template: Contour | None = None  # the face's template, when started from the prior
+    region: LipRegion | None = None
+    detected: tuple | None = None  # the detected corners
+    reach: tuple[int, int] | None = None  # the columns the mouth's ends stay within
+    outer0: Contour | None = None
+    outer: Contour | None = None
+    maps: np.ndarray | None = None  # the snakes' edge potentials
+    centre_y: float = 0.0
+    skin_hue: float = 0.0
+    middle: object = None  # the outer contour's middle third (_middle_third)
+    inner: Contour | None = None
 
 
 class Tracker:
@@ -543,7 +582,7 @@ class Tracker:
                 # The followed face is gone (its mouth lost, nothing near it): any face now.
                 self._detected = None
                 found = self._detect(bgr)
-            _timed(timings, "detection", start)
+            timings["detection"] = timings.get("detection", 0.0) + (_time.perf_counter() - start) * 1e3
             self._place_face(bgr, found)
             self._face_searched = True
             self._face_frame = self._count
@@ -567,32 +606,64 @@ class Tracker:
     def _analyse(
         self, bgr: np.ndarray, result: FrameResult, relock: bool = False, from_prior: bool = False
     ) -> None:
-        """The chain on one frame, into ``result``. ``relock``: analyse again, zoomed on the box
-        just found (no Lucas-Kanade step). ``from_prior``: the lips are not looked for in the lip
-        map but started where the face's landmarks put them (face.MouthPrior.template), the
-        snakes finding their edges."""
-        p = self.params
-        timings = result.timings
-        detected_before = timings.get("detection", 0.0)
-        t0 = _time.perf_counter()
-        # Lucas-Kanade: move the last mouth box with the lips before framing. Both frames
-        # are cropped to the window saved with the last mouth: pyramids of the whole
-        # frame would cost more than the rest of the chain.
-        links = None
-        if not relock and self._box is not None and self._lk_points is not None and self._grey is not None:
-            new, ok = track_points(self._grey, self._grey.same_frame(bgr), self._lk_points)
-            shift = rigid_shift(self._lk_points, new, ok)
-            x0, y0, x1, y1 = self._box
-            self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
-            links = new[ok & self._lk_joins]
+        """The chain on one frame, into ``result``, as named stages, each timed (STAGES).
+        ``relock``: analyse again, zoomed on the box just found (no Lucas-Kanade step).
+        ``from_prior``: the lips are not looked for in the lip map but started where the
+        face's landmarks put them (face.MouthPrior.template), the snakes finding their edges.
+        A stage that finds no mouth gives ``result`` its reason, and the analysis ends there."""
+        clock = _StageClock(result.timings)
+        links = None if relock else self._follow(bgr)
+        work = self._work_region(bgr, result)
+        clock.lap("framing")
+        if work is None:
+            result.reason = "no face found"
+            return
+        self._lux(work)
+        clock.lap("lux")
+        result.stages = work.stages
+        # First sight (no Lucas-Kanade links): the M filter, weighted by the face's prior.
+        locating = links is None or len(links) < 3
+        self._classes(work, locating)
+        clock.lap("kmeans")
+        problem = self._locate(work, links, locating, from_prior)
+        clock.lap("lipbox")
+        if problem:
+            result.reason = problem
+            return
+        self._outer_contour(work, locating)
+        clock.lap("outer_snake")
+        self._inner_contour(work)
+        clock.lap("inner_snake")
+        tracking = not relock and not from_prior and self._box is not None
+        problem = self._control_points(work, result, tracking)
+        if problem:
+            result.reason = problem
+            return
+        self._remember(bgr, work, result)
+
+    def _follow(self, bgr: np.ndarray) -> np.ndarray | None:
+        """Lucas-Kanade: the last mouth box moved with the lips, before framing; the followed
+        points that join lip components (None without a last mouth). Both frames are cropped
+        to the window saved with the last mouth: pyramids of the whole frame would cost more
+        than the rest of the chain."""
+        if self._box is None or self._lk_points is None or self._grey is None:
+            return None
+        new, ok = track_points(self._grey, self._grey.same_frame(bgr), self._lk_points)
+        shift = rigid_shift(self._lk_points, new, ok)
+        x0, y0, x1, y1 = self._box
+        self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
+        return new[ok & self._lk_joins]
+
+    def _work_region(self, bgr: np.ndarray, result: FrameResult) -> _Work | None:
+        """The face framed (detected now and then, followed in between) and the region the
+        mouth is analysed in, level with the head, at the working scale; None without a face."""
         if self._head_frame != self._count:
             # Once a frame: a frame analysed again (a first sight zoomed, a retry) has no motion.
             self._follow_head(bgr)
             self._head_frame = self._count
-        framing = self._framing(bgr, timings)
+        framing = self._framing(bgr, result.timings)
         if framing is None:
-            result.reason = "no face found"
-            return
+            return None
         roi, scale = framing
         prior = self._prior
         result.face = self._detected.int_box
@@ -603,7 +674,7 @@ class Tracker:
         # The mouth's tilt: the head's roll (the lips' own corners are far noisier, and a
         # region turned by their tilt would feed its errors back into the next tilt); at first
         # sight the landmarks' (see MouthPrior.tilt).
-        turned = math.radians(p.turn_above)
+        turned = math.radians(self.params.turn_above)
         tilt = self._face_geom[4] if self._face_geom is not None else 0.0
         link_box = None
         if self._box is not None and self._mouth_size is not None and abs(tilt) > turned:
@@ -638,111 +709,116 @@ class Tracker:
                 bx0, by0 = to_work(self._box[0], self._box[1])
                 bx1, by1 = to_work(self._box[2], self._box[3])
                 link_box = (int(bx0), int(by0), int(np.ceil(bx1)), int(np.ceil(by1)))
+        return _Work(prior, image, to_frame, to_work, sx, link_box)
 
-        t1 = _timed(timings, "framing", t0)
-        timings["framing"] -= timings.get("detection", 0.0) - detected_before  # timed apart
+    def _lux(self, work: _Work) -> None:
+        """L and U of the working region (Eq. 1, 2)."""
+        work.luminance, work.hue, _lam = lux(work.image, self.params.dark_threshold)
+        if self.debug:
+            work.stages = Stages(to_frame=work.to_frame, image=work.image, hue=work.hue)
 
-        luminance, hue, _lam = lux(image, p.dark_threshold)
-        t2 = _timed(timings, "lux", t1)
-        stages = Stages(to_frame=to_frame, image=image, hue=hue) if self.debug else None
-        result.stages = stages
-
-        # First sight (no Lucas-Kanade links): the M filter, weighted by the face's prior.
-        locating = links is None or len(links) < 3
-        tracking = not relock and not from_prior and self._box is not None
-        grid = None
+    def _classes(self, work: _Work, locating: bool) -> None:
+        """The 3-class k-means (the previous frame's centres, or this face's own lips and skin
+        at first sight) and the lip map, opened."""
+        p = self.params
         if self._centres is None or locating:
-            grid = _mouth_grid(prior, to_frame, hue.shape)
+            work.grid = _mouth_grid(work.prior, work.to_frame, work.hue.shape)
         centres = self._centres
         if centres is None:
             # First sight: the classes start from this face's own lips and skin.
-            centres = face_centres(hue, grid, p.kmeans)
-        classes, self._centres = classify(
-            hue, centres, p.kmeans, _inside(grid, FACE_ZONE) if grid is not None else None
-        )
+            centres = face_centres(work.hue, work.grid, p.kmeans)
+        sample = _inside(work.grid, FACE_ZONE) if work.grid is not None else None
+        work.classes, self._centres = classify(work.hue, centres, p.kmeans, sample)
         # An opening removes speckle and the thin bridges (philtrum, nasolabial
         # shadows) that would join the mouth to other reddish areas.
-        lip = cv2.morphologyEx((classes == LIPS).view(np.uint8), cv2.MORPH_OPEN, _OPEN_KERNEL) > 0
-        t3 = _timed(timings, "kmeans", t2)
+        lips = (work.classes == LIPS).view(np.uint8)
+        work.lip = cv2.morphologyEx(lips, cv2.MORPH_OPEN, _OPEN_KERNEL) > 0
 
-        # The M filter localises the mouth at first sight; afterwards the box follows
-        # the Lucas-Kanade points (the paper's discussion: "non linear filter for BB
-        # initial localisation, motion estimation via LK algorithm for BB tracking").
+    def _locate(self, work: _Work, links, locating: bool, from_prior: bool) -> str | None:
+        """The lip region: found by the M filter at first sight, followed with the Lucas-Kanade
+        points afterwards (the paper's discussion: "non linear filter for BB initial
+        localisation, motion estimation via LK algorithm for BB tracking"), or the face's
+        template; its ends within reach of the detected corners. Why there is none, if so."""
+        p, prior, lip, hue = self.params, work.prior, work.lip, work.hue
         m = None
-        template = None
         if from_prior:
-            template = _template_contour(prior, to_work, p.snake.points_per_lip)
-            region = _template_region(template, lip)
+            work.template = _template_contour(prior, work.to_work, p.snake.points_per_lip)
+            region = _template_region(work.template, lip)
         elif not locating:
-            lx, ly = to_work(links[:, 0], links[:, 1])
-            region = follow_mouth(lip, np.stack([lx, ly], axis=1), link_box)
+            lx, ly = work.to_work(links[:, 0], links[:, 1])
+            region = follow_mouth(lip, np.stack([lx, ly], axis=1), work.link_box)
         else:
             m = m_filter(lip, p.m_filter)
-            region = locate_mouth(lip, m, _prior_weight(prior, grid), _inside(grid, MOUTH_ZONE))
-        if region is not None and template is None:
-            centres = self._centres
+            region = locate_mouth(lip, m, _prior_weight(prior, work.grid), _inside(work.grid, MOUTH_ZONE))
+        if region is not None and work.template is None:
+            centres, classes = self._centres, work.classes
             region = extend_corners(region, lambda window: lip_like(hue, classes, centres, p.kmeans, window))
         # The mouth's ends stay within reach of the face's detected corners (a fold of the
         # cheek or the chin joined to the lips is cut there).
-        (dlx, drx), (dly, dry) = to_work(
+        (dlx, drx), (dly, dry) = work.to_work(
             np.array([prior.left[0], prior.right[0]]), np.array([prior.left[1], prior.right[1]])
         )
-        detected = ((float(dlx), float(dly)), (float(drx), float(dry)))  # working pixels
-        reach = _corner_reach(detected, CORNER_SLACK * prior.width * sx, hue.shape[1])
+        work.detected = ((float(dlx), float(dly)), (float(drx), float(dry)))  # working pixels
+        work.reach = _corner_reach(work.detected, CORNER_SLACK * prior.width * work.sx, hue.shape[1])
         if region is not None:
-            region = region.within_columns(*reach)
-        t4 = _timed(timings, "lipbox", t3)
-        if stages:
-            stages.classes, stages.m, stages.region = classes, m, region
+            region = region.within_columns(*work.reach)
+        work.region = region
+        if work.stages:
+            work.stages.classes, work.stages.m, work.stages.region = work.classes, m, region
         if region is None:
-            result.reason = "no lip region in the search area"
-            return
-        problem = self._implausible(region, lip, sx, prior)
-        if problem:
-            result.reason = problem
-            return
+            return "no lip region in the search area"
+        return self._implausible(region, lip, work.sx, prior)
 
-        # Outer snake from the box and the lip map.
+    def _outer_contour(self, work: _Work, locating: bool) -> None:
+        """The corners and the outer snake from the lip box and the lip map; lifted above the
+        teeth where they show."""
+        p, region, luminance, hue = self.params, work.region, work.luminance, work.hue
         left, right, top, bottom, x_start = _corners_and_profiles(region.mask, region.box)
-        skin = side_skin(luminance, classes == FACE, region.box)
-        ends = line_ends(luminance, region.box, skin, reach) if template is not None else None
+        skin = side_skin(luminance, work.classes == FACE, region.box)
+        template = work.template
+        ends = line_ends(luminance, region.box, skin, work.reach) if template is not None else None
         if ends is not None:
             left, right = ends
         else:
             if template is not None:
                 left, right = (template.xs[0], template.upper[0]), (template.xs[-1], template.upper[-1])
-            left, right = refine_corners(luminance, region.box, left, right, skin, reach)
+            left, right = refine_corners(luminance, region.box, left, right, skin, work.reach)
         if locating:
             # First sight: the landmarks were detected on this very frame, a second measure of
             # the corners (while tracking they are a few frames old and the corners move).
-            spread = CORNER_SPREAD * prior.width * sx
-            left = _fused_corner(left, detected[0], spread)
-            right = _fused_corner(right, detected[1], spread)
+            spread = CORNER_SPREAD * work.prior.width * work.sx
+            left = _fused_corner(left, work.detected[0], spread)
+            right = _fused_corner(right, work.detected[1], spread)
         if template is not None:
-            outer0 = _between_corners(template, left, right)
+            work.outer0 = _between_corners(template, left, right)
         else:
-            outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip)
-        maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
-        centre_y = 0.5 * (region.box[1] + region.box[3])
-        outer, _ = converge_outer(outer0, maps, centre_y, p.snake)
-        skin_hue = float(self._centres[FACE, 0])
+            work.outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip)
+        work.maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
+        work.centre_y = 0.5 * (region.box[1] + region.box[3])
+        outer, _ = converge_outer(work.outer0, work.maps, work.centre_y, p.snake)
+        work.skin_hue = float(self._centres[FACE, 0])
         middle = _middle_third(outer, region.mask, luminance, hue)
-        teeth = _teeth_above(middle, skin_hue, 0.5 * (skin[0] + skin[1]))
+        teeth = _teeth_above(middle, work.skin_hue, 0.5 * (skin[0] + skin[1]))
         if teeth > 0:
-            outer = lift_outer_upper(outer, teeth + UPPER_LIP_ABOVE_TEETH, maps, centre_y, p.snake)
+            outer = lift_outer_upper(outer, teeth + UPPER_LIP_ABOVE_TEETH, work.maps, work.centre_y, p.snake)
             middle = _middle_third(outer, region.mask, luminance, hue)
-        t5 = _timed(timings, "outer_snake", t4)
+        work.outer, work.middle = outer, middle
 
-        up_t, lo_t = _lip_thickness(middle, skin_hue)
-        inner0 = initial_inner(outer, up_t, lo_t, p.snake)
-        inner, _ = converge_inner(inner0, outer, maps, centre_y, p.snake)
-        _timed(timings, "inner_snake", t5)
-        if stages:
-            stages.initial_outer, stages.outer = outer0, outer
-            stages.initial_inner, stages.inner = inner0, inner
+    def _inner_contour(self, work: _Work) -> None:
+        """The inner snake, started inside the outer contour at the lips' thickness."""
+        p = self.params
+        up_t, lo_t = _lip_thickness(work.middle, work.skin_hue)
+        inner0 = initial_inner(work.outer, up_t, lo_t, p.snake)
+        work.inner, _ = converge_inner(inner0, work.outer, work.maps, work.centre_y, p.snake)
+        if work.stages:
+            work.stages.initial_outer, work.stages.outer = work.outer0, work.outer
+            work.stages.initial_inner, work.stages.inner = inner0, work.inner
 
-        # Control points at the mouth's middle abscissa; everything is mapped to frame
-        # pixels in one go: points, both polygons, the box corners.
+    def _control_points(self, work: _Work, result: FrameResult, tracking: bool) -> str | None:
+        """The six control points at the mouth's middle abscissa, the contours and the box, in
+        frame pixels (mapped in one go), checked against the face's geometry; why they are
+        not this face's mouth, if so."""
+        outer, inner, region = work.outer, work.inner, work.region
         x_mid = 0.5 * (outer.xs[0] + outer.xs[-1]) + self._middle_shift * (outer.xs[-1] - outer.xs[0])
         ou, ol = outer.at(x_mid)
         iu, il = inner.at(x_mid)
@@ -762,21 +838,19 @@ class Tracker:
         )
         op, ip = outer.polygon(), inner.polygon()
         every = np.concatenate([work_pts, op, ip])
-        fx, fy = to_frame(every[:, 0], every[:, 1])
+        fx, fy = work.to_frame(every[:, 0], every[:, 1])
         mapped = np.stack([fx, fy], axis=1)
         if not np.isfinite(mapped).all():
-            result.reason = "snake diverged"
-            return
+            return "snake diverged"
         points = {
             name: (float(x), float(y)) for name, (x, y) in zip(POINT_NAMES, mapped[:6].tolist(), strict=True)
         }
-        problem = prior.disagreement(points)
-        if not problem and tracking and prior.deviation(points) > TRACK_DEVIATION:
+        problem = work.prior.disagreement(points)
+        if not problem and tracking and work.prior.deviation(points) > TRACK_DEVIATION:
             problem = "mouth far from where the face's landmarks put it"
         if problem:
             # Not this face's mouth (a nostril, a moustache, a collar): lost, never tracked.
-            result.reason = problem
-            return
+            return problem
         # The box in frame pixels: the bounds of the region box's four corners (the same two
         # corners for a level region, the box around the turned one otherwise).
         corners = mapped[6:10]
@@ -788,9 +862,14 @@ class Tracker:
         result.outer = mapped[10 : 10 + len(op)]
         result.inner = mapped[10 + len(op) :]
         result.bbox = (bx0, by0, bx1, by1)
+        return None
+
+    def _remember(self, bgr: np.ndarray, work: _Work, result: FrameResult) -> None:
+        """What the next frame starts from: the box, the mouth's size, the Lucas-Kanade points
+        and the grey window around the mouth."""
         self._box = result.bbox
-        x0, y0, x1, y1 = region.box
-        self._mouth_size = ((x1 - x0 + 1) / sx, (y1 - y0 + 1) / sx)
+        x0, y0, x1, y1 = work.region.box
+        self._mouth_size = ((x1 - x0 + 1) / work.sx, (y1 - y0 + 1) / work.sx)
         # Points for Lucas-Kanade in the next frame: corners and outer contour samples,
         # and the window around the mouth that both frames will be cropped to.
         step = max(1, len(result.outer) // 8)
@@ -799,7 +878,7 @@ class Tracker:
         # The corners move the box but join no lip component: one may sit in a commissure's
         # shadow beside the lip map (corners._pocket), and joining what it touches would take
         # that shadow and, through the next region, the folds beside it into the mouth.
-        self._lk_joins = (taken != 0) & (taken != len(outer.xs) - 1)
+        self._lk_joins = (taken != 0) & (taken != len(work.outer.xs) - 1)
         window = self._lk_window(bgr.shape)
         if window is not None:
             wx, wy, ww, wh = window
