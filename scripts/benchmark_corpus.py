@@ -39,7 +39,7 @@ import numpy as np  # noqa: E402
 
 from liptrack.analysis.face import LANDMARKS  # noqa: E402
 from liptrack.analysis.tracker import POINT_NAMES, TRACKED, FrameResult  # noqa: E402
-from liptrack.app.session import track_footage  # noqa: E402
+from liptrack.app.session import RunOptions, track_footage  # noqa: E402
 from liptrack.bench.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
 from liptrack.io.footage import open_footage  # noqa: E402
 from liptrack.loop.feedback import FeedbackParams  # noqa: E402
@@ -84,7 +84,7 @@ def run_photos(folder: str) -> dict[str, dict]:
     """Every annotated photo of ``folder`` tracked in one run, as ``liptrack track DIR --stills``."""
     folder = Path(folder)
     footage = open_footage(folder)
-    run = track_footage(footage, stills=True, animation=None, feedback=None)
+    run = track_footage(footage, RunOptions(animation=None, feedback=None, stills=True))
     out = {}
     for result in run.results:
         pts = folder / Path(result.source).with_suffix(".pts")
@@ -99,7 +99,7 @@ def run_clip(clip: str, ref: str, feedback: bool) -> dict:
     """A clip tracked as ``liptrack track CLIP`` does, scored against its reference track."""
     t0 = time.perf_counter()
     footage = open_footage(clip)
-    run = track_footage(footage, feedback=FeedbackParams() if feedback else None)
+    run = track_footage(footage, RunOptions(feedback=FeedbackParams() if feedback else None))
     seconds = time.perf_counter() - t0
     reference = json.loads(Path(ref).read_text())
     cmp = compare_tracks(run.document, reference)

@@ -22,7 +22,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from liptrack.app.session import track_footage  # noqa: E402
+from liptrack.app.session import RunOptions, track_footage  # noqa: E402
 from liptrack.io.footage import open_footage, sample_clip  # noqa: E402
 from liptrack.model.faps import FAP_NUMBERS, add_faps  # noqa: E402
 
@@ -84,7 +84,7 @@ def main() -> int:
     ]
     agreement = []
     for path in clips:
-        doc = track_footage(open_footage(path), animation=None).document
+        doc = track_footage(open_footage(path), RunOptions(animation=None)).document
         lines.append(f"| {path.name} | {len(doc['frames'])} | {cost_per_frame(doc):.4f} |")
         ref_path = dev / "reference" / (path.stem + ".dlib68.json")
         if not ref_path.exists():

@@ -53,10 +53,10 @@ def test_the_dev_photos_faces_nobody_tuned_on(dev_data):
     distribution of the six-point error, bounds a little looser than measured (median 6.6 %,
     73 % under 10 %, 3 % beyond 25 % or lost: see scripts/benchmark_corpus.py), so a change that
     costs the corpus fails here even where it helps one photo."""
-    from liptrack.app.session import track_footage
+    from liptrack.app.session import RunOptions, track_footage
 
     folder = dev_data / "photos"
-    run = track_footage(open_footage(folder), stills=True, animation=None, feedback=None)
+    run = track_footage(open_footage(folder), RunOptions(animation=None, feedback=None, stills=True))
     errors = []
     for result in run.results:
         truth = points_from_ibug68(read_pts(folder / result.source.replace(".jpg", ".pts")))
@@ -79,13 +79,13 @@ def test_the_feedback_loop_never_makes_a_dev_clip_worse(dev_data, clip):
     the frames within 0.2 % of the mouth width (issue 19's bound; the two clips from clips/ were
     made worse by 0.5 and 0.1 before corrections had to be borne out by the neighbouring frames):
     a clip whose neutral is no model of the speaker's lips must be left as the chain tracked it."""
-    from liptrack.app.session import track_footage
+    from liptrack.app.session import RunOptions, track_footage
 
     video = dev_data / clip
     reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
 
     def median(**kw):
-        doc = track_footage(open_footage(video), animation=None, **kw).document
+        doc = track_footage(open_footage(video), RunOptions(animation=None, **kw)).document
         return float(np.nanmedian(compare_tracks(doc, reference)["errors"]))
 
     assert median() <= median(feedback=None) + 0.2

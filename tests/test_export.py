@@ -13,6 +13,7 @@ import pytest
 from liptrack.analysis.tracker import POINT_NAMES
 from liptrack.app.bake import bake
 from liptrack.app.cli import main
+from liptrack.app.session import RunOptions
 from liptrack.io.export import Animation, gltf_weights, read_glb, write_gltf, write_usd
 from liptrack.io.fapfile import read_fap
 from liptrack.io.footage import open_footage
@@ -174,7 +175,7 @@ def test_custom_rig_keeps_its_own_key_names(rig, carphone, tmp_path):
         open_footage(carphone),
         [tmp_path / "c.usdc", tmp_path / "c.glb"],
         rig_path=tmp_path / "custom.usda",
-        animation=AnimationParams(mapping=str(table)),
+        options=RunOptions(animation=AnimationParams(mapping=str(table))),
     )
     from pxr import Usd, UsdSkel
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from liptrack.analysis.tracker import FEATURE_POINTS, POINT_NAMES, Tracker
-from liptrack.app.session import track_footage
+from liptrack.app.session import RunOptions, track_footage
 from liptrack.bench.injected import KINDS, paint, window
 from liptrack.bench.metrics import point_errors
 from liptrack.bench.synthetic import FAILURES, inject_failure, render_camera
@@ -284,7 +284,7 @@ def test_corrected_frames_in_the_track_file(rendered, tmp_path):
         )
     writer.release()
     on = track_footage(open_footage(broken)).document
-    off = track_footage(open_footage(broken), feedback=FeedbackParams(enabled=False)).document
+    off = track_footage(open_footage(broken), RunOptions(feedback=FeedbackParams(enabled=False))).document
     assert off["feedback"] == {"enabled": False} and all("feedback" not in f for f in off["frames"])
     assert on["feedback"]["enabled"] and on["feedback"]["camera"]["alignment_rms_px"] < 1.5
     corrected = [f for f in on["frames"] if f["status"] == "corrected"]

@@ -79,7 +79,7 @@ class LIPTRACK_OT_track(bpy.types.Operator, _Reporting):
     _clip = None
 
     def _start(self, context):
-        from liptrack.app.session import TrackJob, TrackOutputs
+        from liptrack.app.session import RunOptions, TrackJob, TrackOutputs
         from liptrack.io.footage import open_footage
         from liptrack.model.lipmodel import LipModel
 
@@ -94,8 +94,8 @@ class LIPTRACK_OT_track(bpy.types.Operator, _Reporting):
             rig = adapters.rig_from_object(target)
             model = LipModel.from_rig(rig, animation.mapping)
             caster = adapters.BVHCaster(target)
-        args = (None, TrackOutputs(), False, None, None, False, animation, feedback, rig, model, caster)
-        self._job = TrackJob(footage, *args)
+        options = RunOptions(animation=animation, feedback=feedback)
+        self._job = TrackJob(footage, options, TrackOutputs(), rig=rig, model=model, caster=caster)
         self._job.limit = self.frames  # stops as ESC does, keeping the frames done
         self._clip = clip
         # The core's loops are compiled on the first run after installing (numba; cached after).

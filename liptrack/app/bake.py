@@ -11,12 +11,11 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from ..analysis.tracker import TrackerParams
 from ..atomic import OutputError, atomic_path, check_outputs, check_writable
 from ..io.export import (
     GLTF_SUFFIXES,
@@ -34,6 +33,7 @@ from ..model.retarget import Mapping, load_mapping, mapping_source
 from ..model.rig import DEFAULT_RIG, Rig, load_rig
 from .session import (
     Cancelled,
+    RunOptions,
     TrackOutputs,
     TrackRun,
     check_overlay_path,
@@ -79,9 +79,7 @@ def bake(
     footage: Footage,
     outputs: list[str | os.PathLike],
     rig_path: str | os.PathLike | None = None,
-    animation: AnimationParams | None = None,
-    feedback: FeedbackParams | None = None,
-    tracker: TrackerParams | None = None,
+    options: RunOptions | None = None,
     overlay: str | os.PathLike | None = None,
     preview: str | os.PathLike | None = None,
     stages: str | os.PathLike | None = None,
@@ -91,14 +89,15 @@ def bake(
 ) -> BakeRun:
     """Track ``footage`` and write every file of ``outputs`` (their suffixes say what).
 
-    ``animation`` (calibration range, mirroring, dynamics, mapping) defaults to
-    AnimationParams(); ``overlay`` is the tracking drawn over the footage; ``preview``
-    a picture of a few frames next to the rig posed with their weights; ``stages`` a
-    contact sheet of the analysis stages (the paper's figures 2-5); ``cancel`` and
-    ``on_frame`` as for track_footage.
+    ``options`` (RunOptions): the tracker, the animation (calibration range, mirroring,
+    dynamics, mapping: a bake always animates) and the feedback loop (on unless given off);
+    ``overlay`` is the tracking drawn over the footage; ``preview`` a picture of a few
+    frames next to the rig posed with their weights; ``stages`` a contact sheet of the
+    analysis stages (the paper's figures 2-5); ``cancel`` and ``on_frame`` as for
+    track_footage.
     """
-    animation = animation or AnimationParams()
-    feedback = FeedbackParams() if feedback is None else feedback
+    options = options or RunOptions()
+    animation = options.animation or AnimationParams()
     texts = [p for p in outputs if Path(p).suffix.lower() == ".usda"]
     usda = [sublayer(p) for p in texts]
     for text, layer in zip(texts, usda, strict=True):
@@ -119,10 +118,12 @@ def bake(
             check_picture_path(picture)
     rig, table = rig_and_mapping(rig_path, animation.mapping)
     animation = AnimationParams(animation.frame_range, animation.mirrored, animation.dynamics, table)
+    feedback = FeedbackParams() if options.feedback is None else options.feedback
+    options = replace(options, animation=animation, feedback=feedback, stills=False)
     by_kind = {k: p for p, k in kinds}
     track = track_footage(
         footage,
-        tracker,
+        options,
         TrackOutputs(
             json=by_kind.get("json"),
             overlay=Path(overlay) if overlay else None,
@@ -132,8 +133,6 @@ def bake(
         progress=progress,
         cancel=cancel,
         on_frame=on_frame,
-        animation=animation,
-        feedback=feedback,
         rig=rig,
         reraise=False,  # a Ctrl-C still writes the animation of the frames done
     )

@@ -61,7 +61,8 @@ class TakeJob:
     take: Take
     command: str  # "bake" or "track"
     outputs: list[Path]  # every final path, in the output folder
-    #: bake()'s or track_footage()'s keywords (an overlay or preview: one of ``outputs``)
+    #: bake()'s keywords, or track_footage()'s options (RunOptions) as "options"; an overlay
+    #: or preview is one of ``outputs``
     options: dict = field(default_factory=dict)
     fps: float | None = None
 
@@ -278,7 +279,7 @@ def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
             from .session import TrackOutputs
 
             track = track_footage(
-                footage, outputs=TrackOutputs(json=staged[0]), cancel=stopped, on_frame=on_frame, **options
+                footage, options["options"], TrackOutputs(json=staged[0]), cancel=stopped, on_frame=on_frame
             )
             written = [staged[0]] if staged[0].exists() else []
         frames = track.document["frames"]

@@ -26,7 +26,7 @@ from ..model.dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
 from ..model.faps import AnimationParams, recalibrate
 from ..model.retarget import load_mapping, mapping_source, parse_gains
 from .live import LIVE_PORT
-from .session import Cancelled, CancelledEarly, TrackOutputs, track_footage
+from .session import Cancelled, CancelledEarly, RunOptions, TrackOutputs, track_footage
 
 EXIT_USAGE, EXIT_INPUT, EXIT_CANCELLED = 2, 1, 130
 
@@ -107,6 +107,11 @@ def _feedback(args) -> FeedbackParams:
     return FeedbackParams(enabled=not args.no_feedback, threshold=threshold)
 
 
+def _options(args, face: tuple[int, int, int, int] | None = None, stills: bool = False) -> RunOptions:
+    """The run's options from the command line (one object for track, bake and batches)."""
+    return RunOptions(TrackerParams(face=face), _animation(args), _feedback(args), stills)
+
+
 def _summary(run, out: Path | None) -> str:
     frames = run.document["frames"]
     tracked = sum(f["status"] in TRACKED for f in frames)
@@ -167,7 +172,7 @@ def _run_batch(args, command: str, suffixes: list[str], options: dict, refused: 
                 take_options[key] = out_dir / f"{take.name}.{key}{_suffix(suffix, '--' + key)}"
                 outputs.append(take_options[key])
         jobs.append(TakeJob(take, command, outputs, take_options, fps=_fps(args.fps)))
-    extra = [getattr(args, "rig", None), mapping_source(options["animation"].mapping)]
+    extra = [getattr(args, "rig", None), mapping_source(options["options"].animation.mapping)]
     run = run_batch(
         jobs,
         out_dir,
@@ -197,7 +202,7 @@ def refused_hint(option: str) -> str:
 
 def cmd_track(args) -> int:
     if _batch_mode(args):
-        options = {"animation": _animation(args), "feedback": _feedback(args), "stills": args.stills}
+        options = {"options": _options(args, stills=args.stills)}
         refused = {
             "-o": args.output,
             "--face": args.face,
@@ -218,15 +223,7 @@ def cmd_track(args) -> int:
         sheet=Path(args.debug) / "stages.png" if args.debug else None,
         fap=Path(args.fap) if args.fap else None,
     )
-    run = track_footage(
-        footage,
-        TrackerParams(face=face),
-        outputs,
-        progress=not args.quiet,
-        stills=args.stills,
-        animation=_animation(args),
-        feedback=_feedback(args),
-    )
+    run = track_footage(footage, _options(args, face, stills=args.stills), outputs, progress=not args.quiet)
     if to_stdout:
         sys.stdout.buffer.write(dumps(run.document) + b"\n")
         sys.stdout.flush()
@@ -272,11 +269,7 @@ def cmd_bake(args) -> int:
 
     if _batch_mode(args):
         suffixes = [_suffix(s, "--out", KINDS) for s in args.out or [".usdc"]]
-        options = {
-            "rig_path": args.rig,
-            "animation": _animation(args),
-            "feedback": _feedback(args),
-        }
+        options = {"rig_path": args.rig, "options": _options(args)}
         return _run_batch(args, "bake", suffixes, options, {"--face": args.face})
     args.input = args.input[0]
     footage = open_footage(args.input, fps=_fps(args.fps))
@@ -286,9 +279,7 @@ def cmd_bake(args) -> int:
         footage,
         outs,
         rig_path=args.rig,
-        animation=_animation(args),
-        feedback=_feedback(args),
-        tracker=TrackerParams(face=face),
+        options=_options(args, face),
         overlay=args.overlay,
         preview=args.preview,
         progress=not args.quiet,
@@ -336,15 +327,15 @@ def cmd_live(args) -> int:
 
     address = resolve(_address(args.to, LIVE_PORT))  # an unknown host fails here, before any work
     frames = CameraFrames(args.camera) if args.camera is not None else open_footage(args.video)
-    animation = _animation(args)
+    options = _options(args)
     stats = send(
         frames,
         address,
         realtime=args.realtime or args.camera is not None,
         limit=args.frames or 0,
-        params=_feedback(args),
-        mirrored=animation.mirrored,
-        frame_range=animation.frame_range,
+        params=options.feedback,
+        mirrored=options.animation.mirrored,
+        frame_range=options.animation.frame_range,
     )
     work = np.array(stats["work_ms"]) if stats["work_ms"] else np.zeros(1)
     print(

@@ -151,20 +151,30 @@ def check_picture_path(path: str | os.PathLike) -> Path:
     return path
 
 
+@dataclass(frozen=True)
+class RunOptions:
+    """How a run tracks and animates, one object for the command line, bake, batches and
+    the Blender extension: the tracker's parameters, the animation (calibration range,
+    mirroring, dynamics, mapping; None: no FAPs), the feedback loop (None or
+    ``enabled=False``: off), and ``stills`` (unrelated photos: no state between them)."""
+
+    tracker: TrackerParams = field(default_factory=TrackerParams)
+    animation: AnimationParams | None = DEFAULT_ANIMATION
+    feedback: FeedbackParams | None = DEFAULT_FEEDBACK
+    stills: bool = False
+
+
 def track_footage(
     footage: Footage,
-    params: TrackerParams | None = None,
+    options: RunOptions | None = None,
     outputs: TrackOutputs | None = None,
     progress: bool = False,
     on_frame: Callable[[FrameResult], None] | None = None,
     cancel: Callable[[], bool] | None = None,
-    stills: bool = False,
-    animation: AnimationParams | None = DEFAULT_ANIMATION,
-    feedback: FeedbackParams | None = DEFAULT_FEEDBACK,
     rig=None,
-    reraise: bool = True,
     model=None,
     caster=None,
+    reraise: bool = True,
 ) -> TrackRun:
     """Track every frame of ``footage`` and write the requested outputs (a TrackJob run
     to the end in one go).
@@ -173,19 +183,15 @@ def track_footage(
     run, which then writes what was done. Ctrl-C does the same and re-raises (unless
     ``reraise`` is False: then ``TrackRun.interrupted`` says so, for a caller that has
     more to write before it stops).
-    ``stills``: the images are unrelated photos, so no state is carried between them.
-    ``animation``: calibrate on the track and add FAPs (see faps.add_faps); None skips it.
-    ``feedback``: the loop that checks every frame against the 3-D model (``rig``, the
-    default rig when None) and corrects bad points (see feedback.py); None or
-    ``enabled=False`` turns it off, and it is off for ``stills`` and a single picture;
-    ``model`` and ``caster``
-    give the loop its lip model and ray caster (Blender passes its own).
+    ``options`` (RunOptions): the tracker, the animation (calibrate on the track and add
+    FAPs, see faps.add_faps), the feedback loop that checks every frame against the 3-D
+    model (``rig``, the default rig when None) and corrects bad points (see feedback.py;
+    off for stills and a single picture), stills. ``model`` and ``caster`` give the loop
+    its lip model and ray caster (Blender passes its own).
     When nothing can be calibrated (no tracked frame), the track has no FAPs and
     ``TrackRun.warning`` says why.
     """
-    job = TrackJob(
-        footage, params, outputs, progress, on_frame, cancel, stills, animation, feedback, rig, model, caster
-    )
+    job = TrackJob(footage, options, outputs, progress, on_frame, cancel, rig, model, caster)
     try:
         while not job.done:
             job.step()
@@ -211,14 +217,36 @@ class TrackJob:
     (a TrackRun) tell when it is over, ``frames_done`` / ``frame_count`` how far it is.
     The same loop runs the command line (track_footage), scripts and Blender."""
 
-    def __init__(self, footage: Footage, *args):
+    def __init__(
+        self,
+        footage: Footage,
+        options: RunOptions | None = None,
+        outputs: TrackOutputs | None = None,
+        progress: bool = False,
+        on_frame: Callable[[FrameResult], None] | None = None,
+        cancel: Callable[[], bool] | None = None,
+        rig=None,
+        model=None,
+        caster=None,
+    ):
         self.frame_count = footage.frame_count
         self.frames_done = 0
         self.done = False
         self.result: TrackRun | None = None
         self._cancelled = False
         self.limit = 0  # > 0: stop after this many frames, as a cancel would
-        self._steps = _track_steps(footage, *args, self._stopped)
+        self._steps = _track_steps(
+            footage,
+            options or RunOptions(),
+            outputs,
+            progress,
+            on_frame,
+            cancel,
+            rig,
+            model,
+            caster,
+            self._stopped,
+        )
 
     def _stopped(self) -> bool:
         return self._cancelled or bool(self.limit and self.frames_done >= self.limit)
@@ -240,22 +268,11 @@ class TrackJob:
 
 
 def _track_steps(
-    footage: Footage,
-    params,
-    outputs,
-    progress,
-    on_frame,
-    cancel,
-    stills,
-    animation,
-    feedback,
-    rig,
-    model,
-    caster,
-    stopped,
+    footage: Footage, options: RunOptions, outputs, progress, on_frame, cancel, rig, model, caster, stopped
 ):
     """The tracking loop as a generator: yields the number of frames done after each
     frame, returns the TrackRun (see track_footage for the arguments)."""
+    params, stills, animation, feedback = options.tracker, options.stills, options.animation, options.feedback
     outputs = outputs or TrackOutputs()
     mapping = (animation or DEFAULT_ANIMATION).mapping
     check_outputs(
