@@ -4,8 +4,9 @@ After Luthon & Beaumesnil, *Real-Time Liptracking for Synthetic Face Animation
 with Feedback Loop*, VISAPP 2006.
 """
 
-from .analysis.tracker import PAPER_POINTS, POINT_NAMES, FrameResult, Tracker, TrackerParams
+from .analysis.tracker import FrameResult, Tracker, TrackerParams
 from .io.footage import Footage, FootageError, open_footage
+from .names import PAPER_POINTS, POINT_NAMES
 
 __all__ = [
     "Footage",

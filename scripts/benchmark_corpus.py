@@ -38,11 +38,12 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from liptrack.analysis.face import LANDMARKS  # noqa: E402
-from liptrack.analysis.tracker import POINT_NAMES, TRACKED, FrameResult  # noqa: E402
+from liptrack.analysis.tracker import FrameResult  # noqa: E402
 from liptrack.app.session import RunOptions, track_footage  # noqa: E402
 from liptrack.bench.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
 from liptrack.io.footage import open_footage  # noqa: E402
 from liptrack.loop.feedback import FeedbackParams  # noqa: E402
+from liptrack.names import POINT_NAMES, TRACKED  # noqa: E402
 from liptrack.viz.overlay import contact_sheet, mouth_closeup  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -37,12 +37,13 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from liptrack.analysis.tracker import POINT_NAMES, Tracker  # noqa: E402
+from liptrack.analysis.tracker import Tracker  # noqa: E402
 from liptrack.atomic import atomic_path  # noqa: E402
 from liptrack.bench.metrics import point_errors  # noqa: E402
 from liptrack.bench.synthetic import CONDITIONS, FAILURES, inject_failure  # noqa: E402
 from liptrack.io.footage import open_footage  # noqa: E402
 from liptrack.loop.feedback import FeedbackLoop  # noqa: E402
+from liptrack.names import POINT_NAMES  # noqa: E402
 from liptrack.viz.overlay import contact_sheet, mouth_closeup, off_on_plot  # noqa: E402
 
 DEV_CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")

@@ -24,11 +24,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 from liptrack.analysis.lux import lux  # noqa: E402
-from liptrack.analysis.tracker import POINT_NAMES  # noqa: E402
 from liptrack.app.session import track_footage  # noqa: E402
 from liptrack.bench.metrics import compare_tracks, read_pts  # noqa: E402
 from liptrack.bench.synthetic import CONDITIONS  # noqa: E402
 from liptrack.io.footage import open_footage  # noqa: E402
+from liptrack.names import POINT_NAMES  # noqa: E402
 from liptrack.viz.overlay import contact_sheet, mouth_closeup  # noqa: E402
 
 MAIN_FAPS = (3, 51, 52, 53, 54)

@@ -31,9 +31,10 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from liptrack.analysis.tracker import POINT_NAMES, STAGES, TRACKED, Tracker, TrackerParams  # noqa: E402
+from liptrack.analysis.tracker import STAGES, Tracker, TrackerParams  # noqa: E402
 from liptrack.bench.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
 from liptrack.io.footage import open_footage, sample_clip  # noqa: E402
+from liptrack.names import POINT_NAMES, TRACKED  # noqa: E402
 from liptrack.viz.overlay import contact_sheet, mouth_closeup  # noqa: E402
 
 CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from conftest import drawn_mouth, face_box_for
 
-from liptrack.analysis.tracker import POINT_NAMES, TRACKED
 from liptrack.app.cli import main
 from liptrack.io.fapfile import read_fap
+from liptrack.names import POINT_NAMES, TRACKED
 
 
 def run_cli(*args, cwd=None):

@@ -10,7 +10,6 @@ import sys
 import numpy as np
 import pytest
 
-from liptrack.analysis.tracker import POINT_NAMES
 from liptrack.app.bake import bake
 from liptrack.app.cli import main
 from liptrack.app.session import RunOptions
@@ -20,6 +19,7 @@ from liptrack.io.footage import open_footage
 from liptrack.model.faps import FAP_NUMBERS, AnimationParams
 from liptrack.model.retarget import Channel, Mapping, load_mapping
 from liptrack.model.rig import Rig, load_rig, write_rig
+from liptrack.names import POINT_NAMES
 
 OUTPUTS = ("usdc", "usda", "usd", "glb", "gltf", "fap", "json", "csv")
 

@@ -8,16 +8,17 @@ import cv2
 import numpy as np
 import pytest
 
-from liptrack.analysis.tracker import FEATURE_POINTS, POINT_NAMES, Tracker
+from liptrack.analysis.tracker import FEATURE_POINTS, Tracker
 from liptrack.app.session import RunOptions, track_footage
 from liptrack.bench.injected import KINDS, paint, window
 from liptrack.bench.metrics import point_errors
 from liptrack.bench.synthetic import FAILURES, inject_failure, render_camera
 from liptrack.io.footage import open_footage
-from liptrack.loop.feedback import ACTIONS, FeedbackLoop, FeedbackParams, LipFeedback
+from liptrack.loop.feedback import FeedbackLoop, FeedbackParams, LipFeedback
 from liptrack.model.camera import align_camera
 from liptrack.model.lipmodel import CURVES, SAMPLES, LipModel, MeshCaster
 from liptrack.model.rig import Rig, load_rig
+from liptrack.names import ACTIONS, POINT_NAMES
 
 
 @pytest.fixture(scope="module")

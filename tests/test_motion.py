@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from liptrack.analysis.motion import TRACKING_FACE_WIDTH, GreyWindow, halvings
-from liptrack.analysis.tracker import POINT_NAMES, Tracker
+from liptrack.analysis.tracker import Tracker
 from liptrack.io.footage import open_footage
+from liptrack.names import POINT_NAMES
 
 
 def test_faces_are_halved_down_to_the_tracking_width_and_no_further():

@@ -8,12 +8,12 @@ import pytest
 import trimesh
 
 from liptrack.analysis.tracker import FEATURE_POINTS as CONTROL
-from liptrack.analysis.tracker import POINT_NAMES
 from liptrack.model.calibration import calibrate
 from liptrack.model.camera import front_camera
 from liptrack.model.faps import FAP_NUMBERS, corner_names, points_to_faps
 from liptrack.model.retarget import load_mapping
 from liptrack.model.rig import DEFAULT_RIG, load_rig
+from liptrack.names import POINT_NAMES
 
 
 @pytest.fixture(scope="module")

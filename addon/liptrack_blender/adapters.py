@@ -291,7 +291,7 @@ def clear_animation(obj) -> None:
 
 def write_tracks(clip, document: dict) -> int:
     """One 2D track per control point, a marker on every frame that has the point."""
-    from liptrack.analysis.tracker import POINT_NAMES
+    from liptrack.names import POINT_NAMES
 
     width, height = document["width"], document["height"]
     tracks = clip.tracking.tracks

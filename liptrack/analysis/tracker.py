@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from ..errors import AnalysisError
+from ..names import POINT_NAMES, TRACKED
 from . import face as face_framing
 from .corners import line_ends, refine_corners, side_skin
 from .kernels import compile_kernels, kernel
@@ -51,11 +52,6 @@ from .snake import (
     lift_outer_upper,
 )
 
-#: The six control points, in the order of the track file. Image left and right:
-#: the subject's right corner is ``corner_left`` in non-mirrored footage.
-POINT_NAMES = ("corner_left", "corner_right", "outer_upper", "outer_lower", "inner_upper", "inner_lower")
-#: The paper's four control points (left and right corners, upper and lower lip).
-PAPER_POINTS = ("corner_left", "corner_right", "outer_upper", "outer_lower")
 #: Control point -> the MPEG-4 feature point it is, for non-mirrored footage of a face that
 #: looks at the camera (the face's left, +X, on the image's right).
 FEATURE_POINTS = {
@@ -67,8 +63,6 @@ FEATURE_POINTS = {
     "inner_lower": "2.3",
 }
 
-#: Frame statuses that carry points.
-TRACKED = ("tracked", "corrected")
 MIN_FRAME_SIDE = 64
 #: The chain's stages as timed in FrameResult.timings (milliseconds); "detection" is the face
 #: detector's share, apart from "framing" (it runs on a few frames only: see redetect_every).

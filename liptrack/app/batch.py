@@ -238,8 +238,8 @@ def _init_pool_worker(queue, stop) -> None:
 def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
     """Run one take (in a worker): its outputs staged, then moved into place when it has
     finished; any failure is the take's result, never the batch's end."""
-    from ..analysis.tracker import TRACKED
     from ..io.footage import open_footage
+    from ..names import TRACKED
     from .bake import bake
     from .session import track_footage
 

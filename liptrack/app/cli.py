@@ -15,7 +15,7 @@ import threading
 from pathlib import Path
 
 from ..analysis.face import clip_box
-from ..analysis.tracker import TRACKED, TrackerParams
+from ..analysis.tracker import TrackerParams
 from ..atomic import check_outputs, check_writable
 from ..errors import LiptrackError
 from ..io.fapfile import fap_stream, write_fap
@@ -25,6 +25,7 @@ from ..loop.feedback import FeedbackParams
 from ..model.dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
 from ..model.faps import AnimationParams, recalibrate
 from ..model.retarget import load_mapping, mapping_source, parse_gains
+from ..names import TRACKED
 from .live import LIVE_PORT
 from .session import Cancelled, CancelledEarly, RunOptions, TrackOutputs, track_footage
 

@@ -37,13 +37,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..analysis.tracker import POINT_NAMES, compile_loops
+from ..analysis.tracker import compile_loops
 from ..errors import LiptrackError
 from ..io.fapfile import FAP_COUNT, FapStream
-from ..loop.feedback import ACTIONS
 from ..model.calibration import head_pose
 from ..model.dynamics import DynamicsParams, StreamFilter
 from ..model.faps import FAP_NUMBERS, fap_columns, points_to_faps
+from ..names import ACTIONS, POINT_NAMES
 
 #: The FAPs on the wire, and the FAPU per step of each (52 moves most: the jaw).
 #: The receiver's UDP port unless told otherwise.

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.tracker import POINT_NAMES, TRACKED
+from ..names import POINT_NAMES, TRACKED
 
 #: The six tracker points in the iBUG 68-point layout (0-based).
 IBUG68_INDEX = {

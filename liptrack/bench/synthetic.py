@@ -14,12 +14,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..analysis.tracker import FEATURE_POINTS, POINT_NAMES
+from ..analysis.tracker import FEATURE_POINTS
 from ..io.trackfile import track_document
 from ..model.camera import PinholeCamera, front_camera
 from ..model.faps import FAP_NUMBERS
 from ..model.retarget import load_mapping
 from ..model.rig import Rig
+from ..names import POINT_NAMES
 
 WIDTH, HEIGHT, FPS = 360, 288, 25.0
 

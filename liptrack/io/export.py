@@ -373,8 +373,8 @@ def gltf_weights(doc: dict, data: bytes) -> tuple[np.ndarray, np.ndarray]:
 
 def write_csv(path: str | os.PathLike, document: dict) -> None:
     """Control points and FAPs of every frame, one row each, for spreadsheets."""
-    from ..analysis.tracker import POINT_NAMES
     from ..model.faps import FAP_NUMBERS
+    from ..names import POINT_NAMES
 
     header = ["frame", "time", "status"]
     header += [f"{n}_{axis}" for n in POINT_NAMES for axis in "xy"]

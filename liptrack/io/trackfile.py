@@ -13,9 +13,9 @@ import math
 import os
 from pathlib import Path
 
-from ..analysis.tracker import POINT_NAMES, TRACKED
 from ..atomic import atomic_path, read_json
 from ..errors import LiptrackError
+from ..names import POINT_NAMES, TRACKED
 
 FORMAT = "liptrack.track/1"
 

@@ -49,7 +49,7 @@ from ..analysis.face import MouthPrior
 from ..analysis.kernels import kernel
 from ..analysis.kmeans import LIPS, KMeansParams, classify
 from ..analysis.lux import lux
-from ..analysis.tracker import FEATURE_POINTS, PAPER_POINTS, POINT_NAMES, FrameResult
+from ..analysis.tracker import FEATURE_POINTS, FrameResult
 from ..model.calibration import (
     NEUTRAL_SEARCH,
     Calibration,
@@ -64,12 +64,10 @@ from ..model.faps import FAP_NUMBERS, FAPS, faps_from_points
 from ..model.lipmodel import SAMPLES, LipModel, MeshCaster, ModelError, RayCaster
 from ..model.retarget import Mapping, default_rig_mapping
 from ..model.rig import DEFAULT_RIG, Rig, RigError, load_rig
+from ..names import PAPER_POINTS, POINT_NAMES
 
 #: The curve each mid-lip point lies on (index into lipmodel.CURVES).
 CURVE_OF = {"outer_upper": 0, "outer_lower": 1, "inner_upper": 2, "inner_lower": 3}
-#: What the loop did with a point: left it, found it again in a zoomed region, put the
-#: model's there, or held it where the neighbouring frames had it (no lip evidence: hidden).
-ACTIONS = ("kept", "resegmented", "replaced", "occluded")
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..analysis.tracker import POINT_NAMES, TRACKED
 from ..errors import LiptrackError
+from ..names import POINT_NAMES, TRACKED
 
 #: MNS0 / MW0. MNS is the distance from the nose base (9.15) to the middle of the
 #: upper lip (2.2), about subnasale-stomion (about 21 mm in adults, Farkas'

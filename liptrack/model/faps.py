@@ -17,7 +17,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..analysis.tracker import POINT_NAMES, TRACKED
+from ..names import POINT_NAMES, TRACKED
 from .calibration import Calibration, HeadPose, calibrate, head_poses
 from .dynamics import DynamicsParams, fill_gaps, filter_channels
 from .retarget import Mapping, load_mapping
