@@ -41,6 +41,7 @@ The loop is causal: frames wait only until the neutral is known (at most
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import IntEnum
 
 import cv2
 import numpy as np
@@ -65,6 +66,21 @@ from ..model.lipmodel import SAMPLES, LipModel, MeshCaster, ModelError, RayCaste
 from ..model.retarget import Mapping, default_rig_mapping
 from ..model.rig import DEFAULT_RIG, Rig, RigError, load_rig
 from ..names import PAPER_POINTS, POINT_NAMES
+
+
+class U(IntEnum):
+    """The eight coordinates the model is fitted in (neutral-frame pixels): both corners'
+    x and y, then the four mid-lip points' y (their x is the corners' midpoint)."""
+
+    LEFT_X = 0
+    LEFT_Y = 1
+    RIGHT_X = 2
+    RIGHT_Y = 3
+    OUTER_UPPER = 4
+    OUTER_LOWER = 5
+    INNER_UPPER = 6
+    INNER_LOWER = 7
+
 
 #: The curve each mid-lip point lies on (index into lipmodel.CURVES).
 CURVE_OF = {"outer_upper": 0, "outer_lower": 1, "inner_upper": 2, "inner_lower": 3}
@@ -351,6 +367,11 @@ def _curves(result: FrameResult) -> list[np.ndarray]:
     return out
 
 
+def _thickness(u: np.ndarray) -> np.ndarray:
+    """The upper and lower lip's thickness at the middle, from coordinates U."""
+    return np.array([u[U.INNER_UPPER] - u[U.OUTER_UPPER], u[U.OUTER_LOWER] - u[U.INNER_LOWER]])
+
+
 class LipFeedback:
     """The calibrated model of one shot: camera, lip curves, and the per-frame check."""
 
@@ -422,11 +443,11 @@ class LipFeedback:
         # (a mouth that was not quite closed, say) gives lips of implausible thickness;
         # then the thickness priors, learnt from it, are loosened and the inner points
         # are not corrected.
-        x_mid = 0.5 * (self.neutral_u[0] + self.neutral_u[2])
+        x_mid = 0.5 * (self.neutral_u[U.LEFT_X] + self.neutral_u[U.RIGHT_X])
         rig = _model_points(base[None], x_mid)[0, :, 1]  # POINT_NAMES order
         rig_thickness = np.array([rig[4] - rig[2], rig[3] - rig[5]])
         nu = self.neutral_u
-        self.neutral_thickness = np.array([nu[6] - nu[4], nu[5] - nu[7]])  # upper, lower lip
+        self.neutral_thickness = _thickness(nu)
         ratio = self.neutral_thickness / np.maximum(rig_thickness, 1e-6)
         lo, hi = params.plausible_thickness
         self.thickness_scale = 1.0
@@ -493,14 +514,14 @@ class LipFeedback:
         p, nu = self.params, self.neutral_u
         prior_a = np.zeros((12, 8))
         prior_b = np.zeros(12)
-        prior_a[0, [6, 4]] = (1, -1)  # upper lip thickness
-        prior_b[0] = nu[6] - nu[4]
-        prior_a[1, [5, 7]] = (1, -1)  # lower lip thickness
-        prior_b[1] = nu[5] - nu[7]
-        prior_a[2, [1, 3]] = (1, -1)  # both corners raised alike
-        prior_b[2] = nu[1] - nu[3]
-        prior_a[3, [0, 2]] = (1, 1)  # both corners stretched alike (mirror image)
-        prior_b[3] = nu[0] + nu[2]
+        prior_a[0, [U.INNER_UPPER, U.OUTER_UPPER]] = (1, -1)  # upper lip thickness
+        prior_b[0] = nu[U.INNER_UPPER] - nu[U.OUTER_UPPER]
+        prior_a[1, [U.OUTER_LOWER, U.INNER_LOWER]] = (1, -1)  # lower lip thickness
+        prior_b[1] = nu[U.OUTER_LOWER] - nu[U.INNER_LOWER]
+        prior_a[2, [U.LEFT_Y, U.RIGHT_Y]] = (1, -1)  # both corners raised alike
+        prior_b[2] = nu[U.LEFT_Y] - nu[U.RIGHT_Y]
+        prior_a[3, [U.LEFT_X, U.RIGHT_X]] = (1, 1)  # both corners stretched alike (mirror image)
+        prior_b[3] = nu[U.LEFT_X] + nu[U.RIGHT_X]
         prior_a[4:] = np.eye(8)
         prior_b[4:] = nu
         thickness = p.thickness_sigma * self.thickness_scale
@@ -584,24 +605,64 @@ class LipFeedback:
 
     def fit(self, result: FrameResult, pose: HeadPose, forced: tuple[str, ...] = ()) -> ModelFit:
         """The model that best explains the tracked contours of ``result``; ``forced``
-        points are taken as bad whatever they measure (a distant receiver asked)."""
-        p = self.params
+        points are taken as bad whatever they measure (a distant receiver asked). In
+        stages: how far each contour is trusted, the least-squares rows (snake points,
+        corners, priors), the points out (hypotheses, then one by one), and where the model
+        puts the bad ones exactly."""
         curves = _curves(result)
         sizes = np.cumsum([len(c) for c in curves])
         flat = np.concatenate(curves + [np.array([result.points[n] for n in POINT_NAMES])])
         flat = pose.to_neutral(flat[None])[0]
         tracked, measured = np.split(flat[: sizes[-1]], sizes[:-1]), flat[sizes[-1] :]
         u0 = self._coordinates(dict(zip(POINT_NAMES, measured, strict=True)))
-        width = max(1e-6, float(np.hypot(*(u0[2:4] - u0[0:2]))))
-        openness = max(0.0, (u0[7] - u0[6]) / width)
+        trust = self._trust(u0)
+        fit = self._rows(u0, tracked, measured, trust)
+        bad = self._first_out(fit, forced)
+        bad, steps, points = self._one_by_one(fit, bad)
+        # A point is bad when it is out, far enough from the model to matter and well
+        # beyond the spread of the prediction, and the model without the points out is
+        # still a mouth.
+        if not fit.plausible(steps[:1])[0] and not forced:
+            bad = []
+        p, distance, limits = self.params, fit.distance, fit.limits
+        bad = [
+            n
+            for n in bad
+            if n in forced or (distance[n] > limits[n] and distance[n] > p.significance * fit.spread[n])
+        ]
+        if bad:
+            # Where the model puts the bad points: its curves evaluated exactly (the fit may
+            # have crossed a key's switch from one side to the other), and judged again.
+            exact = _model_points(self.curves((u0 + steps[0])[None]), fit.x_mid)[0]
+            points = dict(zip(POINT_NAMES, exact, strict=True))
+            for n in bad:
+                fit.predicted[n] = points[n]
+                distance[n] = _distance(n, measured[fit.index[n]], points[n]) / self.mns
+            bad = [n for n in bad if n in forced or distance[n] > limits[n]]
+        return ModelFit(u0 + steps[0], trust, points, fit.predicted, measured, distance, limits, bad)
+
+    def _trust(self, u0: np.ndarray) -> dict[str, float]:
+        """How far the outer and the inner contour are trusted (0.5 little .. 1 full): a
+        wide-open mouth's outer contour is sure and its inner one not, a closed or pursed
+        mouth's the other way round; lips pressed thinner than the neutral's hide the inner
+        contour."""
+        p = self.params
+        width = max(1e-6, float(np.hypot(u0[U.RIGHT_X] - u0[U.LEFT_X], u0[U.RIGHT_Y] - u0[U.LEFT_Y])))
+        openness = max(0.0, (u0[U.INNER_LOWER] - u0[U.INNER_UPPER]) / width)
         protrusion = np.clip((1.0 - width / self.calibration.mw0) / 0.15, 0.0, 1.0)
         trust_outer = 0.5 + 0.5 * min(1.0, openness / p.wide_open)
         trust_inner = 0.5 + 0.5 * max(1.0 - min(1.0, openness / p.wide_open), float(protrusion))
-        thickness = np.array([u0[6] - u0[4], u0[5] - u0[7]])
-        if (thickness < p.pressed_thickness * self.neutral_thickness).any():
+        if (_thickness(u0) < p.pressed_thickness * self.neutral_thickness).any():
             trust_inner = 0.5
-        trust = {"outer": trust_outer, "inner": trust_inner}
+        return {"outer": trust_outer, "inner": trust_inner}
 
+    def _rows(self, u0: np.ndarray, tracked, measured: np.ndarray, trust: dict[str, float]) -> _FitRows:
+        """The least-squares rows in the step du = u - u0 (the snake points inside each curve,
+        weighted by their contour's trust; the corners; the priors), linearised once at the
+        measured coordinates (the model is nearly linear over a frame's motion), and which
+        rows belong to each point."""
+        p = self.params
+        trust_outer, trust_inner = trust["outer"], trust["inner"]
         # Rows: the interior snake points of each curve (all four have the snake's length),
         # then the corners.
         snake = np.stack(tracked)  # (4, n, 2)
@@ -614,13 +675,11 @@ class LipFeedback:
         trust_of = np.array([trust_outer, trust_outer, trust_inner, trust_inner])
         sigma = np.maximum(p.point_sigma / trust_of[curve_of] * self.mns, p.min_sigma)
         corner_sigma = max(p.point_sigma * self.mns, p.min_sigma)
-        n_points = len(xs)
-        n_measured = n_points + 4
+        n_measured = len(xs) + 4
         prior_a, prior_b, prior_s = self._priors
 
         x_mid = 0.5 * (measured[0, 0] + measured[1, 0])
-        # One linearisation at the measured coordinates (the model is nearly linear over a
-        # frame's motion): the snake points' abscissae, and (last column) the mouth's middle.
+        # The snake points' abscissae, and (last column) the mouth's middle.
         queries = np.concatenate([np.where(inside, snake[..., 0], np.nan), np.full((4, 1), x_mid)], 1)
         select = np.concatenate([inside, np.zeros((4, 1), bool)], 1)
         base, d_base = self.linearised(u0)
@@ -644,7 +703,6 @@ class LipFeedback:
             else:
                 linear_points[i] = (x_mid, at[CURVE_OF[name], -1])
                 linear_jac[i, 1] = point_jac[name][0]
-        # Rows in the unknown du = u - u0: points, corners, priors.
         a = np.vstack([jac / sigma[:, None], np.eye(8)[:4] / corner_sigma, prior_a / prior_s[:, None]])
         b = np.concatenate(
             [
@@ -653,8 +711,6 @@ class LipFeedback:
                 (prior_b - prior_a @ u0) / prior_s,
             ]
         )
-
-        rows = _LeastSquares(a, b, n_measured)
         # Each control point is checked against the model fitted without it: without its
         # own rows (the middle of its curve; a corner and the curve ends next to it), so
         # that the rest of the mouth and the priors say where it should be.
@@ -669,100 +725,88 @@ class LipFeedback:
         groups["inner"] = groups["inner_upper"] | groups["inner_lower"]
         # A model less sure of this speaker judges more leniently and reaches less far.
         threshold = p.threshold * (2.0 - self.confidence)
-        reach = p.max_correction * self.confidence * self.mns
         limits = {}
         for name in POINT_NAMES:
             if name.startswith("corner"):
                 limits[name] = threshold * (0.5 + min(trust_outer, trust_inner))
             else:
                 limits[name] = threshold * (0.5 + (trust_outer if name.startswith("outer") else trust_inner))
+        return _FitRows(
+            rows=_LeastSquares(a, b, n_measured),
+            n_rows=len(b),
+            groups=groups,
+            u0=u0,
+            measured=measured,
+            x_mid=x_mid,
+            point_jac=point_jac,
+            linear_points=linear_points,
+            linear_jac=linear_jac,
+            limits=limits,
+            reach=p.max_correction * self.confidence * self.mns,
+            tolerance=0.05 * self.mns,
+        )
 
-        def plausible(steps: np.ndarray) -> np.ndarray:
-            """Per step (H, 8): lips in their order (outer upper above inner upper, and so
-            on) and no coordinate moved more than max_correction from what was tracked."""
-            u = u0 + steps
-            tol = 0.05 * self.mns
-            ordered = (u[:, 4] <= u[:, 6] + tol) & (u[:, 6] <= u[:, 7] + tol) & (u[:, 7] <= u[:, 5] + tol)
-            return ordered & (np.abs(steps).max(axis=1) <= reach)
-
-        # 1. Which points are out: the fewest whose removal makes the rest agree with the
-        #    model (a chi-square test of each hypothesis, exclusion_cost per point left
-        #    out), over no point, every point, every pair but the two corners, and the
-        #    whole inner contour (its halves fail together when the inner snake misses).
-        #    When the whole frame fits within one exclusion_cost, no hypothesis can win.
+    def _first_out(self, fit: _FitRows, forced: tuple[str, ...]) -> list[str]:
+        """Which points are out at first: the fewest whose removal makes the rest agree with
+        the model (a chi-square test of each hypothesis, exclusion_cost per point left out),
+        over no point, every point, every pair but the two corners, and the whole inner
+        contour (its halves fail together when the inner snake misses). When the whole
+        frame fits within one exclusion_cost, no hypothesis can win. ``forced``: these."""
+        p, rows = self.params, fit.rows
         hypotheses, incidence = self._hypotheses
-        everything = np.ones((1, len(b)))
+        everything = np.ones((1, fit.n_rows))
         step, _ = rows.solve(everything)
         chosen: tuple[str, ...] = tuple(forced)
-        if forced:
-            pass
-        elif rows.misfit(step, everything, p.row_cap)[0] >= p.exclusion_cost or not plausible(step)[0]:
-            group_rows = np.array([groups[n] for n in GROUPS], float)
+        if not forced and (
+            rows.misfit(step, everything, p.row_cap)[0] >= p.exclusion_cost or not fit.plausible(step)[0]
+        ):
+            group_rows = np.array([fit.groups[n] for n in GROUPS], float)
             keep = (incidence @ group_rows == 0).astype(float)
             steps, _ = rows.solve(keep)
             cost = rows.misfit(steps, keep, p.row_cap) + p.exclusion_cost * incidence.sum(axis=1)
-            cost[~plausible(steps)] = np.inf
+            cost[~fit.plausible(steps)] = np.inf
             chosen = hypotheses[int(np.argmin(cost))]
-        out = np.zeros(len(b), bool)
+        fit.out = np.zeros(fit.n_rows, bool)
         for n in chosen:
-            out |= groups[n]
-        bad = [m for n in chosen for m in (("inner_upper", "inner_lower") if n == "inner" else (n,))]
+            fit.out |= fit.groups[n]
+        return [m for n in chosen for m in (("inner_upper", "inner_lower") if n == "inner" else (n,))]
 
-        # 2. Then each remaining point against the model fitted without it and without
-        #    the points already out; the worst beyond its limit (and well beyond the
-        #    spread of its prediction) goes out, and so on, at most max_bad in all.
-        distance: dict[str, float] = {}
-        spread: dict[str, float] = {}  # standard deviation of each prediction (MNS)
-        predicted: dict[str, np.ndarray] = {}
-        index = {n: i for i, n in enumerate(POINT_NAMES)}
+    def _one_by_one(self, fit: _FitRows, bad: list[str]) -> tuple[list[str], np.ndarray, dict]:
+        """Then each remaining point against the model fitted without it and without the
+        points already out; the worst beyond its limit (and well beyond the spread of its
+        prediction) goes out, and so on, at most max_bad in all. The points out, the steps
+        of the last fits (the first without any of them) and the model's control points."""
+        p, rows, measured, index = self.params, fit.rows, fit.measured, fit.index
+        distance, spread, predicted = fit.distance, fit.spread, fit.predicted
         while True:
             # With one corner out, the other is only held by the symmetry prior: it is
             # not judged then (the width of the mouth would be the model's guess).
             corner_out = any(n.startswith("corner") for n in bad)
             good = [n for n in POINT_NAMES if n not in bad and not (n.startswith("corner") and corner_out)]
-            keep = np.array([~out] + [~(out | groups[n]) for n in good], float)
+            keep = np.array([~fit.out] + [~(fit.out | fit.groups[n]) for n in good], float)
             steps, normal = rows.solve(keep)
             # Linear predictions, to judge (the exact curves come at the end).
-            model = linear_points + np.einsum("pcu,bu->bpc", linear_jac, steps)  # (1 + len(good), 6, 2)
+            model = fit.linear_points + np.einsum("pcu,bu->bpc", fit.linear_jac, steps)  # (1 + good, 6, 2)
             points = dict(zip(POINT_NAMES, model[0], strict=True))
             cov = np.linalg.inv(normal)
             for i, n in enumerate(good):
                 predicted[n] = model[1 + i, index[n]]
                 distance[n] = _distance(n, measured[index[n]], predicted[n]) / self.mns
-                spread[n] = _spread(cov[1 + i], point_jac[n]) / self.mns
+                spread[n] = _spread(cov[1 + i], fit.point_jac[n]) / self.mns
             judged = [n for n in good if n in self.checked and distance[n] > p.significance * spread[n]]
-            worst = max(judged, key=lambda n: distance[n] / limits[n]) if judged else None
-            if worst is None or distance[worst] <= limits[worst] or len(bad) >= p.max_bad:
+            worst = max(judged, key=lambda n: distance[n] / fit.limits[n]) if judged else None
+            if worst is None or distance[worst] <= fit.limits[worst] or len(bad) >= p.max_bad:
                 break
-            if not plausible(steps[1 + good.index(worst)][None])[0]:
+            if not fit.plausible(steps[1 + good.index(worst)][None])[0]:
                 break  # the model without it is no mouth: it cannot judge this point
             bad.append(worst)
-            out |= groups[worst]
+            fit.out |= fit.groups[worst]
         for n in POINT_NAMES:  # the points out are predicted by the model fitted without them all
             if n not in good:
                 predicted[n] = points[n]
                 distance[n] = _distance(n, measured[index[n]], points[n]) / self.mns
-                spread[n] = _spread(cov[0], point_jac[n]) / self.mns
-        # A point is bad when it is out, far enough from the model to matter and well
-        # beyond the spread of the prediction, and the model without the points out is
-        # still a mouth.
-        if not plausible(steps[:1])[0] and not forced:
-            bad = []
-        bad = [
-            n
-            for n in bad
-            if n in forced or (distance[n] > limits[n] and distance[n] > p.significance * spread[n])
-        ]
-        if bad:
-            # Where the model puts the bad points: its curves evaluated exactly (the fit may
-            # have crossed a key's switch from one side to the other), and judged again.
-            exact = _model_points(self.curves((u0 + steps[0])[None]), x_mid)[0]
-            points = dict(zip(POINT_NAMES, exact, strict=True))
-            for n in bad:
-                predicted[n] = points[n]
-                distance[n] = _distance(n, measured[index[n]], points[n]) / self.mns
-            bad = [n for n in bad if n in forced or distance[n] > limits[n]]
-        return ModelFit(u0 + steps[0], trust, points, predicted, measured, distance, limits, bad)
+                spread[n] = _spread(cov[0], fit.point_jac[n]) / self.mns
+        return bad, steps, points
 
     def recheck(self, image: np.ndarray, result: FrameResult, names: list[str]) -> list[PointCheck]:
         """Re-process ``names`` in ``result`` (a receiver's ROI request): re-segmented in a
@@ -1315,6 +1359,40 @@ class _LeastSquares:
         r2 = (x @ self.a.T - self.b) ** 2 * keep
         m = self.n_measured
         return np.minimum(r2[:, :m], cap**2).sum(axis=1) + r2[:, m:].sum(axis=1)
+
+
+@dataclass
+class _FitRows:
+    """One frame's least-squares problem for LipFeedback.fit and what its stages find."""
+
+    rows: _LeastSquares
+    n_rows: int
+    groups: dict[str, np.ndarray]  # point (or "inner") -> its rows
+    u0: np.ndarray  # the measured coordinates (U)
+    measured: np.ndarray  # (6, 2) the tracked points, POINT_NAMES order
+    x_mid: float
+    point_jac: dict[str, np.ndarray]  # how each model point moves with du
+    linear_points: np.ndarray  # (6, 2) the model's points at u0 ...
+    linear_jac: np.ndarray  # (6, 2, 8) ... and how they move with du
+    limits: dict[str, float]  # beyond this a point is bad, MNS
+    reach: float  # the most a coordinate may be corrected, pixels
+    tolerance: float  # the lips' order holds to this, pixels
+    out: np.ndarray | None = None  # the rows left out
+    distance: dict[str, float] = field(default_factory=dict)  # tracked to predicted, MNS
+    spread: dict[str, float] = field(default_factory=dict)  # of each prediction, MNS
+    predicted: dict[str, np.ndarray] = field(default_factory=dict)
+    index: dict[str, int] = field(default_factory=lambda: {n: i for i, n in enumerate(POINT_NAMES)})
+
+    def plausible(self, steps: np.ndarray) -> np.ndarray:
+        """Per step (H, 8): lips in their order (outer upper above inner upper, and so on)
+        and no coordinate moved more than the reach from what was tracked."""
+        u, tol = self.u0 + steps, self.tolerance
+        outer_up, inner_up = u[:, U.OUTER_UPPER], u[:, U.INNER_UPPER]
+        inner_low, outer_low = u[:, U.INNER_LOWER], u[:, U.OUTER_LOWER]
+        ordered = (
+            (outer_up <= inner_up + tol) & (inner_up <= inner_low + tol) & (inner_low <= outer_low + tol)
+        )
+        return ordered & (np.abs(steps).max(axis=1) <= self.reach)
 
 
 def _spread(cov: np.ndarray, jac: np.ndarray) -> float:
