@@ -7,7 +7,10 @@ would deliver it). Latency is from a frame's capture (before tracking) to its ar
 the receiver; the first frames wait for the neutral calibration (the loop holds them) and
 are reported apart. Tracking cost per frame (tracker + feedback loop + FAPs + sending) is
 measured without pacing, one core. Targets: under 2 kbit/s, under one frame period
-(40 ms at 25 fps), and keeping up with a 30 fps camera with headroom. Writes out/bench/live.md.
+(40 ms at 25 fps), and keeping up with a 30 fps camera with headroom. Then the receiver under
+hostile packets, each attack in a fresh process: its peak memory over an idle receiver's and
+the files it would write (target: at most 64 MB over the take's own size). Writes
+out/bench/live.md.
 """
 
 from __future__ import annotations
@@ -37,6 +40,68 @@ def session(video: Path, realtime: bool):
     stats = send(open_footage(video), ("127.0.0.1", receiver.port), realtime=realtime)
     thread.join(timeout=10)
     return stats, receiver
+
+
+#: One attack on a receiver in this process; prints its peak memory growth (kB) and the
+#: .fap bytes its takes would write.
+HOSTILE = """
+import resource, socket, sys, tempfile, time
+from pathlib import Path
+import numpy as np
+from liptrack.app.live import Receiver, encode_fap, encode_hello, write_takes
+attack = sys.argv[1]
+receiver = Receiver(check=False)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+now = int(time.time() * 1e6)
+rng = np.random.default_rng(0)
+if attack == "jumps":  # frame numbers jumping by 2047 a packet after a HELLO
+    packets = [encode_hello(9, 25.0, now)] + [encode_fap(9, (2047 * i) & 0xFFF, 0.0, {}) for i in range(1000)]
+elif attack == "random frames":  # 100,000 random frame numbers
+    packets = [encode_hello(9, 25.0, now)]
+    packets += [encode_fap(9, int(f), 0.0, {3: 100.0}) for f in rng.integers(0, 4096, 100_000)]
+elif attack == "hellos":  # 20,000 HELLOs of new sessions
+    packets = [encode_hello(1000 + i, 25.0, now) for i in range(20_000)]
+else:  # a HELLO starting the clock at 0
+    packets = [encode_hello(9, 25.0, 0)] + [encode_fap(9, i, 0.0, {3: 1.0}) for i in range(1000)]
+for k, packet in enumerate(packets):
+    sock.sendto(packet, ("127.0.0.1", receiver.port))
+    if k % 50 == 0:
+        receiver.poll()
+for _ in range(20):
+    receiver.poll()
+    time.sleep(0.01)
+grown = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+with tempfile.TemporaryDirectory() as folder:
+    written = write_takes(receiver, fap=Path(folder) / "take.fap")
+    size = sum(Path(p).stat().st_size for p in written)
+print("HOSTILE", len(packets), sum(receiver.dropped.values()), len(receiver.takes), grown, len(written), size)
+"""
+ATTACKS = ("jumps", "random frames", "hellos", "clock at 0")
+
+
+def hostile() -> list[str]:
+    import subprocess
+
+    lines = [
+        "",
+        "## The receiver under hostile packets",
+        "",
+        "| attack | packets | dropped | takes | peak memory growth | files, bytes |",
+        "|---|---|---|---|---|---|",
+    ]
+    for attack in ATTACKS:
+        out = subprocess.run(
+            [sys.executable, "-c", HOSTILE, attack], capture_output=True, text=True, check=True
+        )
+        fields = next(line for line in out.stdout.splitlines() if line.startswith("HOSTILE")).split()[1:]
+        packets, dropped, takes, grown_kb, files, size = map(int, fields)
+        lines.append(
+            f"| {attack} | {packets:,} | {dropped:,} | {takes} | {grown_kb / 1024:.1f} MB "
+            f"| {files}, {size:,} |"
+        )
+    lines += ["", "Target: at most 64 MB over the take's own size, whatever the packets."]
+    return lines
 
 
 def main() -> int:
@@ -85,6 +150,7 @@ def main() -> int:
         "a 30 fps camera needs under 33 ms a frame on one core.",
         'The "with HELLO" column counts every byte the sender sent, ROI answers included.',
     ]
+    lines += hostile()
     report = "\n".join(lines) + "\n"
     (out / "live.md").write_text(report)
     print(report)
