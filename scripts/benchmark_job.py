@@ -6,8 +6,9 @@
 Measured side by side in one run, each command in a fresh process (its wall time, the median
 of --repeat runs):
 
-* ``liptrack track`` on a webcam-sized clip (ggress, 640x480, 140 frames) and on the longest
-  dev clip (yiranran, 1280x720, 607 frames), loop on, against the peer the dev references
+* ``liptrack track`` on a webcam-sized clip (ggress, 640x480, 140 frames), the same looped
+  forth and back to 587 frames (the length of the issue's webcam clip), and the longest dev
+  clip (yiranran, 1280x720, 607 frames), loop on, against the peer the dev references
   come from: dlib's HOG face detector and 68-point predictor on every frame, as its examples
   run it (upsampled once) and without upsampling; the whole process too (imports, models,
   decoding). Target: 15 times faster. The peer needs ``pip install '.[peer]'``.
@@ -118,10 +119,35 @@ def liptrack(*args) -> list[str]:
     return [sys.executable, "-m", "liptrack", *map(str, args)]
 
 
+#: The issue's webcam clip is 587 frames of 512x480; the webcam-sized dev clip looped forth
+#: and back to that length stands in for it (real footage, continuous motion).
+LOOPED_FRAMES = 587
+
+
+def looped(clip: Path, out: Path, frames: int = LOOPED_FRAMES) -> Path:
+    """``clip`` played forth and back until it is ``frames`` long, as an mp4 in ``out``."""
+    import cv2
+
+    video = cv2.VideoCapture(str(clip))
+    images = []
+    while True:
+        ok, image = video.read()
+        if not ok:
+            break
+        images.append(image)
+    order = list(range(len(images))) + list(range(len(images) - 2, 0, -1))
+    path = out / f"{clip.stem}_looped{frames}.mp4"
+    h, w = images[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, (w, h))
+    for k in range(frames):
+        writer.write(images[order[k % len(order)]])
+    writer.release()
+    return path
+
+
 def tracks(dev: Path, tmp: Path, repeat: int, peer: bool) -> list[dict]:
     rows = []
-    for clip in (WEBCAM, LONG):
-        path = dev / clip
+    for path in (dev / WEBCAM, looped(dev / WEBCAM, tmp), dev / LONG):
         ours = wall(liptrack("track", path, "-o", tmp / "t.json", "-q"), repeat)
         frames = len(json.loads((tmp / "t.json").read_text())["frames"])
         row = {"clip": path.name, "frames": frames, "liptrack_s": ours}
