@@ -182,6 +182,8 @@ def up_to_date(job: TakeJob, extra_inputs: Iterable[str | os.PathLike | None] = 
 class _Channel:
     """How a worker reports a take's progress and learns that the batch was stopped."""
 
+    poll_s = POLL_S  # at most this often
+
     def report(self, take: str, done: int, total: int) -> None: ...
 
     def stopped(self) -> bool:
@@ -206,6 +208,9 @@ class ClusterChannel(_Channel):
     """A Dask cluster's: a named queue and event on the scheduler (picklable by name)."""
 
     name: str
+    #: A cluster's reports and stop checks are round trips to its scheduler, each holding
+    #: the take up: once a second.
+    poll_s = 1.0
 
     def _objects(self):
         from distributed import Event, Queue
@@ -235,6 +240,24 @@ def _init_pool_worker(queue, stop) -> None:
     _pool_channel = _PoolChannel(queue, stop)
 
 
+def _heap_for_frames() -> None:
+    """Undo, for a take, the allocator setting Dask's nanny starts its workers with
+    (MALLOC_TRIM_THRESHOLD_=65536, to hand memory back to the system): it also stops glibc
+    from raising its thresholds, so every frame's arrays are mapped and unmapped afresh,
+    a sixth slower. Frame-sized blocks come from the heap again (glibc's own upper values)."""
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:  # not glibc
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3
+    libc.mallopt(m_mmap_threshold, 32 * 1024 * 1024)
+    libc.mallopt(m_trim_threshold, 64 * 1024 * 1024)
+
+
 def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
     """Run one take (in a worker): its outputs staged, then moved into place when it has
     finished; any failure is the take's result, never the batch's end."""
@@ -244,6 +267,7 @@ def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
     from .session import track_footage
 
     channel = channel or _pool_channel
+    _heap_for_frames()
     start = time.perf_counter()
     result = TakeResult(job.take.name, str(job.take.source), "failed")
     out_dir = job.outputs[0].parent
@@ -252,17 +276,18 @@ def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
 
     def stopped() -> bool:
         now = time.monotonic()
-        if now - last[0] >= POLL_S:
+        if now - last[0] >= channel.poll_s:
             last[0], last[1] = now, channel.stopped()
         return last[1]
 
     try:
         footage = open_footage(job.take.source, fps=job.fps)
-        done = [0]
+        done, reported = [0], [0.0]
 
         def on_frame(_result) -> None:
             done[0] += 1
-            if time.monotonic() - last[0] >= POLL_S or done[0] == footage.frame_count:
+            if time.monotonic() - reported[0] >= channel.poll_s or done[0] == footage.frame_count:
+                reported[0] = time.monotonic()
                 channel.report(job.take.name, done[0], footage.frame_count)
 
         staging.mkdir(parents=True)
