@@ -377,6 +377,40 @@ def test_the_track_goes_to_standard_output_with_a_dash(workdir):
     assert _snapshot(workdir) == before
 
 
+def test_the_faps_and_a_recalibrated_track_go_to_standard_output_with_a_dash(workdir, tmp_path_factory):
+    """`--fap -` (track, calibrate) and `calibrate -o -` write on standard output and no
+    file; two outputs cannot both be standard output."""
+    import subprocess
+    import sys
+
+    from liptrack.io.fapfile import read_fap
+
+    tmp_path = tmp_path_factory.mktemp("elsewhere")  # not the working folder
+
+    def run(*args):
+        command = [sys.executable, "-m", "liptrack", *args]
+        return subprocess.run(command, cwd=workdir, capture_output=True, timeout=300)
+
+    done = run("track", "in.mp4", "-o", "t.json", "--fap", "-", "-q", "--no-feedback")
+    assert done.returncode == 0, done.stderr
+    (tmp_path / "out.fap").write_bytes(done.stdout)
+    assert read_fap(tmp_path / "out.fap").frame_count == 120
+    assert not list(workdir.glob("*.fap")) and not (workdir / "-").exists()
+    before = _snapshot(workdir)
+    done = run("calibrate", "t.json", "--calibration", "0:5", "-o", "-")
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["calibration"]["frames"] == [0, 5]
+    done = run("calibrate", "t.json", "--fap", "-", "-o", str(tmp_path / "re.json"))
+    assert done.returncode == 0 and done.stdout.startswith(b"2.1 ")
+    for args in (
+        ("track", "in.mp4", "-o", "-", "--fap", "-"),
+        ("calibrate", "t.json", "-o", "-", "--fap", "-"),
+    ):
+        done = run(*args)
+        assert done.returncode == 2 and b"cannot both be standard output" in done.stderr
+    assert _snapshot(workdir) == before  # the track not recalibrated in place, no file beside it
+
+
 def test_an_overlay_on_a_full_disk_is_no_silent_success(workdir, tmp_path_factory, capsys):
     """OpenCV's video writer says nothing when the disk fills; the run reads the file back
     and exits 1 naming it, leaving no file there. (Needs a small tmpfs: root.)"""

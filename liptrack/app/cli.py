@@ -18,7 +18,7 @@ from ..analysis.face import clip_box
 from ..analysis.tracker import TrackerParams
 from ..atomic import check_outputs, check_writable
 from ..errors import LiptrackError
-from ..io.fapfile import fap_stream, write_fap
+from ..io.fapfile import fap_stream, fap_text, write_fap
 from ..io.footage import open_footage, sample_clip
 from ..io.trackfile import dumps, read_track, write_track
 from ..loop.feedback import FeedbackParams
@@ -215,22 +215,28 @@ def cmd_track(args) -> int:
     args.input = args.input[0]
     footage = open_footage(args.input, fps=_fps(args.fps))
     face = _face_box(args.face, footage.path, footage.width, footage.height) if args.face else None
+    _one_stdout(("-o", args.output), ("--fap", args.fap))
     to_stdout = args.output == "-"  # the track on standard output, for a pipe
+    fap_stdout = args.fap == "-"
     out = None if to_stdout else Path(args.output) if args.output else Path(footage.path.stem + ".track.json")
     outputs = TrackOutputs(
         json=out,
         overlay=Path(args.overlay) if args.overlay else None,
         debug=Path(args.debug) if args.debug else None,
         sheet=Path(args.debug) / "stages.png" if args.debug else None,
-        fap=Path(args.fap) if args.fap else None,
+        fap=Path(args.fap) if args.fap and not fap_stdout else None,
     )
     run = track_footage(footage, _options(args, face, stills=args.stills), outputs, progress=not args.quiet)
     if to_stdout:
         sys.stdout.buffer.write(dumps(run.document) + b"\n")
         sys.stdout.flush()
+    if fap_stdout and "calibration" in run.document:
+        sys.stdout.write(fap_text(fap_stream(run.document, footage.path.stem)))
+        sys.stdout.flush()
     print(_summary(run, out), file=sys.stderr)
     if args.fap and "calibration" not in run.document and not run.cancelled:
-        print(f"liptrack: {args.fap} not written: {run.warning or 'no FAPs'}", file=sys.stderr)
+        where = "standard output" if args.fap == "-" else args.fap
+        print(f"liptrack: {where} not written: {run.warning or 'no FAPs'}", file=sys.stderr)
         return EXIT_INPUT
     if args.overlay and not Path(args.overlay).exists() and not run.cancelled:
         print(f"liptrack: {run.warning or args.overlay + ': not written'}", file=sys.stderr)
@@ -240,21 +246,40 @@ def cmd_track(args) -> int:
     return 0
 
 
+def _one_stdout(*outputs: tuple[str, str | None]) -> None:
+    """At most one output may be standard output (``-``)."""
+    named = [option for option, value in outputs if value == "-"]
+    if len(named) > 1:
+        raise UsageError(f"{' and '.join(named)} cannot both be standard output (-)")
+
+
 def cmd_calibrate(args) -> int:
     """Recompute the calibration and FAPs of an existing track from a chosen frame range."""
+    _one_stdout(("-o", args.output), ("--fap", args.fap))
     document = read_track(args.track)
     animation = _animation(args)
+    to_stdout, fap_stdout = args.output == "-", args.fap == "-"
     out = Path(args.output) if args.output else Path(args.track)  # in place by default
+    fap = None if fap_stdout else args.fap
     table = mapping_source(animation.mapping)
-    check_outputs([args.fap], [args.track, out, table])
-    check_outputs([out], [table])
-    check_writable(out)
-    if args.fap:
-        check_writable(args.fap)
+    check_outputs([fap], [args.track, None if to_stdout else out, table])
+    if not to_stdout:
+        check_outputs([out], [table])
+        check_writable(out)
+    if fap:
+        check_writable(fap)
     recalibrate(document, animation)
-    if args.fap:
-        write_fap(args.fap, fap_stream(document, Path(document.get("source", "liptrack")).stem))
-    write_track(out, document)
+    stream = fap_stream(document, Path(document.get("source", "liptrack")).stem)
+    if fap:
+        write_fap(fap, stream)
+    elif fap_stdout:
+        sys.stdout.write(fap_text(stream))
+    if to_stdout:
+        sys.stdout.buffer.write(dumps(document) + b"\n")
+        out = "standard output"
+    else:
+        write_track(out, document)
+    sys.stdout.flush()
     cal = document["calibration"]
     print(
         f"{args.track}: calibrated on frames {cal['frames'][0]}-{cal['frames'][1]}, "
@@ -500,7 +525,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--stills", action="store_true", help="the images are unrelated photos: no tracking between them"
     )
-    t.add_argument("--fap", metavar="OUT.fap", help="write the FAP stream as an MPEG-4 .fap file")
+    t.add_argument(
+        "--fap", metavar="OUT.fap", help="write the FAP stream as an MPEG-4 .fap file (- for standard output)"
+    )
     _animation_options(t)
     _feedback_options(t)
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -508,8 +535,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=cmd_track)
     c = sub.add_parser("calibrate", help="recompute the neutral and the FAPs of a track from chosen frames")
     c.add_argument("track", help="a liptrack.track/1 JSON file")
-    c.add_argument("-o", "--output", help="where to write the updated track (default: in place)")
-    c.add_argument("--fap", metavar="OUT.fap", help="also write the FAP stream as a .fap file")
+    c.add_argument(
+        "-o", "--output", help="where to write the updated track (default: in place; - for standard output)"
+    )
+    c.add_argument(
+        "--fap", metavar="OUT.fap", help="also write the FAP stream as a .fap file (- for standard output)"
+    )
     _animation_options(c)
     c.set_defaults(func=cmd_calibrate)
     b = sub.add_parser("bake", help="track a video and write the animated rig: USD, glTF, .fap, JSON, CSV")

@@ -65,6 +65,14 @@ def fap_name(name: str) -> str:
 
 def write_fap(path: str | os.PathLike, stream: FapStream) -> None:
     """Write ``stream`` atomically as an ASCII FAP 2.1 file."""
+    text = fap_text(stream, str(path))
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as out:
+        out.write(text)
+
+
+def fap_text(stream: FapStream, where: str = "FAP stream") -> str:
+    """``stream`` as the text of an ASCII FAP 2.1 file (``where`` names it in errors)."""
+    path = where
     values = np.asarray(stream.values)
     if values.ndim != 2 or values.shape[1] != FAP_COUNT:
         raise FapFileError(f"{path}: FAP values must be (frames, {FAP_COUNT}), got {values.shape}")
@@ -80,8 +88,7 @@ def write_fap(path: str | os.PathLike, stream: FapStream) -> None:
     for f, row in enumerate(ints):
         lines.append(mask_line)
         lines.append(" ".join([str(f), *map(str, row[columns].tolist())]))
-    with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as out:
-        out.write("\n".join(lines) + "\n")
+    return "\n".join(lines) + "\n"
 
 
 def _tokens_lines(path: Path):
