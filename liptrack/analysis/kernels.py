@@ -3,11 +3,11 @@ for a few frames.
 
 Compiled, these loops run the chain at about 2 ms a frame; but a process pays about 0.8 s
 to import numba and load them from its cache (about 10 s to compile them after installing),
-which is most of the wall time of a photo or a short clip. Interpreted, the same functions
-cost a few milliseconds more a frame and nothing to start. So a loop is declared with
-``@kernel`` (it stays a plain function), and ``compile_kernels()`` swaps every declared
-loop in its module for its numba version, once per process, when the work is long enough
-to repay it (``worth_compiling``). Both give the same numbers: the functions use only
+which is most of the wall time of a photo. Interpreted, the same functions cost nothing to
+start but 50-300 ms more a frame (the per-pixel loops: the M filter, the Lloyd steps). So
+a loop is declared with ``@kernel`` (it stays a plain function), and ``compile_kernels()``
+swaps every declared loop in its module for its numba version, once per process, when the
+work is long enough to repay it (``worth_compiling``). Both give the same numbers: the functions use only
 what numba and Python compute alike (checked by the tests on real footage).
 """
 
@@ -18,7 +18,8 @@ import threading
 from collections.abc import Callable
 
 #: Below this many frames a job runs its loops interpreted: about 0.8 s of numba's start
-#: against a few milliseconds a frame more (measured in scripts/benchmark_job.py).
+#: against 50-300 ms a frame more (measured on the dev photos and clips: a photo 0.32 s
+#: interpreted against 0.08 s compiled plus the start; GRID 56 ms a frame more).
 COMPILE_FROM_FRAMES = 3
 
 _declared: list[Callable] = []  # in declaration order: a helper before the loops calling it

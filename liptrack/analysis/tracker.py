@@ -223,13 +223,13 @@ class _StageClock:
     def __init__(self, timings: dict):
         self.timings = timings
         self.start = _time.perf_counter()
-        self.detection = timings.get("detection", 0.0)
+        self.detection = timings.get("detection", 0.0)  # at the last lap
 
     def lap(self, stage: str) -> None:
-        now = _time.perf_counter()
-        detected = self.timings.get("detection", 0.0) - self.detection
-        self.timings[stage] = self.timings.get(stage, 0.0) + (now - self.start) * 1e3 - detected
-        self.start, self.detection = now, self.detection + detected
+        now, detection = _time.perf_counter(), self.timings.get("detection", 0.0)
+        spent = (now - self.start) * 1e3 - (detection - self.detection)
+        self.timings[stage] = self.timings.get(stage, 0.0) + spent
+        self.start, self.detection = now, detection
 
 
 @dataclass

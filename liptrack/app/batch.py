@@ -29,9 +29,9 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ..atomic import OutputError, atomic_path, check_outputs
+from ..atomic import atomic_path, check_outputs
 from ..errors import LiptrackError
-from ..io.footage import IMAGE_SUFFIXES, VIDEO_SUFFIXES, FootageError
+from ..io.footage import IMAGE_SUFFIXES, VIDEO_SUFFIXES
 
 #: Take lists: a text file, one path per line (relative to the list's folder; # comments).
 LIST_SUFFIXES = {".txt", ".list"}
@@ -264,7 +264,7 @@ def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
     from ..io.footage import open_footage
     from ..names import TRACKED
     from .bake import bake
-    from .session import track_footage
+    from .session import TrackOutputs, track_footage
 
     channel = channel or _pool_channel
     _heap_for_frames()
@@ -301,8 +301,6 @@ def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
             run = bake(footage, staged, cancel=stopped, on_frame=on_frame, **options)
             track, written = run.track, run.written
         else:
-            from .session import TrackOutputs
-
             track = track_footage(
                 footage, options["options"], TrackOutputs(json=staged[0]), cancel=stopped, on_frame=on_frame
             )
@@ -325,7 +323,7 @@ def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
             result.message = track.warning or ""
     except KeyboardInterrupt:
         result.status, result.message = "cancelled", "stopped; nothing kept"
-    except (FootageError, OutputError, ValueError, OSError) as exc:
+    except (LiptrackError, OSError) as exc:  # the take's own problem, in its one line
         result.message = str(exc)
     except Exception as exc:  # a bug: this take fails, the batch goes on
         result.message = f"internal error: {type(exc).__name__}: {exc}"

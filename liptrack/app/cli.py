@@ -150,29 +150,37 @@ def _suffix(text: str, option: str, kinds=None) -> str:
     return text
 
 
+#: What a batch offers instead of an option that names one take's file.
+_BATCH_INSTEAD = {
+    "-o": "--out-dir (each take's TAKE.track.json)",
+    "--face": "one command per take (faces differ between takes)",
+    "*": "liptrack bake --out-dir DIR --out .json --out .fap --overlay .mp4",
+}
+
+
 def _run_batch(args, command: str, suffixes: list[str], options: dict, refused: dict) -> int:
     """Run a batch of takes and print its summary table (exit 1 when a take failed)."""
-    from .batch import TakeJob, find_takes, run_batch, summary_table
+    from .batch import TakeJob, find_takes, run_batch, summary_table, take_outputs
 
     for option, value in refused.items():
         if value:
-            raise UsageError(f"{option} names one take's file; in a batch use {refused_hint(option)}")
+            instead = _BATCH_INSTEAD.get(option, _BATCH_INSTEAD["*"])
+            raise UsageError(f"{option} names one take's file; in a batch use {instead}")
     out_dir = Path(args.out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise UsageError(f"--out-dir {out_dir}: is a file, not a folder")
-    takes = find_takes(args.input)
+    # An overlay or preview per take: TAKE.overlay.mp4, TAKE.preview.png.
+    pictures = {
+        key: f".{key}{_suffix(suffix, '--' + key)}"
+        for key in ("overlay", "preview")
+        if (suffix := getattr(args, key, None))
+    }
+    fps = _fps(args.fps)
     jobs = []
-    for take in takes:
-        outputs = [out_dir / f"{take.name}{s}" for s in suffixes]
-        take_options = dict(options)
-        for key, suffix in (
-            ("overlay", getattr(args, "overlay", None)),
-            ("preview", getattr(args, "preview", None)),
-        ):
-            if suffix:
-                take_options[key] = out_dir / f"{take.name}.{key}{_suffix(suffix, '--' + key)}"
-                outputs.append(take_options[key])
-        jobs.append(TakeJob(take, command, outputs, take_options, fps=_fps(args.fps)))
+    for take in find_takes(args.input):
+        take_options = {**options, **{key: out_dir / f"{take.name}{s}" for key, s in pictures.items()}}
+        outputs = take_outputs(take, out_dir, [*suffixes, *pictures.values()])
+        jobs.append(TakeJob(take, command, outputs, take_options, fps=fps))
     extra = [getattr(args, "rig", None), mapping_source(options["options"].animation.mapping)]
     run = run_batch(
         jobs,
@@ -192,13 +200,6 @@ def _run_batch(args, command: str, suffixes: list[str], options: dict, refused: 
         )
         return EXIT_CANCELLED
     return EXIT_INPUT if run.failed else 0
-
-
-def refused_hint(option: str) -> str:
-    return {
-        "-o": "--out-dir (each take's TAKE.track.json)",
-        "--face": "one command per take (faces differ between takes)",
-    }.get(option, "liptrack bake --out-dir DIR --out .json --out .fap --overlay .mp4")
 
 
 def cmd_track(args) -> int:

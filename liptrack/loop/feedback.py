@@ -637,7 +637,7 @@ class LipFeedback:
             points = dict(zip(POINT_NAMES, exact, strict=True))
             for n in bad:
                 fit.predicted[n] = points[n]
-                distance[n] = _distance(n, measured[fit.index[n]], points[n]) / self.mns
+                distance[n] = _distance(n, measured[_POINT_INDEX[n]], points[n]) / self.mns
             bad = [n for n in bad if n in forced or distance[n] > limits[n]]
         return ModelFit(u0 + steps[0], trust, points, fit.predicted, measured, distance, limits, bad)
 
@@ -776,7 +776,7 @@ class LipFeedback:
         points already out; the worst beyond its limit (and well beyond the spread of its
         prediction) goes out, and so on, at most max_bad in all. The points out, the steps
         of the last fits (the first without any of them) and the model's control points."""
-        p, rows, measured, index = self.params, fit.rows, fit.measured, fit.index
+        p, rows, measured, index = self.params, fit.rows, fit.measured, _POINT_INDEX
         distance, spread, predicted = fit.distance, fit.spread, fit.predicted
         while True:
             # With one corner out, the other is only held by the symmetry prior: it is
@@ -1361,6 +1361,10 @@ class _LeastSquares:
         return np.minimum(r2[:, :m], cap**2).sum(axis=1) + r2[:, m:].sum(axis=1)
 
 
+#: Each control point's row in the (6, 2) arrays (POINT_NAMES order).
+_POINT_INDEX = {n: i for i, n in enumerate(POINT_NAMES)}
+
+
 @dataclass
 class _FitRows:
     """One frame's least-squares problem for LipFeedback.fit and what its stages find."""
@@ -1381,7 +1385,6 @@ class _FitRows:
     distance: dict[str, float] = field(default_factory=dict)  # tracked to predicted, MNS
     spread: dict[str, float] = field(default_factory=dict)  # of each prediction, MNS
     predicted: dict[str, np.ndarray] = field(default_factory=dict)
-    index: dict[str, int] = field(default_factory=lambda: {n: i for i, n in enumerate(POINT_NAMES)})
 
     def plausible(self, steps: np.ndarray) -> np.ndarray:
         """Per step (H, 8): lips in their order (outer upper above inner upper, and so on)
