@@ -47,6 +47,7 @@ def ensure_addon():
     import bpy
 
     if not hasattr(bpy.types.Scene, "liptrack"):
+        # Blender's own Python (blender -b -P) has neither the core nor the extension installed.
         for path in (ROOT, ROOT / "addon"):
             if str(path) not in sys.path:
                 sys.path.insert(0, str(path))

@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BAKE_1000 = r"""
 import json, sys, time
 import numpy as np
-sys.path[:0] = [sys.argv[1], sys.argv[1] + "/addon"]
+sys.path.insert(0, sys.argv[1] + "/addon")  # the extension, which is not installed
 import bpy
 bpy.ops.wm.read_factory_settings(use_empty=True)
 import liptrack_blender
@@ -58,7 +58,6 @@ def main() -> int:
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    sys.path.insert(0, str(ROOT))
     from liptrack.io.footage import sample_clip
 
     proc = subprocess.run(

@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 from liptrack.analysis.tracker import Tracker  # noqa: E402
 from liptrack.atomic import atomic_path  # noqa: E402
 from liptrack.bench.metrics import point_errors  # noqa: E402
-from liptrack.bench.synthetic import CONDITIONS, FAILURES, inject_failure  # noqa: E402
+from liptrack.bench.synthetic import CONDITIONS, FAILURES, inject_failure, render  # noqa: E402
 from liptrack.io.footage import open_footage  # noqa: E402
 from liptrack.loop.feedback import FeedbackLoop  # noqa: E402
 from liptrack.names import POINT_NAMES  # noqa: E402
@@ -146,11 +146,8 @@ def main() -> int:
     clips, dev, out = Path(args.clips), Path(args.dev), Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if not (clips / "clean.mp4").exists():
-        sys.path.insert(0, str(ROOT / "scripts"))
-        from render_synthetic import render_clip
-
-        for condition in CONDITIONS.values():
-            render_clip(condition, clips)
+        for name in CONDITIONS:
+            render(name, clips)
     lines = ["# The feedback loop: off against on", ""]
 
     lines += [

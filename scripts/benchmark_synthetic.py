@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 from liptrack.analysis.lux import lux  # noqa: E402
 from liptrack.app.session import track_footage  # noqa: E402
 from liptrack.bench.metrics import compare_tracks, read_pts  # noqa: E402
-from liptrack.bench.synthetic import CONDITIONS  # noqa: E402
+from liptrack.bench.synthetic import CONDITIONS, render  # noqa: E402
 from liptrack.io.footage import open_footage  # noqa: E402
 from liptrack.names import POINT_NAMES  # noqa: E402
 from liptrack.viz.overlay import contact_sheet, mouth_closeup  # noqa: E402
@@ -147,13 +147,10 @@ def main() -> int:
     ]
     pictures = []
     hue_rows = []
-    for name, condition in CONDITIONS.items():
+    for name in CONDITIONS:
         video, truth_path = clips / f"{name}.mp4", clips / f"{name}.truth.json"
         if args.render or not (video.exists() and truth_path.exists()):
-            sys.path.insert(0, str(ROOT / "scripts"))
-            from render_synthetic import render_clip
-
-            render_clip(condition, clips, samples=args.samples)
+            render(name, clips, args.samples)
         run, truth, errors, fap_rms, lost = evaluate(video, truth_path)
         mean, p95 = np.nanmean(errors, axis=0), np.nanpercentile(errors, 95, axis=0)
         beyond = float(np.mean(errors[np.isfinite(errors)] > 10.0))

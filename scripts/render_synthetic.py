@@ -24,12 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from liptrack.atomic import atomic_path  # noqa: E402
-from liptrack.bench.synthetic import (  # noqa: E402
+from liptrack.atomic import atomic_path
+from liptrack.bench.synthetic import (
     CONDITIONS,
     FPS,
     TONES,
@@ -38,7 +34,9 @@ from liptrack.bench.synthetic import (  # noqa: E402
     degrade,
     head_transform,
 )
-from liptrack.model.rig import Rig, load_rig  # noqa: E402
+from liptrack.model.rig import Rig, load_rig
+
+ROOT = Path(__file__).resolve().parents[1]
 
 BACKDROP = (0.08, 0.22, 0.35)  # a blue studio backdrop, as in the GRID corpus
 LAMP_POWER = 6.0  # watts of the lamp switched on halfway through (lamp_switch)

@@ -22,8 +22,6 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from .small import clip
-
 # log(c+1) of every channel level (float32: the precision the rest of the chain uses).
 _LOG1P = np.log1p(np.arange(256, dtype=np.float64)).astype(np.float32)
 
@@ -92,7 +90,7 @@ def local_lambda(luminance: np.ndarray) -> np.ndarray:
         local = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
     else:
         local = cv2.GaussianBlur(luminance, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
-    return clip(LAMBDA_FRACTION * local, LAMBDA_MIN, LAMBDA_MAX)
+    return np.clip(LAMBDA_FRACTION * local, LAMBDA_MIN, LAMBDA_MAX)
 
 
 def lux(

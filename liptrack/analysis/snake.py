@@ -27,7 +27,6 @@ import numpy as np
 
 from ..errors import AnalysisError
 from .kernels import kernel
-from .small import interp
 
 
 @dataclass(frozen=True)
@@ -234,7 +233,7 @@ class Contour:
 
     def at(self, x: float) -> tuple[float, float]:
         """Upper and lower ordinates at abscissa x (linear interpolation)."""
-        return float(interp(x, self.xs, self.upper)), float(interp(x, self.xs, self.lower))
+        return float(np.interp(x, self.xs, self.upper)), float(np.interp(x, self.xs, self.lower))
 
 
 def edge_potentials(hue_dy: np.ndarray, lum_dy: np.ndarray, lum: np.ndarray, params: SnakeParams):
@@ -403,8 +402,8 @@ def initial_inner(
     and moved in from each outer curve by the measured lip thickness, tapering to the corners."""
     cx = 0.5 * (outer.xs[0] + outer.xs[-1])
     xs = cx + (outer.xs - cx) * params.inner_width_scale
-    up_o = interp(xs, outer.xs, outer.upper)
-    lo_o = interp(xs, outer.xs, outer.lower)
+    up_o = np.interp(xs, outer.xs, outer.upper)
+    lo_o = np.interp(xs, outer.xs, outer.lower)
     t = (xs - cx) / max(1e-6, 0.5 * (outer.xs[-1] - outer.xs[0]))
     taper = 1.0 - t**2
     upper = up_o + upper_thickness * taper
@@ -422,8 +421,8 @@ def converge_inner(
     inner: Contour, outer: Contour, maps, centre_y: float, params: SnakeParams
 ) -> tuple[Contour, int]:
     """Converge the inner snake between the outer curves, upper never below lower."""
-    up_o = interp(inner.xs, outer.xs, outer.upper)
-    lo_o = interp(inner.xs, outer.xs, outer.lower)
+    up_o = np.interp(inner.xs, outer.xs, outer.upper)
+    lo_o = np.interp(inner.xs, outer.xs, outer.lower)
     up, lo, it = converge_pair(
         inner.upper, inner.lower, inner.xs, maps[2:], centre_y, params, up_o, lo_o, centre_pull=0.0
     )

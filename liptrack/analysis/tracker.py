@@ -39,7 +39,7 @@ from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, loca
 from .lux import is_colour, lux
 from .motion import GreyWindow, HeadTracker, halvings, rigid_shift, track_points
 from .resample import halve, halvings_below
-from .small import clip, interp, median
+from .small import median
 from .snake import (
     Contour,
     SnakeParams,
@@ -937,8 +937,8 @@ def _between_corners(template: Contour, left, right) -> Contour:
     line = template.upper[0] + t * (template.upper[-1] - template.upper[0])
     new_line = left[1] + t * (right[1] - left[1])
     span = np.linspace(template.xs[0], template.xs[-1], n)
-    upper = new_line + interp(span, template.xs, template.upper) - line
-    lower = new_line + interp(span, template.xs, template.lower) - line
+    upper = new_line + np.interp(span, template.xs, template.upper) - line
+    lower = new_line + np.interp(span, template.xs, template.lower) - line
     upper[0] = lower[0] = left[1]
     upper[-1] = lower[-1] = right[1]
     return Contour(xs, upper, np.maximum(lower, upper))
@@ -1150,8 +1150,8 @@ def _middle_third(
     if c1 < c0:
         return None
     x = np.arange(c0, c1 + 1)
-    top = clip(np.rint(interp(x, xs, outer.upper)), 0, h - 1).astype(np.intp)
-    bottom = clip(np.rint(interp(x, xs, outer.lower)), 0, h - 1).astype(np.intp)
+    top = np.clip(np.rint(np.interp(x, xs, outer.upper)), 0, h - 1).astype(np.intp)
+    bottom = np.clip(np.rint(np.interp(x, xs, outer.lower)), 0, h - 1).astype(np.intp)
     return _MiddleThird(
         c0, top, bottom, mask, luminance, hue, _lip_luminance(mask, luminance, c0, top, bottom)
     )

@@ -10,7 +10,10 @@ and the weights, in the ``liptrack.track/1`` layout.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -340,3 +343,16 @@ def inject_failure(
         (0.28 * width, 0.2 * width),
         (120, 150, 205),
     )
+
+
+#: The renderer: a script, not part of the package, as it runs bpy (in a process of its own).
+RENDERER = Path(__file__).resolve().parents[2] / "scripts" / "render_synthetic.py"
+
+
+def render(condition: str, out_dir: str | Path, samples: int = 12) -> None:
+    """Film one condition into ``out_dir`` (``<condition>.mp4`` and its truth) with the
+    checkout's renderer, in a Python process of its own (bpy costs 430 MB and is left there)."""
+    if not RENDERER.exists():
+        raise FileNotFoundError(f"{RENDERER}: the renderer comes with a checkout of liptrack, not a wheel")
+    command = [sys.executable, str(RENDERER), "--condition", condition, "--out", str(out_dir)]
+    subprocess.run([*command, "--samples", str(samples)], check=True)
