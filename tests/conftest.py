@@ -50,6 +50,25 @@ def rendered(tmp_path_factory):
     return module.render_clip("clean", out, frames=14, samples=4, progress=False)
 
 
+def validate_usd(path):
+    """pxr.UsdValidation's validators on a USD file (all but the packaging ones): how many
+    ran, and the messages of the errors they found."""
+    from pxr import Usd, UsdValidation
+
+    registry = UsdValidation.ValidationRegistry()
+    names = [
+        m.name
+        for m in registry.GetAllValidatorMetadata()
+        if m.name != "usdUtilsValidators:RootPackageValidator"
+        and not any("UsdzValidators" in k for k in m.GetKeywords())
+    ]
+    validators = registry.GetOrLoadValidatorsByName(names)
+    errors = UsdValidation.ValidationContext(validators).Validate(Usd.Stage.Open(str(path)))
+    return len(validators), [
+        e.GetMessage() for e in errors if e.GetType() == UsdValidation.ValidationErrorType.Error
+    ]
+
+
 GLTF_VALIDATOR = "gltf-validator@2.0.0-dev.3.10"
 
 

@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import DEV, ROOT
+from conftest import DEV, ROOT, validate_usd
 
 pytest.importorskip("bpy", reason="the extension tests need the bpy module (pip install '.[test]')")
 
@@ -216,14 +216,13 @@ def test_calibrate_operator_takes_the_chosen_frames(in_blender):
 
 
 def test_exported_files_validate(in_blender, gltf_validate):
-    from test_export import _validate_usd
 
     from liptrack.io.export import gltf_weights, read_glb
     from liptrack.io.fapfile import read_fap
 
     result, out = in_blender
     for clip in result["clips"]:
-        _, errors = _validate_usd(out / f"{clip['name']}.usdc")
+        _, errors = validate_usd(out / f"{clip['name']}.usdc")
         assert errors == []
         report = gltf_validate(out / f"{clip['name']}.glb")["issues"]
         assert report["numErrors"] == 0 and report["numWarnings"] == 0

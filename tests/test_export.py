@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import validate_usd
 
 from liptrack.app.bake import bake
 from liptrack.app.cli import main
@@ -37,23 +38,6 @@ def baked(carphone, tmp_path_factory):
     return run, files, out
 
 
-def _validate_usd(path):
-    from pxr import Usd, UsdValidation
-
-    registry = UsdValidation.ValidationRegistry()
-    names = [
-        m.name
-        for m in registry.GetAllValidatorMetadata()
-        if m.name != "usdUtilsValidators:RootPackageValidator"
-        and not any("UsdzValidators" in k for k in m.GetKeywords())
-    ]
-    validators = registry.GetOrLoadValidatorsByName(names)
-    errors = UsdValidation.ValidationContext(validators).Validate(Usd.Stage.Open(str(path)))
-    return len(validators), [
-        e.GetMessage() for e in errors if e.GetType() == UsdValidation.ValidationErrorType.Error
-    ]
-
-
 def test_bake_writes_every_file(baked, carphone):
     run, files, out = baked
     assert all(p.exists() and p.stat().st_size > 0 for p in files.values())
@@ -77,7 +61,7 @@ def test_usd_validates_and_reads_back(baked, rig, kind):
     from pxr import Usd, UsdGeom, UsdSkel
 
     run, files, _ = baked
-    count, errors = _validate_usd(files[kind])
+    count, errors = validate_usd(files[kind])
     assert count >= 20 and errors == []
     stage = Usd.Stage.Open(str(files[kind]))
     assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z and UsdGeom.GetStageMetersPerUnit(stage) == 1.0
@@ -219,7 +203,7 @@ def test_writers_take_an_animation_without_footage(rig, tmp_path):
     anim = Animation(mapping.names, weights.astype(np.float32), 25.0)
     write_usd(tmp_path / "a.usdc", rig, anim)
     write_gltf(tmp_path / "a.glb", rig, anim)
-    _, errors = _validate_usd(tmp_path / "a.usdc")
+    _, errors = validate_usd(tmp_path / "a.usdc")
     assert errors == []
     times, back = gltf_weights(*read_glb(tmp_path / "a.glb"))
     assert len(times) == 1000 and back.shape == (1000, len(rig.shape_names))

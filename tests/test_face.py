@@ -178,23 +178,19 @@ def test_the_head_tracker_measures_a_shift_on_hd_footage_in_frame_pixels(carphon
     np.testing.assert_allclose(matrix[:, :2], np.eye(2), atol=0.005)
 
 
-def test_the_tracker_renews_head_features_before_they_run_out(carphone):
+def test_the_tracker_renews_head_features_before_they_run_out(dev_data):
     """RANSAC drops features on every frame; new ones are picked on the frame where fewer
     than MIN_FEATURES are left, its motion measured, so no frame's head motion is lost
-    waiting for the features to fail (tpsmm lost five frames so, and its head pose drifted)."""
+    waiting for the features to fail: the face moves with the head on every frame of the
+    tpsmm clip (waiting, frames 22, 62 and 97 kept the last frame's pose, and it drifted)."""
     from liptrack.analysis.tracker import Tracker
 
-    frames = list(open_footage(carphone))[:3]
     tracker = Tracker()
-    tracker.track(frames[0].image)
-    tracker.track(frames[1].image)
-    head = tracker._head
-    assert len(head.points) >= HeadTracker.MIN_FEATURES
-    head.points = head.points[: HeadTracker.MIN_FEATURES - 1]  # as if RANSAC had dropped the rest
-    geometry = tracker._face_geom
-    tracker.track(frames[2].image)
-    assert tracker._face_geom != geometry  # this frame's motion was measured ...
-    assert len(head.points) > HeadTracker.MIN_FEATURES  # ... and the features renewed on it
+    clip = dev_data / "tpsmm_driving.mp4"
+    geometries = [tracker.track(f.image).face_geometry for f in open_footage(clip)]
+    assert all(g is not None for g in geometries)
+    still = [i for i in range(1, len(geometries)) if geometries[i] == geometries[i - 1]]
+    assert not still, f"frames without the head's motion: {still}"
 
 
 def test_the_detector_ships_inside_the_package_with_its_licence():

@@ -183,7 +183,7 @@ def test_sender_restart_starts_a_new_take_and_a_late_receiver_catches_up(carphon
     sender.finish()
     late.poll()
     assert late.take is None and len(late.pending) == 8  # no HELLO yet: held, bounded
-    sender._send(encode_hello(sender.session, sender.fps, sender.start_us))
+    sender.announce()
     _drain(late)
     assert late.take is not None and len(late.take.frames) == 8  # the newest that were held
 

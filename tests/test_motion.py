@@ -65,5 +65,5 @@ def test_hd_footage_is_tracked_as_at_its_own_size(carphone):
         pb = np.array([b.points[n] for n in POINT_NAMES])
         width = np.hypot(*(pa[1] - pa[0]))
         distances.append(np.hypot(*(pb - pa).T) / width)
-    assert large._grey.halvings == 1 and large._head.grey.halvings == 1
+    assert halvings(b.face[2]) == 1  # both trackers' grey windows are halved for such a face
     assert float(np.median(distances)) < 0.04, np.median(distances)

@@ -4,8 +4,7 @@ footage: the pixels they reduce averaged, not skipped, and at the places the map
 import numpy as np
 import pytest
 
-from liptrack.analysis.resample import halve, halvings_below
-from liptrack.analysis.tracker import Tracker
+from liptrack.analysis.resample import halve, halvings_below, turned_region
 
 
 def test_a_halving_is_the_mean_of_each_2x2_block_and_leaves_out_an_odd_edge():
@@ -28,12 +27,10 @@ def test_a_reduction_starts_with_the_halvings_that_leave_a_factor_above_a_half(s
 
 
 def _turned(frame, scale=0.2, tilt=0.1):
-    """The turned region of interest of a tracker whose last mouth box is 300 x 100 pixels
-    about (550, 550), at ``scale`` (an HD face about 750 pixels wide)."""
-    tracker = Tracker()
-    tracker._box = (400.0, 500.0, 700.0, 600.0)
-    tracker._mouth_size = (300.0, 100.0)
-    return tracker._turned_mouth_region(frame, scale, tilt)
+    """The region of interest turned by ``tilt`` about (550, 550) around a 300 x 100 pixel
+    mouth with margins of 0.3 of its width (90 pixels), at ``scale`` (an HD face about 750
+    pixels wide)."""
+    return turned_region(frame, scale, tilt, (550.0, 550.0), (300.0 + 2 * 90, 100.0 + 2 * 90))
 
 
 def test_a_turned_hd_region_averages_the_pixels_it_reduces():
@@ -42,7 +39,7 @@ def test_a_turned_hd_region_averages_the_pixels_it_reduces():
     them, which would keep most of the noise to alias into the hue."""
     rng = np.random.default_rng(0)
     frame = np.clip(128 + rng.normal(0, 20, (864, 1080, 3)), 0, 255).astype(np.uint8)
-    image, _, _, _ = _turned(frame)
+    image, _, _ = _turned(frame)
     assert image.shape[:2] == (round((100 + 2 * 90) * 0.2), round((300 + 2 * 90) * 0.2))
     assert float(image.std()) < 8.0, image.std()
 
@@ -52,7 +49,7 @@ def test_a_turned_hd_region_maps_frame_places_to_its_pixels():
     halvings, where the region's map from frame pixels puts it."""
     frame = np.zeros((864, 1080, 3), np.uint8)
     frame[571:590, 611:630] = 255  # centred on (620, 580)
-    image, to_frame, to_work, _ = _turned(frame)
+    image, to_frame, to_work = _turned(frame)
     grey = image[..., 1].astype(float)
     ys, xs = np.mgrid[0 : grey.shape[0], 0 : grey.shape[1]]
     centroid = np.array([(xs * grey).sum(), (ys * grey).sum()]) / grey.sum()

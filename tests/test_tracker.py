@@ -147,7 +147,7 @@ def test_a_rolling_head_is_tracked_in_a_region_turned_level(carphone):
         expected.append({n: m @ np.array([*r.points[n], 1.0]) for n in POINT_NAMES})
 
     def distances(params):
-        tracker, out = Tracker(params), []
+        tracker, out, r = Tracker(params), [], None
         for i, (f, want) in enumerate(zip(turned_clip, expected, strict=True)):
             r = tracker.track(f, i)
             assert r.tracked
@@ -157,10 +157,10 @@ def test_a_rolling_head_is_tracked_in_a_region_turned_level(carphone):
                 * np.mean([np.linalg.norm(np.subtract(r.points[n], want[n])) for n in POINT_NAMES])
                 / width
             )
-        return np.array(out), tracker
+        return np.array(out), r
 
-    level, tracker = distances(TrackerParams())
-    assert abs(np.degrees(tracker._face_geom[4]) + 20) < 6  # the head tracker measured the roll
+    level, last_result = distances(TrackerParams())
+    assert abs(np.degrees(last_result.face_geometry[4]) + 20) < 6  # the head tracker measured the roll
     tilted, _ = distances(TrackerParams(turn_above=90.0))
     last = slice(40, 60)  # rolled 13-20 degrees
     assert np.median(level[last]) < 5.0

@@ -38,7 +38,7 @@ from .kmeans import FACE, LIPS, KMeansParams, classify, face_centres, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
 from .lux import is_colour, lux
 from .motion import GreyWindow, HeadTracker, halvings, rigid_shift, track_points
-from .resample import halve, halvings_below
+from .resample import halve, halvings_below, turned_region
 from .small import median
 from .snake import (
     Contour,
@@ -109,7 +109,7 @@ class TrackerParams:
     #: A head rolled by more than this (degrees: the eyes' line at the shot's first detection,
     #: then as the head tracker measures it) has its mouth analysed in a region turned level
     #: with it: the snakes move vertically, so a tilted mouth would bend their curves (see
-    #: Tracker._turned_region).
+    #: resample.turned_region).
     turn_above: float = 2.0
     kmeans: KMeansParams = field(default_factory=KMeansParams)
     m_filter: MFilterParams = field(default_factory=MFilterParams)
@@ -262,6 +262,43 @@ class _Work:
     inner: Contour | None = None
 
 
+@dataclass
+class _FollowedFace:
+    """The face followed through a shot: detected now and then, moved with the head's own
+    motion in between (see Tracker._follow_head)."""
+
+    #: Its box and landmarks as detected and moved since; its mouth prior (face.MouthPrior)
+    #: says where the mouth may be.
+    detected: face_framing.Face | None = None
+    #: Centre x, y, width, height (frame px) and roll (radians), as the head moves them.
+    geometry: tuple[float, float, float, float, float] | None = None
+    head: HeadTracker = field(default_factory=HeadTracker)
+    detected_on: int = 0  # the frame of the last detection
+    head_frame: int = -1  # the frame the head was last followed on (once a frame)
+    scale: float | None = None  # working pixels per frame pixel
+    #: The lips' middle from the corners' midpoint (see middle_shift): the last detections'
+    #: and their mean.
+    shifts: list[float] = field(default_factory=list)
+    middle_shift: float = 0.0
+
+
+@dataclass
+class _LastMouth:
+    """What the last mouth found leaves for the next frame; losing the mouth is a fresh one."""
+
+    box: tuple[float, float, float, float] | None = None  # frame px
+    #: Its width and height along and across its level (frame px), for a turned region.
+    size: tuple[float, float] | None = None
+    centres: np.ndarray | None = None  # the k-means classes' centres
+    #: Points for Lucas-Kanade (frame px), which of them join lip components (not the
+    #: corners), and the grey window around the mouth both frames are cropped to.
+    lk_points: np.ndarray | None = None
+    lk_joins: np.ndarray | None = None
+    grey: GreyWindow | None = None
+    #: The face was looked for since the mouth was lost (a first sight starts with a detection).
+    face_searched: bool = False
+
+
 class Tracker:
     """Lip tracker fed one BGR uint8 frame at a time.
 
@@ -278,25 +315,8 @@ class Tracker:
 
     def reset(self) -> None:
         """Forget everything carried between frames (a new shot, an unrelated still)."""
-        # The detected face (box and landmarks) as the head has moved it since, and the mouth
-        # prior its landmarks give (face.MouthPrior): where the mouth may be.
-        self._detected: face_framing.Face | None = None
-        self._middle_shift = 0.0  # the lips' middle from the corners' midpoint (middle_shift)
-        self._shifts: list[float] = []
-        self._lk_joins: np.ndarray | None = None  # which join lip components (not the corners)
-        self._head = HeadTracker()
-        self._face_geom: tuple[float, float, float, float, float] | None = None
-        self._face_searched = False
-        self._face_frame = 0
-        self._head_frame = -1  # the frame the head was last followed on (once a frame)
-        self._scale: float | None = None
-        self._centres: np.ndarray | None = None
-        self._box: tuple[float, float, float, float] | None = None  # last mouth box, frame px
-        # The last mouth's width and height along and across its level (frame px), for a
-        # turned analysis region.
-        self._mouth_size: tuple[float, float] | None = None
-        self._lk_points: np.ndarray | None = None
-        self._grey: GreyWindow | None = None  # the LK window around the last mouth, in grey
+        self._face = _FollowedFace()
+        self._mouth = _LastMouth()
         self._shape: tuple[int, int] | None = None
         self._count = 0
 
@@ -323,7 +343,7 @@ class Tracker:
             return result
         self._shape = bgr.shape[:2]
         try:
-            acquiring = self._box is None
+            acquiring = self._mouth.box is None
             self._analyse(bgr, result)
             if not acquiring and not result.tracked:
                 # Tracking failed: look for the mouth afresh in the face region, in this
@@ -331,8 +351,8 @@ class Tracker:
                 self._lose()
                 # The face is looked for again when its last detection is not recent: the mouth
                 # may have been lost because the face moved off the landmarks followed since.
-                recent = self._count - self._face_frame < self.params.redetect_after_loss
-                self._face_searched = recent
+                recent = self._count - self._face.detected_on < self.params.redetect_after_loss
+                self._mouth.face_searched = recent
                 result = FrameResult(
                     frame=index, time=t, status="lost", source=source, timings=result.timings
                 )
@@ -342,13 +362,13 @@ class Tracker:
             doubtful = (
                 acquiring and result.tracked and self._prior.deviation(result.points) > ACCEPT_DEVIATION
             )
-            if acquiring and self._detected is not None and (doubtful or not result.tracked):
+            if acquiring and self._face.detected is not None and (doubtful or not result.tracked):
                 # No mouth in the lip map that the face agrees with, or one far from where the
                 # face puts it: the lips started there too, their edges found by the snakes,
                 # and the mouth that agrees better with the face is kept.
-                first, kept = result, self._state()
+                first, kept = result, self._mouth
                 self._lose()
-                self._face_searched = True
+                self._mouth.face_searched = True
                 result = FrameResult(frame=index, time=t, status="lost", source=source, timings=first.timings)
                 self._analyse(bgr, result, from_prior=True)
                 from_prior = result.tracked
@@ -357,7 +377,7 @@ class Tracker:
                     not result.tracked or prior.deviation(first.points) <= prior.deviation(result.points)
                 ):
                     result, from_prior = first, False
-                    self._restore(kept)
+                    self._mouth = kept
                 elif not result.tracked:
                     result.reason = first.reason
             if acquiring and result.tracked:
@@ -368,23 +388,12 @@ class Tracker:
                 self._analyse(bgr, result, relock=True, from_prior=from_prior)
                 if not result.tracked:
                     result = first
-                    self._box = first.bbox
+                    self._mouth.box = first.bbox
         except (cv2.error, AnalysisError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
             self._lose()
         return result
-
-    #: What a first sight leaves for the next frames (see _state).
-    _CARRIED = ("_box", "_mouth_size", "_centres", "_lk_points", "_lk_joins", "_grey")
-
-    def _state(self) -> dict:
-        """The state a successful analysis leaves, to keep one of two analyses of a frame."""
-        return {name: getattr(self, name) for name in self._CARRIED}
-
-    def _restore(self, state: dict) -> None:
-        for name, value in state.items():
-            setattr(self, name, value)
 
     @staticmethod
     def _check_frame(bgr) -> str | None:
@@ -403,21 +412,17 @@ class Tracker:
         return None
 
     def _lose(self) -> None:
-        self._box = None
-        self._mouth_size = None
-        self._centres = None
-        self._lk_points = None
-        self._face_searched = False
+        self._mouth = _LastMouth()
 
     def _detect(self, bgr: np.ndarray) -> face_framing.Face | None:
         """The face to track in this frame: near the one followed so far (a speaker is never
         swapped for another face), else near the box the user gave (``face``), else the
         largest in the frame; with a user's box and no face found in it, that box with the
         landmarks where they usually lie in a face box."""
-        if self._detected is not None:
+        if self._face.detected is not None:
             # While a mouth is tracked the re-checks only confirm the face: a coarser search.
-            width = face_framing.RECHECK_WIDTH if self._box is not None else face_framing.FINE_WIDTH
-            return face_framing.detect_face(bgr, self._detected, width)
+            width = face_framing.RECHECK_WIDTH if self._mouth.box is not None else face_framing.FINE_WIDTH
+            return face_framing.detect_face(bgr, self._face.detected, width)
         if self.params.face is not None:
             given = face_framing.Face.from_box(self.params.face)
             return face_framing.detect_face(bgr, given) or given
@@ -429,55 +434,55 @@ class Tracker:
         followed or the followed face has drifted off it (detections jitter by a few pixels and
         per cent of size, which would show as head motion); the head's features are renewed."""
         if found is not None:
-            tracked = self._detected
+            tracked = self._face.detected
             if (
                 tracked is None
-                or self._face_geom is None
+                or self._face.geometry is None
                 or face_framing.overlap(tracked.box, found.box) < 0.5
             ):
                 x, y, w, h = found.box
-                self._face_geom = (x + w / 2, y + h / 2, float(w), float(h), found.roll)
-            self._detected = found
+                self._face.geometry = (x + w / 2, y + h / 2, float(w), float(h), found.roll)
+            self._face.detected = found
             # Measured on the detections themselves (the landmarks moved by the head tracker
             # keep the nose where the head's similarity puts it, which a turn does not move),
             # averaged over the shot's: one detection's nose is off by a few per cent.
-            self._shifts.append(middle_shift(found))
-            self._middle_shift = float(np.mean(self._shifts[-MIDDLE_SHIFT_DETECTIONS:]))
-        if self._face_geom is not None:
+            self._face.shifts.append(middle_shift(found))
+            self._face.middle_shift = float(np.mean(self._face.shifts[-MIDDLE_SHIFT_DETECTIONS:]))
+        if self._face.geometry is not None:
             self._seed_head(bgr)
 
     def _seed_head(self, bgr: np.ndarray) -> None:
         """Pick the head's features in the face box where the head has moved it."""
-        cx, cy, w, h, _ = self._face_geom
-        self._head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
+        cx, cy, w, h, _ = self._face.geometry
+        self._face.head.seed(bgr, (cx - w / 2, cy - h / 2, w, h))
 
     def _follow_head(self, bgr: np.ndarray) -> None:
         """Move the face box and its landmarks with the head's own motion (see
         motion.HeadTracker)."""
-        if self._face_geom is None:
+        if self._face.geometry is None:
             return
-        matrix = self._head.update(bgr)
+        matrix = self._face.head.update(bgr)
         if matrix is None:
             self._seed_head(bgr)
             return
-        cx, cy, w, h, roll = self._face_geom
+        cx, cy, w, h, roll = self._face.geometry
         # A similarity [[a, -b, tx], [b, a, ty]]: scale sqrt(a^2 + b^2), rotation atan2(b, a).
         (a, nb, tx), (b, a2, ty) = matrix.tolist()
         scale = math.sqrt(abs(a * a2 - nb * b))
         roll += math.atan2(b, a)
-        self._face_geom = (a * cx + nb * cy + tx, b * cx + a2 * cy + ty, w * scale, h * scale, roll)
-        if self._detected is not None:
-            self._detected = self._detected.moved(matrix)
-        if self._head.running_out():
+        self._face.geometry = (a * cx + nb * cy + tx, b * cx + a2 * cy + ty, w * scale, h * scale, roll)
+        if self._face.detected is not None:
+            self._face.detected = self._face.detected.moved(matrix)
+        if self._face.head.running_out():
             # New features on this frame, whose motion is already measured: waiting until
             # none is left would lose the next frame's, and the head pose would drift.
             self._seed_head(bgr)
 
     def _lk_window(self, shape) -> Box | None:
         """The window Lucas-Kanade works in: the last mouth box with a mouth width around it."""
-        if self._box is None:
+        if self._mouth.box is None:
             return None
-        x0, y0, x1, y1 = self._box
+        x0, y0, x1, y1 = self._mouth.box
         bw = x1 - x0 + 1
         box = (int(x0 - bw), int(y0 - bw), int(3 * bw), int(y1 - y0 + 1 + 2 * bw))
         return face_framing.clip_box(box, shape)
@@ -490,69 +495,15 @@ class Tracker:
         least = p.min_roi_margin / scale
         return max(least, p.roi_margin_x * mouth_width), max(least, p.roi_margin_y * mouth_width)
 
-    def _turned_region(
-        self,
-        bgr: np.ndarray,
-        scale: float,
-        tilt: float,
-        centre: tuple[float, float],
-        extent: tuple[float, float],
-    ):
-        """The region of interest turned by ``tilt`` (radians) to bring the mouth level, at the
-        working scale: ``extent`` (frame pixels, along and across the mouth) about ``centre``.
-        Returns the image (warped in one OpenCV call, as the level region is cropped and
-        resized) and the maps between frame and working pixels."""
-        cx, cy = centre
-        size = (max(8, round(extent[0] * scale)), max(8, round(extent[1] * scale)))
-        cu, cv = 0.5 * (size[0] - 1), 0.5 * (size[1] - 1)
-        # The centre on the frame's pixel grid as the region's centre sits on its own: turned
-        # by a small angle the region then resamples the frame no more than it must.
-        cx, cy = round(cx - cu) + cu, round(cy - cv) + cv
-        c, s = math.cos(tilt), math.sin(tilt)
-        # frame -> work: turn by -tilt about the mouth's centre, scale, centre in the region.
-        a, b = scale * c, scale * s
-        matrix = np.array([[a, b, cu - a * cx - b * cy], [-b, a, cv + b * cx - a * cy]])
-        times = halvings_below(scale)
-        if times:
-            # A bilinear warp reducing more than twice skips pixels (their noise aliases into the
-            # hue): the part of the frame the region covers is halved first, then warped.
-            unit = 1 << times
-            outline = np.float32([[[0, 0], [size[0], 0], [0, size[1]], size]])
-            corners = cv2.transform(outline, cv2.invertAffineTransform(matrix))[0]
-            (sx0, sy0), (sx1, sy1) = corners.min(axis=0) - 2 * unit, corners.max(axis=0) + 2 * unit
-            sx0, sy0 = max(0, int(sx0)), max(0, int(sy0))
-            source = bgr[sy0 : max(sy0, int(sy1)), sx0 : max(sx0, int(sx1))]
-            while times and min(source.shape[:2]) >> times < 2:  # a region run off the frame
-                times -= 1
-            unit = 1 << times
-            source = halve(source, times)
-            # Halved pixel u -> frame pixel unit * u + x0 + (unit - 1) / 2.
-            half_px = 0.5 * (unit - 1)
-            from_halved = np.array([[unit, 0.0, sx0 + half_px], [0.0, unit, sy0 + half_px], [0.0, 0.0, 1.0]])
-            warp = matrix @ from_halved
-        else:
-            source, warp = bgr, matrix
-        image = cv2.warpAffine(source, warp, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-
-        def to_work(x, y):
-            x, y = np.asarray(x) - cx, np.asarray(y) - cy
-            return cu + a * x + b * y, cv - b * x + a * y
-
-        def to_frame(u, v):
-            u, v = (np.asarray(u) - cu) / scale, (np.asarray(v) - cv) / scale
-            return cx + c * u - s * v, cy + s * u + c * v
-
-        return image, to_frame, to_work
-
     def _turned_mouth_region(self, bgr: np.ndarray, scale: float, tilt: float):
         """The turned region around the last mouth (its margins those of the level region,
         _roi_margins, along and across the mouth; its centre the last box's, moved by
         Lucas-Kanade), and the link box: the last mouth's own extent about the region's
         centre, where the last mouth box is."""
-        x0, y0, x1, y1 = self._box
-        bw, bh = self._mouth_size
+        x0, y0, x1, y1 = self._mouth.box
+        bw, bh = self._mouth.size
         mx, my = self._roi_margins(bw, scale)
-        image, to_frame, to_work = self._turned_region(
+        image, to_frame, to_work = turned_region(
             bgr, scale, tilt, (0.5 * (x0 + x1), 0.5 * (y0 + y1)), (bw + 2 * mx, bh + 2 * my)
         )
         cu, cv = 0.5 * (image.shape[1] - 1), 0.5 * (image.shape[0] - 1)
@@ -562,40 +513,41 @@ class Tracker:
 
     @property
     def _prior(self) -> face_framing.MouthPrior | None:
-        return face_framing.MouthPrior.of(self._detected) if self._detected is not None else None
+        return face_framing.MouthPrior.of(self._face.detected) if self._face.detected is not None else None
 
     def _framing(self, bgr: np.ndarray, timings: dict) -> tuple[Box, float] | None:
         """Region of interest (frame pixels) and working scale for this frame; None when no
         face is found (no mouth is looked for outside a face)."""
         h, w = bgr.shape[:2]
-        due = self.params.redetect_every and self._count - self._face_frame >= self.params.redetect_every
-        if self._detected is None or not self._face_searched or due:
+        every = self.params.redetect_every
+        due = every and self._count - self._face.detected_on >= every
+        if self._face.detected is None or not self._mouth.face_searched or due:
             start = _time.perf_counter()
             found = self._detect(bgr)
-            if found is None and self._box is None and self._detected is not None:
+            if found is None and self._mouth.box is None and self._face.detected is not None:
                 # The followed face is gone (its mouth lost, nothing near it): any face now.
-                self._detected = None
+                self._face.detected = None
                 found = self._detect(bgr)
             timings["detection"] = timings.get("detection", 0.0) + (_time.perf_counter() - start) * 1e3
             self._place_face(bgr, found)
-            self._face_searched = True
-            self._face_frame = self._count
-        if self._detected is None:
+            self._mouth.face_searched = True
+            self._face.detected_on = self._count
+        if self._face.detected is None:
             return None
-        face_w = self._detected.box[2]
-        if self._scale is None or self._box is None:
+        face_w = self._face.detected.box[2]
+        if self._face.scale is None or self._mouth.box is None:
             scale = min(self.params.max_upscale, self.params.working_face_width / float(face_w))
             # Near 1, resampling costs time and blurs the lips for nothing.
-            self._scale = 1.0 if 0.75 <= scale <= 1.33 else scale
-        if self._box is not None:
-            x0, y0, x1, y1 = self._box
+            self._face.scale = 1.0 if 0.75 <= scale <= 1.33 else scale
+        if self._mouth.box is not None:
+            x0, y0, x1, y1 = self._mouth.box
             bw = x1 - x0 + 1
-            mx, my = self._roi_margins(bw, self._scale)
+            mx, my = self._roi_margins(bw, self._face.scale)
             roi = (round(x0 - mx), round(y0 - my), round(bw + 2 * mx), round(y1 - y0 + 1 + 2 * my))
         else:
             roi = self._prior.search_box(bgr.shape)
         clipped = face_framing.clip_box(roi, bgr.shape)
-        return (clipped or (0, 0, w, h)), self._scale
+        return (clipped or (0, 0, w, h)), self._face.scale
 
     def _analyse(
         self, bgr: np.ndarray, result: FrameResult, relock: bool = False, from_prior: bool = False
@@ -628,7 +580,7 @@ class Tracker:
         clock.lap("outer_snake")
         self._inner_contour(work)
         clock.lap("inner_snake")
-        tracking = not relock and not from_prior and self._box is not None
+        tracking = not relock and not from_prior and self._mouth.box is not None
         problem = self._control_points(work, result, tracking)
         if problem:
             result.reason = problem
@@ -640,43 +592,43 @@ class Tracker:
         points that join lip components (None without a last mouth). Both frames are cropped
         to the window saved with the last mouth: pyramids of the whole frame would cost more
         than the rest of the chain."""
-        if self._box is None or self._lk_points is None or self._grey is None:
+        if self._mouth.box is None or self._mouth.lk_points is None or self._mouth.grey is None:
             return None
-        new, ok = track_points(self._grey, self._grey.same_frame(bgr), self._lk_points)
-        shift = rigid_shift(self._lk_points, new, ok)
-        x0, y0, x1, y1 = self._box
-        self._box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
-        return new[ok & self._lk_joins]
+        new, ok = track_points(self._mouth.grey, self._mouth.grey.same_frame(bgr), self._mouth.lk_points)
+        shift = rigid_shift(self._mouth.lk_points, new, ok)
+        x0, y0, x1, y1 = self._mouth.box
+        self._mouth.box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
+        return new[ok & self._mouth.lk_joins]
 
     def _work_region(self, bgr: np.ndarray, result: FrameResult) -> _Work | None:
         """The face framed (detected now and then, followed in between) and the region the
         mouth is analysed in, level with the head, at the working scale; None without a face."""
-        if self._head_frame != self._count:
+        if self._face.head_frame != self._count:
             # Once a frame: a frame analysed again (a first sight zoomed, a retry) has no motion.
             self._follow_head(bgr)
-            self._head_frame = self._count
+            self._face.head_frame = self._count
         framing = self._framing(bgr, result.timings)
         if framing is None:
             return None
         roi, scale = framing
         prior = self._prior
-        result.face = self._detected.int_box
-        result.landmarks = self._detected.landmarks.copy()
-        if self._face_geom is not None:
-            cx, cy, w, h, roll = self._face_geom
+        result.face = self._face.detected.int_box
+        result.landmarks = self._face.detected.landmarks.copy()
+        if self._face.geometry is not None:
+            cx, cy, w, h, roll = self._face.geometry
             result.face_geometry = (cx, cy, w, h, roll)
         # The mouth's tilt: the head's roll (the lips' own corners are far noisier, and a
         # region turned by their tilt would feed its errors back into the next tilt); at first
         # sight the landmarks' (see MouthPrior.tilt).
         turned = math.radians(self.params.turn_above)
-        tilt = self._face_geom[4] if self._face_geom is not None else 0.0
+        tilt = self._face.geometry[4] if self._face.geometry is not None else 0.0
         link_box = None
-        if self._box is not None and self._mouth_size is not None and abs(tilt) > turned:
+        if self._mouth.box is not None and self._mouth.size is not None and abs(tilt) > turned:
             image, to_frame, to_work, link_box = self._turned_mouth_region(bgr, scale, tilt)
             sx = scale
-        elif self._box is None and abs(prior.tilt) > turned:
+        elif self._mouth.box is None and abs(prior.tilt) > turned:
             centre, extent = prior.search_centre_and_size()
-            image, to_frame, to_work = self._turned_region(bgr, scale, prior.tilt, centre, extent)
+            image, to_frame, to_work = turned_region(bgr, scale, prior.tilt, centre, extent)
             sx = scale
         else:
             rx, ry, rw, rh = roi
@@ -699,9 +651,9 @@ class Tracker:
             def to_work(x, y):
                 return (np.asarray(x) - rx + 0.5) * sx - 0.5, (np.asarray(y) - ry + 0.5) * sy - 0.5
 
-            if self._box is not None:
-                bx0, by0 = to_work(self._box[0], self._box[1])
-                bx1, by1 = to_work(self._box[2], self._box[3])
+            if self._mouth.box is not None:
+                bx0, by0 = to_work(self._mouth.box[0], self._mouth.box[1])
+                bx1, by1 = to_work(self._mouth.box[2], self._mouth.box[3])
                 link_box = (int(bx0), int(by0), int(np.ceil(bx1)), int(np.ceil(by1)))
         return _Work(prior, image, to_frame, to_work, sx, link_box)
 
@@ -715,14 +667,14 @@ class Tracker:
         """The 3-class k-means (the previous frame's centres, or this face's own lips and skin
         at first sight) and the lip map, opened."""
         p = self.params
-        if self._centres is None or locating:
+        if self._mouth.centres is None or locating:
             work.grid = _mouth_grid(work.prior, work.to_frame, work.hue.shape)
-        centres = self._centres
+        centres = self._mouth.centres
         if centres is None:
             # First sight: the classes start from this face's own lips and skin.
             centres = face_centres(work.hue, work.grid, p.kmeans)
         sample = _inside(work.grid, FACE_ZONE) if work.grid is not None else None
-        work.classes, self._centres = classify(work.hue, centres, p.kmeans, sample)
+        work.classes, self._mouth.centres = classify(work.hue, centres, p.kmeans, sample)
         # An opening removes speckle and the thin bridges (philtrum, nasolabial
         # shadows) that would join the mouth to other reddish areas.
         lips = (work.classes == LIPS).view(np.uint8)
@@ -745,7 +697,7 @@ class Tracker:
             m = m_filter(lip, p.m_filter)
             region = locate_mouth(lip, m, _prior_weight(prior, work.grid), _inside(work.grid, MOUTH_ZONE))
         if region is not None and work.template is None:
-            centres, classes = self._centres, work.classes
+            centres, classes = self._mouth.centres, work.classes
             region = extend_corners(region, lambda window: lip_like(hue, classes, centres, p.kmeans, window))
         # The mouth's ends stay within reach of the face's detected corners (a fold of the
         # cheek or the chin joined to the lips is cut there).
@@ -790,7 +742,7 @@ class Tracker:
         work.maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
         work.centre_y = 0.5 * (region.box[1] + region.box[3])
         outer, _ = converge_outer(work.outer0, work.maps, work.centre_y, p.snake)
-        work.skin_hue = float(self._centres[FACE, 0])
+        work.skin_hue = float(self._mouth.centres[FACE, 0])
         middle = _middle_third(outer, region.mask, luminance, hue)
         teeth = _teeth_above(middle, work.skin_hue, 0.5 * (skin[0] + skin[1]))
         if teeth > 0:
@@ -813,7 +765,7 @@ class Tracker:
         frame pixels (mapped in one go), checked against the face's geometry; why they are
         not this face's mouth, if so."""
         outer, inner, region = work.outer, work.inner, work.region
-        x_mid = 0.5 * (outer.xs[0] + outer.xs[-1]) + self._middle_shift * (outer.xs[-1] - outer.xs[0])
+        x_mid = 0.5 * (outer.xs[0] + outer.xs[-1]) + self._face.middle_shift * (outer.xs[-1] - outer.xs[0])
         ou, ol = outer.at(x_mid)
         iu, il = inner.at(x_mid)
         work_pts = np.array(
@@ -850,8 +802,8 @@ class Tracker:
         corners = mapped[6:10]
         (bx0, by0), (bx1, by1) = corners.min(axis=0).tolist(), corners.max(axis=0).tolist()
         result.status = "tracked"
-        result.centres = self._centres
-        result.middle_shift = self._middle_shift
+        result.centres = self._mouth.centres
+        result.middle_shift = self._face.middle_shift
         result.points = points
         result.outer = mapped[10 : 10 + len(op)]
         result.inner = mapped[10 + len(op) :]
@@ -861,22 +813,23 @@ class Tracker:
     def _remember(self, bgr: np.ndarray, work: _Work, result: FrameResult) -> None:
         """What the next frame starts from: the box, the mouth's size, the Lucas-Kanade points
         and the grey window around the mouth."""
-        self._box = result.bbox
+        self._mouth.box = result.bbox
         x0, y0, x1, y1 = work.region.box
-        self._mouth_size = ((x1 - x0 + 1) / work.sx, (y1 - y0 + 1) / work.sx)
+        self._mouth.size = ((x1 - x0 + 1) / work.sx, (y1 - y0 + 1) / work.sx)
         # Points for Lucas-Kanade in the next frame: corners and outer contour samples,
         # and the window around the mouth that both frames will be cropped to.
         step = max(1, len(result.outer) // 8)
         taken = np.arange(0, len(result.outer), step)
-        self._lk_points = result.outer[taken].astype(np.float32)
+        self._mouth.lk_points = result.outer[taken].astype(np.float32)
         # The corners move the box but join no lip component: one may sit in a commissure's
         # shadow beside the lip map (corners._pocket), and joining what it touches would take
         # that shadow and, through the next region, the folds beside it into the mouth.
-        self._lk_joins = (taken != 0) & (taken != len(work.outer.xs) - 1)
+        self._mouth.lk_joins = (taken != 0) & (taken != len(work.outer.xs) - 1)
         window = self._lk_window(bgr.shape)
         if window is not None:
             wx, wy, ww, wh = window
-            self._grey = GreyWindow(bgr, (wx, wy, wx + ww, wy + wh), halvings(self._detected.box[2]))
+            grey_halvings = halvings(self._face.detected.box[2])
+            self._mouth.grey = GreyWindow(bgr, (wx, wy, wx + ww, wy + wh), grey_halvings)
 
     def _implausible(
         self, region: LipRegion, lip: np.ndarray, scale: float, prior: face_framing.MouthPrior

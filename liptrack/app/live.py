@@ -277,11 +277,16 @@ class Sender:
         for image, done in self.loop.finish():
             self._stream(image, done)
 
+    def announce(self) -> None:
+        """Send the session's HELLO now (it also goes out every HELLO_EVERY frames, for a
+        receiver that starts late)."""
+        self._send(encode_hello(self.session, self.fps, self.start_us))
+
     def _stream(self, image, result) -> None:
         calibration = self.loop.feedback.calibration if self.loop.feedback else None
         faps, raw = self.animator(result, calibration)
         if self.sent % HELLO_EVERY == 0:
-            self._send(encode_hello(self.session, self.fps, self.start_us))
+            self.announce()
         captured = self.capture_times.pop(result.frame, time.time())
         offset_ms = (captured - self.start_us / 1e6 - result.frame / self.fps) * 1000.0
         self._send(encode_fap(self.session, result.frame, offset_ms, faps))
