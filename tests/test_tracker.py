@@ -230,7 +230,8 @@ def _teeth_maps(upper_row: float):
 
 def test_teeth_right_above_the_outer_upper_curve_are_measured():
     def teeth(outer, mask, luminance, hue):
-        return _teeth_above(_middle_third(outer, mask, luminance, hue), skin_hue=200.0, skin_luminance=150.0)
+        middle = _middle_third(outer, mask, luminance, hue)
+        return _teeth_above(middle, skin_hue=200.0, skin_luminance=150.0, p=TrackerParams())
 
     assert teeth(*_teeth_maps(20.0)) == 6.0  # the curve on the teeth's lower edge
     assert teeth(*_teeth_maps(11.0)) == 0.0  # the curve above the upper lip

@@ -32,18 +32,11 @@ class KMeansParams:
     #: at least `min_lip_offset` hue levels: lips are redder, so lower in U.
     lip_offset_fraction: float = 0.5
     min_lip_offset: float = 8.0
-    #: Lloyd iterations per frame. Warm-started from the previous frame, the centres keep
-    #: converging over frames; measured, 3 instead of 6 changes no median on the dev clips
-    #: by more than 0.2 % of the mouth width (tpsmm 14.4 -> 14.2, photos 4.8 -> 4.6).
+    #: Lloyd iterations per frame: warm-started from the previous frame, the centres keep
+    #: converging over frames (measured: TUNING.md).
     iterations: int = 3
     #: ... stopping sooner once no centre moves by more than this (hue levels; the lip and
-    #: face centres lie tens of levels apart). Warm-started, the centres have mostly
-    #: settled: measured against 0.05, 1.0 takes 1.6-1.8 iterations a frame instead of
-    #: 2.7-2.8 on the dev clips, with the same figures (GRID 3.87 / 5.05 -> 3.87 / 5.07 %,
-    #: tpsmm 6.60 -> 6.51, photos and the synthetic bench within 0.01) and the carphone
-    #: clip's neutral frames as still. (One iteration a frame instead: the centres
-    #: settle over the first frames of a shot, and the carphone neutral's FAPs move by
-    #: 166 FAPU, a pixel on its mouth.)
+    #: face centres lie tens of levels apart, and warm-started they have mostly settled).
     tolerance: float = 1.0
     #: Where the lip/face decision boundary sits between the two centres (0 = at the
     #: lip centre, 0.5 = plain nearest centre). The lip class is a few percent of the

@@ -27,13 +27,8 @@ _LOG1P = np.log1p(np.arange(256, dtype=np.float64)).astype(np.float32)
 
 #: Blue's exponent in the hue, 256 ((G+1)/(R+1))^(0.7 - w) ((B+1)/(R+1))^w. Eq. 2 has
 #: w = 0.1 (PAPER_BLUE_WEIGHT): a bluer pixel looks more like skin. Lips are bluer against red
-#: than the skin around them (pale and purplish lips most), so blue is counted for the lips.
-#: Measured on the 150 dev photos, how well U ranks the annotated lips' pixels below the skin's
-#: around them (the area under the ROC curve, median over photos): w = 0.1: 0.89, 0: 0.91,
-#: -0.1: 0.93, -0.2: 0.95, -0.3: 0.95, -0.4: 0.95; the lip classes' overlap with the lips
-#: (IoU) 0.28 at w = 0, 0.45 at -0.3. In the whole chain, w = 0 -> -0.3: median error per photo
-#: 12.3 -> 8.5 % of the mouth width, gross failures 25 -> 18 %; the dev clips' median 7.0 -> 6.5.
-#: (On the first three dev clips and photos alone, w = 0 had been measured best against 0.1.)
+#: than the skin around them (pale and purplish lips most), so blue is counted for the lips
+#: (measured on the dev photos and clips: TUNING.md).
 HUE_BLUE_WEIGHT = -0.3
 PAPER_BLUE_WEIGHT = 0.1
 
@@ -57,7 +52,7 @@ def _logs(bgr: np.ndarray, blue_weight: float) -> np.ndarray:
 #: and above the mouth cavity and nostrils (under a quarter). The mean is taken over
 #: a neighbourhood a sixth of the region wide (LAMBDA_SPAN) rather than the whole
 #: region, so that under side light the shaded half of the lips is not taken for a
-#: cavity: measured, side-lit synthetic clip 11.6 -> 9.6 % error, photos 5.6 -> 4.6 %.
+#: cavity (measured: TUNING.md).
 LAMBDA_FRACTION = 0.35
 #: Bounds on lambda, in luminance levels, so that a very dark or very bright
 #: frame still gets a usable threshold.

@@ -20,13 +20,9 @@ _LK = dict(
     maxLevel=2,
     criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03),
 )
-#: The lips' contour points: an 11-pixel window costs half a 15-pixel one and, measured
-#: on the dev clips, the synthetic bench (lamp switch included) follows them as well. The
-#: head's features keep the larger window: with 11 pixels a lamp switched on mid-clip
-#: throws the head pose off (FAP errors x 10 on the synthetic lamp_switch clip). Two
-#: pyramid levels are enough for the lips' motion between frames (the GRID clips and the
-#: synthetic bench track identically with three; tpsmm median 8.15 -> 8.09 %; one level
-#: loses on tpsmm, mean 9.3 -> 9.6 %).
+#: The lips' contour points: an 11-pixel window costs half a 15-pixel one and follows them
+#: as well; the head's features keep the larger one (a lamp switched on throws it off), and
+#: two pyramid levels suffice for the lips' motion between frames (measured: TUNING.md).
 _LIPS_LK = dict(_LK, winSize=(11, 11), maxLevel=1)
 
 
@@ -109,10 +105,8 @@ class HeadTracker:
     #: The part of the face box searched for features: above the mouth.
     REGION = (0.15, 0.15, 0.85, 0.62)  # x0, y0, x1, y1 as fractions of the face box
 
-    #: (At half resolution on every clip the head tracker costs half as much, but its head
-    #: pose moves the feedback loop's camera less exactly: on the tpsmm clip, whose face is
-    #: 232 pixels wide, the loop went from 14.2 -> 12.2 % to 14.2 -> 16.6 %. Faces are halved
-    #: only down to TRACKING_FACE_WIDTH.)
+    #: (Faces are halved only down to TRACKING_FACE_WIDTH: at half resolution everywhere its
+    #: head pose moves the loop's camera less exactly; measured, TUNING.md.)
 
     def __init__(self):
         self.points: np.ndarray | None = None

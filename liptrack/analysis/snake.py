@@ -47,10 +47,8 @@ class SnakeParams:
     centre_pull: float = 0.01
     #: Gaussian smoothing of the potential (pixels): the capture range.
     smoothing: float = 1.5
-    #: Few iterations: the start from the lip map is within a few pixels, and measured
-    #: on the dev data more iterations let the curves creep along weak edges (12 -> 9:
-    #: GRID medians equal, photos 4.6 -> 4.5 %, synthetic clean 3.38 -> 3.35 %; 6 loses
-    #: on GRID lbax4n, 4.9 -> 5.1 %).
+    #: Few iterations: the start from the lip map is within a few pixels, and more let the
+    #: curves creep along weak edges (measured: TUNING.md).
     iterations: int = 9
     tolerance: float = 0.15
     #: Inner contour: horizontal shrink about the mouth centre.
@@ -266,10 +264,8 @@ def _spaced(start: float, stop: float, n: int) -> np.ndarray:
 
 
 #: The initial outer curves' fit leaves out the lip map's columns that lie further from a
-#: first fit than this many times the median distance, and than this many pixels.
-#: Measured against a plain fit: tpsmm median 6.51 -> 6.31 % (frames 0-25, where the lit
-#: side's upper lip is missing from the lip map, outer upper point 9.2 -> 4.8), photos
-#: 4.13 -> 3.94, synthetic side light 4.28 -> 4.08, noisy 3.62 -> 3.54, GRID unchanged.
+#: first fit than this many times the median distance, and than this many pixels (a lip
+#: missing from the lip map on a lit side: measured, TUNING.md).
 OUTLIER_FACTOR = 2.0
 OUTLIER_FLOOR = 2.0
 

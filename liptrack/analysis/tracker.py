@@ -75,8 +75,46 @@ _OPEN_KERNEL = np.ones((3, 3), np.uint8)
 
 
 @dataclass(frozen=True)
+class PriorParams:
+    """How the face's landmarks guide and check the chain, in face.MouthPrior's mouth
+    coordinates (the detected corners at u = -0.5 and 0.5, v across the mouth in the same
+    unit). Why each value: TUNING.md."""
+
+    #: Spread (along, across) of the M filter's weighting about the lips' usual middle: a
+    #: detected corner is a tenth of the mouth's width off, often more on a smile.
+    spread: tuple[float, float] = (0.45, 0.22)
+    #: A first sight further than this from where the landmarks put the six points (spreads,
+    #: MouthPrior.deviation) is also started from the template; the nearer mouth is kept.
+    accept_deviation: float = 1.5
+    #: A tracked mouth further than this is looked for afresh (speech moves it about one).
+    track_deviation: float = 3.5
+    #: The mouth may end this far beyond a detected corner (detected corners' distances).
+    corner_slack: float = 0.3
+    #: A found corner this close to the detected one is the chain's alone; further, the two
+    #: are averaged (see _fused_corner).
+    corner_spread: float = 0.12
+    #: A turned head shifts the lips' middle toward the nose tip's side by this share of the
+    #: nose's shift (it stands out about 0.4 as far) ...
+    middle_parallax: float = 0.4
+    #: ... by at most this much of the mouth's width, and not for a nose shifted less than
+    #: this (a frontal face's detected nose is that far off) ...
+    max_middle_shift: float = 0.12
+    nose_noise: float = 0.04
+    #: ... averaged over the shot's last this many detections.
+    middle_shift_detections: int = 8
+    #: Where a face's lips lie: an ellipse's centre across the mouth and its semi-axes (along,
+    #: across) about the lips' usual middle, through the corners and a slack beyond.
+    mouth_zone: tuple[float, float, float] = (0.12, 0.8, 0.5)
+    #: The face's own pixels about its mouth (cheeks beside the corners, the chin), short of
+    #: the background beside a face: the k-means classes' sample.
+    face_zone: tuple[float, float, float] = (0.15, 1.0, 0.7)
+    #: Lips started from the template must show: this share of its outline in the lip class.
+    template_min_lips: float = 0.05
+
+
+@dataclass(frozen=True)
 class TrackerParams:
-    """Tuning of the chain; every default is documented where it is used."""
+    """Tuning of the chain: each value with its reason; how it was measured: TUNING.md."""
 
     #: The face to track (x, y, w, h in frame pixels): the detected face it overlaps most, or
     #: this box with the usual landmarks when none is found in it (face.Face.from_box); None:
@@ -111,6 +149,14 @@ class TrackerParams:
     #: with it: the snakes move vertically, so a tilted mouth would bend their curves (see
     #: resample.turned_region).
     turn_above: float = 2.0
+    #: Teeth: brighter than lips and skin, of a hue beyond this share of the way from the
+    #: skin's to Eq. 2's 255 (skin in a highlight stays nearer its own hue) ...
+    teeth_hue_share: float = 0.5
+    #: ... this close above the outer upper curve (rows) lie outside it: the curve is on their
+    #: lower edge, and starts again this many rows above them (the upper lip).
+    teeth_reach: int = 3
+    upper_lip_above_teeth: float = 3.0
+    prior: PriorParams = field(default_factory=PriorParams)
     kmeans: KMeansParams = field(default_factory=KMeansParams)
     m_filter: MFilterParams = field(default_factory=MFilterParams)
     snake: SnakeParams = field(default_factory=SnakeParams)
@@ -360,7 +406,9 @@ class Tracker:
                 self._analyse(bgr, result)
             from_prior = False
             doubtful = (
-                acquiring and result.tracked and self._prior.deviation(result.points) > ACCEPT_DEVIATION
+                acquiring
+                and result.tracked
+                and self._prior.deviation(result.points) > self.params.prior.accept_deviation
             )
             if acquiring and self._face.detected is not None and (doubtful or not result.tracked):
                 # No mouth in the lip map that the face agrees with, or one far from where the
@@ -446,8 +494,10 @@ class Tracker:
             # Measured on the detections themselves (the landmarks moved by the head tracker
             # keep the nose where the head's similarity puts it, which a turn does not move),
             # averaged over the shot's: one detection's nose is off by a few per cent.
-            self._face.shifts.append(middle_shift(found))
-            self._face.middle_shift = float(np.mean(self._face.shifts[-MIDDLE_SHIFT_DETECTIONS:]))
+            self._face.shifts.append(middle_shift(found, self.params.prior))
+            self._face.middle_shift = float(
+                np.mean(self._face.shifts[-self.params.prior.middle_shift_detections :])
+            )
         if self._face.geometry is not None:
             self._seed_head(bgr)
 
@@ -673,7 +723,7 @@ class Tracker:
         if centres is None:
             # First sight: the classes start from this face's own lips and skin.
             centres = face_centres(work.hue, work.grid, p.kmeans)
-        sample = _inside(work.grid, FACE_ZONE) if work.grid is not None else None
+        sample = _inside(work.grid, p.prior.face_zone) if work.grid is not None else None
         work.classes, self._mouth.centres = classify(work.hue, centres, p.kmeans, sample)
         # An opening removes speckle and the thin bridges (philtrum, nasolabial
         # shadows) that would join the mouth to other reddish areas.
@@ -689,13 +739,18 @@ class Tracker:
         m = None
         if from_prior:
             work.template = _template_contour(prior, work.to_work, p.snake.points_per_lip)
-            region = _template_region(work.template, lip)
+            region = _template_region(work.template, lip, p.prior.template_min_lips)
         elif not locating:
             lx, ly = work.to_work(links[:, 0], links[:, 1])
             region = follow_mouth(lip, np.stack([lx, ly], axis=1), work.link_box)
         else:
             m = m_filter(lip, p.m_filter)
-            region = locate_mouth(lip, m, _prior_weight(prior, work.grid), _inside(work.grid, MOUTH_ZONE))
+            region = locate_mouth(
+                lip,
+                m,
+                _prior_weight(prior, work.grid, p.prior.spread),
+                _inside(work.grid, p.prior.mouth_zone),
+            )
         if region is not None and work.template is None:
             centres, classes = self._mouth.centres, work.classes
             region = extend_corners(region, lambda window: lip_like(hue, classes, centres, p.kmeans, window))
@@ -705,7 +760,7 @@ class Tracker:
             np.array([prior.left[0], prior.right[0]]), np.array([prior.left[1], prior.right[1]])
         )
         work.detected = ((float(dlx), float(dly)), (float(drx), float(dry)))  # working pixels
-        work.reach = _corner_reach(work.detected, CORNER_SLACK * prior.width * work.sx, hue.shape[1])
+        work.reach = _corner_reach(work.detected, p.prior.corner_slack * prior.width * work.sx, hue.shape[1])
         if region is not None:
             region = region.within_columns(*work.reach)
         work.region = region
@@ -732,7 +787,7 @@ class Tracker:
         if locating:
             # First sight: the landmarks were detected on this very frame, a second measure of
             # the corners (while tracking they are a few frames old and the corners move).
-            spread = CORNER_SPREAD * work.prior.width * work.sx
+            spread = p.prior.corner_spread * work.prior.width * work.sx
             left = _fused_corner(left, work.detected[0], spread)
             right = _fused_corner(right, work.detected[1], spread)
         if template is not None:
@@ -744,9 +799,11 @@ class Tracker:
         outer, _ = converge_outer(work.outer0, work.maps, work.centre_y, p.snake)
         work.skin_hue = float(self._mouth.centres[FACE, 0])
         middle = _middle_third(outer, region.mask, luminance, hue)
-        teeth = _teeth_above(middle, work.skin_hue, 0.5 * (skin[0] + skin[1]))
+        teeth = _teeth_above(middle, work.skin_hue, 0.5 * (skin[0] + skin[1]), p)
         if teeth > 0:
-            outer = lift_outer_upper(outer, teeth + UPPER_LIP_ABOVE_TEETH, work.maps, work.centre_y, p.snake)
+            outer = lift_outer_upper(
+                outer, teeth + p.upper_lip_above_teeth, work.maps, work.centre_y, p.snake
+            )
             middle = _middle_third(outer, region.mask, luminance, hue)
         work.outer, work.middle = outer, middle
 
@@ -792,7 +849,7 @@ class Tracker:
             name: (float(x), float(y)) for name, (x, y) in zip(POINT_NAMES, mapped[:6].tolist(), strict=True)
         }
         problem = work.prior.disagreement(points)
-        if not problem and tracking and work.prior.deviation(points) > TRACK_DEVIATION:
+        if not problem and tracking and work.prior.deviation(points) > self.params.prior.track_deviation:
             problem = "mouth far from where the face's landmarks put it"
         if problem:
             # Not this face's mouth (a nostril, a moustache, a collar): lost, never tracked.
@@ -861,20 +918,15 @@ def _template_contour(prior: face_framing.MouthPrior, to_work, n: int) -> Contou
     return Contour(np.asarray(ux, float), np.asarray(uy, float), np.asarray(ly, float))
 
 
-#: The lips started from the template must show: at least this share of its outline's pixels
-#: in the lip class (no mouth is made of plain skin).
-TEMPLATE_MIN_LIPS = 0.05
-
-
-def _template_region(template: Contour, lip: np.ndarray) -> LipRegion | None:
+def _template_region(template: Contour, lip: np.ndarray, min_lips: float) -> LipRegion | None:
     """The template's box, and as the mouth's mask the lip pixels inside its outline; None when
-    the outline holds too few of them (TEMPLATE_MIN_LIPS)."""
+    the outline holds too few of them (a share ``min_lips`` of its pixels)."""
     h, w = lip.shape
     outline = np.zeros((h, w), np.uint8)
     cv2.fillPoly(outline, [np.round(template.polygon() * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
     inside = outline.view(bool)
     mask = lip & inside
-    if not inside.any() or mask.sum() < max(12, TEMPLATE_MIN_LIPS * inside.sum()):
+    if not inside.any() or mask.sum() < max(12, min_lips * inside.sum()):
         return None
     ys, xs = np.nonzero(inside)
     box = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
@@ -910,41 +962,6 @@ def _mouth_grid(prior: face_framing.MouthPrior, to_frame, shape) -> tuple[np.nda
     )
 
 
-#: How far from where the landmarks put the lips' middle the first lip box may be found, in
-#: mouth coordinates (standard deviations of the M filter's weighting along and across the
-#: mouth: a detected corner is off by a tenth of the mouth's width, often more on a smile).
-PRIOR_SPREAD = (0.45, 0.22)
-
-
-#: A first sight whose control points lie further than this from where the face's landmarks put
-#: them (MouthPrior.deviation: in spreads, on average over the six) is doubted: the lips are
-#: also started from the template (Tracker._analyse's from_prior), and the mouth nearer the
-#: face's is kept. (On the 150 dev photos 71 % of the lip map's mouths lie within 1.5, and 73 %
-#: are kept; photos under 10 % of the mouth width 61 -> 69 %, gross failures 9 -> 6 %.)
-ACCEPT_DEVIATION = 1.5
-
-
-#: A tracked mouth further than this from where the face's landmarks put it (in spreads, see
-#: ACCEPT_DEVIATION; speech moves the lower lip and the inner points a few spreads, the mean over
-#: the six about one) is looked for afresh: a track drifting into the chin's shadow (the
-#: styletalk clip: 18.2 -> 16.4 %; no other dev clip moves by more than 0.05).
-TRACK_DEVIATION = 3.5
-
-
-#: How far beyond a detected mouth corner (along the mouth) the mouth may end, in units of the
-#: detected corners' distance: YuNet's corners lie within 0.15-0.2 of the annotated ones along
-#: the mouth for 90 % of the dev photos.
-CORNER_SLACK = 0.3
-
-
-#: How far (in units of the detected corners' distance) a corner the chain finds may lie from
-#: the detected one before the two count as two measures of the same corner: beyond, their
-#: mean is taken, within, the chain's (see _fused_corner). YuNet's corners are a tenth of the
-#: mouth's width off (median), the chain's a little less; measured on the 150 dev photos, the
-#: corners' error at the 90th percentile 17.4 -> 13.5 %, photos under 10 % 69 -> 73 %.
-CORNER_SPREAD = 0.12
-
-
 def _fused_corner(found, detected, spread: float) -> tuple[float, float]:
     """A corner the chain found and the face detector's, combined: the detector's weight grows
     from 0 (the two agree) to one half (far apart) with the squared distance over ``spread``
@@ -955,43 +972,18 @@ def _fused_corner(found, detected, spread: float) -> tuple[float, float]:
 
 
 def _corner_reach(detected, slack: float, width: int) -> tuple[int, int]:
-    """The working columns the mouth may span: ``slack`` (working pixels, CORNER_SLACK of the
+    """The working columns the mouth may span: ``slack`` (working pixels, PriorParams.corner_slack of the
     mouth) beyond the detected corners (working pixels)."""
     (lx, _), (rx, _) = detected
     return max(0, int(math.floor(lx - slack))), min(width - 1, int(math.ceil(rx + slack)))
 
 
-#: A head turned sideways (yaw) shows the middle of the lips, which stands out in front of the
-#: corners, shifted toward the side the nose tip is shifted to, by about this fraction of the
-#: nose's shift (the lips' middle stands out about 0.4 as far as the nose tip). Measured on the
-#: 150 dev photos: the annotated middle points lie 3.3 % of the mouth width (median) from the
-#: corners' midpoint, and their offset follows the nose tip's (correlation 0.80, slope 0.40).
-MOUTH_MIDDLE_PARALLAX = 0.4
-#: ... by at most this fraction of the mouth width (a profile's nose is no guide), and not for
-#: a nose less than this far from the corners' midpoint (YuNet places the nose tip of a frontal
-#: face up to a few per cent of the mouth's width off: -0.035 on the synthetic renders).
-MAX_MIDDLE_SHIFT = 0.12
-NOSE_NOISE = 0.04
-#: ... averaged over the shot's last this many detections.
-MIDDLE_SHIFT_DETECTIONS = 8
-
-
-def middle_shift(face: face_framing.Face) -> float:
+def middle_shift(face: face_framing.Face, p: PriorParams) -> float:
     """How far the lips' middle lies from the corners' midpoint along the mouth, as a fraction
-    of the mouth's width, for a face as detected (see MOUTH_MIDDLE_PARALLAX)."""
+    of the mouth's width, for a face as detected (see PriorParams.middle_parallax)."""
     nose = face_framing.MouthPrior.of(face).nose_u
-    turn = math.copysign(max(0.0, abs(nose) - NOSE_NOISE), nose)
-    return max(-MAX_MIDDLE_SHIFT, min(MAX_MIDDLE_SHIFT, MOUTH_MIDDLE_PARALLAX * turn))
-
-
-#: Where a face's lips lie, in mouth coordinates (see face.MouthPrior): an ellipse about the
-#: lips' usual middle, through the detected corners and a slack beyond them (its centre and
-#: semi-axes along and across the mouth). It holds the annotated outer contour of 91 % of the
-#: dev photos whole, and most of it on the rest (wide-open mouths).
-MOUTH_ZONE = (0.12, 0.8, 0.5)
-#: The face's own pixels around its mouth: an ellipse as MOUTH_ZONE, through the cheeks beside
-#: the corners and the chin, short of the background beside a face.
-FACE_ZONE = (0.15, 1.0, 0.7)
+    turn = math.copysign(max(0.0, abs(nose) - p.nose_noise), nose)
+    return max(-p.max_middle_shift, min(p.max_middle_shift, p.middle_parallax * turn))
 
 
 def _inside(grid, zone: tuple[float, float, float]) -> np.ndarray:
@@ -1002,11 +994,11 @@ def _inside(grid, zone: tuple[float, float, float]) -> np.ndarray:
     return np.square(u / a) + np.square((v - c) / b) <= 1.0
 
 
-def _prior_weight(prior: face_framing.MouthPrior, grid) -> np.ndarray:
+def _prior_weight(prior: face_framing.MouthPrior, grid, spread: tuple[float, float]) -> np.ndarray:
     """How likely the face makes a mouth at each working pixel (0..1): a Gaussian about the
     lips' usual middle, nothing above the nose."""
     u, v = grid
-    su, sv = PRIOR_SPREAD
+    su, sv = spread
     weight = np.exp(-0.5 * (np.square(u / su) + np.square((v - prior.CENTRE_V) / sv)))
     weight[v < prior.top_v] = 0.0
     return weight
@@ -1183,21 +1175,9 @@ def _lip_runs(mask, luminance, hue, lip_luminance, first, top, bottom, skin_hue)
     return ups[:k], lows[:k]
 
 
-#: Teeth: pixels brighter than the lips and the skin, of a hue beyond this share of the way
-#: from the skin's (the face class's centre) to Eq. 2's 255 (teeth are barely reddish; skin in a
-#: highlight stays nearer its own hue: beside dark lipstick it had passed a margin of 5 levels
-#: on the WDA clip and lifted the outer upper curve into the skin). A pale upper lip over the
-#: teeth has the skin's hue, so the lip map leaves it out and the outer upper curve settles on
-#: the teeth's lower edge (tpsmm's smiles, frames 24-34: 20 % of the mouth width off).
-TEETH_HUE_SHARE = 0.5
-#: Teeth this close above the outer upper curve (rows) count as lying outside it ...
-TEETH_REACH = 3
-#: ... and the curve starts again this many rows above them (the upper lip), measured on
-#: tpsmm: 1 row 6.11 %, 2: 5.94, 3: 5.90, 4: 5.90, 5: 6.02 (from 6.10 without).
-UPPER_LIP_ABOVE_TEETH = 3.0
-
-
-def _teeth_above(middle: _MiddleThird | None, skin_hue: float, skin_luminance: float) -> float:
+def _teeth_above(
+    middle: _MiddleThird | None, skin_hue: float, skin_luminance: float, p: TrackerParams
+) -> float:
     """How far teeth reach above the outer upper curve (rows; the median over the middle
     third's columns), when in most of those columns they lie right above it: 0 otherwise.
 
@@ -1213,8 +1193,8 @@ def _teeth_above(middle: _MiddleThird | None, skin_hue: float, skin_luminance: f
         np.maximum(middle.lip_luminance, skin_luminance),
         middle.first,
         middle.top,
-        skin_hue + TEETH_HUE_SHARE * (255.0 - skin_hue),
-        TEETH_REACH,
+        skin_hue + p.teeth_hue_share * (255.0 - skin_hue),
+        p.teeth_reach,
     )
     found = runs[runs >= 0]
     if 2 * found.size <= runs.size:

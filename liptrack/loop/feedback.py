@@ -110,8 +110,7 @@ class FeedbackParams:
     loose_thickness: float = 4.0
     #: ... and outside these, the neutral is no model of this speaker's lips at all (a lip
     #: of no thickness: the inner contour sat on the outer one): the loop checks and
-    #: reports but corrects nothing (measured on the tpsmm clip, whose neutral upper lip
-    #: has no thickness: with corrections 8.1 -> 10.6 %).
+    #: reports but corrects nothing (measured: TUNING.md).
     usable_thickness: tuple[float, float] = (0.3, 3.0)
     symmetry_sigma: float = 0.2
     #: A weak pull toward the neutral (so a coordinate whose rows are all out stays defined).

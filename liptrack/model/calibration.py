@@ -24,9 +24,7 @@ MNS_METHOD = f"estimated: MNS0 = {MNS_PER_MW:.2f} x MW0 (anthropometric ratio; t
 #: At most this many frames are averaged for the neutral.
 NEUTRAL_FRAMES = 10
 #: A closed run shorter than this is one misread frame or a passing closure, not the rest
-#: the paper asks the speaker to start in. (tpsmm starts on a smile: one frame read closed
-#: among open ones was its neutral, and the feedback loop, calibrated on it, made the clip
-#: worse: median 5.70 -> 5.95 %; on its first run of three, 5.70 -> 5.49.)
+#: the paper asks the speaker to start in (measured: TUNING.md).
 MIN_NEUTRAL_RUN = 3
 #: The neutral is looked for in the first this many tracked frames (two seconds at 25 fps):
 #: the feedback loop holds frames back while it waits for it.
