@@ -37,13 +37,12 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from liptrack.analysis.face import LANDMARKS  # noqa: E402
 from liptrack.analysis.tracker import FrameResult  # noqa: E402
 from liptrack.app.session import RunOptions, track_footage  # noqa: E402
 from liptrack.bench.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
 from liptrack.io.footage import open_footage  # noqa: E402
 from liptrack.loop.feedback import FeedbackParams  # noqa: E402
-from liptrack.names import POINT_NAMES, TRACKED  # noqa: E402
+from liptrack.names import POINT_NAMES  # noqa: E402
 from liptrack.viz.overlay import contact_sheet, mouth_closeup  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -166,21 +165,6 @@ def _distribution_rows(name: str, d: dict) -> str:
     )
 
 
-def _result_from_json(entry: dict) -> FrameResult:
-    """A track-file frame back as a FrameResult, for drawing."""
-    result = FrameResult(entry["frame"], entry.get("time", 0.0), entry["status"], entry.get("reason"))
-    if entry.get("face"):
-        result.face = tuple(entry["face"])
-    if entry.get("landmarks"):
-        result.landmarks = np.array([entry["landmarks"][name] for name in LANDMARKS], float)
-    if entry["status"] in TRACKED:
-        result.points = {k: tuple(v) for k, v in entry["points"].items()}
-        result.outer = np.array(entry["outer"])
-        result.inner = np.array(entry["inner"])
-        result.bbox = tuple(entry["bbox"])
-    return result
-
-
 def _frames_of(clip: Path, wanted: set[int]) -> dict[int, np.ndarray]:
     out = {}
     for frame in open_footage(clip):
@@ -204,7 +188,9 @@ def worst_clip_sheet(clip: Path, ref: Path, item: dict) -> list[tuple[str, np.nd
         cells.append(
             (
                 label,
-                mouth_closeup(images[f], _result_from_json(entry), reference[f].get("points"), height=200),
+                mouth_closeup(
+                    images[f], FrameResult.from_json(entry), reference[f].get("points"), height=200
+                ),
             )
         )
     return cells
@@ -396,7 +382,7 @@ def main() -> int:
                 image = cv2.imread(name)
                 truth = points_from_ibug68(read_pts(Path(name).with_suffix(".pts")))
                 if "result" in p:
-                    result = _result_from_json(p["result"])
+                    result = FrameResult.from_json(p["result"])
                 else:
                     result = FrameResult(0, 0.0, "lost", p["reason"])
                 label = f"{Path(name).stem[-14:]} " + (f"{p['error']:.0f}%" if "error" in p else "lost")

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from liptrack.analysis.tracker import FrameResult
 from liptrack.model.calibration import (
     MIN_NEUTRAL_RUN,
     MNS_PER_MW,
@@ -26,10 +27,16 @@ NEUTRAL = {
 FACE = [125, 100, 100, 100]  # x, y, w, h
 
 
-def frame(i, points=None, face=FACE, status="tracked"):
+def entry(i, points=None, face=FACE, status="tracked"):
+    """A track file's frame."""
     if status != "tracked":
         return {"frame": i, "status": status, "reason": "test"}
     return {"frame": i, "status": "tracked", "points": dict(points or NEUTRAL), "face": list(face)}
+
+
+def frame(i, points=None, face=FACE, status="tracked"):
+    """A frame result, as the tracker gives it."""
+    return FrameResult.from_json(entry(i, points, face, status))
 
 
 def moved(**delta):
@@ -172,9 +179,9 @@ def test_single_frame_outliers_are_rejected():
 
 
 def test_add_faps_to_a_track():
-    frames = [frame(i) for i in range(5)]
-    frames += [frame(5 + i, moved(outer_lower=(0, 12), inner_lower=(0, 12))) for i in range(10)]
-    frames.insert(8, frame(8, status="lost"))
+    frames = [entry(i) for i in range(5)]
+    frames += [entry(5 + i, moved(outer_lower=(0, 12), inner_lower=(0, 12))) for i in range(10)]
+    frames.insert(8, entry(8, status="lost"))
     for i, f in enumerate(frames):
         f["frame"] = i
     doc = {"format": "liptrack.track/1", "fps": 25.0, "frames": frames}
@@ -190,8 +197,8 @@ def test_add_faps_to_a_track():
 def test_the_faps_start_from_the_feedback_loops_neutral():
     """When the loop ran, the FAPs' neutral is the one its model was calibrated on (the live
     link's too), not one found again on the points it corrected; a given range still wins."""
-    frames = [frame(i) for i in range(4)] + [frame(4 + i, OPEN) for i in range(4)]
-    frames += [frame(8 + i) for i in range(4)]
+    frames = [entry(i) for i in range(4)] + [entry(4 + i, OPEN) for i in range(4)]
+    frames += [entry(8 + i) for i in range(4)]
     doc = {"format": "liptrack.track/1", "fps": 25.0, "frames": frames}
     add_faps(doc)
     assert doc["calibration"]["frames"] == [0, 3]
@@ -210,8 +217,8 @@ def test_the_faps_start_from_the_feedback_loops_neutral():
 def test_the_faps_of_occluded_points_are_bridged_not_measured():
     """Points the loop held as occluded were not seen: their FAPs are left out of the raw
     values and filled from the frames around (the others are measured as usual)."""
-    frames = [frame(i) for i in range(5)]
-    frames += [frame(5 + i, moved(outer_lower=(0, 2 * i), inner_lower=(0, 2 * i))) for i in range(10)]
+    frames = [entry(i) for i in range(5)]
+    frames += [entry(5 + i, moved(outer_lower=(0, 2 * i), inner_lower=(0, 2 * i))) for i in range(10)]
     for f in frames[8:11]:
         f["occluded"] = ["outer_lower", "inner_lower"]
         f["points"] = dict(frames[7]["points"])  # held where frame 7 had them

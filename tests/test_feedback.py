@@ -239,8 +239,8 @@ def test_an_inner_contour_on_the_lower_lip_gets_the_least_trust(checked):
     lips = loop.feedback
     good = plain[frame]
     bad = _inner_on_outer(good, "lower")
-    assert lips.fit(good, head_pose(good.summary(), lips.calibration)).trust["inner"] == 1.0
-    assert lips.fit(bad, head_pose(bad.summary(), lips.calibration)).trust["inner"] == 0.5
+    assert lips.fit(good, head_pose(good, lips.calibration)).trust["inner"] == 1.0
+    assert lips.fit(bad, head_pose(bad, lips.calibration)).trust["inner"] == 0.5
     report = {c.point: c for c in lips.check(images[frame], bad)}
     for name in ("corner_left", "corner_right", "outer_upper", "outer_lower"):
         assert report[name].action == "kept", report[name]
@@ -357,7 +357,7 @@ def carphone_runs(carphone):
     """The carphone clip through the loop clean, and with a finger over the upper lip and a
     hand crossing the mouth painted where the clean run's own track puts the lips."""
     clean, loop = _loop_run(carphone)
-    reference = {r.frame: r.summary() for r in clean if r.tracked}
+    reference = {r.frame: {"points": r.points} for r in clean if r.tracked}
     runs = {"clean": (clean, loop)}
     for kind in ("lip_occlusion", "hand"):
         runs[kind] = _loop_run(carphone, kind, reference)
@@ -368,7 +368,7 @@ def test_painted_failures_land_where_the_reference_puts_the_lips(carphone):
     footage = open_footage(carphone)
     frame = next(iter(footage))
     result = Tracker(fps=footage.fps).track(frame.image, 0, 0.0)
-    reference = result.summary()
+    reference = {"points": result.points}
     x0, y0, x1, y1 = result.bbox
     frames = 120
     for kind in KINDS:

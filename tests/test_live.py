@@ -253,7 +253,7 @@ def test_occluded_points_travel_and_hold_their_faps(carphone):
     footage = open_footage(carphone)
     tracker = Tracker(fps=footage.fps)
     results = [tracker.track(f.image, f.index, f.time) for f in footage]
-    calibration = calibrate([r.summary() for r in results[:20]])
+    calibration = calibrate(results[:20])
     animator = Animator(footage.fps)
     for r in results[:40]:
         animator(r, calibration)

@@ -8,6 +8,7 @@ import pytest
 import trimesh
 
 from liptrack.analysis.tracker import FEATURE_POINTS as CONTROL
+from liptrack.analysis.tracker import FrameResult
 from liptrack.model.calibration import calibrate
 from liptrack.model.camera import front_camera
 from liptrack.model.faps import FAP_NUMBERS, corner_names, points_to_faps
@@ -146,7 +147,7 @@ def test_round_trip_through_the_rig(rig, fap, value):
         pytest.skip("open_jaw is unidirectional")
     camera = front_camera(rig.points, 1280, 960, distance=2.0, focal=5000)
     neutral = project_controls(rig, rig.points, camera)
-    frame = {"frame": 0, "status": "tracked", "points": neutral}
+    frame = FrameResult.from_json({"frame": 0, "status": "tracked", "points": neutral})
     cal = calibrate([frame])
     # What the tracker reports when the FAP's control point moves by `value` FAPU.
     from liptrack.model.faps import FAP_BY_NUMBER, _face_vector

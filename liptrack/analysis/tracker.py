@@ -223,15 +223,6 @@ class FrameResult:
         (x0, y0), (x1, y1) = self.points["corner_left"], self.points["corner_right"]
         return float(np.hypot(x1 - x0, y1 - y0))
 
-    def summary(self) -> dict:
-        """The frame's track-file entry without contours: what calibration and head poses read."""
-        out = {"frame": self.frame, "status": self.status, "points": self.points}
-        if self.face is not None:
-            out["face"] = list(self.face)
-        if self.face_geometry is not None:
-            out["head"] = list(self.face_geometry)
-        return out
-
     def to_json(self) -> dict:
         """The frame's entry in the ``liptrack.track/1`` layout."""
         out: dict = {"frame": self.frame, "time": round(self.time, 6), "status": self.status}
@@ -259,6 +250,29 @@ class FrameResult:
         if self.feedback is not None:
             out["feedback"] = [c.to_json() for c in self.feedback]
         return out
+
+    @classmethod
+    def from_json(cls, entry: dict) -> FrameResult:
+        """A track file's frame (``liptrack.track/1``, checked by trackfile.read_track; also
+        the reference landmarker's, which has points only) as a frame result: the points, the
+        face and the head's geometry, the contours and box where given, the occluded points.
+        (The loop's per-point checks stay in the file: they are a report.)"""
+        result = cls(int(entry["frame"]), float(entry.get("time", 0.0)), entry["status"], entry.get("reason"))
+        result.source = entry.get("source")
+        if entry.get("face"):
+            result.face = tuple(entry["face"])
+        if entry.get("head"):
+            result.face_geometry = tuple(float(v) for v in entry["head"])
+        if entry.get("landmarks"):
+            result.landmarks = np.array([entry["landmarks"][name] for name in face_framing.LANDMARKS], float)
+        if result.tracked:
+            result.points = {name: tuple(xy) for name, xy in entry["points"].items()}
+            if entry.get("outer") is not None:
+                result.outer, result.inner = np.array(entry["outer"], float), np.array(entry["inner"], float)
+            if entry.get("bbox") is not None:
+                result.bbox = tuple(entry["bbox"])
+            result.occluded = tuple(entry.get("occluded") or ())
+        return result
 
 
 class _StageClock:

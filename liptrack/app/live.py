@@ -191,7 +191,7 @@ class Animator:
         self.last = {n: 0.0 for n in FAP_NUMBERS}
 
     def raw(self, result, calibration) -> dict[int, float]:
-        pose = head_pose(result.summary(), calibration)
+        pose = head_pose(result, calibration)
         return points_to_faps(result.points, calibration, pose, self.mirrored)
 
     def __call__(self, result, calibration) -> tuple[dict[int, float], dict | None]:

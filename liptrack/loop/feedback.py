@@ -431,7 +431,7 @@ class LipFeedback:
         self.shape = np.zeros((4, SAMPLES))
         rows = []
         for result in neutral:
-            pose = head_pose(result.summary(), calibration)
+            pose = head_pose(result, calibration)
             curves = [pose.to_neutral(c[None])[0] for c in _curves(result)]
             rows.append(
                 [np.interp(base[k, :, 0], c[:, 0], c[:, 1]) - base[k, :, 1] for k, c in enumerate(curves)]
@@ -495,7 +495,7 @@ class LipFeedback:
         median = np.array([self.calibration.points[n] for n in names])
         scatter = []
         for result in neutral:
-            pose = head_pose(result.summary(), self.calibration)
+            pose = head_pose(result, self.calibration)
             points = pose.to_neutral(np.array([[result.points[n] for n in names]], float))[0]
             scatter.append(np.hypot(*(points - median).T))
         spread = float(np.median(scatter)) / self.mns if len(scatter) >= 2 else 0.0
@@ -826,7 +826,7 @@ class LipFeedback:
         is occluded: its points are held where the previous frame had them (moved with the
         head) until the lips show again."""
         p = self.params
-        pose = head_pose(result.summary(), self.calibration)
+        pose = head_pose(result, self.calibration)
         fit = self.fit(result, pose, forced)
         names = list(POINT_NAMES)
         model_frame = pose.from_neutral(np.array([[fit.predicted[n] for n in names]]))[0]
@@ -1269,13 +1269,13 @@ class FeedbackLoop:
     def _neutral_known(self) -> bool:
         if self.frame_range is not None:
             return self._waiting[-1][1].frame >= self.frame_range[1]
-        return neutral_settled([r.summary() for _, r in self._waiting])
+        return neutral_settled([r for _, r in self._waiting])
 
     def _release(self) -> list[tuple[np.ndarray, FrameResult]]:
         waiting, self._waiting = self._waiting, []
         tracked = [r for _, r in waiting if r.tracked]
         try:
-            calibration = calibrate([r.summary() for r in tracked], self.frame_range)
+            calibration = calibrate(tracked, self.frame_range)
         except CalibrationError as exc:
             self.note = f"feedback off until a neutral is seen: {exc}"
             return waiting

@@ -13,8 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..analysis.tracker import FrameResult
 from ..errors import LiptrackError
-from ..names import POINT_NAMES, TRACKED
+from ..names import POINT_NAMES
 
 #: MNS0 / MW0. MNS is the distance from the nose base (9.15) to the middle of the
 #: upper lip (2.2), about subnasale-stomion (about 21 mm in adults, Farkas'
@@ -67,14 +68,14 @@ class Calibration:
         }
 
 
-def _gap(frame: dict) -> float:
-    p = frame["points"]
+def _gap(frame: FrameResult) -> float:
+    p = frame.points
     width = np.hypot(*np.subtract(p["corner_right"], p["corner_left"]))
     return (p["inner_lower"][1] - p["inner_upper"][1]) / max(width, 1e-6)
 
 
-def closed(frame: dict) -> bool:
-    """The mouth of a track-file entry is closed (its inner gap under CLOSED_GAP)."""
+def closed(frame: FrameResult) -> bool:
+    """The mouth of a tracked frame is closed (its inner gap under CLOSED_GAP)."""
     return _gap(frame) <= CLOSED_GAP
 
 
@@ -83,24 +84,24 @@ def _roll(points: dict) -> float:
     return float(np.arctan2(y1 - y0, x1 - x0))
 
 
-def _face_centre(frame: dict) -> tuple[float, float, float, float | None] | None:
-    """Face centre x, y, width and roll (None when unknown) of a track frame: from the
-    tracker's head estimate (``head``: the face box as the head moved it) or its face box."""
-    head = frame.get("head")
+def _face_centre(frame: FrameResult) -> tuple[float, float, float, float | None] | None:
+    """Face centre x, y, width and roll (None when unknown) of a tracked frame: from the
+    tracker's head estimate (the face box as the head moved it) or its face box."""
+    head = frame.face_geometry
     if head:
         cx, cy, w, _, roll = head
         return (float(cx), float(cy), float(w), float(roll))
-    face = frame.get("face")
+    face = frame.face
     if not face:
         return None
     x, y, w, h = face
     return (x + w / 2.0, y + h / 2.0, float(w), None)
 
 
-def _closed_runs(tracked: list[dict]) -> list[list[dict]]:
+def _closed_runs(tracked: list[FrameResult]) -> list[list[FrameResult]]:
     """The runs of consecutive closed-mouth frames among ``tracked`` (lost frames between
     two closed ones do not break a run: they tell nothing about the mouth)."""
-    runs: list[list[dict]] = []
+    runs: list[list[FrameResult]] = []
     previous = False
     for f in tracked:
         shut = closed(f)
@@ -112,7 +113,7 @@ def _closed_runs(tracked: list[dict]) -> list[list[dict]]:
     return runs
 
 
-def neutral_frames(frames: list[dict], limit: int = NEUTRAL_FRAMES) -> list[dict]:
+def neutral_frames(frames: list[FrameResult], limit: int = NEUTRAL_FRAMES) -> list[FrameResult]:
     """The neutral: the first run of at least MIN_NEUTRAL_RUN tracked frames with the mouth
     closed (at most its first ``limit``), among the first NEUTRAL_SEARCH tracked frames.
 
@@ -120,7 +121,7 @@ def neutral_frames(frames: list[dict], limit: int = NEUTRAL_FRAMES) -> list[dict
     footage starts open and never closes there (against the paper's advice), the first
     tracked frames.
     """
-    tracked = [f for f in frames if f.get("status") in TRACKED][:NEUTRAL_SEARCH]
+    tracked = [f for f in frames if f.tracked][:NEUTRAL_SEARCH]
     runs = _closed_runs(tracked)
     long_enough = [r for r in runs if len(r) >= MIN_NEUTRAL_RUN]
     if long_enough:
@@ -130,11 +131,11 @@ def neutral_frames(frames: list[dict], limit: int = NEUTRAL_FRAMES) -> list[dict
     return tracked[:limit]
 
 
-def neutral_settled(frames: list[dict]) -> bool:
+def neutral_settled(frames: list[FrameResult]) -> bool:
     """The frames seen so far (in order) already fix the neutral (see neutral_frames):
     a run of ``NEUTRAL_FRAMES`` closed frames, or one of at least MIN_NEUTRAL_RUN that an
     open mouth has ended. Waiting longer cannot change it (the loop stops holding frames)."""
-    tracked = [f for f in frames if f.get("status") in TRACKED]
+    tracked = [f for f in frames if f.tracked]
     runs = _closed_runs(tracked)
     if any(len(r) >= NEUTRAL_FRAMES for r in runs):
         return True
@@ -142,29 +143,29 @@ def neutral_settled(frames: list[dict]) -> bool:
     return any(len(r) >= MIN_NEUTRAL_RUN for r in ended) or len(tracked) >= NEUTRAL_SEARCH
 
 
-def calibrate(frames: list[dict], frame_range: tuple[int, int] | None = None) -> Calibration:
-    """The neutral from ``frames`` (track-file entries): the first closed-mouth frames, or
-    the tracked frames numbered ``frame_range`` = (first, last), inclusive."""
+def calibrate(frames: list[FrameResult], frame_range: tuple[int, int] | None = None) -> Calibration:
+    """The neutral from ``frames``: the first closed-mouth frames, or the tracked frames
+    numbered ``frame_range`` = (first, last), inclusive."""
     if frame_range is not None:
         first, last = frame_range
-        used = [f for f in frames if first <= f["frame"] <= last and f.get("status") in TRACKED]
+        used = [f for f in frames if first <= f.frame <= last and f.tracked]
         if not used:
             raise CalibrationError(f"no tracked frame between {first} and {last} to calibrate on")
     else:
         used = neutral_frames(frames)
         if not used:
             raise CalibrationError("no tracked frame to calibrate on")
-    points = {n: tuple(np.median([f["points"][n] for f in used], axis=0).tolist()) for n in POINT_NAMES}
+    points = {n: tuple(np.median([f.points[n] for f in used], axis=0).tolist()) for n in POINT_NAMES}
     mw0 = float(np.hypot(*np.subtract(points["corner_right"], points["corner_left"])))
     faces = [c[:3] + (c[3] if c[3] is not None else np.nan,) for c in (_face_centre(f) for f in used) if c]
     return Calibration(
         points=points,
         mw0=mw0,
         mns0=MNS_PER_MW * mw0,
-        frames=(int(used[0]["frame"]), int(used[-1]["frame"])),
+        frames=(int(used[0].frame), int(used[-1].frame)),
         closed=all(closed(f) for f in used),
         face=tuple(np.median(faces, axis=0).tolist()) if len(faces) == len(used) else None,
-        roll0=float(np.median([_roll(f["points"]) for f in used])),
+        roll0=float(np.median([_roll(f.points) for f in used])),
     )
 
 
@@ -197,7 +198,7 @@ class HeadPose:
         return np.stack([c * x - s * y, s * x + c * y], axis=-1) + self.centre0[:, None, :]
 
 
-def head_poses(frames: list[dict], calibration: Calibration) -> HeadPose:
+def head_poses(frames: list[FrameResult], calibration: Calibration) -> HeadPose:
     """The head's pose in each of ``frames`` (tracked ones) relative to the neutral one.
 
     Translation, scale and roll from the tracker's head estimate (the face box moved
@@ -210,7 +211,7 @@ def head_poses(frames: list[dict], calibration: Calibration) -> HeadPose:
     centre, centre0 = np.zeros((n, 2)), np.zeros((n, 2))
     scale, roll = np.ones(n), np.zeros(n)
     for i, frame in enumerate(frames):
-        p = frame["points"]
+        p = frame.points
         roll[i] = np.clip(_roll(p) - calibration.roll0, -MAX_ROLL, MAX_ROLL)
         face = _face_centre(frame)
         if face is None or calibration.face is None:
@@ -224,6 +225,6 @@ def head_poses(frames: list[dict], calibration: Calibration) -> HeadPose:
     return HeadPose(centre, centre0, scale, roll)
 
 
-def head_pose(frame: dict, calibration: Calibration) -> HeadPose:
+def head_pose(frame: FrameResult, calibration: Calibration) -> HeadPose:
     """The head's pose in one frame (see head_poses)."""
     return head_poses([frame], calibration)

@@ -17,7 +17,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..names import POINT_NAMES, TRACKED
+from ..analysis.tracker import FrameResult
+from ..names import POINT_NAMES
 from .calibration import Calibration, HeadPose, calibrate, head_poses
 from .dynamics import DynamicsParams, fill_gaps, filter_channels
 from .retarget import Mapping, load_mapping
@@ -120,22 +121,22 @@ def points_to_faps(
 
 
 def track_faps(
-    frames: list[dict], calibration: Calibration, mirrored: bool = False
+    frames: list[FrameResult], calibration: Calibration, mirrored: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Raw FAPs of every frame of a track: ``(values (F, len(FAPS)), known (F, len(FAPS)) bool)``.
 
     Untracked frames are NaN, and so are the FAPs of points the feedback loop found
-    occluded (a frame's ``"occluded"``): their places were held, not seen, so the
+    occluded (a frame's ``occluded``): their places were held, not seen, so the
     dynamics bridge them from the frames around (dynamics.fill_gaps)."""
     values = np.full((len(frames), len(FAPS)), np.nan)
-    tracked = np.array([f.get("status") in TRACKED for f in frames], bool)
+    tracked = np.array([f.tracked for f in frames], bool)
     used = [f for f, t in zip(frames, tracked, strict=True) if t]
     if used:
-        points = np.array([[f["points"][n] for n in POINT_NAMES] for f in used], float)
+        points = np.array([[f.points[n] for n in POINT_NAMES] for f in used], float)
         values[tracked] = faps_from_points(points, calibration, head_poses(used, calibration), mirrored)
     for i, frame in enumerate(frames):
-        if tracked[i] and frame.get("occluded"):
-            values[i, fap_columns(tuple(frame["occluded"]), mirrored)] = np.nan
+        if tracked[i] and frame.occluded:
+            values[i, fap_columns(tuple(frame.occluded), mirrored)] = np.nan
     return values, np.isfinite(values)
 
 
@@ -176,15 +177,18 @@ def add_faps(
     """
     dynamics = dynamics or DynamicsParams()
     frames = document["frames"]
+    # The FAPs of what the file holds (its rounded points): a track calibrated again from its
+    # file gives the same FAPs as when it was written.
+    results = [FrameResult.from_json(f) for f in frames]
     if frame_range is None:
         # The feedback loop's neutral when it ran: the FAPs then start from the neutral its
         # model was calibrated on (as the live link's do), not from one found again on the
         # points it corrected.
         loop = (document.get("feedback") or {}).get("calibration_frames")
         frame_range = tuple(loop) if loop else None
-    calibration = calibrate(frames, frame_range)
-    raw, known = track_faps(frames, calibration, mirrored)
-    tracked = np.array([f.get("status") in TRACKED for f in frames], bool)
+    calibration = calibrate(results, frame_range)
+    raw, known = track_faps(results, calibration, mirrored)
+    tracked = np.array([r.tracked for r in results], bool)
     filled = fill_gaps(raw, known)
     filtered = filter_channels(filled, float(document.get("fps") or 25.0), dynamics)
     for fap in FAPS:
