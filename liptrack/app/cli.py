@@ -76,14 +76,14 @@ def _frame_range(text: str | None) -> tuple[int, int] | None:
     return (first, last)
 
 
+MAX_FPS = 1000.0
+
+
 def _fps(fps: float | None) -> float | None:
     """--fps: a frame rate, finite and above 0 (at most MAX_FPS), or None."""
     if fps is not None and not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
         raise UsageError(f"--fps {fps}: a frame rate must be above 0 and at most {MAX_FPS:g}")
     return fps
-
-
-MAX_FPS = 1000.0
 
 
 def _animation(args) -> AnimationParams:

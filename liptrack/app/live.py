@@ -209,6 +209,10 @@ class Animator:
         return self.last, raw
 
 
+#: ROI requests answered at most this many a second (each is a zoomed re-segmentation).
+ROI_RATE = 25
+
+
 @dataclass
 class SentFrame:
     frame: int
@@ -329,10 +333,6 @@ class Sender:
         self.answered += 1
 
 
-#: ROI requests answered at most this many a second (each is a zoomed re-segmentation).
-ROI_RATE = 25
-
-
 def resolve(address: tuple[str, int]) -> tuple[str, int]:
     """``(host, port)`` with the host resolved to an IPv4 address; ValueError naming the
     problem for a port out of range or a host that does not resolve (LinkError)."""
@@ -346,6 +346,22 @@ def resolve(address: tuple[str, int]) -> tuple[str, int]:
 
 
 # -- the receiver ----------------------------------------------------------------------------------
+
+
+#: The most takes (sender sessions) one receiver keeps and writes.
+MAX_TAKES = 16
+#: A take spans at most this long (its .fap and memory with it).
+MAX_TAKE_SECONDS = 3600.0
+#: A frame this far beyond the newest must agree with the stream's clock within CLOCK_SLACK.
+MAX_AHEAD_SECONDS = 2.0
+CLOCK_SLACK_SECONDS = 10.0
+#: A HELLO's stream start must lie within this of the receiver's clock.
+MAX_CLOCK_SKEW_SECONDS = 86400.0
+#: ROI requests awaiting an answer, at most.
+MAX_REQUESTS = 4096
+
+#: FAPU: beyond this the receiver's rules call a frame inconsistent (0.3 MNS).
+CHECK_LIMIT = 300
 
 
 @dataclass
@@ -531,22 +547,6 @@ class Receiver:
             raise ProtocolError("an ANSWER to no request of this receiver")
         take.frames[frame] = faps
         take.corrected[frame] = points
-
-
-#: The most takes (sender sessions) one receiver keeps and writes.
-MAX_TAKES = 16
-#: A take spans at most this long (its .fap and memory with it).
-MAX_TAKE_SECONDS = 3600.0
-#: A frame this far beyond the newest must agree with the stream's clock within CLOCK_SLACK.
-MAX_AHEAD_SECONDS = 2.0
-CLOCK_SLACK_SECONDS = 10.0
-#: A HELLO's stream start must lie within this of the receiver's clock.
-MAX_CLOCK_SKEW_SECONDS = 86400.0
-#: ROI requests awaiting an answer, at most.
-MAX_REQUESTS = 4096
-
-#: FAPU: beyond this the receiver's rules call a frame inconsistent (0.3 MNS).
-CHECK_LIMIT = 300
 
 
 # -- the two ends as programs ---------------------------------------------------------------------

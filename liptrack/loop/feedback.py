@@ -86,6 +86,15 @@ class U(IntEnum):
 CURVE_OF = {"outer_upper": 0, "outer_lower": 1, "inner_upper": 2, "inner_lower": 3}
 
 
+#: The groups of snake rows the hypotheses leave out: each control point's, and the
+#: whole inner contour's.
+GROUPS = POINT_NAMES + ("inner",)
+
+
+#: Each control point's row in the (6, 2) arrays (POINT_NAMES order).
+_POINT_INDEX = {n: i for i, n in enumerate(POINT_NAMES)}
+
+
 @dataclass(frozen=True)
 class FeedbackParams:
     """Tuning of the loop. Distances are in MNS of the neutral face (about 0.4 of its
@@ -1316,11 +1325,6 @@ def _distance(name: str, tracked: np.ndarray, model: np.ndarray) -> float:
     return float(np.hypot(*d)) if name.startswith("corner") else abs(float(d[1]))
 
 
-#: The groups of snake rows the hypotheses leave out: each control point's, and the
-#: whole inner contour's.
-GROUPS = POINT_NAMES + ("inner",)
-
-
 def _hypotheses(checked: list[str]) -> tuple[list[tuple[str, ...]], np.ndarray]:
     """The hypotheses "these points are wrong" over the ``checked`` points: none, each
     one, each pair but the two corners (the mouth's width would be a guess), and the
@@ -1358,10 +1362,6 @@ class _LeastSquares:
         r2 = (x @ self.a.T - self.b) ** 2 * keep
         m = self.n_measured
         return np.minimum(r2[:, :m], cap**2).sum(axis=1) + r2[:, m:].sum(axis=1)
-
-
-#: Each control point's row in the (6, 2) arrays (POINT_NAMES order).
-_POINT_INDEX = {n: i for i, n in enumerate(POINT_NAMES)}
 
 
 @dataclass
