@@ -53,6 +53,14 @@ class KMeansParams:
     #: The lip box takes them in beside the lip corners, where lip hue fades (lipbox.
     #: extend_corners).
     lip_like_boundary: float = 0.6
+    #: This face's own samples at first sight (mouth coordinates, face.MouthPrior: u along the
+    #: mouth, v across it, in detected corners' distances): the lips between the detected
+    #: corners (|u| at most, v from, v to), the cheeks beside them (|u| from, to, v from, to).
+    lip_sample: tuple[float, float, float] = (0.25, -0.05, 0.35)
+    skin_sample: tuple[float, float, float, float] = (0.65, 0.95, -0.25, 0.3)
+    #: The lip sample also holds skin where a detected corner is off, and the opening: its lower
+    #: quartile of mean U is the lips' (the reddest, lowest U); the skin's is the median.
+    lip_quantile: float = 25.0
 
 
 def hue_mean(hue: np.ndarray, neighbourhood: int = 5) -> np.ndarray:
@@ -107,16 +115,6 @@ def face_hue(hue: np.ndarray) -> float:
     return float(near.mean()) if near.size else float(peak)
 
 
-#: This face's own samples (mouth coordinates, see face.MouthPrior: u along the mouth, v across
-#: it, in units of the detected corners' distance): the lips between the detected corners, the
-#: skin of the cheeks beside them.
-LIP_SAMPLE = (0.25, -0.05, 0.35)  # |u| at most, v from, v to
-SKIN_SAMPLE = (0.65, 0.95, -0.25, 0.3)  # |u| from, |u| to, v from, v to
-#: The lip sample also holds skin where a detected corner is off, and the opening: its lower
-#: quartile of mean U is the lips' (lips are the reddest, lowest U), the skin's the median.
-LIP_QUANTILE = 25
-
-
 def face_centres(hue: np.ndarray, grid, params: KMeansParams = KMeansParams()) -> np.ndarray:
     """(3, 2) initial centres from this face's own pixels: the lip centre from the pixels
     between the detected mouth corners, the face centre from the cheeks beside them (``grid``:
@@ -129,13 +127,14 @@ def face_centres(hue: np.ndarray, grid, params: KMeansParams = KMeansParams()) -
     au = np.abs(u)
     mean = hue_mean(hue, params.neighbourhood)
     usable = hue < 254.5  # Eq. 2's saturated pixels (teeth, the cavity, background) are no sample
-    lips = mean[usable & (au <= LIP_SAMPLE[0]) & (v >= LIP_SAMPLE[1]) & (v <= LIP_SAMPLE[2])]
-    s_u0, s_u1, s_v0, s_v1 = SKIN_SAMPLE
+    lip_u, lip_v0, lip_v1 = params.lip_sample
+    lips = mean[usable & (au <= lip_u) & (v >= lip_v0) & (v <= lip_v1)]
+    s_u0, s_u1, s_v0, s_v1 = params.skin_sample
     skin = mean[usable & (au >= s_u0) & (au <= s_u1) & (v >= s_v0) & (v <= s_v1)]
     if lips.size < 16 or skin.size < 16:
         return initial_centres(hue, params)
     face = float(np.median(skin))
-    lip = min(float(np.percentile(lips, LIP_QUANTILE)), face - params.min_lip_offset)
+    lip = min(float(np.percentile(lips, params.lip_quantile)), face - params.min_lip_offset)
     return np.array([[lip, 4.0], [face, 2.0], [255.0, 0.0]], np.float32)
 
 

@@ -51,6 +51,11 @@ class SnakeParams:
     #: curves creep along weak edges (measured: TUNING.md).
     iterations: int = 9
     tolerance: float = 0.15
+    #: The initial outer curves' fit leaves out the lip map's columns further from a first fit
+    #: than this many times the median distance, and than this many pixels (a chin's tail, a
+    #: lip missing from the lip map on a lit side).
+    outlier_factor: float = 2.0
+    outlier_floor: float = 2.0
     #: Inner contour: horizontal shrink about the mouth centre.
     inner_width_scale: float = 0.9
 
@@ -263,13 +268,6 @@ def _spaced(start: float, stop: float, n: int) -> np.ndarray:
     return out
 
 
-#: The initial outer curves' fit leaves out the lip map's columns that lie further from a
-#: first fit than this many times the median distance, and than this many pixels (a lip
-#: missing from the lip map on a lit side: measured, TUNING.md).
-OUTLIER_FACTOR = 2.0
-OUTLIER_FLOOR = 2.0
-
-
 def initial_outer(
     left: tuple[float, float],
     right: tuple[float, float],
@@ -277,6 +275,7 @@ def initial_outer(
     bottom_profile: np.ndarray,
     profile_x0: int,
     n: int,
+    params: SnakeParams = SnakeParams(),
 ) -> Contour:
     """Outer snake on cubic curves through the corners fitted to the lip map's top and bottom.
 
@@ -286,7 +285,17 @@ def initial_outer(
     xs = _spaced(left[0], right[0], n)
     (lx, ly), (rx, ry) = (float(v) for v in left), (float(v) for v in right)
     upper, lower = (
-        _fit_cubic(np.asarray(p, np.float64), profile_x0, lx, ly, rx, ry, xs)
+        _fit_cubic(
+            np.asarray(p, np.float64),
+            profile_x0,
+            lx,
+            ly,
+            rx,
+            ry,
+            xs,
+            params.outlier_factor,
+            params.outlier_floor,
+        )
         for p in (top_profile, bottom_profile)
     )
     upper[0] = lower[0] = ly
@@ -335,13 +344,13 @@ def _solve_cholesky(a, b):
 
 
 @kernel
-def _fit_cubic(profile, x0, left_x, left_y, right_x, right_y, xs):
+def _fit_cubic(profile, x0, left_x, left_y, right_x, right_y, xs, outlier_factor, outlier_floor):
     """A profile's least-squares cubic at ``xs``: its columns (NaN ones left out) and the two
     corners, each weighing as three columns, in the centred and scaled abscissa t (for the
     conditioning of the 4 x 4 normal equations). Fitted again without the columns where the
     lip map runs off the lip (a chin's tail below the lower lip, a faded upper lip on the lit
     side that leaves the lower lip's top as the profile): those further from the first fit
-    than OUTLIER_FACTOR times the median distance, and than OUTLIER_FLOOR pixels. Under four
+    than ``outlier_factor`` times the median distance, and than ``outlier_floor`` pixels. Under four
     columns: the straight line between the corners."""
     c, half = 0.5 * (left_x + right_x), max(1.0, 0.5 * (right_x - left_x))
     ts, ys = np.empty(profile.size), np.empty(profile.size)
@@ -362,7 +371,7 @@ def _fit_cubic(profile, x0, left_x, left_y, right_x, right_y, xs):
     off = np.empty(n)
     for i in range(n):
         off[i] = abs(_cubic(coef, ts[i]) - ys[i])
-    limit = max(OUTLIER_FLOOR, OUTLIER_FACTOR * np.median(off))
+    limit = max(outlier_floor, outlier_factor * np.median(off))
     far = off > limit
     dropped = int(far.sum())
     if 0 < dropped and n - dropped >= 4:

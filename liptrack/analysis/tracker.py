@@ -807,7 +807,7 @@ class Tracker:
         if template is not None:
             work.outer0 = _between_corners(template, left, right)
         else:
-            work.outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip)
+            work.outer0 = initial_outer(left, right, top, bottom, x_start, p.snake.points_per_lip, p.snake)
         work.maps = edge_potentials(*gradient_maps(hue, luminance, p.snake.smoothing), p.snake)
         work.centre_y = 0.5 * (region.box[1] + region.box[3])
         outer, _ = converge_outer(work.outer0, work.maps, work.centre_y, p.snake)

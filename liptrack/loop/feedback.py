@@ -171,6 +171,16 @@ class FeedbackParams:
     #: corrects nothing; above, its threshold grows and its reach shrinks as the
     #: confidence falls.
     min_confidence: float = 0.25
+    #: A neutral with the mouth not quite closed is trusted this much less (its inner contour
+    #: and its lower lip are a guess at the closed mouth).
+    open_neutral: float = 0.7
+    #: A corrected corner must show at least this share of the tracked corner's lip evidence
+    #: just inside it.
+    corner_evidence: float = 0.7
+    #: A lip part is judged only when at least this share of its pixels is reddish (lip or skin).
+    min_seen: float = 0.25
+    #: A point is re-segmented in a region zoomed to at least this many pixels tall (at most 4x).
+    zoom_height: int = 96
 
 
 @dataclass
@@ -197,17 +207,6 @@ class PointCheck:
             out["tracked"] = [round(float(self.tracked[0]), 2), round(float(self.tracked[1]), 2)]
         return out
 
-
-#: A neutral with the mouth not quite closed is trusted this much less (its inner contour
-#: and its lower lip are a guess at the closed mouth).
-OPEN_NEUTRAL = 0.7
-
-#: A corrected corner must show at least this share of the tracked corner's lip evidence
-#: just inside it.
-CORNER_EVIDENCE = 0.7
-
-#: A lip part is judged only when at least this share of its pixels is reddish (lip or skin).
-MIN_SEEN = 0.25
 
 #: The lip parts whose evidence is judged, and the part each control point belongs to.
 PARTS = ("upper lip", "lower lip", "left corner", "right corner")
@@ -284,11 +283,13 @@ class LipEvidence:
     light moves both), as a fraction of the neutral's. A hand or a finger over a lip
     takes it to about 0."""
 
-    def __init__(self, contrast: float, neutral_share: np.ndarray):
-        self.contrast, self.neutral_share = contrast, neutral_share
+    def __init__(self, contrast: float, neutral_share: np.ndarray, min_seen: float = 0.25):
+        self.contrast, self.neutral_share, self.min_seen = contrast, neutral_share, min_seen
 
     @classmethod
-    def from_neutral(cls, images: list[np.ndarray], results: list[FrameResult], min_contrast: float):
+    def from_neutral(
+        cls, images: list[np.ndarray], results: list[FrameResult], min_contrast: float, min_seen: float
+    ):
         measured = [_part_hues(image, r.points) for image, r in zip(images, results, strict=True)]
         measured = [m for m in measured if m is not None]
         if not measured:
@@ -302,7 +303,7 @@ class LipEvidence:
         contrast = skin - lips
         if contrast < min_contrast:
             return None
-        evidence = cls(contrast, np.ones(len(PARTS)))
+        evidence = cls(contrast, np.ones(len(PARTS)), min_seen)
         shares = np.array([evidence._shares(parts, s) for parts, s in measured])
         with np.errstate(all="ignore"):
             share = np.array([np.nanmedian(c) if np.isfinite(c).any() else np.nan for c in shares.T])
@@ -322,7 +323,7 @@ class LipEvidence:
         out = np.full(len(parts), np.nan)
         for k, part in enumerate(parts):
             seen = part[part < 255.0]
-            if seen.size >= max(3, MIN_SEEN * part.size):
+            if seen.size >= max(3, self.min_seen * part.size):
                 out[k] = float((seen < split).mean())
         return out
 
@@ -405,7 +406,11 @@ class LipFeedback:
         self.spent: set[str] = set()  # lip parts held their longest, not held again until seen
         #: Per point, the last frame where it was trusted and its place (neutral-frame pixels).
         self.trusted: dict[str, tuple[int, np.ndarray]] = {}
-        self.evidence = LipEvidence.from_neutral(images, neutral, params.min_hue_contrast) if images else None
+        self.evidence = (
+            LipEvidence.from_neutral(images, neutral, params.min_hue_contrast, params.min_seen)
+            if images
+            else None
+        )
         # In mirrored footage the image's left corner is the face's left (8.3).
         feature = dict(FEATURE_POINTS)
         if mirrored:
@@ -511,7 +516,7 @@ class LipFeedback:
         confidence = float(np.clip(1.0 - spread / self.params.threshold, 0.0, 1.0))
         why = f"the neutral frames' points scatter by {spread:.2f} MNS"
         if not self.calibration.closed:
-            confidence *= OPEN_NEUTRAL
+            confidence *= self.params.open_neutral
             why += ", the mouth not closed"
         return confidence, why
 
@@ -877,7 +882,7 @@ class LipFeedback:
                     weights = dict(zip(self.model.mapping.names, values, strict=True))
                 camera = FrameCamera(self.camera, pose)
                 check.context = self._context(image, result, name, camera, weights)
-                found = resegment(image, result, name, model_frame[i], check.context)
+                found = resegment(image, result, name, model_frame[i], check.context, self.params.zoom_height)
                 to_model = to_tracked = np.inf
                 if found is not None:
                     f = pose.to_neutral(found[None, None])[0, 0]
@@ -982,7 +987,7 @@ class LipFeedback:
         now, then = self.evidence.measure(image, moved), self.evidence.measure(image, result.points)
         if now is None or then is None or not np.isfinite(then[k]):
             return ""
-        if not np.isfinite(now[k]) or now[k] < CORNER_EVIDENCE * then[k]:
+        if not np.isfinite(now[k]) or now[k] < self.params.corner_evidence * then[k]:
             return f"lip evidence {now[k]:.2f} inside it against {then[k]:.2f}"
         return ""
 
@@ -1085,10 +1090,11 @@ PRESETS = {
     "teeth": Preset(dark_threshold=20.0, neighbourhood=3),
     "dark_gap": Preset(dark_threshold=20.0, neighbourhood=3),
 }
-ZOOM_HEIGHT = 96  # the zoomed region is at least this many pixels tall
 
 
-def resegment(image: np.ndarray, result: FrameResult, name: str, model_xy, context: str) -> np.ndarray | None:
+def resegment(
+    image: np.ndarray, result: FrameResult, name: str, model_xy, context: str, zoom_height: int = 96
+) -> np.ndarray | None:
     """Find ``name`` again in a zoomed region around it and the model's position, with
     the preset for ``context``. Returns the new point (frame pixels) or None."""
     preset = PRESETS.get(context, PRESETS["plain"])
@@ -1106,7 +1112,7 @@ def resegment(image: np.ndarray, result: FrameResult, name: str, model_xy, conte
     bx1, by1 = min(w, int(np.ceil(box[2])) + 1), min(h, int(np.ceil(box[3])) + 1)
     if bx1 - bx0 < 4 or by1 - by0 < 4:
         return None
-    zoom = float(np.clip(ZOOM_HEIGHT / (by1 - by0), 1.0, 4.0))
+    zoom = float(np.clip(zoom_height / (by1 - by0), 1.0, 4.0))
     crop = image[by0:by1, bx0:bx1]
     if zoom > 1.0:
         crop = cv2.resize(crop, None, fx=zoom, fy=zoom, interpolation=cv2.INTER_CUBIC)
