@@ -9,29 +9,48 @@ the middle of the mouth, when it reaches further out than the lip map.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
 from .kernels import kernel
 
-#: How far beyond the lip map's corners the dark line may reach, as a fraction of
-#: the lip map's width.
-MAX_EXTENSION = 0.25
+
+@dataclass(frozen=True)
+class CornerParams:
+    """Tuning of the corners' search."""
+
+    #: How far beyond the lip map's corners the dark line may reach, as a fraction of the lip
+    #: map's width.
+    max_extension: float = 0.25
+    #: A commissure often ends in a small shadow, a pocket beyond the faint line that leads to
+    #: it (a smile's corner on the lit side, where the lip hue and the line between the lips
+    #: fade before the mouth ends). The pocket must be this much darker than the faintest part
+    #: of the way to it (levels of L), along a valley: a row darker by ``valley_depth`` than
+    #: the rows ``valley_reach`` above and below it.
+    pocket_depth: float = 20.0
+    valley_depth: float = 6.0
+    valley_reach: int = 3
 
 
-def _search_window(luminance: np.ndarray, box: tuple[int, int, int, int]):
+def _search_window(luminance: np.ndarray, box: tuple[int, int, int, int], max_extension: float):
     """The smoothed luminance where the dark line is searched, the box's rows and a
     little beyond its sides, with its origin (x, y) in the image."""
     h, w = luminance.shape
     x0, y0, x1, y1 = box
-    ext = int(np.ceil(MAX_EXTENSION * (x1 - x0 + 1)))
+    ext = int(np.ceil(max_extension * (x1 - x0 + 1)))
     sx0, sx1 = max(0, x0 - ext), min(w - 1, x1 + ext)
     sy0, sy1 = max(0, y0 - 1), min(h - 1, y1 + 1)
     return cv2.GaussianBlur(luminance[sy0 : sy1 + 1, sx0 : sx1 + 1], (0, 0), 0.7), (sx0, sy0)
 
 
 def dark_line(
-    luminance: np.ndarray, box: tuple[int, int, int, int], skin_luminance: float, window=None
+    luminance: np.ndarray,
+    box: tuple[int, int, int, int],
+    skin_luminance: float,
+    window=None,
+    params: CornerParams = CornerParams(),
 ) -> np.ndarray | None:
     """Boolean mask of the dark region through the middle of the mouth, or None.
 
@@ -40,7 +59,7 @@ def dark_line(
     is searched in the box's rows and a little beyond its sides (``window``: that
     search window from :func:`_search_window`, when the caller has it already).
     """
-    window, (sx0, sy0) = window or _search_window(luminance, box)
+    window, (sx0, sy0) = window or _search_window(luminance, box, params.max_extension)
     x0, _, x1, _ = box
     bw = x1 - x0 + 1
     region = _dark_region(window, x0 + bw // 3 - sx0, x1 - bw // 3 - sx0, float(skin_luminance))
@@ -132,34 +151,25 @@ def _walk_line(line, cx, cy, outward, max_steps):
     return best_x, best_y
 
 
-#: A commissure often ends in a small shadow, a pocket beyond the faint line that leads
-#: to it (a smile's corner on the lit side, where the lip hue and the line between the
-#: lips fade before the mouth ends). The pocket must be this much darker than the
-#: faintest part of the way to it (levels of L), along a valley: a row darker by
-#: VALLEY_DEPTH than the rows VALLEY_REACH above and below it.
-POCKET_DEPTH = 20.0
-VALLEY_DEPTH = 6.0
-VALLEY_REACH = 3
-
-
-def _pocket(smooth: np.ndarray, corner: tuple[float, float], outward: int, max_steps: int):
+def _pocket(smooth: np.ndarray, corner: tuple[float, float], outward: int, max_steps: int, p: CornerParams):
     """The deepest dip of the luminance valley running outward from ``corner`` in the
     smoothed search window (the point most below the faintest point before it), when it
-    is a pocket (POCKET_DEPTH below), or None.
+    is a pocket (CornerParams.pocket_depth below), or None.
 
     Column by column the valley's row moves by at most one; the valley ends where it is
-    no longer VALLEY_DEPTH deeper than the rows VALLEY_REACH above and below.
+    no longer ``valley_depth`` deeper than the rows ``valley_reach`` above and below.
     """
-    x, y, depth = _valley(smooth, int(round(corner[0])), int(round(corner[1])), outward, max_steps)
-    return (x, y) if depth >= POCKET_DEPTH else None
+    cx, cy = int(round(corner[0])), int(round(corner[1]))
+    x, y, depth = _valley(smooth, cx, cy, outward, max_steps, float(p.valley_depth), int(p.valley_reach))
+    return (x, y) if depth >= p.pocket_depth else None
 
 
 @kernel
-def _valley(smooth, x, y, outward, max_steps):
+def _valley(smooth, x, y, outward, max_steps, valley_depth, valley_reach):
     """_pocket compiled (a few cells a column): the deepest dip (x, y) and its depth below the
     faintest point before it (0 when there is none)."""
     h, w = smooth.shape
-    k = VALLEY_REACH
+    k = valley_reach
     if not (0 <= x < w and k <= y < h - k) or max_steps <= 0:
         return -1.0, -1.0, 0.0
     faintest = float(smooth[y, x])
@@ -174,7 +184,7 @@ def _valley(smooth, x, y, outward, max_steps):
         for r in range(lo + 1, hi + 1):
             if smooth[r, x] < value:
                 y, value = r, float(smooth[r, x])
-        if min(float(smooth[y - k, x]), float(smooth[y + k, x])) - value < VALLEY_DEPTH:
+        if min(float(smooth[y - k, x]), float(smooth[y + k, x])) - value < valley_depth:
             break
         faintest = max(faintest, value)
         if faintest - value > depth:
@@ -215,11 +225,12 @@ def refine_corners(
     right: tuple[float, float],
     skin_luminance: tuple[float, float],
     reach: tuple[int, int] | None = None,
+    params: CornerParams = CornerParams(),
 ) -> tuple[tuple[float, float], tuple[float, float]]:
     """Corners moved to the ends of the dark line through the mouth.
 
     From each lip-map corner the line is followed outward (see :func:`_walk`) for at
-    most MAX_EXTENSION of the mouth width; a corner where no line is found stays. From
+    most ``max_extension`` of the mouth width; a corner where no line is found stays. From
     there, a shadow pocket at the end of a fainter valley (see :func:`_pocket`), within
     the same reach, is the corner.
     ``skin_luminance``: the skin's luminance on the left and on the right of the mouth.
@@ -228,13 +239,13 @@ def refine_corners(
     against the mean, would count as part of the line.
     ``reach``: the first and last column a corner may reach (the face's own limits).
     """
-    steps = int(np.ceil(MAX_EXTENSION * (box[2] - box[0] + 1)))
-    window = _search_window(luminance, box)  # the same for both sides
+    steps = int(np.ceil(params.max_extension * (box[2] - box[0] + 1)))
+    window = _search_window(luminance, box, params.max_extension)  # the same for both sides
     lines = _side_lines(luminance, box, skin_luminance, window)
     out = []
     for corner, outward, line in ((left, -1, lines[0]), (right, +1, lines[1])):
         limit = steps if reach is None else min(steps, _columns_left(corner[0], outward, reach))
-        out.append(_to_end(line, window, corner, outward, limit))
+        out.append(_to_end(line, window, corner, outward, limit, params))
     return out[0], out[1]
 
 
@@ -243,6 +254,7 @@ def line_ends(
     box: tuple[int, int, int, int],
     skin_luminance: tuple[float, float],
     reach: tuple[int, int],
+    params: CornerParams = CornerParams(),
 ) -> tuple[tuple[float, float], tuple[float, float]] | None:
     """The corners as the ends of the dark line through the mouth, followed from its middle
     (the box's middle column) outward to each side (see :func:`_walk`, :func:`_pocket`), within
@@ -252,7 +264,7 @@ def line_ends(
     the detected corners are a tenth of the mouth's width off, so the line is followed from the
     middle, not from them."""
     x0, y0, x1, y1 = box
-    window = _search_window(luminance, box)
+    window = _search_window(luminance, box, params.max_extension)
     middle = 0.5 * (x0 + x1)
     out = []
     for outward, line in zip((-1, +1), _side_lines(luminance, box, skin_luminance, window), strict=True):
@@ -262,7 +274,7 @@ def line_ends(
         if column.size == 0:
             return None
         start = (middle, float(column[np.argmin(np.abs(column - 0.5 * (y0 + y1)))]))
-        out.append(_to_end(line, window, start, outward, _columns_left(middle, outward, reach)))
+        out.append(_to_end(line, window, start, outward, _columns_left(middle, outward, reach), params))
     return out[0], out[1]
 
 
@@ -279,11 +291,13 @@ def _columns_left(x: float, outward: int, reach: tuple[int, int]) -> int:
     return max(0, int(x - reach[0] if outward < 0 else reach[1] - x))
 
 
-def _to_end(line, window, start: tuple[float, float], outward: int, limit: int) -> tuple[float, float]:
+def _to_end(
+    line, window, start: tuple[float, float], outward: int, limit: int, params: CornerParams
+) -> tuple[float, float]:
     """From ``start`` the dark line followed outward for at most ``limit`` columns (``start``
     itself where it holds none), then a shadow pocket within what is left of the limit."""
     smooth, (sx0, sy0) = window
     found = (_walk(line, start, outward, limit) if line is not None else None) or start
     used = int(abs(found[0] - start[0]))
-    pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, limit - used)
+    pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, limit - used, params)
     return (pocket[0] + sx0, pocket[1] + sy0) if pocket is not None else found

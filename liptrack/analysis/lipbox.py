@@ -25,11 +25,21 @@ from .kernels import kernel
 
 @dataclass(frozen=True)
 class MFilterParams:
+    """The M filter (Eq. 3) and the lip box it finds."""
+
     #: Coefficients a_j of Eq. 3: left, upper left, up, upper right.
     left: float = 0.95
     upper_left: float = 0.01
     up: float = 0.02
     upper_right: float = 0.01
+    #: A lip component joins the mouth found when this share of its pixels lies in the mouth's
+    #: zone (where the face's landmarks have the lips) and it holds this share of the mouth's
+    #: pixels (a smile's lips split by the teeth, a lip broken by a highlight).
+    zone_share: float = 0.8
+    zone_min_area: float = 0.1
+    #: How far beside the lip box the corners may extend into lip-like pixels, as a fraction
+    #: of the box's width (see extend_corners).
+    corner_reach: float = 0.2
 
 
 def m_filter(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.ndarray:
@@ -99,6 +109,7 @@ def locate_mouth(
     prior: np.ndarray | None = None,
     zone: np.ndarray | None = None,
     min_area: int = 12,
+    params: MFilterParams = MFilterParams(),
 ) -> LipRegion | None:
     """Initial localisation: the connected lip component through the maximum of M, weighted
     by ``prior`` (H, W, 0..1: how likely the face's landmarks make a mouth there) when given,
@@ -125,22 +136,19 @@ def locate_mouth(
     if zone is not None:
         # The mouth's other parts where the face has its mouth: a smile's lips split by the
         # teeth, a lip broken by a highlight.
-        mask |= np.isin(labels, _zone_components(labels, stats, zone, int(mask.sum())))
+        joined = _zone_components(labels, stats, zone, int(mask.sum()), params)
+        mask |= np.isin(labels, joined)
     return _region(mask, (px, py), min_area)
 
 
-#: A lip component joins the mouth found when this share of its pixels lies in the mouth's
-#: zone (where the face's landmarks have the lips) and it holds this share of the mouth's pixels.
-ZONE_SHARE = 0.8
-ZONE_MIN_AREA = 0.1
-
-
-def _zone_components(labels: np.ndarray, stats: np.ndarray, zone: np.ndarray, area: int) -> list[int]:
+def _zone_components(
+    labels: np.ndarray, stats: np.ndarray, zone: np.ndarray, area: int, params: MFilterParams
+) -> list[int]:
     inside = np.bincount(labels[zone], minlength=len(stats))
     return [
         lab
         for lab in range(1, len(stats))
-        if stats[lab, 4] >= ZONE_MIN_AREA * area and inside[lab] >= ZONE_SHARE * stats[lab, 4]
+        if stats[lab, 4] >= params.zone_min_area * area and inside[lab] >= params.zone_share * stats[lab, 4]
     ]
 
 
@@ -199,13 +207,10 @@ def _linked_components(labels, stats, points, link_box, min_area):
     return keep, box
 
 
-#: How far beside the lip box the corners may extend into lip-like pixels, as a fraction
-#: of the box's width (see extend_corners).
-CORNER_REACH = 0.2
-
-
 def extend_corners(
-    region: LipRegion, lip_like: Callable[[tuple[slice, slice]], np.ndarray], reach: float = CORNER_REACH
+    region: LipRegion,
+    lip_like: Callable[[tuple[slice, slice]], np.ndarray],
+    reach: float = MFilterParams.corner_reach,
 ) -> LipRegion:
     """The mouth grown sideways into lip-like pixels connected to it; ``lip_like`` gives
     the lip-like pixels of a window (rows, columns) of the image (see kmeans.lip_like).

@@ -32,7 +32,7 @@ import numpy as np
 from ..errors import AnalysisError
 from ..names import POINT_NAMES, TRACKED
 from . import face as face_framing
-from .corners import line_ends, refine_corners, side_skin
+from .corners import CornerParams, line_ends, refine_corners, side_skin
 from .kernels import compile_kernels, kernel
 from .kmeans import FACE, LIPS, KMeansParams, classify, face_centres, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
@@ -157,6 +157,7 @@ class TrackerParams:
     teeth_reach: int = 3
     upper_lip_above_teeth: float = 3.0
     prior: PriorParams = field(default_factory=PriorParams)
+    corners: CornerParams = field(default_factory=CornerParams)
     kmeans: KMeansParams = field(default_factory=KMeansParams)
     m_filter: MFilterParams = field(default_factory=MFilterParams)
     snake: SnakeParams = field(default_factory=SnakeParams)
@@ -764,10 +765,15 @@ class Tracker:
                 m,
                 _prior_weight(prior, work.grid, p.prior.spread),
                 _inside(work.grid, p.prior.mouth_zone),
+                params=p.m_filter,
             )
         if region is not None and work.template is None:
             centres, classes = self._mouth.centres, work.classes
-            region = extend_corners(region, lambda window: lip_like(hue, classes, centres, p.kmeans, window))
+
+            def like(window):
+                return lip_like(hue, classes, centres, p.kmeans, window)
+
+            region = extend_corners(region, like, p.m_filter.corner_reach)
         # The mouth's ends stay within reach of the face's detected corners (a fold of the
         # cheek or the chin joined to the lips is cut there).
         (dlx, drx), (dly, dry) = work.to_work(
@@ -791,13 +797,13 @@ class Tracker:
         left, right, top, bottom, x_start = _corners_and_profiles(region.mask, region.box)
         skin = side_skin(luminance, work.classes == FACE, region.box)
         template = work.template
-        ends = line_ends(luminance, region.box, skin, work.reach) if template is not None else None
+        ends = line_ends(luminance, region.box, skin, work.reach, p.corners) if template is not None else None
         if ends is not None:
             left, right = ends
         else:
             if template is not None:
                 left, right = (template.xs[0], template.upper[0]), (template.xs[-1], template.upper[-1])
-            left, right = refine_corners(luminance, region.box, left, right, skin, work.reach)
+            left, right = refine_corners(luminance, region.box, left, right, skin, work.reach, p.corners)
         if locating:
             # First sight: the landmarks were detected on this very frame, a second measure of
             # the corners (while tracking they are a few frames old and the corners move).
