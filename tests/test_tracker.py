@@ -340,3 +340,46 @@ def test_the_face_is_detected_again_every_so_many_frames(carphone):
         if "detection" in r.timings:
             detected.append(f.index)
     assert detected == [0, 25, 50], detected
+
+
+@pytest.mark.parametrize("cast", [(1.0, 1.0, 0.75), (1.0, 1.1, 0.7), (1.2, 1.0, 0.7)])
+def test_a_colour_cast_is_balanced_on_the_face_s_own_skin(carphone, cast):
+    """Under a green or blue cast (gains on B, G, R) the skin is no longer redder than its
+    luminance, which Eq. 2 needs for a hue: lips and skin would be one class (the points
+    land 12-18 % of the mouth's width off). The face's own cheeks then set channel gains that
+    give them the usual skin chromaticity, and the mouth is found where it is without the
+    cast; a face whose skin is reddish is left as it is."""
+    from liptrack.analysis.face import skin_balance
+
+    image = next(iter(open_footage(carphone))).image
+    assert skin_balance(image, detect_face(image)) is None
+    plain = Tracker().track(image)
+    tinted = cv2.transform(image, np.diag(np.float32(cast)))
+    assert skin_balance(tinted, detect_face(tinted)) is not None
+    result = Tracker().track(tinted)
+    assert result.tracked and result.balance is not None
+    off = [np.hypot(*np.subtract(result.points[n], plain.points[n])) for n in POINT_NAMES]
+    assert 100 * np.mean(off) / plain.mouth_width < 5.0, off
+
+
+def test_a_cast_clip_through_the_loop_follows_the_clip_without_the_cast(carphone):
+    """The gains are the followed face's, and the loop's lip evidence and re-segmentations
+    see the frame as the tracker does: every frame of a green-cast carphone clip is tracked
+    through the loop, within a few per cent of the mouth's width of the clip without it."""
+    from liptrack.loop.feedback import FeedbackLoop
+
+    def run(gains):
+        footage = open_footage(carphone)
+        tracker, loop, out = Tracker(fps=footage.fps), FeedbackLoop(footage.width, footage.height), []
+        for frame in list(footage)[:60]:
+            image = cv2.transform(frame.image, np.diag(np.float32(gains)))
+            out += [r for _, r in loop.push(image, tracker.track(image, frame.index, frame.time))]
+        return out + [r for _, r in loop.finish()]
+
+    plain, tinted = run((1.0, 1.0, 1.0)), run((1.0, 1.1, 0.7))
+    assert all(r.tracked for r in tinted)
+    off = [
+        100 * np.mean([np.hypot(*np.subtract(a.points[n], b.points[n])) for n in POINT_NAMES]) / a.mouth_width
+        for a, b in zip(plain, tinted, strict=True)
+    ]
+    assert np.median(off) < 4.0 and np.percentile(off, 90) < 8.0, (np.median(off), np.percentile(off, 90))

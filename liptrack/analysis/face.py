@@ -108,6 +108,51 @@ def eyes_roll(landmarks: np.ndarray) -> float:
     return math.atan2(ry - ly, rx - lx)
 
 
+#: The usual chromaticity of skin under white light, (b, g, r) / (b + g + r): the median of
+#: the dev photos' cheeks (r 0.42, g 0.31, b 0.27), where the skin-locus literature puts it.
+SKIN_CHROMATICITY = np.array([0.27, 0.31, 0.42])
+
+
+def cheeks(bgr: np.ndarray, face: Face) -> np.ndarray | None:
+    """The median BGR colour of the face's cheeks (below each eye, beside the mouth corner
+    under it, a patch a sixth of the eyes' distance across), or None off the frame."""
+    eye_l, eye_r, nose, mouth_l, mouth_r = np.asarray(face.landmarks, float)
+    radius = max(2, int(0.08 * np.hypot(*(eye_r - eye_l))))
+    h, w = bgr.shape[:2]
+    patches = []
+    for eye, corner in ((eye_l, mouth_l), (eye_r, mouth_r)):
+        x, y = 0.5 * (eye + corner) + [0.3 * (corner[0] - nose[0]), 0.0]
+        x0, y0 = max(0, int(x) - radius), max(0, int(y) - radius)
+        x1, y1 = min(w, int(x) + radius), min(h, int(y) + radius)
+        if x1 > x0 and y1 > y0:
+            patches.append(bgr[y0:y1, x0:x1].reshape(-1, 3))
+    if not patches:
+        return None
+    return np.median(np.concatenate(patches), axis=0)
+
+
+def skin_balance(bgr: np.ndarray, face: Face) -> np.ndarray | None:
+    """Channel gains (B, G, R) for a face whose own skin is not reddish: Eq. 2 gives a hue
+    only where red exceeds the luminance, which skin under a green or blue cast (or in a
+    nearly grey picture) does not, so its lips and skin would be one class. The gains give
+    the cheeks the usual chromaticity of skin (SKIN_CHROMATICITY) at their brightness; None
+    for a face whose skin is reddish already (left as it is)."""
+    skin = cheeks(bgr, face)
+    if skin is None or skin.sum() <= 0:
+        return None
+    b, g, r = skin + 1.0
+    luminance = r**0.3 * g**0.6 * b**0.1  # Eq. 1
+    if r > luminance:
+        return None
+    return (SKIN_CHROMATICITY * float(skin.sum()) / np.maximum(skin, 1.0)).astype(np.float32)
+
+
+def balanced(image: np.ndarray, gains: np.ndarray | None) -> np.ndarray:
+    """``image`` (BGR uint8) with its channels scaled by ``gains`` (skin_balance; saturated at
+    255), or itself without gains."""
+    return image if gains is None else cv2.transform(image, np.diag(gains))
+
+
 def landmarks_json(landmarks: np.ndarray) -> dict:
     """Landmarks ((5, 2), LANDMARKS order) as the track file writes them: name -> [x, y]."""
     return {

@@ -203,8 +203,11 @@ class FrameResult:
     stages: Stages | None = None
     #: The feedback loop's check of each control point (feedback.PointCheck), when it ran.
     feedback: list | None = None
-    #: The k-means class centres of this frame (the loop's re-runs start from them).
+    #: The k-means class centres of this frame (the loop's re-runs start from them) ...
     centres: np.ndarray | None = None
+    #: ... in the hue of the frame balanced by these channel gains (a face whose skin is not
+    #: reddish, face.skin_balance), None: the frame as it is.
+    balance: np.ndarray | None = None
     #: Where the lips' middle lies from the corners' midpoint, a fraction of the mouth's width
     #: along it (the head's turn: see middle_shift), for whoever moves the corners afterwards.
     middle_shift: float = 0.0
@@ -341,6 +344,8 @@ class _FollowedFace:
     #: and their mean.
     shifts: list[float] = field(default_factory=list)
     middle_shift: float = 0.0
+    #: Channel gains for a face whose skin is not reddish (a colour cast: face.skin_balance).
+    balance: np.ndarray | None = None
 
 
 @dataclass
@@ -505,6 +510,9 @@ class Tracker:
             ):
                 x, y, w, h = found.box
                 self._face.geometry = (x + w / 2, y + h / 2, float(w), float(h), found.roll)
+            if tracked is None:
+                # Once a face: gains changed mid-shot would move every class's hue.
+                self._face.balance = face_framing.skin_balance(bgr, found)
             self._face.detected = found
             # Measured on the detections themselves (the landmarks moved by the head tracker
             # keep the nose where the head's similarity puts it, which a turn does not move),
@@ -724,7 +732,8 @@ class Tracker:
 
     def _lux(self, work: _Work) -> None:
         """L and U of the working region (Eq. 1, 2)."""
-        work.luminance, work.hue, _lam = lux(work.image, self.params.dark_threshold)
+        image = face_framing.balanced(work.image, self._face.balance)
+        work.luminance, work.hue, _lam = lux(image, self.params.dark_threshold)
         if self.debug:
             work.stages = Stages(to_frame=work.to_frame, image=work.image, hue=work.hue)
 
@@ -880,6 +889,7 @@ class Tracker:
         (bx0, by0), (bx1, by1) = corners.min(axis=0).tolist(), corners.max(axis=0).tolist()
         result.status = "tracked"
         result.centres = self._mouth.centres
+        result.balance = self._face.balance
         result.middle_shift = self._face.middle_shift
         result.points = points
         result.outer = mapped[10 : 10 + len(op)]

@@ -46,7 +46,7 @@ from enum import IntEnum
 import cv2
 import numpy as np
 
-from ..analysis.face import MouthPrior
+from ..analysis.face import MouthPrior, balanced
 from ..analysis.kernels import kernel
 from ..analysis.kmeans import LIPS, KMeansParams, classify
 from ..analysis.lux import lux
@@ -220,7 +220,9 @@ PART_OF = {
 }
 
 
-def _part_hues(image: np.ndarray, points: dict) -> tuple[list[np.ndarray], np.ndarray] | None:
+def _part_hues(
+    image: np.ndarray, points: dict, balance: np.ndarray | None
+) -> tuple[list[np.ndarray], np.ndarray] | None:
     """LUX hues of the lip parts (PARTS order) where ``points`` put them, and of the skin
     beside the mouth (both cheeks); None for a mouth too small to tell."""
     p = {k: np.asarray(v, float) for k, v in points.items()}
@@ -237,7 +239,7 @@ def _part_hues(image: np.ndarray, points: dict) -> tuple[list[np.ndarray], np.nd
     y0, y1 = int(max(0, min(ys) - 0.3 * width)), int(min(h, max(ys) + 0.3 * width))
     if x1 - x0 < 4 or y1 - y0 < 4:
         return None
-    _, hue, _ = lux(np.ascontiguousarray(image[y0:y1, x0:x1]))
+    _, hue, _ = lux(balanced(np.ascontiguousarray(image[y0:y1, x0:x1]), balance))
 
     def box(xa, xb, ya, yb) -> np.ndarray:
         xa, xb = int(np.clip(round(xa) - x0, 0, x1 - x0)), int(np.clip(round(xb) - x0 + 1, 0, x1 - x0))
@@ -283,14 +285,22 @@ class LipEvidence:
     light moves both), as a fraction of the neutral's. A hand or a finger over a lip
     takes it to about 0."""
 
-    def __init__(self, contrast: float, neutral_share: np.ndarray, min_seen: float = 0.25):
+    def __init__(
+        self,
+        contrast: float,
+        neutral_share: np.ndarray,
+        min_seen: float = 0.25,
+        balance: np.ndarray | None = None,
+    ):
         self.contrast, self.neutral_share, self.min_seen = contrast, neutral_share, min_seen
+        self.balance = balance  # the neutral's channel gains (face.skin_balance), for every frame
 
     @classmethod
     def from_neutral(
         cls, images: list[np.ndarray], results: list[FrameResult], min_contrast: float, min_seen: float
     ):
-        measured = [_part_hues(image, r.points) for image, r in zip(images, results, strict=True)]
+        balance = next((r.balance for r in results if r.balance is not None), None)
+        measured = [_part_hues(image, r.points, balance) for image, r in zip(images, results, strict=True)]
         measured = [m for m in measured if m is not None]
         if not measured:
             return None
@@ -303,7 +313,7 @@ class LipEvidence:
         contrast = skin - lips
         if contrast < min_contrast:
             return None
-        evidence = cls(contrast, np.ones(len(PARTS)), min_seen)
+        evidence = cls(contrast, np.ones(len(PARTS)), min_seen, balance)
         shares = np.array([evidence._shares(parts, s) for parts, s in measured])
         with np.errstate(all="ignore"):
             share = np.array([np.nanmedian(c) if np.isfinite(c).any() else np.nan for c in shares.T])
@@ -329,7 +339,7 @@ class LipEvidence:
 
     def measure(self, image: np.ndarray, points: dict) -> np.ndarray | None:
         """Each part's share of lip pixels against the neutral's (NaN: not judged)."""
-        measured = _part_hues(image, points)
+        measured = _part_hues(image, points, self.balance)
         if measured is None:
             return None
         return self._shares(*measured) / self.neutral_share
@@ -1123,7 +1133,7 @@ def resegment(
         if mask.any():
             mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
             crop = cv2.inpaint(crop, mask, 3, cv2.INPAINT_TELEA)
-    luminance, hue, _ = lux(crop, preset.dark_threshold)
+    luminance, hue, _ = lux(balanced(crop, result.balance), preset.dark_threshold)
     kmeans = KMeansParams(neighbourhood=preset.neighbourhood, lip_boundary=preset.lip_boundary)
     classes, _ = classify(hue, result.centres, kmeans)
     lip = (classes == LIPS).view(np.uint8)
