@@ -358,6 +358,39 @@ def test_a_damaged_video_is_reported_not_silently_shorter(workdir, capsys):
     assert "damaged" not in capsys.readouterr().err
 
 
+def test_usd_s_own_warnings_are_reported_in_liptrack_s_words(workdir):
+    """A rig whose sublayer is missing: USD prints its diagnostic (C++ function, file, line)
+    on the process's standard error; the user sees liptrack's line with USD's reason in it,
+    once, and nothing of the raw text, whether the rig is then refused or baked."""
+    import subprocess
+    import sys
+
+    from liptrack.model.rig import DEFAULT_RIG
+
+    (workdir / "none.usda").write_text("#usda 1.0\n(\n    subLayers = [@missing.usda@]\n)\n")
+    (workdir / "some.usda").write_text(
+        f"#usda 1.0\n(\n    subLayers = [@missing.usda@, @{DEFAULT_RIG}@]\n)\n"
+    )
+
+    def bake(rig):
+        command = [sys.executable, "-m", "liptrack", "bake", "in.mp4", "--rig", rig, "--out", "o.usdc", "-q"]
+        return subprocess.run(command, cwd=workdir, capture_output=True, text=True, timeout=300)
+
+    refused = bake("none.usda")
+    assert refused.returncode == 1
+    assert refused.stderr.splitlines() == [
+        "liptrack: none.usda: the stage has no mesh (USD: Could not load sublayer @missing.usda@ "
+        "of layer @none.usda@; skipping.)"
+    ]
+    baked = bake("some.usda")
+    assert baked.returncode == 0, baked.stderr
+    assert baked.stderr.splitlines()[0] == (
+        "liptrack: warning: some.usda: USD: Could not load sublayer @missing.usda@ "
+        "of layer @some.usda@; skipping."
+    )
+    assert "_ReportErrors" not in baked.stderr and "stage.cpp" not in baked.stderr
+
+
 def test_the_track_goes_to_standard_output_with_a_dash(workdir):
     """`-o -` writes the track on standard output (for a pipe) and no file; messages stay on stderr."""
     import subprocess
