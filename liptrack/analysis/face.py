@@ -18,6 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .lux import lux_luminance
+
 Box = tuple[int, int, int, int]  # x, y, w, h in frame pixels
 
 MODEL = Path(__file__).resolve().parents[1] / "models" / "face_detection_yunet_2023mar.onnx"
@@ -140,9 +142,8 @@ def skin_balance(bgr: np.ndarray, face: Face) -> np.ndarray | None:
     skin = cheeks(bgr, face)
     if skin is None or skin.sum() <= 0:
         return None
-    b, g, r = skin + 1.0
-    luminance = r**0.3 * g**0.6 * b**0.1  # Eq. 1
-    if r > luminance:
+    pixel = np.rint(skin).astype(np.uint8).reshape(1, 1, 3)
+    if pixel[0, 0, 2] > lux_luminance(pixel)[0, 0]:  # Eq. 2's condition: the skin has a hue
         return None
     return (SKIN_CHROMATICITY * float(skin.sum()) / np.maximum(skin, 1.0)).astype(np.float32)
 

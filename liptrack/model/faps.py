@@ -136,7 +136,7 @@ def track_faps(
         values[tracked] = faps_from_points(points, calibration, head_poses(used, calibration), mirrored)
     for i, frame in enumerate(frames):
         if tracked[i] and frame.occluded:
-            values[i, fap_columns(tuple(frame.occluded), mirrored)] = np.nan
+            values[i, fap_columns(frame.occluded, mirrored)] = np.nan
     return values, np.isfinite(values)
 
 
