@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 
 from liptrack.analysis.face import (
+    DETECTOR,
     LANDMARKS,
-    SEARCH_SIDES,
     Face,
     FaceDetector,
     MouthPrior,
     detect_face,
     overlap,
 )
-from liptrack.analysis.motion import HeadTracker
+from liptrack.analysis.motion import MOTION, HeadTracker
 from liptrack.analysis.tracker import Tracker, TrackerParams
 from liptrack.io.footage import open_footage
 
@@ -48,7 +48,7 @@ def test_a_small_face_in_a_wide_frame_is_found_by_the_larger_search(carphone):
     near = detect_face(image)
     canvas = np.full((1080, 1920, 3), 90, np.uint8)
     canvas[600:744, 1200:1376] = image
-    assert FaceDetector.detect(canvas, SEARCH_SIDES[0] / 1920) == []
+    assert FaceDetector.detect(canvas, DETECTOR.search_sides[0] / 1920) == []
     found = detect_face(canvas)
     assert found is not None
     moved = (near.box[0] + 1200, near.box[1] + 600, near.box[2], near.box[3])
@@ -158,7 +158,7 @@ def test_the_head_tracker_follows_a_jolt_but_not_a_spin(carphone, enlarge):
     assert matrix is not None
     # Beyond the former limit (0.06), within the present one; OpenCV's angle turns the other
     # way round from the image's y down.
-    assert 0.06 < -float(np.arctan2(matrix[1, 0], matrix[0, 0])) < HeadTracker.MAX_ROLL_STEP
+    assert 0.06 < -float(np.arctan2(matrix[1, 0], matrix[0, 0])) < MOTION.max_roll_step
     head, matrix = _head_step(carphone, radians=0.25, enlarge=enlarge)
     assert matrix is None and head.points is None
 

@@ -5,16 +5,17 @@ import pytest
 
 from liptrack.analysis.tracker import FrameResult
 from liptrack.model.calibration import (
-    MIN_NEUTRAL_RUN,
-    MNS_PER_MW,
-    NEUTRAL_SEARCH,
     CalibrationError,
+    CalibrationParams,
     calibrate,
     head_pose,
     neutral_settled,
 )
 from liptrack.model.dynamics import DynamicsParams, fill_gaps, filter_channels
 from liptrack.model.faps import FAP_NUMBERS, add_faps, points_to_faps
+
+RULES = CalibrationParams()
+MIN_NEUTRAL_RUN, NEUTRAL_SEARCH = RULES.min_neutral_run, RULES.neutral_search
 
 NEUTRAL = {
     "corner_left": (150.0, 200.0),
@@ -56,7 +57,7 @@ def test_calibration_from_the_closed_mouth_frames():
     cal = calibrate(frames)
     assert cal.frames == (0, 3) and cal.closed
     assert cal.mw0 == pytest.approx(50.0)
-    assert cal.mns0 == pytest.approx(MNS_PER_MW * 50.0)
+    assert cal.mns0 == pytest.approx(RULES.mns_per_mw * 50.0)
     assert "estimated" in cal.mns_method
     doc = cal.to_json()
     assert doc["fapu"]["MW"] == pytest.approx(50 / 1024, abs=1e-6)
@@ -82,6 +83,18 @@ def test_one_frame_read_closed_is_no_neutral():
     # ... and with no closed frame at all, the first frames, as before.
     cal = calibrate([frame(i, OPEN) for i in range(12)])
     assert cal.frames == (0, 9) and not cal.closed
+
+
+def test_the_calibration_rules_are_the_caller_s():
+    """Another rule set (CalibrationParams) changes which frames are the neutral and how
+    MNS0 is estimated, and the calibration records it."""
+    shut = [2] + list(range(5, 5 + MIN_NEUTRAL_RUN + 1))
+    frames = [frame(i, None if i in shut else OPEN) for i in range(12)]
+    rules = CalibrationParams(min_neutral_run=1, mns_per_mw=0.5)
+    cal = calibrate(frames, params=rules)
+    assert cal.frames == (2, 2) and cal.params is rules
+    assert cal.mns0 == pytest.approx(25.0) and "0.50 x MW0" in cal.mns_method
+    assert calibrate(frames).frames == (5, 5 + MIN_NEUTRAL_RUN)
 
 
 def test_the_neutral_is_looked_for_at_the_start():

@@ -1,15 +1,9 @@
 import numpy as np
 import pytest
 
-from liptrack.analysis.lux import (
-    HUE_BLUE_WEIGHT,
-    LAMBDA_MAX,
-    LAMBDA_MIN,
-    PAPER_BLUE_WEIGHT,
-    default_lambda,
-    lux,
-    lux_luminance,
-)
+from liptrack.analysis.lux import CHAIN, PAPER, default_lambda, lux, lux_luminance
+
+HUE_BLUE_WEIGHT = CHAIN.blue_weight
 
 
 def by_hand(r, g, b):
@@ -31,7 +25,7 @@ def pixel(r, g, b):
 @pytest.mark.parametrize("rgb", [(200, 150, 120), (180, 100, 100), (255, 200, 180), (120, 60, 50)])
 def test_reddish_colours_match_the_equations(rgb):
     L_hand, U_hand = by_hand(*rgb)
-    L, U, _ = lux(pixel(*rgb), dark_threshold=5, blue_weight=PAPER_BLUE_WEIGHT)
+    L, U, _ = lux(pixel(*rgb), dark_threshold=5, params=PAPER)
     assert L[0, 0] == pytest.approx(L_hand, rel=1e-5)
     assert U[0, 0] == pytest.approx(U_hand, rel=1e-5)
     L, U, _ = lux(pixel(*rgb), dark_threshold=5)
@@ -47,7 +41,7 @@ def test_lips_are_lower_in_hue_than_skin():
 def test_bluish_lips_stand_out_from_warm_skin_with_blue_counted_for_the_lips():
     """Pale, purplish lips against warm skin (as on the tpsmm clip): blue counted as in
     Eq. 2 (for the skin) narrows the gap, blue left out widens it, and the chain's hue, which
-    counts blue for the lips (HUE_BLUE_WEIGHT < 0), widens it most."""
+    counts blue for the lips (LuxParams.blue_weight < 0), widens it most."""
     assert HUE_BLUE_WEIGHT < 0
     skin, lip = (205, 150, 125), (190, 130, 135)
     _, u_skin = by_hand(*skin)
@@ -77,8 +71,8 @@ def test_dark_pixels_below_lambda_saturate():
 def test_default_lambda_follows_the_luminance_and_is_bounded():
     bright = np.full((4, 4), 160.0, np.float32)
     assert default_lambda(bright) == pytest.approx(0.35 * 160)
-    assert default_lambda(np.zeros((4, 4), np.float32)) == LAMBDA_MIN
-    assert default_lambda(np.full((4, 4), 255.0, np.float32)) == LAMBDA_MAX
+    assert default_lambda(np.zeros((4, 4), np.float32)) == CHAIN.dark_min
+    assert default_lambda(np.full((4, 4), 255.0, np.float32)) == CHAIN.dark_max
     _, _, lam = lux(np.full((8, 8, 3), 100, np.uint8))
     assert lam == pytest.approx(0.35 * 100, rel=1e-4)
 
@@ -105,7 +99,7 @@ def test_every_colour_agrees_with_a_direct_computation():
     b, g, r = (img[..., i].astype(np.float64) for i in range(3))
     L_ref = (r + 1) ** 0.3 * (g + 1) ** 0.6 * (b + 1) ** 0.1 - 1
     U_ref = np.where((r > L_ref) & (L_ref >= 30), np.minimum(255, 256 * (L_ref + 1) / (r + 1)), 255)
-    L, U, _ = lux(img, dark_threshold=30, blue_weight=PAPER_BLUE_WEIGHT)
+    L, U, _ = lux(img, dark_threshold=30, params=PAPER)
     np.testing.assert_allclose(lux_luminance(img), L_ref, rtol=1e-4, atol=1e-3)
     # Pixels within float error of a branch boundary may fall either way.
     clear = (np.abs(r - L_ref) > 1e-2) & (np.abs(L_ref - 30) > 1e-2)

@@ -5,10 +5,12 @@ import cv2
 import numpy as np
 import pytest
 
-from liptrack.analysis.motion import TRACKING_FACE_WIDTH, GreyWindow, halvings
+from liptrack.analysis.motion import MOTION, GreyWindow, halvings
 from liptrack.analysis.tracker import Tracker
 from liptrack.io.footage import open_footage
 from liptrack.names import POINT_NAMES
+
+TRACKING_FACE_WIDTH = MOTION.tracking_face_width
 
 
 def test_faces_are_halved_down_to_the_tracking_width_and_no_further():

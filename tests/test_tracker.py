@@ -357,7 +357,7 @@ def test_a_colour_cast_is_balanced_on_the_face_s_own_skin(carphone, cast):
     tinted = cv2.transform(image, np.diag(np.float32(cast)))
     assert skin_balance(tinted, detect_face(tinted)) is not None
     result = Tracker().track(tinted)
-    assert result.tracked and result.balance is not None
+    assert result.tracked and result.hue_space.balance is not None
     off = [np.hypot(*np.subtract(result.points[n], plain.points[n])) for n in POINT_NAMES]
     assert 100 * np.mean(off) / plain.mouth_width < 5.0, off
 
@@ -383,3 +383,26 @@ def test_a_cast_clip_through_the_loop_follows_the_clip_without_the_cast(carphone
         for a, b in zip(plain, tinted, strict=True)
     ]
     assert np.median(off) < 4.0 and np.percentile(off, 90) < 8.0, (np.median(off), np.percentile(off, 90))
+
+
+def test_the_tracker_s_parameters_reach_their_stages_and_travel_with_the_frame(carphone):
+    """Parameters given to the tracker are the ones its stages use: a detector that searches
+    too small a picture finds no face (the frame is lost, not tracked on something else); the
+    LUX and the mouth geometry a frame was analysed with come back with its result, for the
+    loop to see the frame as the tracker did; the paper's own hue (Eq. 2's blue weight) moves
+    the points."""
+    from dataclasses import replace
+
+    from liptrack.analysis.face import DETECTOR, MOUTH_GEOMETRY
+    from liptrack.analysis.lux import PAPER
+
+    image = next(iter(open_footage(carphone))).image
+    blind = Tracker(TrackerParams(detector=replace(DETECTOR, search_sides=(12,)))).track(image)
+    assert not blind.tracked and "face" in blind.reason
+    geometry = replace(MOUTH_GEOMETRY, centre_v=0.16)
+    params = TrackerParams(lux=PAPER, prior=replace(TrackerParams().prior, geometry=geometry))
+    paper = Tracker(params).track(image)
+    assert paper.tracked and paper.hue_space.params is PAPER and paper.mouth_geometry is geometry
+    chain = Tracker().track(image)
+    assert chain.hue_space.params == TrackerParams().lux
+    assert any(paper.points[n] != chain.points[n] for n in POINT_NAMES)

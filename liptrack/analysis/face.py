@@ -28,29 +28,44 @@ MODEL = Path(__file__).resolve().parents[1] / "models" / "face_detection_yunet_2
 #: corner, the subject's right, as ``corner_left`` of the control points).
 LANDMARKS = ("eye_left", "eye_right", "nose", "mouth_left", "mouth_right")
 
-#: The landmarks' usual place in a YuNet box (fractions of its width and height; the median
-#: over the 150 dev photos), for a face box given without landmarks (``--face``, a detector
-#: that found nothing in the box), and those boxes' usual height over width.
-LANDMARKS_IN_BOX = np.array([[0.27, 0.385], [0.725, 0.386], [0.496, 0.592], [0.308, 0.74], [0.698, 0.735]])
-BOX_ASPECT = 1.3
 
-#: A whole frame is searched reduced to at most this many pixels on its longer side (YuNet
-#: finds faces of about 10 to 300 pixels at its input: 12 ms at 320 x 256 on one core), and,
-#: when that finds nothing, at this larger size (a small face in a wide shot: 43 ms at 640).
-SEARCH_SIDES = (320, 640)
-#: A search near a known face crops twice the face around it and reduces it so the face is
-#: about this many pixels wide. YuNet's landmarks are finer on a larger face (its mouth
-#: corners against the 150 dev photos' annotations, median error in % of the mouth width,
-#: for faces of 80 / 120 / 160 / 200 / 240 pixels: 13.0 / 11.8 / 10.0 / 9.1 / 8.5), and dearer
-#: (9 / 13 / 16 / 22 / 30 ms a photo): the face a mouth is looked for in is found at
-#: FINE_WIDTH; the re-checks while a mouth is tracked, which only confirm the face, at
-#: RECHECK_WIDTH.
-FINE_WIDTH = 240
-RECHECK_WIDTH = 120
-#: Faces YuNet scores below this are not faces (its own demo's threshold is 0.9 for a
-#: precise box; the landmarks of the dev photos' faces scored 0.91 at the least).
-SCORE_THRESHOLD = 0.6
-NMS_THRESHOLD = 0.3
+@dataclass(frozen=True)
+class DetectorParams:
+    """How YuNet is run: the sizes it searches at and the scores it keeps."""
+
+    #: A whole frame is searched reduced to at most this many pixels on its longer side (YuNet
+    #: finds faces of about 10 to 300 pixels at its input: 12 ms at 320 x 256 on one core),
+    #: and, when that finds nothing, at this larger size (a small face in a wide shot: 43 ms).
+    search_sides: tuple[int, ...] = (320, 640)
+    #: A search near a known face crops twice the face around it and reduces it so the face is
+    #: about this many pixels wide. YuNet's landmarks are finer on a larger face (its mouth
+    #: corners against the 150 dev photos' annotations, median error in % of the mouth width,
+    #: for faces of 80 / 120 / 160 / 200 / 240 pixels: 13.0 / 11.8 / 10.0 / 9.1 / 8.5), and
+    #: dearer (9 / 13 / 16 / 22 / 30 ms a photo): the face a mouth is looked for in is found at
+    #: ``fine_width``; the re-checks while a mouth is tracked, which only confirm the face, at
+    #: ``recheck_width``.
+    fine_width: int = 240
+    recheck_width: int = 120
+    #: Faces YuNet scores below this are not faces (its own demo's threshold is 0.9 for a
+    #: precise box; the dev photos' faces scored 0.91 at the least) ...
+    score_threshold: float = 0.6
+    #: ... and of two boxes overlapping more than this, the lower-scored is dropped.
+    nms_threshold: float = 0.3
+    #: The landmarks' usual place in a YuNet box (fractions of its width and height, LANDMARKS
+    #: order; the median over the 150 dev photos), for a face box given without landmarks
+    #: (``--face``, a detector that found nothing in the box), and those boxes' usual height
+    #: over width.
+    landmarks_in_box: tuple[tuple[float, float], ...] = (
+        (0.27, 0.385),
+        (0.725, 0.386),
+        (0.496, 0.592),
+        (0.308, 0.74),
+        (0.698, 0.735),
+    )
+    box_aspect: float = 1.3
+
+
+DETECTOR = DetectorParams()
 
 
 @dataclass(frozen=True)
@@ -63,19 +78,21 @@ class Face:
     score: float = 1.0
 
     @classmethod
-    def from_box(cls, box) -> Face:
+    def from_box(cls, box, detector: DetectorParams | None = None) -> Face:
         """A face box without landmarks: the landmarks where they usually lie in it."""
         x, y, w, h = (float(v) for v in box)
-        return cls((x, y, w, h), np.array([x, y]) + LANDMARKS_IN_BOX * [w, h])
+        usual = np.array((detector or DETECTOR).landmarks_in_box)
+        return cls((x, y, w, h), np.array([x, y]) + usual * [w, h])
 
     @staticmethod
-    def box_around_mouth(left, right) -> Box:
-        """The face box (x, y, w, h) whose usual landmarks (LANDMARKS_IN_BOX, BOX_ASPECT) put the
-        mouth corners at ``left`` and ``right`` (x, y): the face of a drawn mouth, around which no
-        detector finds one (the box may reach outside the picture)."""
-        (ul, vl), (ur, vr) = LANDMARKS_IN_BOX[3], LANDMARKS_IN_BOX[4]
+    def box_around_mouth(left, right, detector: DetectorParams | None = None) -> Box:
+        """The face box (x, y, w, h) whose usual landmarks (DetectorParams.landmarks_in_box,
+        box_aspect) put the mouth corners at ``left`` and ``right`` (x, y): the face of a drawn
+        mouth, around which no detector finds one (the box may reach outside the picture)."""
+        d = detector or DETECTOR
+        (ul, vl), (ur, vr) = d.landmarks_in_box[3], d.landmarks_in_box[4]
         w = (right[0] - left[0]) / (ur - ul)
-        h = BOX_ASPECT * w
+        h = d.box_aspect * w
         y = 0.5 * (left[1] + right[1]) - 0.5 * (vl + vr) * h
         return (round(left[0] - ul * w), round(y), round(w), round(h))
 
@@ -112,7 +129,7 @@ def eyes_roll(landmarks: np.ndarray) -> float:
 
 #: The usual chromaticity of skin under white light, (b, g, r) / (b + g + r): the median of
 #: the dev photos' cheeks (r 0.42, g 0.31, b 0.27), where the skin-locus literature puts it.
-SKIN_CHROMATICITY = np.array([0.27, 0.31, 0.42])
+SKIN_CHROMATICITY = (0.27, 0.31, 0.42)
 
 
 def cheeks(bgr: np.ndarray, face: Face) -> np.ndarray | None:
@@ -133,11 +150,13 @@ def cheeks(bgr: np.ndarray, face: Face) -> np.ndarray | None:
     return np.median(np.concatenate(patches), axis=0)
 
 
-def skin_balance(bgr: np.ndarray, face: Face) -> np.ndarray | None:
+def skin_balance(
+    bgr: np.ndarray, face: Face, chromaticity: tuple[float, float, float] = SKIN_CHROMATICITY
+) -> np.ndarray | None:
     """Channel gains (B, G, R) for a face whose own skin is not reddish: Eq. 2 gives a hue
     only where red exceeds the luminance, which skin under a green or blue cast (or in a
     nearly grey picture) does not, so its lips and skin would be one class. The gains give
-    the cheeks the usual chromaticity of skin (SKIN_CHROMATICITY) at their brightness; None
+    the cheeks the usual ``chromaticity`` of skin (b, g, r) at their brightness; None
     for a face whose skin is reddish already (left as it is)."""
     skin = cheeks(bgr, face)
     if skin is None or skin.sum() <= 0:
@@ -145,13 +164,7 @@ def skin_balance(bgr: np.ndarray, face: Face) -> np.ndarray | None:
     pixel = np.rint(skin).astype(np.uint8).reshape(1, 1, 3)
     if pixel[0, 0, 2] > lux_luminance(pixel)[0, 0]:  # Eq. 2's condition: the skin has a hue
         return None
-    return (SKIN_CHROMATICITY * float(skin.sum()) / np.maximum(skin, 1.0)).astype(np.float32)
-
-
-def balanced(image: np.ndarray, gains: np.ndarray | None) -> np.ndarray:
-    """``image`` (BGR uint8) with its channels scaled by ``gains`` (skin_balance; saturated at
-    255), or itself without gains."""
-    return image if gains is None else cv2.transform(image, np.diag(gains))
+    return (np.array(chromaticity) * float(skin.sum()) / np.maximum(skin, 1.0)).astype(np.float32)
 
 
 def landmarks_json(landmarks: np.ndarray) -> dict:
@@ -168,18 +181,24 @@ class FaceDetector:
     _local = threading.local()
 
     @classmethod
-    def _net(cls, size: tuple[int, int]):
+    def _net(cls, size: tuple[int, int], params: DetectorParams):
         net = getattr(cls._local, "net", None)
         if net is None:
             if not MODEL.exists():
                 raise RuntimeError(f"{MODEL}: the face detector's model is missing from the package")
-            net = cv2.FaceDetectorYN.create(str(MODEL), "", size, SCORE_THRESHOLD, NMS_THRESHOLD, 50)
+            net = cv2.FaceDetectorYN.create(
+                str(MODEL), "", size, params.score_threshold, params.nms_threshold, 50
+            )
             cls._local.net = net
         net.setInputSize(size)
+        net.setScoreThreshold(params.score_threshold)
+        net.setNMSThreshold(params.nms_threshold)
         return net
 
     @classmethod
-    def detect(cls, bgr: np.ndarray, scale: float = 1.0, origin=(0, 0)) -> list[Face]:
+    def detect(
+        cls, bgr: np.ndarray, scale: float = 1.0, origin=(0, 0), params: DetectorParams = DETECTOR
+    ) -> list[Face]:
         """Faces in ``bgr`` searched at ``scale``, as faces of the frame ``bgr`` sits in at
         ``origin`` (x, y)."""
         full = bgr.shape[1], bgr.shape[0]
@@ -189,7 +208,7 @@ class FaceDetector:
         h, w = bgr.shape[:2]
         if min(h, w) < 16:
             return []
-        _, rows = cls._net((w, h)).detect(np.ascontiguousarray(bgr))
+        _, rows = cls._net((w, h), params).detect(np.ascontiguousarray(bgr))
         if rows is None:
             return []
         s = np.array([w / full[0], h / full[1]])
@@ -204,23 +223,30 @@ class FaceDetector:
         return faces
 
 
-def detect_face(bgr: np.ndarray, near: Face | None = None, face_width: int = FINE_WIDTH) -> Face | None:
+def detect_face(
+    bgr: np.ndarray,
+    near: Face | None = None,
+    face_width: int | None = None,
+    params: DetectorParams = DETECTOR,
+) -> Face | None:
     """The face in a BGR frame, or None.
 
-    Without ``near``: the largest face of the whole frame (found reduced to SEARCH_SIDES, then
-    looked at again near where it is). With ``near`` (the face followed so far, or a box the
-    user gave): the search runs around it, the face reduced to about ``face_width`` pixels
-    (see FINE_WIDTH), and returns the face that overlaps it most (at least a third), or None:
-    a speaker is followed, never swapped for another face.
+    Without ``near``: the largest face of the whole frame (found reduced to
+    ``params.search_sides``, then looked at again near where it is). With ``near`` (the face
+    followed so far, or a box the user gave): the search runs around it, the face reduced to
+    about ``face_width`` pixels (default ``params.fine_width``), and returns the face that
+    overlaps it most (at least a third), or None: a speaker is followed, never swapped for
+    another face.
     """
     h, w = bgr.shape[:2]
+    face_width = params.fine_width if face_width is None else face_width
     if near is None:
-        for side in SEARCH_SIDES:
+        for side in params.search_sides:
             scale = min(1.0, side / float(max(h, w)))
-            faces = FaceDetector.detect(bgr, scale)
+            faces = FaceDetector.detect(bgr, scale, params=params)
             if faces:
                 found = max(faces, key=lambda f: f.box[2] * f.box[3])
-                return detect_face(bgr, found, face_width) or found
+                return detect_face(bgr, found, face_width, params) or found
             if scale == 1.0:
                 break
         return None
@@ -230,7 +256,7 @@ def detect_face(bgr: np.ndarray, near: Face | None = None, face_width: int = FIN
     if x1 - x0 < 16 or y1 - y0 < 16:
         return None
     scale = min(1.0, face_width / max(1.0, fw))
-    faces = FaceDetector.detect(bgr[y0:y1, x0:x1], scale, (x0, y0))
+    faces = FaceDetector.detect(bgr[y0:y1, x0:x1], scale, (x0, y0), params)
     if not faces:
         return None
     best = max(faces, key=lambda f: overlap(f.box, near.box))
@@ -257,6 +283,59 @@ def overlap(a, b) -> float:
 
 
 @dataclass(frozen=True)
+class MouthGeometry:
+    """Where a face's landmarks put its mouth, in mouth coordinates (above): measured on the
+    150 dev photos, each value with its measure. The tracker's (PriorParams.geometry) travels
+    with its frame results, so the loop checks a model's mouth against the same rules."""
+
+    #: How far the search reaches: beyond the corners sideways (a detected corner is off by up
+    #: to a quarter of the width, a smile widens the mouth), up to the nose (less
+    #: ``nose_gap``, at most ``search_above``) and down past a wide-open lower lip.
+    search_side: float = 0.45
+    search_below: float = 0.85
+    search_above: float = 0.4
+    nose_gap: float = 0.12
+    #: Where the outer lips' middle usually is (see above), the centre of the first lip box.
+    centre_v: float = 0.14
+    #: The six control points where a face's landmarks put them (the medians over the 150 dev
+    #: photos: corners' v 0.02-0.03, the outer upper and lower lips' middle -0.05 and 0.29, the
+    #: inner ones' 0.04 and 0.12), with their spread over faces and expressions (about half the
+    #: 10th-90th percentiles' range of each coordinate: 0.08-0.15).
+    template_points: tuple[tuple[str, tuple[float, float]], ...] = (
+        ("corner_left", (-0.5, 0.025)),
+        ("corner_right", (0.5, 0.025)),
+        ("outer_upper", (0.0, -0.05)),
+        ("outer_lower", (0.0, 0.29)),
+        ("inner_upper", (0.0, 0.04)),
+        ("inner_lower", (0.0, 0.12)),
+    )
+    template_spread: float = 0.1
+    #: A mouth that agrees with the face: its width and height within these multiples of the
+    #: distance between the eyes (annotated mouths are 0.51-1.19 times as wide and at most 1.06
+    #: times as tall; YuNet's corners lie 0.73-0.98 eyes apart), its middle within
+    #: ``max_offset_u`` of the detected corners' midpoint along the mouth and within
+    #: ``v_range`` across it (the lips' middle is never far above their line), below the nose.
+    width_range: tuple[float, float] = (0.45, 1.45)
+    max_height: float = 1.3
+    max_offset_u: float = 0.35
+    v_range: tuple[float, float] = (-0.2, 0.55)
+    #: ... the upper lip's middle no lower than this below the corners' line (annotated: at
+    #: most 0.13; the jaw opens the lower lip, not the upper), and each corner within these
+    #: bounds of |u| and of v (annotated: 0.29-0.73 and -0.16-0.29 for 99 % of the photos).
+    max_upper_v: float = 0.25
+    corner_u: tuple[float, float] = (0.15, 0.9)
+    corner_v: tuple[float, float] = (-0.4, 0.45)
+
+    def template(self, name: str) -> tuple[float, float]:
+        """Where the landmarks put control point ``name`` (u, v)."""
+        return dict(self.template_points)[name]
+
+
+#: The geometry as measured on the dev photos.
+MOUTH_GEOMETRY = MouthGeometry()
+
+
+@dataclass(frozen=True)
 class MouthPrior:
     """Where a face's landmarks put its mouth (frame pixels): the detected corners, the nose
     tip and the head's roll, and the frame <-> mouth coordinate maps (u along the mouth, v
@@ -269,68 +348,49 @@ class MouthPrior:
     #: The distance between the eyes (frame pixels): the face's size, which no expression
     #: changes (the detected corners' distance follows a smile or a pucker).
     eyes: float
+    geometry: MouthGeometry = MOUTH_GEOMETRY
     #: Derived (__post_init__): the mouth's tilt (radians), the corners' distance (frame
     #: pixels, the mouth coordinates' unit) and their midpoint (the coordinates' origin).
     tilt: float = field(init=False)
     width: float = field(init=False)
     origin: np.ndarray = field(init=False)
 
-    #: How far the search reaches, in mouth coordinates: beyond the corners sideways (a
-    #: detected corner is off by up to a quarter of the width, a smile widens the mouth), up to
-    #: the nose (less this gap) and down past a wide-open lower lip.
-    SEARCH_SIDE = 0.45
-    SEARCH_BELOW = 0.85
-    SEARCH_ABOVE = 0.4
-    NOSE_GAP = 0.12
-    #: Where the outer lips' middle usually is (see above), the centre of the first lip box.
-    CENTRE_V = 0.14
-
-    #: The six control points where a face's landmarks put them, in mouth coordinates (the
-    #: medians over the 150 dev photos: corners' v 0.02-0.03, the outer upper and lower lips'
-    #: middle -0.05 and 0.29, the inner ones' 0.04 and 0.12), with their spread over faces and
-    #: expressions (about half the 10th-90th percentiles' range of each coordinate: 0.08-0.15).
-    TEMPLATE_POINTS = {
-        "corner_left": (-0.5, 0.025),
-        "corner_right": (0.5, 0.025),
-        "outer_upper": (0.0, -0.05),
-        "outer_lower": (0.0, 0.29),
-        "inner_upper": (0.0, 0.04),
-        "inner_lower": (0.0, 0.12),
-    }
-    SPREAD = 0.1
-
     def deviation(self, points: dict) -> float:
         """How far the control points (name -> (x, y), frame pixels) lie from where the face
-        puts them: the mean distance to TEMPLATE_POINTS, in spreads (SPREAD)."""
+        puts them: the mean distance to the geometry's template points, in its spreads."""
         mouth = self._mouth_points(points)
         total = 0.0
-        for name, (tu, tv) in self.TEMPLATE_POINTS.items():
+        for name, (tu, tv) in self.geometry.template_points:
             u, v = mouth[name]
             total += math.hypot(u - tu, v - tv)
-        return total / (len(self.TEMPLATE_POINTS) * self.SPREAD)
+        return total / (len(self.geometry.template_points) * self.geometry.template_spread)
 
     def template(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The template's outer curves at n abscissae from the left detected corner to the right
         one (mouth coordinates u, upper v, lower v): parabolas through the corners and the outer
-        middle points of TEMPLATE_POINTS."""
-        corner = self.TEMPLATE_POINTS["corner_left"][1]
-        upper, lower = self.TEMPLATE_POINTS["outer_upper"][1], self.TEMPLATE_POINTS["outer_lower"][1]
+        middle points of the geometry's template points."""
+        g = self.geometry
+        corner, upper, lower = (
+            g.template("corner_left")[1],
+            g.template("outer_upper")[1],
+            g.template("outer_lower")[1],
+        )
         u = np.linspace(-0.5, 0.5, n)
         rise = 1.0 - np.square(2.0 * u)
         return u, corner + (upper - corner) * rise, corner + (lower - corner) * rise
 
     @classmethod
-    def of(cls, face: Face) -> MouthPrior:
-        return cls.from_landmarks(face.landmarks)
+    def of(cls, face: Face, geometry: MouthGeometry = MOUTH_GEOMETRY) -> MouthPrior:
+        return cls.from_landmarks(face.landmarks, geometry)
 
     @classmethod
-    def from_landmarks(cls, landmarks) -> MouthPrior:
+    def from_landmarks(cls, landmarks, geometry: MouthGeometry = MOUTH_GEOMETRY) -> MouthPrior:
         """The prior of five landmarks ((5, 2) frame pixels, in LANDMARKS order)."""
         p = np.asarray(landmarks, float)
         (el, er, nose, a, b) = p
         if a[0] > b[0]:  # a face upside down or mirrored by the detector: keep image left first
             a, b = b, a
-        return cls(a, b, nose, eyes_roll(p), max(1.0, float(np.hypot(*(er - el)))))
+        return cls(a, b, nose, eyes_roll(p), max(1.0, float(np.hypot(*(er - el)))), geometry)
 
     def __post_init__(self):
         # The maps' constants, computed once: the checks run on every frame.
@@ -373,13 +433,13 @@ class MouthPrior:
 
     @property
     def top_v(self) -> float:
-        """The search's upper edge across the mouth: under the nose, at most SEARCH_ABOVE up."""
-        return max(-self.SEARCH_ABOVE, self.nose_v + self.NOSE_GAP)
+        """The search's upper edge across the mouth: under the nose, at most ``search_above`` up."""
+        return max(-self.geometry.search_above, self.nose_v + self.geometry.nose_gap)
 
     def search_extent(self) -> tuple[float, float, float, float]:
         """The search area in mouth coordinates: u0, v0, u1, v1."""
-        s = 0.5 + self.SEARCH_SIDE
-        return -s, self.top_v, s, self.SEARCH_BELOW
+        s = 0.5 + self.geometry.search_side
+        return -s, self.top_v, s, self.geometry.search_below
 
     def search_centre_and_size(self) -> tuple[np.ndarray, tuple[float, float]]:
         """The search area as a turned rectangle: its centre (frame pixels) and its width and
@@ -396,44 +456,28 @@ class MouthPrior:
         box += (int(math.ceil(xs.max())) - box[0] + 1, int(math.ceil(ys.max())) - box[1] + 1)
         return clip_box(box, frame_shape) or (0, 0, frame_shape[1], frame_shape[0])
 
-    #: A mouth that agrees with the face: its width and height within these multiples of the
-    #: distance between the eyes (on the 150 dev photos, annotated mouths are 0.51-1.19 times as
-    #: wide and at most 1.06 times as tall; YuNet's corners lie 0.73-0.98 eyes apart), its
-    #: middle within ``MAX_OFFSET_U`` of the detected corners' midpoint along the mouth and
-    #: between ``V_RANGE`` across it (in units of the detected corners' distance; the lips'
-    #: middle is never far above their line), and below the nose tip.
-    WIDTH_RANGE = (0.45, 1.45)
-    MAX_HEIGHT = 1.3
-    MAX_OFFSET_U = 0.35
-    V_RANGE = (-0.2, 0.55)
-    #: ... the upper lip's middle no lower than this below the corners' line (annotated: at
-    #: most 0.13; the jaw opens the lower lip, not the upper), and each corner within these
-    #: bounds of |u| and of v (annotated: 0.29-0.73 and -0.16-0.29 for 99 % of the photos).
-    MAX_UPPER_V = 0.25
-    CORNER_U = (0.15, 0.9)
-    CORNER_V = (-0.4, 0.45)
-
     def disagreement(self, points: dict) -> str | None:
         """Why the control points (name -> (x, y), frame pixels) are not this face's mouth,
         or None when they agree with it."""
+        g = self.geometry
         mouth = self._mouth_points(points)
         (lu, lv), (ru, rv) = mouth["corner_left"], mouth["corner_right"]
         uv, lowv = mouth["outer_upper"][1], mouth["outer_lower"][1]
         to_eyes = self.width / self.eyes
         width = math.hypot(ru - lu, rv - lv) * to_eyes
-        if not self.WIDTH_RANGE[0] <= width <= self.WIDTH_RANGE[1]:
+        if not g.width_range[0] <= width <= g.width_range[1]:
             return f"mouth {width:.2f} times as wide as the eyes are apart"
         cu, cv = 0.5 * (lu + ru), 0.25 * (lv + rv) + 0.25 * (uv + lowv)
-        if abs(cu) > self.MAX_OFFSET_U:
+        if abs(cu) > g.max_offset_u:
             return "mouth beside where the face's landmarks put it"
         if uv < self.nose_v:
             return "mouth above the nose"
-        if not self.V_RANGE[0] <= cv <= self.V_RANGE[1] or uv > self.MAX_UPPER_V:
+        if not g.v_range[0] <= cv <= g.v_range[1] or uv > g.max_upper_v:
             return "mouth above or below where the face's landmarks put it"
-        (u0, u1), (v0, v1) = self.CORNER_U, self.CORNER_V
+        (u0, u1), (v0, v1) = g.corner_u, g.corner_v
         if not (u0 <= -lu <= u1 and u0 <= ru <= u1 and v0 <= lv <= v1 and v0 <= rv <= v1):
             return "a mouth corner far from the face's"
-        if (lowv - uv) * to_eyes > self.MAX_HEIGHT:
+        if (lowv - uv) * to_eyes > g.max_height:
             return "mouth too tall for the face"
         return None
 

@@ -61,6 +61,14 @@ class KMeansParams:
     #: The lip sample also holds skin where a detected corner is off, and the opening: its lower
     #: quartile of mean U is the lips' (the reddest, lowest U); the skin's is the median.
     lip_quantile: float = 25.0
+    #: Features are quantised (the mean of U to ``mean_step`` levels, the deviation to
+    #: ``dev_step``, up to 128); k-means then runs on the occupied bins of the 2-D histogram (a
+    #: few hundred, weighted by their counts) instead of on every pixel, with the same result
+    #: up to that quantisation. The lip and face centres lie tens of levels apart; measured,
+    #: steps of 1 and 4 instead of 1 and 1 change no dev or synthetic figure by more than 0.1 %
+    #: of the mouth width and take a quarter off the classification.
+    mean_step: int = 1
+    dev_step: int = 4
 
 
 def hue_mean(hue: np.ndarray, neighbourhood: int = 5) -> np.ndarray:
@@ -145,17 +153,7 @@ def initial_centres(hue: np.ndarray, params: KMeansParams = KMeansParams()) -> n
     return np.array([[lip, 4.0], [face, 2.0], [255.0, 0.0]], np.float32)
 
 
-#: Features are quantised (the mean of U to MEAN_STEP levels, the deviation to DEV_STEP);
-#: k-means then runs on the occupied bins of the 2-D histogram (a few hundred,
-#: weighted by their counts) instead of on every pixel, with the same result up to that
-#: quantisation. The lip and face centres lie tens of levels apart; measured, steps of
-#: 1 and 4 instead of 1 and 1 change no dev or synthetic figure by more than 0.1 % of
-#: the mouth width and take a quarter off the classification.
-MEAN_STEP, DEV_STEP = 1, 4
-_DEV_BINS = 128 // DEV_STEP
-
-
-def _histogram(mean, deviation):
+def _histogram(mean, deviation, params: KMeansParams):
     """Each pixel's bin in the 2-D histogram of the features, and the bins' counts. Both
     features lie in 0..255 (the deviation is capped at the last bin); the bins start at the
     lowest mean present (``low``), so the histogram spans only the hues there are. (In single
@@ -163,12 +161,13 @@ def _histogram(mean, deviation):
     # U lies in 0..255 (Eq. 2); anything else (NaN) would index outside the counts.
     if not ((mean >= 0.0) & (mean <= 255.0) & (deviation >= 0.0)).all():
         raise AnalysisError("hue features outside 0..255")
-    levels = (mean * np.float32(1.0 / MEAN_STEP) + np.float32(0.5)).astype(np.int32)
+    dev_bins = 128 // params.dev_step
+    levels = (mean * np.float32(1.0 / params.mean_step) + np.float32(0.5)).astype(np.int32)
     low = int(levels.min())
     deviation_bin = np.minimum(
-        deviation * np.float32(1.0 / DEV_STEP) + np.float32(0.5), np.float32(_DEV_BINS - 1)
+        deviation * np.float32(1.0 / params.dev_step) + np.float32(0.5), np.float32(dev_bins - 1)
     )
-    keys = (levels - np.int32(low)) * np.int32(_DEV_BINS) + deviation_bin.astype(np.int32)
+    keys = (levels - np.int32(low)) * np.int32(dev_bins) + deviation_bin.astype(np.int32)
     return keys, low, np.bincount(keys.ravel())
 
 
@@ -186,12 +185,17 @@ def classify(
     the lips); every pixel is classified.
     """
     mean, deviation = hue_features(hue, params.neighbourhood)
-    keys, low, counts = _histogram(mean, deviation)
+    keys, low, counts = _histogram(mean, deviation, params)
     bins = (counts > 0).nonzero()[0]
     sampled = counts if sample is None else np.bincount(keys[sample], minlength=counts.size)
     total = hue.size if sample is None else max(1, int(np.count_nonzero(sample)))
     weight = sampled[bins].astype(np.float64)
-    features = ((bins // _DEV_BINS + low) * float(MEAN_STEP), (bins % _DEV_BINS) * float(DEV_STEP), weight)
+    dev_bins = 128 // params.dev_step
+    features = (
+        (bins // dev_bins + low) * float(params.mean_step),
+        (bins % dev_bins) * float(params.dev_step),
+        weight,
+    )
     table = np.empty(counts.size, np.uint8)  # bin -> class, read by every pixel
     if centres is not None:
         bin_labels, new = _lloyd(features, np.array(centres, np.float32), params)

@@ -8,6 +8,7 @@ regions (an open [a]), and predict where to look in the next frame.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -15,29 +16,57 @@ import numpy as np
 from .resample import halve, halvings_below
 from .small import median
 
-_LK = dict(
-    winSize=(15, 15),
-    maxLevel=2,
-    criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03),
-)
-#: The lips' contour points: an 11-pixel window costs half a 15-pixel one and follows them
-#: as well; the head's features keep the larger one (a lamp switched on throws it off), and
-#: two pyramid levels suffice for the lips' motion between frames (measured: TUNING.md).
-_LIPS_LK = dict(_LK, winSize=(11, 11), maxLevel=1)
+
+@dataclass(frozen=True)
+class MotionParams:
+    """Lucas-Kanade for the lips and the head, and the head tracker's checks (TUNING.md)."""
+
+    #: The head's features: a 15-pixel window over three pyramid levels (a lamp switched on
+    #: throws a smaller one off) ...
+    head_window: int = 15
+    head_levels: int = 2
+    #: ... the lips' contour points: an 11-pixel window costs half a 15-pixel one and follows
+    #: them as well, and two pyramid levels suffice for the lips' motion between frames.
+    lips_window: int = 11
+    lips_levels: int = 1
+    #: Lucas-Kanade's iterations and the step (pixels) it stops under, OpenCV's usual ones.
+    iterations: int = 20
+    epsilon: float = 0.03
+    #: Lucas-Kanade's cost grows with the pixels of its window, which grow with the square of
+    #: the face's size in the footage, while what it must resolve is a fraction of the face.
+    #: So the grey windows are halved (2 x 2 means) until the face would be narrower than
+    #: this many pixels of YuNet's face box (115 of it are the 150 pixels of the Haar
+    #: cascade's box the head and lip trackers were tuned with): the dev clips' faces
+    #: (106-198 pixels) are tracked at full size, HD footage at 115-230 pixels of face. (At
+    #: half resolution everywhere the head pose moves the loop's camera less exactly.)
+    tracking_face_width: int = 115
+    #: The part of the face box searched for the head's features, above the mouth (x0, y0,
+    #: x1, y1 as fractions of the box), and how many corners are picked there at most.
+    head_region: tuple[float, float, float, float] = (0.15, 0.15, 0.85, 0.62)
+    head_features: int = 24
+    #: The most a head scales or rolls (radians) between two frames. Measured, real head
+    #: motion stays below (scale at most 0.5 % and 2.7 % a frame on the synthetic head-motion
+    #: render and the tpsmm clip; roll up to 0.076 rad in tpsmm's jolts); a larger step is the
+    #: features failing, as under a lamp switched on mid-shot (the synthetic lamp switch:
+    #: scale 1.05 in one frame). At 0.06 rad tpsmm's jolts were taken for failures.
+    max_scale_step: float = 0.04
+    max_roll_step: float = 0.1
+    #: Fewer features than this left (RANSAC drops some on every frame): pick new ones on
+    #: this frame, its motion measured, rather than lose the next frame's.
+    min_features: int = 6
+
+    def lk(self, window: int, levels: int) -> dict:
+        """calcOpticalFlowPyrLK's settings for a window and pyramid levels."""
+        criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, self.iterations, self.epsilon)
+        return dict(winSize=(window, window), maxLevel=levels, criteria=criteria)
 
 
-#: Lucas-Kanade's cost grows with the pixels of its window, which grow with the square of the
-#: face's size in the footage, while what it must resolve is a fraction of the face. So the
-#: grey windows are halved (2 x 2 means) until the face would be narrower than this many
-#: pixels of YuNet's face box (115 of it are the 150 pixels of the Haar cascade's box the head
-#: and lip trackers were tuned with): the dev clips' faces (106-198 pixels) are tracked at full
-#: size, and HD footage at 115-230 pixels of face.
-TRACKING_FACE_WIDTH = 115
+MOTION = MotionParams()
 
 
-def halvings(face_width: float) -> int:
+def halvings(face_width: float, params: MotionParams = MOTION) -> int:
     """How many times a grey window is halved for a face ``face_width`` pixels wide."""
-    return halvings_below(TRACKING_FACE_WIDTH / face_width) if face_width > 0 else 0
+    return halvings_below(params.tracking_face_width / face_width) if face_width > 0 else 0
 
 
 class GreyWindow:
@@ -72,7 +101,11 @@ class GreyWindow:
 
 
 def track_points(
-    previous: GreyWindow, current: GreyWindow, points: np.ndarray, max_error: float = 20.0
+    previous: GreyWindow,
+    current: GreyWindow,
+    points: np.ndarray,
+    max_error: float = 20.0,
+    params: MotionParams = MOTION,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Follow ``points`` (N, 2, frame pixels) from one grey window to the same window of the
     next frame.
@@ -82,9 +115,10 @@ def track_points(
     """
     if len(points) == 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, bool)
+    lk = params.lk(params.lips_window, params.lips_levels)
     p0 = previous.of_frame(points).astype(np.float32).reshape(-1, 1, 2)
-    p1, st1, err = cv2.calcOpticalFlowPyrLK(previous.grey, current.grey, p0, None, **_LIPS_LK)
-    back, st2, _ = cv2.calcOpticalFlowPyrLK(current.grey, previous.grey, p1, None, **_LIPS_LK)
+    p1, st1, err = cv2.calcOpticalFlowPyrLK(previous.grey, current.grey, p0, None, **lk)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(current.grey, previous.grey, p1, None, **lk)
     fb2 = np.square(back - p0).sum(axis=2).ravel()  # squared forward-backward distance
     ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb2 < 1.0) & (err.ravel() < max_error)
     return current.to_frame(p1.reshape(-1, 2)), ok
@@ -102,13 +136,9 @@ class HeadTracker:
     the jaw and the lips do not move, fitted frame to frame with a similarity (translation,
     scale, roll) that is robust to a few bad points (RANSAC)."""
 
-    #: The part of the face box searched for features: above the mouth.
-    REGION = (0.15, 0.15, 0.85, 0.62)  # x0, y0, x1, y1 as fractions of the face box
-
-    #: (Faces are halved only down to TRACKING_FACE_WIDTH: at half resolution everywhere its
-    #: head pose moves the loop's camera less exactly; measured, TUNING.md.)
-
-    def __init__(self):
+    def __init__(self, params: MotionParams = MOTION):
+        self.params = params
+        self._lk = params.lk(params.head_window, params.head_levels)
         self.points: np.ndarray | None = None
         self.grey: GreyWindow | None = None  # the window the features are followed in
 
@@ -122,8 +152,8 @@ class HeadTracker:
         if x1 - x0 < 16 or y1 - y0 < 16:
             self.points = None
             return False
-        k = halvings(fw)
-        rx0, ry0, rx1, ry1 = self.REGION
+        k = halvings(fw, self.params)
+        rx0, ry0, rx1, ry1 = self.params.head_region
         ax0, ay0 = max(x0, int(fx + rx0 * fw)), max(y0, int(fy + ry0 * fh))
         ax1, ay1 = min(x1, max(ax0, int(fx + rx1 * fw))), min(y1, max(ay0, int(fy + ry1 * fh)))
         # Corners are looked for in that part only, but the crop keeps a few pixels around it:
@@ -135,12 +165,12 @@ class HeadTracker:
         mask[(ay0 - cy0) >> k : (ay1 - cy0) >> k, (ax0 - cx0) >> k : (ax1 - cx0) >> k] = 255
         found = cv2.goodFeaturesToTrack(
             crop.grey,
-            maxCorners=24,
+            maxCorners=self.params.head_features,
             qualityLevel=0.01,
             minDistance=max(3, int(fw * crop.scale / 16)),
             mask=mask,
         )
-        if found is None or len(found) < 6:
+        if found is None or len(found) < self.params.min_features:
             self.points = None
             return False
         points = crop.to_frame(found.reshape(-1, 2))
@@ -154,25 +184,10 @@ class HeadTracker:
         self.points = points
         return True
 
-    #: The most a head scales or rolls between two frames. Measured, real head motion stays
-    #: below (scale at most 0.5 % and 2.7 % a frame on the synthetic head-motion render and the
-    #: tpsmm clip; roll up to 0.076 rad, 4.4 degrees, in tpsmm's jolts); a larger step is the
-    #: features failing, as under a lamp switched on mid-shot, which breaks Lucas-Kanade's
-    #: constant brightness (the synthetic lamp switch: scale 1.05 in one frame).
-    MAX_SCALE_STEP = 0.04
-    #: (At 0.06 rad tpsmm's jolts were taken for failures: each lost its frame's motion, the
-    #: head pose drifted, and the mouth in the neutral's frame moved 42 % of its width at the
-    #: 90th percentile against 22 % now.)
-    MAX_ROLL_STEP = 0.1  # radians
-    #: Fewer features than this left (RANSAC drops some on every frame): pick new ones on
-    #: this frame, its motion measured, rather than lose the next frame's.
-    MIN_FEATURES = 6
-
-    @classmethod
-    def _plausible(cls, matrix: np.ndarray) -> bool:
+    def _plausible(self, matrix: np.ndarray) -> bool:
         (a, _, _), (b, _, _) = matrix.tolist()  # [[a, -b, tx], [b, a, ty]]
         scale, roll = math.hypot(a, b), math.atan2(b, a)
-        return abs(scale - 1.0) <= cls.MAX_SCALE_STEP and abs(roll) <= cls.MAX_ROLL_STEP
+        return abs(scale - 1.0) <= self.params.max_scale_step and abs(roll) <= self.params.max_roll_step
 
     def update(self, bgr: np.ndarray) -> np.ndarray | None:
         """The 2x3 similarity from the last frame to this one (frame pixels), or None when
@@ -182,7 +197,7 @@ class HeadTracker:
         grey = self.grey.same_frame(bgr)
         # Forward only: RANSAC below throws out the points a backward check would.
         p1, status, _ = cv2.calcOpticalFlowPyrLK(
-            self.grey.grey, grey.grey, self.grey.of_frame(self.points).reshape(-1, 1, 2), None, **_LK
+            self.grey.grey, grey.grey, self.grey.of_frame(self.points).reshape(-1, 1, 2), None, **self._lk
         )
         new = grey.to_frame(p1.reshape(-1, 2))
         ok = status.ravel() == 1
@@ -203,5 +218,5 @@ class HeadTracker:
         return matrix
 
     def running_out(self) -> bool:
-        """Too few features are left to follow the next frame (see MIN_FEATURES)."""
-        return self.points is None or len(self.points) < self.MIN_FEATURES
+        """Too few features are left to follow the next frame (see MotionParams.min_features)."""
+        return self.points is None or len(self.points) < self.params.min_features

@@ -36,8 +36,8 @@ from .corners import CornerParams, line_ends, refine_corners, side_skin
 from .kernels import compile_kernels, kernel
 from .kmeans import FACE, LIPS, KMeansParams, classify, face_centres, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
-from .lux import is_colour, lux
-from .motion import GreyWindow, HeadTracker, halvings, rigid_shift, track_points
+from .lux import HueSpace, LuxParams, is_colour
+from .motion import GreyWindow, HeadTracker, MotionParams, halvings, rigid_shift, track_points
 from .resample import halve, halvings_below, turned_region
 from .small import median
 from .snake import (
@@ -110,6 +110,8 @@ class PriorParams:
     face_zone: tuple[float, float, float] = (0.15, 1.0, 0.7)
     #: Lips started from the template must show: this share of its outline in the lip class.
     template_min_lips: float = 0.05
+    #: Where the landmarks put the mouth and what agrees with them (measured: face.MouthGeometry).
+    geometry: face_framing.MouthGeometry = face_framing.MOUTH_GEOMETRY
 
 
 @dataclass(frozen=True)
@@ -120,8 +122,6 @@ class TrackerParams:
     #: this box with the usual landmarks when none is found in it (face.Face.from_box); None:
     #: the largest face the detector finds.
     face: Box | None = None
-    #: lambda of Eq. 2 in luminance levels; None derives it per pixel (lux.local_lambda).
-    dark_threshold: float | None = None
     #: The region of interest is scaled so the face is this wide, in pixels (down for
     #: large faces: speed; up by at most ``max_upscale`` for small ones, so the
     #: neighbourhoods and snakes have a few pixels per lip). YuNet's box: 115 of its pixels are
@@ -136,7 +136,7 @@ class TrackerParams:
     #: ... and at least this many working pixels.
     min_roi_margin: int = 12
     #: The face detector runs again every this many frames (0: only after a loss), at a
-    #: reduced size (face.RECHECK_WIDTH, about 10 ms: 0.4 ms a frame), so that the landmarks
+    #: reduced size (DetectorParams.recheck_width, about 10 ms: 0.4 ms a frame), so that the landmarks
     #: the mouth is checked against (face.MouthPrior.disagreement) do not drift with the head
     #: tracker, and a mouth box that drifted off the mouth is caught.
     redetect_every: int = 25
@@ -156,6 +156,12 @@ class TrackerParams:
     #: lower edge, and starts again this many rows above them (the upper lip).
     teeth_reach: int = 3
     upper_lip_above_teeth: float = 3.0
+    #: A face whose own skin is not reddish (a cast) is balanced to this chromaticity
+    #: (b, g, r), the dev photos' cheeks' median (face.skin_balance).
+    skin_chromaticity: tuple[float, float, float] = face_framing.SKIN_CHROMATICITY
+    lux: LuxParams = field(default_factory=LuxParams)
+    detector: face_framing.DetectorParams = face_framing.DETECTOR
+    motion: MotionParams = field(default_factory=MotionParams)
     prior: PriorParams = field(default_factory=PriorParams)
     corners: CornerParams = field(default_factory=CornerParams)
     kmeans: KMeansParams = field(default_factory=KMeansParams)
@@ -205,9 +211,10 @@ class FrameResult:
     feedback: list | None = None
     #: The k-means class centres of this frame (the loop's re-runs start from them) ...
     centres: np.ndarray | None = None
-    #: ... in the hue of the frame balanced by these channel gains (a face whose skin is not
-    #: reddish, face.skin_balance), None: the frame as it is.
-    balance: np.ndarray | None = None
+    #: ... in this LUX (the chain's parameters after the face's channel gains).
+    hue_space: HueSpace = field(default_factory=HueSpace)
+    #: The mouth geometry the landmarks were read with (the loop checks a model against it).
+    mouth_geometry: face_framing.MouthGeometry = face_framing.MOUTH_GEOMETRY
     #: Where the lips' middle lies from the corners' midpoint, a fraction of the mouth's width
     #: along it (the head's turn: see middle_shift), for whoever moves the corners afterwards.
     middle_shift: float = 0.0
@@ -381,7 +388,7 @@ class Tracker:
 
     def reset(self) -> None:
         """Forget everything carried between frames (a new shot, an unrelated still)."""
-        self._face = _FollowedFace()
+        self._face = _FollowedFace(head=HeadTracker(self.params.motion))
         self._mouth = _LastMouth()
         self._shape: tuple[int, int] | None = None
         self._count = 0
@@ -487,14 +494,15 @@ class Tracker:
         swapped for another face), else near the box the user gave (``face``), else the
         largest in the frame; with a user's box and no face found in it, that box with the
         landmarks where they usually lie in a face box."""
+        d = self.params.detector
         if self._face.detected is not None:
             # While a mouth is tracked the re-checks only confirm the face: a coarser search.
-            width = face_framing.RECHECK_WIDTH if self._mouth.box is not None else face_framing.FINE_WIDTH
-            return face_framing.detect_face(bgr, self._face.detected, width)
+            width = d.recheck_width if self._mouth.box is not None else d.fine_width
+            return face_framing.detect_face(bgr, self._face.detected, width, d)
         if self.params.face is not None:
-            given = face_framing.Face.from_box(self.params.face)
-            return face_framing.detect_face(bgr, given) or given
-        return face_framing.detect_face(bgr)
+            given = face_framing.Face.from_box(self.params.face, d)
+            return face_framing.detect_face(bgr, given, params=d) or given
+        return face_framing.detect_face(bgr, params=d)
 
     def _place_face(self, bgr: np.ndarray, found: face_framing.Face | None) -> None:
         """A fresh detection. Its landmarks replace the followed ones (the head tracker's
@@ -512,7 +520,7 @@ class Tracker:
                 self._face.geometry = (x + w / 2, y + h / 2, float(w), float(h), found.roll)
             if tracked is None:
                 # Once a face: gains changed mid-shot would move every class's hue.
-                self._face.balance = face_framing.skin_balance(bgr, found)
+                self._face.balance = face_framing.skin_balance(bgr, found, self.params.skin_chromaticity)
             self._face.detected = found
             # Measured on the detections themselves (the landmarks moved by the head tracker
             # keep the nose where the head's similarity puts it, which a turn does not move),
@@ -586,7 +594,8 @@ class Tracker:
 
     @property
     def _prior(self) -> face_framing.MouthPrior | None:
-        return face_framing.MouthPrior.of(self._face.detected) if self._face.detected is not None else None
+        face = self._face.detected
+        return None if face is None else face_framing.MouthPrior.of(face, self.params.prior.geometry)
 
     def _framing(self, bgr: np.ndarray, timings: dict) -> tuple[Box, float] | None:
         """Region of interest (frame pixels) and working scale for this frame; None when no
@@ -667,7 +676,8 @@ class Tracker:
         than the rest of the chain."""
         if self._mouth.box is None or self._mouth.lk_points is None or self._mouth.grey is None:
             return None
-        new, ok = track_points(self._mouth.grey, self._mouth.grey.same_frame(bgr), self._mouth.lk_points)
+        grey = self._mouth.grey
+        new, ok = track_points(grey, grey.same_frame(bgr), self._mouth.lk_points, params=self.params.motion)
         shift = rigid_shift(self._mouth.lk_points, new, ok)
         x0, y0, x1, y1 = self._mouth.box
         self._mouth.box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
@@ -687,6 +697,7 @@ class Tracker:
         prior = self._prior
         result.face = self._face.detected.int_box
         result.landmarks = self._face.detected.landmarks.copy()
+        result.mouth_geometry = self.params.prior.geometry
         if self._face.geometry is not None:
             cx, cy, w, h, roll = self._face.geometry
             result.face_geometry = (cx, cy, w, h, roll)
@@ -730,10 +741,13 @@ class Tracker:
                 link_box = (int(bx0), int(by0), int(np.ceil(bx1)), int(np.ceil(by1)))
         return _Work(prior, image, to_frame, to_work, sx, link_box)
 
+    def _hue_space(self) -> HueSpace:
+        """The LUX the followed face is seen in: the chain's, after its colour balance."""
+        return HueSpace(self.params.lux, self._face.balance)
+
     def _lux(self, work: _Work) -> None:
         """L and U of the working region (Eq. 1, 2)."""
-        image = face_framing.balanced(work.image, self._face.balance)
-        work.luminance, work.hue, _lam = lux(image, self.params.dark_threshold)
+        work.luminance, work.hue, _lam = self._hue_space().lux(work.image)
         if self.debug:
             work.stages = Stages(to_frame=work.to_frame, image=work.image, hue=work.hue)
 
@@ -889,7 +903,7 @@ class Tracker:
         (bx0, by0), (bx1, by1) = corners.min(axis=0).tolist(), corners.max(axis=0).tolist()
         result.status = "tracked"
         result.centres = self._mouth.centres
-        result.balance = self._face.balance
+        result.hue_space = self._hue_space()
         result.middle_shift = self._face.middle_shift
         result.points = points
         result.outer = mapped[10 : 10 + len(op)]
@@ -915,7 +929,7 @@ class Tracker:
         window = self._lk_window(bgr.shape)
         if window is not None:
             wx, wy, ww, wh = window
-            grey_halvings = halvings(self._face.detected.box[2])
+            grey_halvings = halvings(self._face.detected.box[2], self.params.motion)
             self._mouth.grey = GreyWindow(bgr, (wx, wy, wx + ww, wy + wh), grey_halvings)
 
     def _implausible(
@@ -932,9 +946,9 @@ class Tracker:
         if cv2.countNonZero(lip.view(np.uint8)) > 0.6 * lip.size:
             return "lip class covers most of the search area (no contrast between lips and skin)"
         # (The box holds the faded ends the corners' search trims: a fifth of slack.)
-        if bw / scale > 1.2 * prior.WIDTH_RANGE[1] * prior.eyes:
+        if bw / scale > 1.2 * prior.geometry.width_range[1] * prior.eyes:
             return "lip region too wide for the face"
-        if bh / scale > prior.MAX_HEIGHT * prior.eyes:
+        if bh / scale > prior.geometry.max_height * prior.eyes:
             return "lip region too tall for the face"
         return None
 
@@ -1011,7 +1025,7 @@ def _corner_reach(detected, slack: float, width: int) -> tuple[int, int]:
 def middle_shift(face: face_framing.Face, p: PriorParams) -> float:
     """How far the lips' middle lies from the corners' midpoint along the mouth, as a fraction
     of the mouth's width, for a face as detected (see PriorParams.middle_parallax)."""
-    nose = face_framing.MouthPrior.of(face).nose_u
+    nose = face_framing.MouthPrior.of(face, p.geometry).nose_u
     turn = math.copysign(max(0.0, abs(nose) - p.nose_noise), nose)
     return max(-p.max_middle_shift, min(p.max_middle_shift, p.middle_parallax * turn))
 
@@ -1029,7 +1043,7 @@ def _prior_weight(prior: face_framing.MouthPrior, grid, spread: tuple[float, flo
     lips' usual middle, nothing above the nose."""
     u, v = grid
     su, sv = spread
-    weight = np.exp(-0.5 * (np.square(u / su) + np.square((v - prior.CENTRE_V) / sv)))
+    weight = np.exp(-0.5 * (np.square(u / su) + np.square((v - prior.geometry.centre_v) / sv)))
     weight[v < prior.top_v] = 0.0
     return weight
 

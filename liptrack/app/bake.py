@@ -117,7 +117,7 @@ def bake(
         if picture is not None:
             check_picture_path(picture)
     rig, table = rig_and_mapping(rig_path, animation.mapping)
-    animation = AnimationParams(animation.frame_range, animation.mirrored, animation.dynamics, table)
+    animation = replace(animation, mapping=table)
     feedback = FeedbackParams() if options.feedback is None else options.feedback
     options = replace(options, animation=animation, feedback=feedback, stills=False)
     by_kind = {k: p for p, k in kinds}

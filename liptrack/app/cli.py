@@ -363,6 +363,7 @@ def cmd_live(args) -> int:
         params=options.feedback,
         mirrored=options.animation.mirrored,
         frame_range=options.animation.frame_range,
+        calibration=options.animation.calibration,
     )
     work = np.array(stats["work_ms"]) if stats["work_ms"] else np.zeros(1)
     print(

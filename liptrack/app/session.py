@@ -324,6 +324,7 @@ def _track_steps(
                 model=model,
                 mirrored=anim.mirrored,
                 frame_range=anim.frame_range,
+                calibration=anim.calibration,
                 mapping=mapping,
                 caster=caster,
             )
@@ -407,9 +408,8 @@ def _track_steps(
             warnings.append(problem)
     if animation is not None and frames_json:
         try:
-            add_faps(
-                document, animation.frame_range, animation.mirrored, animation.dynamics, animation.mapping
-            )
+            a = animation
+            add_faps(document, a.frame_range, a.mirrored, a.dynamics, a.mapping, a.calibration)
         except CalibrationError as exc:
             warnings.append(f"no FAPs: {exc}")
     if outputs.fap is not None and "calibration" in document:

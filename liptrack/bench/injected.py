@@ -4,7 +4,7 @@ The feedback loop is judged on what it mends: real clips (their own faces, skin 
 light) with a known trouble painted in, scored against the clean clip's reference
 track. Each kind covers a window of the clip after its first frames, which stay clean so
 that the loop can calibrate its speaker model on them (the neutral is sought in the
-first calibration.NEUTRAL_SEARCH frames):
+first CalibrationParams.neutral_search frames):
 
 * ``highlight``: a bright specular spot on the lower lip (wet lips, a lamp);
 * ``beard``: a dark, textured, beard-like patch against one lip corner;
@@ -25,7 +25,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..model.calibration import NEUTRAL_SEARCH
+from ..model.calibration import CalibrationParams
 from .synthetic import _blob, paint_highlight, paint_teeth_gap
 
 KINDS = ("highlight", "beard", "teeth_gap", "lip_occlusion", "hand", "lighting", "jpeg")
@@ -36,7 +36,7 @@ JPEG_QUALITY = 8
 
 def window(kind: str, frames: int) -> tuple[int, int]:
     """The frames [first, last) that ``kind`` is painted on, in a clip of ``frames``."""
-    start = min(NEUTRAL_SEARCH, frames // 3)
+    start = min(CalibrationParams().neutral_search, frames // 3)
     rest = frames - start
     if kind == "highlight":
         return start, start + rest // 2

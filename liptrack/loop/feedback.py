@@ -35,7 +35,7 @@ After the neutral frames have calibrated the face, each tracked frame goes throu
 Every point's report says why it was changed or kept (PointCheck.reason).
 
 The loop is causal: frames wait only until the neutral is known (at most
-``FeedbackParams.max_wait`` frames), then each is checked as it comes.
+``CalibrationParams.neutral_search`` frames), then each is checked as it comes.
 """
 
 from __future__ import annotations
@@ -46,15 +46,15 @@ from enum import IntEnum
 import cv2
 import numpy as np
 
-from ..analysis.face import MouthPrior, balanced
+from ..analysis.face import MouthPrior
 from ..analysis.kernels import kernel
 from ..analysis.kmeans import LIPS, KMeansParams, classify
-from ..analysis.lux import lux
+from ..analysis.lux import HueSpace
 from ..analysis.tracker import FEATURE_POINTS, FrameResult
 from ..model.calibration import (
-    NEUTRAL_SEARCH,
     Calibration,
     CalibrationError,
+    CalibrationParams,
     HeadPose,
     calibrate,
     head_pose,
@@ -147,8 +147,6 @@ class FeedbackParams:
     significance: float = 2.0
     #: At most this many points of a frame are corrected.
     max_bad: int = 3
-    #: Frames held back at most while waiting for the neutral.
-    max_wait: int = NEUTRAL_SEARCH
     #: A lip part shows less than this fraction of its neutral lip evidence, both where the
     #: tracker and where the previous frame put it: hidden (a hand, a finger, a microphone).
     occluded_evidence: float = 0.3
@@ -221,7 +219,7 @@ PART_OF = {
 
 
 def _part_hues(
-    image: np.ndarray, points: dict, balance: np.ndarray | None
+    image: np.ndarray, points: dict, hue_space: HueSpace
 ) -> tuple[list[np.ndarray], np.ndarray] | None:
     """LUX hues of the lip parts (PARTS order) where ``points`` put them, and of the skin
     beside the mouth (both cheeks); None for a mouth too small to tell."""
@@ -239,7 +237,7 @@ def _part_hues(
     y0, y1 = int(max(0, min(ys) - 0.3 * width)), int(min(h, max(ys) + 0.3 * width))
     if x1 - x0 < 4 or y1 - y0 < 4:
         return None
-    _, hue, _ = lux(balanced(np.ascontiguousarray(image[y0:y1, x0:x1]), balance))
+    _, hue, _ = hue_space.lux(np.ascontiguousarray(image[y0:y1, x0:x1]))
 
     def box(xa, xb, ya, yb) -> np.ndarray:
         xa, xb = int(np.clip(round(xa) - x0, 0, x1 - x0)), int(np.clip(round(xb) - x0 + 1, 0, x1 - x0))
@@ -290,17 +288,19 @@ class LipEvidence:
         contrast: float,
         neutral_share: np.ndarray,
         min_seen: float = 0.25,
-        balance: np.ndarray | None = None,
+        hue_space: HueSpace | None = None,
     ):
         self.contrast, self.neutral_share, self.min_seen = contrast, neutral_share, min_seen
-        self.balance = balance  # the neutral's channel gains (face.skin_balance), for every frame
+        self.hue_space = hue_space or HueSpace()  # the neutral's (its face's balance), for every frame
 
     @classmethod
     def from_neutral(
         cls, images: list[np.ndarray], results: list[FrameResult], min_contrast: float, min_seen: float
     ):
-        balance = next((r.balance for r in results if r.balance is not None), None)
-        measured = [_part_hues(image, r.points, balance) for image, r in zip(images, results, strict=True)]
+        # The face's gains are set once it is followed (face.skin_balance): any frame's that has them.
+        spaces = [r.hue_space for r in results]
+        hue_space = next((h for h in spaces if h.balance is not None), spaces[0] if spaces else HueSpace())
+        measured = [_part_hues(image, r.points, hue_space) for image, r in zip(images, results, strict=True)]
         measured = [m for m in measured if m is not None]
         if not measured:
             return None
@@ -313,7 +313,7 @@ class LipEvidence:
         contrast = skin - lips
         if contrast < min_contrast:
             return None
-        evidence = cls(contrast, np.ones(len(PARTS)), min_seen, balance)
+        evidence = cls(contrast, np.ones(len(PARTS)), min_seen, hue_space)
         shares = np.array([evidence._shares(parts, s) for parts, s in measured])
         with np.errstate(all="ignore"):
             share = np.array([np.nanmedian(c) if np.isfinite(c).any() else np.nan for c in shares.T])
@@ -339,7 +339,7 @@ class LipEvidence:
 
     def measure(self, image: np.ndarray, points: dict) -> np.ndarray | None:
         """Each part's share of lip pixels against the neutral's (NaN: not judged)."""
-        measured = _part_hues(image, points, self.balance)
+        measured = _part_hues(image, points, self.hue_space)
         if measured is None:
             return None
         return self._shares(*measured) / self.neutral_share
@@ -861,7 +861,9 @@ class LipFeedback:
         # The face's own landmarks are evidence the model has to agree with: a model out of
         # register with the face (a head pose the similarity cannot follow, a turn, a bad
         # neutral) corrects nothing, and a corner is only replaced by one nearer the face's.
-        prior = MouthPrior.from_landmarks(result.landmarks) if result.landmarks is not None else None
+        prior = None
+        if result.landmarks is not None:
+            prior = MouthPrior.from_landmarks(result.landmarks, result.mouth_geometry)
         off_face = prior is not None and prior.disagreement(dict(zip(names, model_frame, strict=True)))
         hidden, evidence = self._occluded(image, result, pose, previous, fit.bad) if not forced else ({}, {})
         report = []
@@ -1133,7 +1135,7 @@ def resegment(
         if mask.any():
             mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
             crop = cv2.inpaint(crop, mask, 3, cv2.INPAINT_TELEA)
-    luminance, hue, _ = lux(balanced(crop, result.balance), preset.dark_threshold)
+    luminance, hue, _ = result.hue_space.lux(crop, preset.dark_threshold)
     kmeans = KMeansParams(neighbourhood=preset.neighbourhood, lip_boundary=preset.lip_boundary)
     classes, _ = classify(hue, result.centres, kmeans)
     lip = (classes == LIPS).view(np.uint8)
@@ -1220,6 +1222,9 @@ class FeedbackLoop:
     model: LipModel | None = None
     mirrored: bool = False
     frame_range: tuple[int, int] | None = None
+    #: How the neutral is found (the FAPs' own: AnimationParams.calibration); frames are held
+    #: back at most ``neutral_search`` while waiting for it.
+    calibration: CalibrationParams = field(default_factory=CalibrationParams)
     mapping: Mapping | None = None  # FAPs to this rig's keys (default: the rig's own)
     caster: RayCaster | None = None
     feedback: LipFeedback | None = None
@@ -1254,7 +1259,7 @@ class FeedbackLoop:
             self.apply(image, result)
             return [(image, result)]
         self._waiting.append((image, result))
-        if self._neutral_known() or len(self._waiting) >= self.params.max_wait:
+        if self._neutral_known() or len(self._waiting) >= self.calibration.neutral_search:
             return self._release()
         return []
 
@@ -1294,13 +1299,13 @@ class FeedbackLoop:
     def _neutral_known(self) -> bool:
         if self.frame_range is not None:
             return self._waiting[-1][1].frame >= self.frame_range[1]
-        return neutral_settled([r for _, r in self._waiting])
+        return neutral_settled([r for _, r in self._waiting], self.calibration)
 
     def _release(self) -> list[tuple[np.ndarray, FrameResult]]:
         waiting, self._waiting = self._waiting, []
         tracked = [r for _, r in waiting if r.tracked]
         try:
-            calibration = calibrate(tracked, self.frame_range)
+            calibration = calibrate(tracked, self.frame_range, self.calibration)
         except CalibrationError as exc:
             self.note = f"feedback off until a neutral is seen: {exc}"
             return waiting

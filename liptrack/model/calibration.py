@@ -4,7 +4,7 @@ The paper asks the speaker to start with the mouth closed "in order to make a go
 initialisation of his mouth proportions": the neutral control points, the mouth
 width MW0 (between the corners) and the mouth-nose separation MNS0 come from
 those frames. The tracker has no nose point, so MNS0 is estimated from MW0 with
-an anthropometric ratio (see MNS_PER_MW), and the method is recorded.
+an anthropometric ratio (CalibrationParams.mns_per_mw), and the method is recorded.
 """
 
 from __future__ import annotations
@@ -17,23 +17,36 @@ from ..analysis.tracker import FrameResult
 from ..errors import LiptrackError
 from ..names import POINT_NAMES
 
-#: MNS0 / MW0. MNS is the distance from the nose base (9.15) to the middle of the
-#: upper lip (2.2), about subnasale-stomion (about 21 mm in adults, Farkas'
-#: anthropometric means); MW is cheilion-cheilion (about 52 mm): 21 / 52 = 0.40.
-MNS_PER_MW = 0.40
-MNS_METHOD = f"estimated: MNS0 = {MNS_PER_MW:.2f} x MW0 (anthropometric ratio; the tracker has no nose point)"
-#: At most this many frames are averaged for the neutral.
-NEUTRAL_FRAMES = 10
-#: A closed run shorter than this is one misread frame or a passing closure, not the rest
-#: the paper asks the speaker to start in (measured: TUNING.md).
-MIN_NEUTRAL_RUN = 3
-#: The neutral is looked for in the first this many tracked frames (two seconds at 25 fps):
-#: the feedback loop holds frames back while it waits for it.
-NEUTRAL_SEARCH = 50
-#: A mouth counts as closed while its inner gap is under this fraction of its width.
-CLOSED_GAP = 0.08
-#: Largest head roll removed (radians): beyond it the corner line is a smile, not a tilt.
-MAX_ROLL = 0.35
+
+@dataclass(frozen=True)
+class CalibrationParams:
+    """How the neutral is found and measured; the loop's speaker model and the FAPs read the
+    same (AnimationParams.calibration), so both start from one neutral."""
+
+    #: MNS0 / MW0. MNS is the distance from the nose base (9.15) to the middle of the upper
+    #: lip (2.2), about subnasale-stomion (about 21 mm in adults, Farkas' anthropometric
+    #: means); MW is cheilion-cheilion (about 52 mm): 21 / 52 = 0.40.
+    mns_per_mw: float = 0.40
+    #: At most this many frames are averaged for the neutral.
+    neutral_frames: int = 10
+    #: A closed run shorter than this is one misread frame or a passing closure, not the rest
+    #: the paper asks the speaker to start in (measured: TUNING.md).
+    min_neutral_run: int = 3
+    #: The neutral is looked for in the first this many tracked frames (two seconds at 25 fps):
+    #: the feedback loop holds frames back while it waits for it.
+    neutral_search: int = 50
+    #: A mouth counts as closed while its inner gap is under this fraction of its width.
+    closed_gap: float = 0.08
+    #: Largest head roll removed (radians): beyond it the corner line is a smile, not a tilt.
+    max_roll: float = 0.35
+
+    @property
+    def mns_method(self) -> str:
+        ratio = f"{self.mns_per_mw:.2f}"
+        return f"estimated: MNS0 = {ratio} x MW0 (anthropometric ratio; the tracker has no nose point)"
+
+
+DEFAULT = CalibrationParams()
 
 
 class CalibrationError(LiptrackError):
@@ -51,7 +64,9 @@ class Calibration:
     closed: bool  # every frame used had the mouth closed
     face: tuple[float, float, float, float] | None = None  # face centre x, y, width, roll (NaN: unknown)
     roll0: float = 0.0  # corner line angle, radians
-    mns_method: str = MNS_METHOD
+    mns_method: str = DEFAULT.mns_method
+    #: The rules it was found with (head_poses limits the roll by them).
+    params: CalibrationParams = DEFAULT
     notes: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict:
@@ -74,9 +89,9 @@ def _gap(frame: FrameResult) -> float:
     return (p["inner_lower"][1] - p["inner_upper"][1]) / max(width, 1e-6)
 
 
-def closed(frame: FrameResult) -> bool:
-    """The mouth of a tracked frame is closed (its inner gap under CLOSED_GAP)."""
-    return _gap(frame) <= CLOSED_GAP
+def closed(frame: FrameResult, params: CalibrationParams = DEFAULT) -> bool:
+    """The mouth of a tracked frame is closed (its inner gap under ``params.closed_gap``)."""
+    return _gap(frame) <= params.closed_gap
 
 
 def _roll(points: dict) -> float:
@@ -98,13 +113,13 @@ def _face_centre(frame: FrameResult) -> tuple[float, float, float, float | None]
     return (x + w / 2.0, y + h / 2.0, float(w), None)
 
 
-def _closed_runs(tracked: list[FrameResult]) -> list[list[FrameResult]]:
+def _closed_runs(tracked: list[FrameResult], params: CalibrationParams) -> list[list[FrameResult]]:
     """The runs of consecutive closed-mouth frames among ``tracked`` (lost frames between
     two closed ones do not break a run: they tell nothing about the mouth)."""
     runs: list[list[FrameResult]] = []
     previous = False
     for f in tracked:
-        shut = closed(f)
+        shut = closed(f, params)
         if shut:
             if not previous:
                 runs.append([])
@@ -113,17 +128,19 @@ def _closed_runs(tracked: list[FrameResult]) -> list[list[FrameResult]]:
     return runs
 
 
-def neutral_frames(frames: list[FrameResult], limit: int = NEUTRAL_FRAMES) -> list[FrameResult]:
-    """The neutral: the first run of at least MIN_NEUTRAL_RUN tracked frames with the mouth
-    closed (at most its first ``limit``), among the first NEUTRAL_SEARCH tracked frames.
+def neutral_frames(frames: list[FrameResult], params: CalibrationParams = DEFAULT) -> list[FrameResult]:
+    """The neutral: the first run of at least ``min_neutral_run`` tracked frames with the
+    mouth closed (at most its first ``neutral_frames``), among the first ``neutral_search``
+    tracked frames.
 
     When no run is that long there, the longest (the first of equal ones); when the
     footage starts open and never closes there (against the paper's advice), the first
     tracked frames.
     """
-    tracked = [f for f in frames if f.tracked][:NEUTRAL_SEARCH]
-    runs = _closed_runs(tracked)
-    long_enough = [r for r in runs if len(r) >= MIN_NEUTRAL_RUN]
+    limit = params.neutral_frames
+    tracked = [f for f in frames if f.tracked][: params.neutral_search]
+    runs = _closed_runs(tracked, params)
+    long_enough = [r for r in runs if len(r) >= params.min_neutral_run]
     if long_enough:
         return long_enough[0][:limit]
     if runs:
@@ -131,19 +148,24 @@ def neutral_frames(frames: list[FrameResult], limit: int = NEUTRAL_FRAMES) -> li
     return tracked[:limit]
 
 
-def neutral_settled(frames: list[FrameResult]) -> bool:
+def neutral_settled(frames: list[FrameResult], params: CalibrationParams = DEFAULT) -> bool:
     """The frames seen so far (in order) already fix the neutral (see neutral_frames):
-    a run of ``NEUTRAL_FRAMES`` closed frames, or one of at least MIN_NEUTRAL_RUN that an
-    open mouth has ended. Waiting longer cannot change it (the loop stops holding frames)."""
+    a run of ``neutral_frames`` closed frames, or one of at least ``min_neutral_run`` that
+    an open mouth has ended. Waiting longer cannot change it (the loop stops holding frames)."""
+    p = params
     tracked = [f for f in frames if f.tracked]
-    runs = _closed_runs(tracked)
-    if any(len(r) >= NEUTRAL_FRAMES for r in runs):
+    runs = _closed_runs(tracked, p)
+    if any(len(r) >= p.neutral_frames for r in runs):
         return True
-    ended = runs[:-1] if tracked and closed(tracked[-1]) else runs
-    return any(len(r) >= MIN_NEUTRAL_RUN for r in ended) or len(tracked) >= NEUTRAL_SEARCH
+    ended = runs[:-1] if tracked and closed(tracked[-1], p) else runs
+    return any(len(r) >= p.min_neutral_run for r in ended) or len(tracked) >= p.neutral_search
 
 
-def calibrate(frames: list[FrameResult], frame_range: tuple[int, int] | None = None) -> Calibration:
+def calibrate(
+    frames: list[FrameResult],
+    frame_range: tuple[int, int] | None = None,
+    params: CalibrationParams = DEFAULT,
+) -> Calibration:
     """The neutral from ``frames``: the first closed-mouth frames, or the tracked frames
     numbered ``frame_range`` = (first, last), inclusive."""
     if frame_range is not None:
@@ -152,7 +174,7 @@ def calibrate(frames: list[FrameResult], frame_range: tuple[int, int] | None = N
         if not used:
             raise CalibrationError(f"no tracked frame between {first} and {last} to calibrate on")
     else:
-        used = neutral_frames(frames)
+        used = neutral_frames(frames, params)
         if not used:
             raise CalibrationError("no tracked frame to calibrate on")
     points = {n: tuple(np.median([f.points[n] for f in used], axis=0).tolist()) for n in POINT_NAMES}
@@ -161,11 +183,13 @@ def calibrate(frames: list[FrameResult], frame_range: tuple[int, int] | None = N
     return Calibration(
         points=points,
         mw0=mw0,
-        mns0=MNS_PER_MW * mw0,
+        mns0=params.mns_per_mw * mw0,
         frames=(int(used[0].frame), int(used[-1].frame)),
-        closed=all(closed(f) for f in used),
+        closed=all(closed(f, params) for f in used),
         face=tuple(np.median(faces, axis=0).tolist()) if len(faces) == len(used) else None,
         roll0=float(np.median([_roll(f.points) for f in used])),
+        mns_method=params.mns_method,
+        params=params,
     )
 
 
@@ -203,16 +227,18 @@ def head_poses(frames: list[FrameResult], calibration: Calibration) -> HeadPose:
 
     Translation, scale and roll from the tracker's head estimate (the face box moved
     by the similarity fitted to features of the upper face); a track with only face
-    boxes takes the roll from the line through the lip corners, limited to MAX_ROLL.
+    boxes takes the roll from the line through the lip corners, limited to the calibration's
+    ``max_roll``.
     Without a face box the rotation turns about the corners' midpoint, which is left
     in place: its motion cannot be told from the lips' own.
     """
     n = len(frames)
     centre, centre0 = np.zeros((n, 2)), np.zeros((n, 2))
     scale, roll = np.ones(n), np.zeros(n)
+    max_roll = calibration.params.max_roll
     for i, frame in enumerate(frames):
         p = frame.points
-        roll[i] = np.clip(_roll(p) - calibration.roll0, -MAX_ROLL, MAX_ROLL)
+        roll[i] = np.clip(_roll(p) - calibration.roll0, -max_roll, max_roll)
         face = _face_centre(frame)
         if face is None or calibration.face is None:
             centre[i] = centre0[i] = 0.5 * (np.asarray(p["corner_left"]) + np.asarray(p["corner_right"]))

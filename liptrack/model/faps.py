@@ -12,14 +12,14 @@ image's left with ``mirrored`` selfie footage); up is the image's -y.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
 from ..analysis.tracker import FrameResult
 from ..names import POINT_NAMES
-from .calibration import Calibration, HeadPose, calibrate, head_poses
+from .calibration import Calibration, CalibrationParams, HeadPose, calibrate, head_poses
 from .dynamics import DynamicsParams, fill_gaps, filter_channels
 from .retarget import Mapping, load_mapping
 
@@ -156,6 +156,8 @@ class AnimationParams:
     dynamics: DynamicsParams = DynamicsParams()
     #: FAPs to shape-key weights: a built-in table name ("default", "arkit"), a file, or a Mapping.
     mapping: object = "default"
+    #: How the neutral is found (the feedback loop's speaker model is calibrated by the same).
+    calibration: CalibrationParams = field(default_factory=CalibrationParams)
 
 
 def add_faps(
@@ -164,6 +166,7 @@ def add_faps(
     mirrored: bool = False,
     dynamics: DynamicsParams | None = None,
     mapping: Mapping | str | None = "default",
+    calibration: CalibrationParams | None = None,
 ) -> np.ndarray:
     """Calibrate on a track document and add its FAPs and weights; returns the filtered
     (F, len(FAPS)) FAP values. The neutral is ``frame_range`` (first, last) when given, else
@@ -186,7 +189,7 @@ def add_faps(
         # points it corrected.
         loop = (document.get("feedback") or {}).get("calibration_frames")
         frame_range = tuple(loop) if loop else None
-    calibration = calibrate(results, frame_range)
+    calibration = calibrate(results, frame_range, calibration or CalibrationParams())
     raw, known = track_faps(results, calibration, mirrored)
     tracked = np.array([r.tracked for r in results], bool)
     filled = fill_gaps(raw, known)
@@ -224,4 +227,4 @@ def recalibrate(document: dict, animation: AnimationParams) -> np.ndarray:
         for key in ("faps", "faps_raw", "weights"):
             frame.pop(key, None)
     a = animation
-    return add_faps(document, a.frame_range, a.mirrored, a.dynamics, a.mapping)
+    return add_faps(document, a.frame_range, a.mirrored, a.dynamics, a.mapping, a.calibration)
