@@ -30,6 +30,7 @@ bench: $(VENV)/.installed
 	$(PY) scripts/benchmark_blender.py
 	$(PY) scripts/benchmark_live.py
 	$(PY) scripts/benchmark_job.py
+	$(PY) scripts/benchmark_hostile.py
 
 bench-synthetic: $(VENV)/.installed
 	$(PY) scripts/benchmark_synthetic.py

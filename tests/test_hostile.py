@@ -1,228 +1,36 @@
 """Hostile input through the command line: each case ends in one line on stderr naming the
 problem, the right exit status (1: bad input, 2: bad arguments), no traceback, no hang, and
-no file created or changed (issue 20). The cases fail before any tracking, so they are fast."""
+no file created or changed (issue 20). The cases fail before any tracking, so they are fast.
+The cases and their work folder: liptrack.bench.hostile (scripts/benchmark_hostile.py runs
+them as processes, with the cases that need a whole run)."""
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
 
 import pytest
 
 from liptrack.app.cli import main
-
-VALID_TRACK = {
-    "format": "liptrack.track/1",
-    "fps": 25.0,
-    "frames": [
-        {
-            "frame": i,
-            "status": "tracked",
-            "points": {
-                "corner_left": [150.0, 200.0],
-                "corner_right": [200.0, 200.0],
-                "outer_upper": [175.0, 192.0],
-                "outer_lower": [175.0, 210.0],
-                "inner_upper": [175.0, 200.0],
-                "inner_lower": [175.0, 200.5],
-            },
-        }
-        for i in range(5)
-    ],
-}
-
-
-def _track(**change) -> dict:
-    doc = json.loads(json.dumps(VALID_TRACK))
-    for key, value in change.items():
-        if key == "frame0":
-            doc["frames"][0] = value
-        else:
-            doc[key] = value
-    return doc
-
-
-def _with_points(points) -> dict:
-    frame = dict(VALID_TRACK["frames"][0])
-    frame["points"] = points
-    return frame
+from liptrack.bench.hostile import CASES, VALID_TRACK, build_workdir, snapshot
 
 
 @pytest.fixture
 def workdir(tmp_path, carphone, monkeypatch):
-    """A folder with a clip, a picture, a folder of pictures, a FIFO and a few track files."""
-    import cv2
-
-    shutil.copy(carphone, tmp_path / "in.mp4")
-    capture = cv2.VideoCapture(str(carphone))
-    _, image = capture.read()
-    cv2.imwrite(str(tmp_path / "face.png"), image)
-    (tmp_path / "imgs").mkdir()
-    cv2.imwrite(str(tmp_path / "imgs" / "f000.png"), image)
-    os.mkfifo(tmp_path / "pipe")
-    os.symlink("elsewhere.json", tmp_path / "link.json")
-    (tmp_path / "t.json").write_text(json.dumps(VALID_TRACK))
-    (tmp_path / "deep.json").write_text("[" * 100_000)
-    mapping = {
-        "format": "liptrack.mapping/1",
-        "name": "x",
-        "channels": {"jawOpen": {"faps": {"3": 0.001}, "gain": float("nan")}},
-    }
-    (tmp_path / "nan_gain.json").write_text(json.dumps(mapping))
-    from liptrack.model.retarget import load_mapping, write_mapping
-
-    write_mapping(tmp_path / "table.json", load_mapping("default"))
-    bad_tracks = {
-        "ints.json": _track(frames=[1, 2, 3]),
-        "nopoints.json": _track(frame0={"frame": 0, "status": "tracked"}),
-        "noframe.json": _track(frame0={"status": "tracked", "points": VALID_TRACK["frames"][0]["points"]}),
-        "strframe.json": _track(frame0={**VALID_TRACK["frames"][0], "frame": "0"}),
-        "strpoints.json": _track(
-            frame0=_with_points({**VALID_TRACK["frames"][0]["points"], "corner_left": "a"})
-        ),
-        "3dpoints.json": _track(
-            frame0=_with_points({**VALID_TRACK["frames"][0]["points"], "corner_left": [1, 2, 3]})
-        ),
-        "nanpoints.json": _track(
-            frame0=_with_points({**VALID_TRACK["frames"][0]["points"], "corner_left": [float("nan"), 1]})
-        ),
-        "hugepoints.json": _track(
-            frame0=_with_points({**VALID_TRACK["frames"][0]["points"], "corner_left": [1e308 * 10, 1]})
-        ),
-        "nanfps.json": _track(fps=float("nan")),
-        "negfps.json": _track(fps=-1),
-        "notrack.json": {"hello": 1},
-    }
-    for name, doc in bad_tracks.items():
-        (tmp_path / name).write_text(json.dumps(doc))
-    (tmp_path / "bad.usda").write_text("not usd\n")
-    _damaged_rigs(tmp_path)
+    build_workdir(tmp_path, carphone)
     monkeypatch.chdir(tmp_path)
     return tmp_path
 
 
-def _damaged_rigs(folder):
-    """The default head without liptrack's customData, and with a feature point past its mesh."""
-    from pxr import Usd
-
-    from liptrack.model.rig import DEFAULT_RIG
-
-    for name in ("head_nocd.usda", "head_past.usda"):
-        Usd.Stage.Open(str(DEFAULT_RIG)).Export(str(folder / name))
-        stage = Usd.Stage.Open(str(folder / name))
-        prim = next(p for p in stage.Traverse() if p.GetTypeName() == "Mesh")
-        if name == "head_nocd.usda":
-            prim.ClearCustomDataByKey("liptrack")
-        else:
-            data = dict(prim.GetCustomDataByKey("liptrack"))
-            data["featurePoints"] = {**dict(data["featurePoints"]), "8.4": 10**7}
-            prim.SetCustomDataByKey("liptrack", data)
-        stage.GetRootLayer().Save()
-
-
-def _snapshot(folder):
-    out = {}
-    for root, _, files in os.walk(folder):
-        for name in files:
-            path = os.path.join(root, name)
-            info = os.lstat(path)
-            out[path] = (info.st_size, info.st_mtime_ns, info.st_mode)
-    return out
-
-
-CASES = [
-    # outputs that would destroy an input or a device
-    (["track", "in.mp4", "-o", "in.mp4"], 1, "is an input of this run"),
-    (["track", "in.mp4", "--overlay", "in.mp4"], 1, "is an input of this run"),
-    (["track", "face.png", "--overlay", "face.png"], 1, "is an input of this run"),
-    (["track", "face.png", "-o", "face.png"], 1, "is an input of this run"),
-    (["track", "imgs", "--stills", "--fap", "imgs/f000.png"], 1, "is an input of this run"),
-    (["track", "in.mp4", "--fap", "t.json", "-o", "t.json"], 1, "given twice"),
-    (["calibrate", "t.json", "--fap", "t.json"], 1, "is an input of this run"),
-    (["bake", "in.mp4", "--out", "x.usda", "--out", "x.rig.usdc"], 1, "rig sublayer of x.usda"),
-    (["bake", "in.mp4", "--out", "in.mp4.usdc", "--overlay", "in.mp4"], 1, "is an input of this run"),
-    (["bake", "in.mp4", "--out", "a.usdc", "--out", "./a.usdc"], 1, "given twice"),
-    (["track", "in.mp4", "-o", "/dev/null"], 1, "not a regular file"),
-    (["track", "in.mp4", "-o", "/dev/full"], 1, "not a regular file"),
-    (["track", "in.mp4", "-o", "link.json"], 1, "not a regular file"),
-    (["track", "in.mp4", "--fap", "pipe"], 1, "not a regular file"),
-    (["track", "in.mp4", "--mapping", "table.json", "-o", "table.json"], 1, "is an input of this run"),
-    (["bake", "in.mp4", "--mapping", "table.json", "--out", "table.json"], 1, "is an input of this run"),
-    # numbers that are no numbers
-    (["track", "imgs", "--fps", "nan"], 2, "a frame rate must be above 0"),
-    (["track", "imgs", "--fps", "inf"], 2, "a frame rate must be above 0"),
-    (["track", "imgs", "--fps", "-1"], 2, "a frame rate must be above 0"),
-    (["track", "imgs", "--fps", "0"], 2, "a frame rate must be above 0"),
-    (["bake", "imgs", "--fps", "nan"], 2, "a frame rate must be above 0"),
-    (["track", "in.mp4", "--gain", "jawOpen=nan"], 1, "must be a finite number"),
-    (["track", "in.mp4", "--gain", "jawOpen=inf"], 1, "must be a finite number"),
-    (["track", "in.mp4", "--gain", "jawOpen=x"], 1, "expected CHANNEL=NUMBER"),
-    (["track", "in.mp4", "--time-constant", "nan"], 2, "--time-constant"),
-    (["track", "in.mp4", "--time-constant", "-1"], 2, "--time-constant"),
-    (["track", "in.mp4", "--damping", "nan"], 2, "--damping"),
-    (["track", "in.mp4", "--feedback-threshold", "nan"], 2, "--feedback-threshold"),
-    (["track", "in.mp4", "--face", "inf,0,10,10"], 2, "expected X,Y,W,H"),
-    (["track", "in.mp4", "--face", "nan,nan,nan,nan"], 2, "expected X,Y,W,H"),
-    (["track", "in.mp4", "--face", "0,0,-5,10"], 2, "the box is empty"),
-    (["track", "in.mp4", "--calibration", "9:3"], 2, "must run forward"),
-    (["track", "in.mp4", "--mapping", "nan_gain.json"], 1, "must be finite numbers"),
-    (["calibrate", "t.json", "--time-constant", "nan"], 2, "--time-constant"),
-    (["bake", "in.mp4", "--preview", "pv.txt"], 1, "a picture needs one of the suffixes"),
-    (["bake", "in.mp4", "--preview", "pv"], 1, "a picture needs one of the suffixes"),
-    (["receive", "--usd", "t.abc"], 2, "the suffix must be .usd"),
-    (["receive", "--out", "t.json"], 2, "the suffix must be .fap"),
-    # rigs that are not
-    (["bake", "in.mp4", "--rig", "bad.usda", "--out", "o.usdc"], 1, "not a readable USD file (<"),
-    (["bake", "in.mp4", "--rig", "in.mp4", "--out", "o.usdc"], 1, "not a readable USD file"),
-    (["bake", "in.mp4", "--rig", "pipe", "--out", "o.usdc"], 1, "not a regular file"),
-    (["bake", "in.mp4", "--rig", "head_past.usda", "--out", "o.usdc"], 1, "past the mesh's"),
-    (["bake", "in.mp4", "--rig", "head_past.usda", "--out", "head_past.usda"], 1, "is an input of this run"),
-    # inputs that would hang or read without end
-    (["track", "pipe"], 1, "not a regular file or folder"),
-    (["track", "in.mp4", "--mapping", "pipe"], 1, "not a regular file"),
-    (["track", "in.mp4", "--mapping", "/dev/zero"], 1, "not a regular file"),
-    (["calibrate", "pipe"], 1, "not a regular file"),
-    (["calibrate", "/dev/zero"], 1, "not a regular file"),
-    (["calibrate", "imgs"], 1, "not a regular file"),
-    # track files that are not
-    (["calibrate", "deep.json"], 1, "nested too deep"),
-    (["calibrate", "ints.json"], 1, "a frame must be an object"),
-    (["calibrate", "nopoints.json"], 1, "needs 'points'"),
-    (["calibrate", "noframe.json"], 1, "'frame' must be a whole number"),
-    (["calibrate", "strframe.json"], 1, "'frame' must be a whole number"),
-    (["calibrate", "strpoints.json"], 1, "must be two finite numbers"),
-    (["calibrate", "3dpoints.json"], 1, "must be two finite numbers"),
-    (["calibrate", "nanpoints.json"], 1, "must be two finite numbers"),
-    (["calibrate", "hugepoints.json"], 1, "must be two finite numbers"),
-    (["calibrate", "nanfps.json"], 1, "a frame rate must be a number above 0"),
-    (["calibrate", "negfps.json"], 1, "a frame rate must be a number above 0"),
-    (["calibrate", "notrack.json"], 1, "not a liptrack.track/1 document"),
-    (["calibrate", "missing.json"], 1, "no such file"),
-    (["calibrate", "in.mp4"], 1, "not a readable"),
-    (["track", "missing.mp4"], 1, "no such file"),
-    # the live link's addresses and numbers
-    (["receive", "--port", "99999"], 2, "the port must be 0..65535"),
-    (["receive", "--port", "-1"], 2, "the port must be 0..65535"),
-    (["receive", "--seconds", "nan"], 2, "--seconds nan"),
-    (["receive", "--idle", "-3"], 2, "--idle -3"),
-    (["live", "--video", "in.mp4", "--to", "127.0.0.1:99999"], 2, "the port must be 1..65535"),
-    (["live", "--video", "in.mp4", "--to", "127.0.0.1:0"], 2, "the port must be 1..65535"),
-    (["live", "--video", "in.mp4", "--to", "nowhere.invalid:9817"], 1, "cannot be resolved"),
-    (["live", "--video", "in.mp4", "--frames", "0"], 2, "--frames 0"),
-    (["live", "--video", "pipe"], 1, "not a regular file or folder"),
-]
-
-
 @pytest.mark.parametrize("args, status, message", CASES, ids=[" ".join(c[0]) for c in CASES])
 def test_hostile_input_fails_in_one_line_and_touches_nothing(workdir, capsys, args, status, message):
-    before = _snapshot(workdir)
+    before = snapshot(workdir)
     assert main(args) == status
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("liptrack: ") and message in lines[0], lines
     assert "Traceback" not in err
-    assert _snapshot(workdir) == before  # nothing created, nothing changed
+    assert snapshot(workdir) == before  # nothing created, nothing changed
 
 
 def test_at_least_sixty_cases():
@@ -396,7 +204,7 @@ def test_the_track_goes_to_standard_output_with_a_dash(workdir):
     import subprocess
     import sys
 
-    before = _snapshot(workdir)
+    before = snapshot(workdir)
     done = subprocess.run(
         [sys.executable, "-m", "liptrack", "track", "in.mp4", "-o", "-", "-q", "--no-feedback"],
         cwd=workdir,
@@ -407,7 +215,7 @@ def test_the_track_goes_to_standard_output_with_a_dash(workdir):
     doc = json.loads(done.stdout)
     assert doc["format"] == "liptrack.track/1" and len(doc["frames"]) == 120
     assert b"frames tracked" in done.stderr
-    assert _snapshot(workdir) == before
+    assert snapshot(workdir) == before
 
 
 def test_the_faps_and_a_recalibrated_track_go_to_standard_output_with_a_dash(workdir, tmp_path_factory):
@@ -429,7 +237,7 @@ def test_the_faps_and_a_recalibrated_track_go_to_standard_output_with_a_dash(wor
     (tmp_path / "out.fap").write_bytes(done.stdout)
     assert read_fap(tmp_path / "out.fap").frame_count == 120
     assert not list(workdir.glob("*.fap")) and not (workdir / "-").exists()
-    before = _snapshot(workdir)
+    before = snapshot(workdir)
     done = run("calibrate", "t.json", "--calibration", "0:5", "-o", "-")
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["calibration"]["frames"] == [0, 5]
@@ -441,7 +249,7 @@ def test_the_faps_and_a_recalibrated_track_go_to_standard_output_with_a_dash(wor
     ):
         done = run(*args)
         assert done.returncode == 2 and b"cannot both be standard output" in done.stderr
-    assert _snapshot(workdir) == before  # the track not recalibrated in place, no file beside it
+    assert snapshot(workdir) == before  # the track not recalibrated in place, no file beside it
 
 
 def test_an_overlay_on_a_full_disk_is_no_silent_success(workdir, tmp_path_factory, capsys):
@@ -485,3 +293,44 @@ def test_every_user_facing_error_is_a_liptrack_error():
     family += (CalibrationError, ModelError, MappingError, RigError)
     assert all(issubclass(e, LiptrackError) and not issubclass(e, ValueError) for e in family)
     assert not issubclass(AnalysisError, (LiptrackError, ValueError))  # a lost frame, not the user's
+
+
+def test_a_fifo_among_pictures_is_left_out_and_said(workdir, capsys):
+    """A FIFO named like a picture in a folder of images would hang the decoder: it is left
+    out, and the run says so."""
+    os.mkfifo(workdir / "imgs" / "f001.png")
+    assert main(["track", "imgs", "--stills", "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "imgs: 1 entry left out, not regular files: f001.png" in err and "Traceback" not in err
+    assert len(json.loads((workdir / "imgs.track.json").read_text())["frames"]) == 1
+
+
+def test_a_picture_cut_short_is_tracked_with_the_decoder_s_words(workdir):
+    """libjpeg decodes a JPEG cut in half (its lower half grey) and prints "Premature end of
+    JPEG file" on the process's standard error, libpng "libpng error: Read Error" for a PNG
+    it cannot decode: the run keeps the JPEG and says so in its own warning, refuses the PNG
+    in one line with the decoder's words; nothing of the decoders' text reaches the terminal
+    on its own (a process of its own: the decoders write on its file descriptor 2)."""
+    import subprocess
+    import sys
+
+    import cv2
+
+    cv2.imwrite(str(workdir / "face.jpg"), cv2.imread(str(workdir / "face.png")))
+    data = (workdir / "face.jpg").read_bytes()
+    (workdir / "cut.jpg").write_bytes(data[: len(data) // 2])
+
+    def track(name):
+        command = [sys.executable, "-m", "liptrack", "track", name, "-q", "-o", "out.json"]
+        done = subprocess.run(command, cwd=workdir, capture_output=True, text=True, timeout=300)
+        return done.returncode, [line for line in done.stderr.splitlines() if line.strip()]
+
+    status, lines = track("cut.jpg")
+    assert status == 0 and lines[-1] == (
+        "liptrack: warning: 1 damaged picture (the decoder says): cut.jpg: Premature end of JPEG file"
+    ), lines
+    assert not [line for line in lines if line.startswith("Premature")], lines
+    status, lines = track("cut.png")
+    assert status == 1 and lines == [
+        "liptrack: cut.png: not a readable image (corrupt or unsupported format: libpng error: Read Error)"
+    ], lines

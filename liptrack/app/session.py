@@ -421,8 +421,15 @@ def _track_steps(
         shown = ", ".join(unreadable[:3]) + (f" and {n - 3} more" if n > 3 else "")
         what = "frame" if footage.is_video else "picture"
         warnings.append(f"{n} unreadable {what}{'s' if n > 1 else ''} kept as lost frames: {shown}")
+    damaged = getattr(footage, "damaged", None)
+    if damaged:
+        shown = "; ".join(damaged[:3]) + (f" and {len(damaged) - 3} more" if len(damaged) > 3 else "")
+        warnings.append(
+            f"{len(damaged)} damaged picture{'s' if len(damaged) > 1 else ''} (the decoder says): {shown}"
+        )
     if getattr(footage, "short", None) and not cancelled:
-        warnings.append(f"{footage.path.name}: {footage.short} (damaged?)")
+        damaged = " (damaged?)" if footage.is_video else ""
+        warnings.append(f"{footage.path.name}: {footage.short}{damaged}")
     warning = "; ".join(warnings) or None
     if outputs.json is not None:
         write_track(outputs.json, document)

@@ -21,7 +21,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..analysis.lux import is_colour  # noqa: E402
-from ..errors import LiptrackError
+from ..errors import LiptrackError, native_message, native_stderr
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
 #: Videos among a folder's files, when a folder of takes is searched (any other file given
@@ -79,16 +79,21 @@ def _flat(image: np.ndarray) -> bool:
     return int((image.max(axis=(0, 1)).astype(int) - image.min(axis=(0, 1))).max()) <= 2
 
 
-def _read_image(path: Path) -> np.ndarray:
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+def _read_image(path: Path) -> tuple[np.ndarray, str | None]:
+    """The picture as BGR uint8, and what its decoder complained of while reading it (libpng,
+    libjpeg print on the process's standard error: ours to report), or None."""
+    with native_stderr() as said:
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    complaint = "; ".join(dict.fromkeys(native_message(line) for line in said)) or None
     if image is None:
-        raise FootageError(f"{path}: not a readable image (corrupt or unsupported format)")
+        why = f": {complaint}" if complaint else ""
+        raise FootageError(f"{path}: not a readable image (corrupt or unsupported format{why})")
     if image.dtype != np.uint8:
         image = cv2.convertScaleAbs(image, alpha=255.0 / max(1, image.max()))
     if image.ndim == 3 and image.shape[2] == 4:
         image = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
     _check_image(image, str(path))
-    return image
+    return image, complaint
 
 
 #: A video that decodes fewer than this share of the frames its container announces is
@@ -98,10 +103,13 @@ SHORT_TOLERANCE = 0.98
 
 class Footage:
     """An opened input. Iterate it for :class:`Frame` objects; frames are decoded lazily.
-    After a video was read, ``short`` says (when it did) that it decoded fewer frames than
-    it announced."""
+    ``short`` says what the footage could not give: a folder's entries named like pictures
+    that are not regular files (left out), or, after a video was read, that it decoded fewer
+    frames than it announced."""
 
     short: str | None = None
+    #: Pictures decoded with their decoder's complaint (a JPEG cut short): "name: words".
+    damaged: list[str]
     _first: np.ndarray | None = None
 
     def __init__(self, path: str | os.PathLike, fps: float | None = None):
@@ -112,20 +120,28 @@ class Footage:
             # A pipe would hang the decoder, a device never end.
             raise FootageError(f"{self.path}: not a regular file or folder (a pipe or a device)")
         self.images: list[Path] | None = None
+        self.damaged = []
         if self.path.is_dir():
             self.kind = "folder"
-            self.images = sorted(
-                p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()
-            )
+            named = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            self.images = [p for p in named if p.is_file()]
+            # A pipe or a device named like a picture would hang the decoder: left out, said.
+            odd = [p.name for p in named if not p.is_file() and not p.is_dir()]
+            if odd:
+                shown = ", ".join(odd[:3]) + (f" and {len(odd) - 3} more" if len(odd) > 3 else "")
+                self.short = (
+                    f"{len(odd)} entr{'ies' if len(odd) > 1 else 'y'} left out, not regular files: {shown}"
+                )
             if not self.images:
                 raise FootageError(f"{self.path}: the folder holds no image files")
-            first = _read_image(self.images[0])
+            first = _read_image(self.images[0])[0]
             self.fps = float(fps or 25.0)
             self.frame_count = len(self.images)
         elif self.path.suffix.lower() in IMAGE_SUFFIXES:
             self.kind = "image"
             self.images = [self.path]
-            first = _read_image(self.path)
+            first, complaint = _read_image(self.path)
+            self._complaint = complaint
             self._first = first  # decoded once: a photo's whole footage
             self.fps = float(fps or 25.0)
             self.frame_count = 1
@@ -154,7 +170,12 @@ class Footage:
             for i, p in enumerate(self.images):
                 source = p.name if self.kind == "folder" else None
                 try:
-                    image = self._first if self.kind == "image" else _read_image(p)
+                    if self.kind == "image":
+                        image, complaint = self._first, self._complaint
+                    else:
+                        image, complaint = _read_image(p)
+                    if complaint:
+                        self.damaged.append(f"{p.name}: {complaint}")
                     yield Frame(i, i / self.fps, image, source)
                 except FootageError as exc:
                     if self.kind != "folder":
