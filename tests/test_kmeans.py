@@ -83,14 +83,14 @@ def test_a_drifted_warm_start_is_abandoned():
 def test_the_lloyd_steps_are_lloyds_on_weighted_bins():
     """The compiled steps against Lloyd's algorithm written out with numpy: the same labels
     (nearest centre, the first of equals) and centres (weighted means; background pinned)."""
-    from liptrack.analysis.kmeans import _lloyd_steps
+    from liptrack.analysis.kmeans import lloyd_steps
 
     rng = np.random.default_rng(4)
     m = np.concatenate([rng.normal(160, 6, 80), rng.normal(200, 4, 300), np.full(20, 255.0)])
     d = np.abs(rng.normal(0, 6, m.size))
     weight = rng.integers(1, 30, m.size).astype(np.float64)
     c = np.array([[150.0, 4.0], [210.0, 2.0], [255.0, 0.0]])
-    labels, centres = _lloyd_steps(m, d, weight, c, np.ones(2), 20, 1e-9)
+    labels, centres = lloyd_steps(m, d, weight, c, np.ones(2), 20, 1e-9)
     x, expected = np.stack([m, d], axis=1), c.copy()
     for _ in range(20):
         near = np.argmin(((x[:, None, :] - expected[None]) ** 2).sum(axis=2), axis=1)

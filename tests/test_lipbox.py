@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from liptrack.analysis.lipbox import MFilterParams, _m_filter, follow_mouth, locate_mouth, m_filter
+from liptrack.analysis.lipbox import MFilterParams, follow_mouth, locate_mouth, m_filter, m_filter_loop
 
 
 def ellipse(mask, centre, axes):
@@ -23,7 +23,7 @@ def test_the_filter_is_eq3_computed_by_hand():
 def test_the_compiled_filter_equals_the_same_loop_in_plain_python():
     from numba import njit
 
-    plain = getattr(_m_filter, "py_func", _m_filter)  # interpreted, or swapped for numba's
+    plain = getattr(m_filter_loop, "py_func", m_filter_loop)  # interpreted, or swapped for numba's
     compiled = njit(plain)
     rng = np.random.default_rng(3)
     a = MFilterParams()

@@ -150,13 +150,13 @@ def test_round_trip_through_the_rig(rig, fap, value):
     frame = FrameResult.from_json({"frame": 0, "status": "tracked", "points": neutral})
     cal = calibrate([frame])
     # What the tracker reports when the FAP's control point moves by `value` FAPU.
-    from liptrack.model.faps import FAP_BY_NUMBER, _face_vector
+    from liptrack.model.faps import FAP_BY_NUMBER, face_vector
 
     spec = FAP_BY_NUMBER[fap]
     point = corner_names(False).get(spec.point, spec.point)
     unit = (cal.mns0 if spec.unit == "MNS" else cal.mw0) / 1024
     moved = dict(neutral)
-    moved[point] = tuple(np.asarray(neutral[point]) + _face_vector(spec.direction, False) * value * unit)
+    moved[point] = tuple(np.asarray(neutral[point]) + face_vector(spec.direction, False) * value * unit)
     expected = points_to_faps(moved, cal)
     # Drive the rig with those FAPs, look at it again, convert back.
     weights = load_mapping("default").weights(expected)

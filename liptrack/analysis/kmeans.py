@@ -208,7 +208,7 @@ def classify(
 
 
 @kernel
-def _lloyd_steps(m, d, weight, c, unscale, iterations, tolerance):
+def lloyd_steps(m, d, weight, c, unscale, iterations, tolerance):
     """Weighted Lloyd iterations from centres ``c`` (3, 2, in the scaled feature space) over
     bins with features (m, d) and counts ``weight``; the background centre stays at (255, 0).
     Returns the bins' labels (nearest centre, the first of equals) and the centres."""
@@ -257,7 +257,7 @@ def _lloyd(features, centres: np.ndarray, params: KMeansParams):
     # classes instead.
     unscale = np.array([1.0, 1.0 / w])
     c = centres.astype(np.float64) * (1.0, w)
-    labels, c = _lloyd_steps(m, d_raw * w, weight, c, unscale, params.iterations, params.tolerance)
+    labels, c = lloyd_steps(m, d_raw * w, weight, c, unscale, params.iterations, params.tolerance)
     centres = c * unscale
     # Keep the semantic order: lips have the lowest hue, background the highest.
     order = np.argsort(centres[:, 0], kind="stable")

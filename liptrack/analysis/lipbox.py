@@ -47,11 +47,12 @@ def m_filter(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.nda
     as the paper writes it (compiled: the recurrence runs pixel by pixel)."""
     lip = np.ascontiguousarray(lip, bool)
     p = params
-    return _m_filter(lip, p.left, p.upper_left, p.up, p.upper_right).astype(np.float32)
+    return m_filter_loop(lip, p.left, p.upper_left, p.up, p.upper_right).astype(np.float32)
 
 
 @kernel
-def _m_filter(lip, left, upper_left, up, upper_right):
+def m_filter_loop(lip, left, upper_left, up, upper_right):
+    """Eq. 3's recursion over a boolean lip map, row by row (the loop m_filter runs; compiled)."""
     h, w = lip.shape
     m = np.zeros((h + 1, w + 2))  # a row above and a column each side, all zero
     for r in range(h):

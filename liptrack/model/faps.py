@@ -67,7 +67,7 @@ def corner_names(mirrored: bool) -> dict[str, str]:
     return {"left_corner": "corner_right", "right_corner": "corner_left"}
 
 
-def _face_vector(direction: str, mirrored: bool) -> np.ndarray:
+def face_vector(direction: str, mirrored: bool) -> np.ndarray:
     """Unit image vector (x right, y down) of a face direction."""
     left = np.array([-1.0, 0.0]) if mirrored else np.array([1.0, 0.0])
     return {
@@ -85,7 +85,7 @@ def _projection(mirrored: bool) -> np.ndarray:
     names = corner_names(mirrored)
     out = np.zeros((len(FAPS), len(POINT_NAMES), 2))
     for i, fap in enumerate(FAPS):
-        out[i, POINT_NAMES.index(names.get(fap.point, fap.point))] = _face_vector(fap.direction, mirrored)
+        out[i, POINT_NAMES.index(names.get(fap.point, fap.point))] = face_vector(fap.direction, mirrored)
     return out
 
 
