@@ -254,3 +254,25 @@ def test_no_scheduler_at_the_cluster_address_is_one_line(takes, tmp_path, capsys
     )
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "no Dask scheduler answers there" in err
+
+
+def test_numpy_s_blas_runs_on_one_thread_while_a_job_runs_and_is_given_back(carphone):
+    """The loop's small products only make a BLAS thread pool spin (a 2-process batch a fifth
+    slower): while a job runs its BLAS has one thread; after it, the caller's setting again."""
+    from threadpoolctl import threadpool_info
+
+    from liptrack.app.session import RunOptions, track_footage
+    from liptrack.io.footage import open_footage
+
+    def blas_threads():
+        return {
+            pool["filepath"]: pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"
+        }
+
+    before = blas_threads()
+    assert before, "numpy has no BLAS that threadpoolctl sees"
+    seen = []
+    footage = open_footage(carphone)
+    track_footage(footage, RunOptions(), on_frame=lambda result: seen.append(blas_threads()))
+    assert seen and all(threads == dict.fromkeys(before, 1) for threads in seen)
+    assert blas_threads() == before

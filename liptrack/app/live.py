@@ -585,32 +585,35 @@ class CameraFrames:
 def send(frames, address, realtime: bool = False, limit: int = 0, on_frame=None, **loop) -> dict:
     """Track and stream ``frames`` (footage or a camera) to ``address``; at the footage's
     rate when ``realtime``. Returns what was sent and how long each frame took to track."""
+    from .session import one_blas_thread
+
     sender = Sender(address, frames.fps, frames.width, frames.height, **loop)
     start = time.perf_counter()
     work_ms = []
     count = 0
-    try:
-        for frame in frames:
-            if limit and count >= limit:
-                break
-            if realtime:  # wait for the frame's time, as a camera would deliver it
-                delay = start + frame.index / frames.fps - time.perf_counter()
-                while delay > 0:
-                    sender.poll()
-                    time.sleep(min(delay, 0.005))
+    with one_blas_thread():
+        try:
+            for frame in frames:
+                if limit and count >= limit:
+                    break
+                if realtime:  # wait for the frame's time, as a camera would deliver it
                     delay = start + frame.index / frames.fps - time.perf_counter()
-            t0 = time.perf_counter()
-            sender.push(frame.image, frame.index, captured=time.time())
-            work_ms.append((time.perf_counter() - t0) * 1e3)
-            count += 1
-            if on_frame is not None:
-                on_frame(sender)
-    finally:
-        sender.finish()
-        end = time.perf_counter() + 0.2  # answer the last requests
-        while time.perf_counter() < end:
-            sender.poll()
-            time.sleep(0.01)
+                    while delay > 0:
+                        sender.poll()
+                        time.sleep(min(delay, 0.005))
+                        delay = start + frame.index / frames.fps - time.perf_counter()
+                t0 = time.perf_counter()
+                sender.push(frame.image, frame.index, captured=time.time())
+                work_ms.append((time.perf_counter() - t0) * 1e3)
+                count += 1
+                if on_frame is not None:
+                    on_frame(sender)
+        finally:
+            sender.finish()
+            end = time.perf_counter() + 0.2  # answer the last requests
+            while time.perf_counter() < end:
+                sender.poll()
+                time.sleep(0.01)
     seconds = count / frames.fps if count else 0.0
     return {
         "frames": sender.sent,
