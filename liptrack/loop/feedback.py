@@ -240,8 +240,10 @@ def _part_hues(
     _, hue, _ = hue_space.lux(np.ascontiguousarray(image[y0:y1, x0:x1]))
 
     def box(xa, xb, ya, yb) -> np.ndarray:
-        xa, xb = int(np.clip(round(xa) - x0, 0, x1 - x0)), int(np.clip(round(xb) - x0 + 1, 0, x1 - x0))
-        ya, yb = int(np.clip(round(ya) - y0, 0, y1 - y0)), int(np.clip(round(yb) - y0 + 1, 0, y1 - y0))
+        # Plain ints (np.clip on a Python number takes numpy's slow path: most of this box's cost).
+        cw, ch = x1 - x0, y1 - y0
+        xa, xb = min(max(int(round(xa)) - x0, 0), cw), min(max(int(round(xb)) - x0 + 1, 0), cw)
+        ya, yb = min(max(int(round(ya)) - y0, 0), ch), min(max(int(round(yb)) - y0 + 1, 0), ch)
         return hue[ya:yb, xa:xb].ravel()
 
     mid = 0.5 * (left[0] + right[0])
