@@ -27,13 +27,13 @@ import numpy as np
 
 from ..atomic import atomic_path, read_json
 from ..errors import LiptrackError
+from .rig import RIGS
 
 #: A mapping table is a few kilobytes: one this large is no table (``/dev/zero`` is refused
 #: as no regular file before that).
 MAX_MAPPING_BYTES = 16 << 20
 
 FORMAT = "liptrack.mapping/1"
-RIGS = Path(__file__).resolve().parents[2] / "rigs"
 #: The tables that ship with liptrack, by name (``--mapping NAME``).
 BUILTIN = {"default": RIGS / "default_head.map.json", "arkit": RIGS / "arkit.map.json"}
 
