@@ -92,6 +92,22 @@ def platform_wheel(requirement: str, prefix: str, platform: str, cache: Path) ->
     return found()[0]
 
 
+def checkout_wheel(folder: Path) -> Path:
+    """liptrack's wheel, built into ``folder`` from a copy of what it is made of: an in-tree
+    build reuses build/lib, where modules moved or deleted since would still be packed."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="liptrack-wheel-") as tmp:
+        source = Path(tmp)
+        for name in ("pyproject.toml", "README.md"):
+            shutil.copy2(ROOT / name, source / name)
+        ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc")
+        for name in ("liptrack", "rigs"):
+            shutil.copytree(ROOT / name, source / name, ignore=ignore)
+        _pip("wheel", "-q", "--no-deps", "-w", str(folder), str(source))
+    return next(folder.glob("liptrack-*.whl"))
+
+
 def stage(out: Path, platforms: list[str]) -> Path:
     staging = out / "extension" / "liptrack"
     if staging.exists():
@@ -105,7 +121,7 @@ def stage(out: Path, platforms: list[str]) -> Path:
         shutil.copy2(ROOT / "rigs" / name, rigs / name)
     wheels = staging / "wheels"
     wheels.mkdir()
-    _pip("wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT))
+    checkout_wheel(wheels)
     cache = out / "wheels-cache"
     cache.mkdir(parents=True, exist_ok=True)
     for platform in platforms:

@@ -4,9 +4,8 @@ checkout."""
 
 from __future__ import annotations
 
-import shutil
+import importlib.util
 import subprocess
-import sys
 import sysconfig
 import venv
 import zipfile
@@ -16,19 +15,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_a_wheel_install_finds_the_rig_its_tables_and_the_detector(tmp_path):
-    # The wheel is built from a copy of what it is made of (an in-tree build would leave a
-    # build/ folder in the checkout).
-    source = tmp_path / "source"
-    source.mkdir()
-    for name in ("pyproject.toml", "README.md"):
-        shutil.copy2(ROOT / name, source / name)
-    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc")
-    for name in ("liptrack", "rigs"):
-        shutil.copytree(ROOT / name, source / name, ignore=ignore)
-    wheels = tmp_path / "wheels"
-    build = [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", wheels]
-    subprocess.run([*map(str, build), str(source)], check=True, capture_output=True, timeout=300)
-    wheel = next(wheels.glob("liptrack-*.whl"))
+    spec = importlib.util.spec_from_file_location("build_extension", ROOT / "scripts" / "build_extension.py")
+    build_extension = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build_extension)
+    wheel = build_extension.checkout_wheel(tmp_path / "wheels")
     # A fresh environment holding that wheel; its dependencies are this one's (a path, not
     # this environment's editable install of the checkout, which a .pth of its own would add).
     env = tmp_path / "env"
