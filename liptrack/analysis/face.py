@@ -78,21 +78,20 @@ class Face:
     score: float = 1.0
 
     @classmethod
-    def from_box(cls, box, detector: DetectorParams | None = None) -> Face:
+    def from_box(cls, box, detector: DetectorParams = DETECTOR) -> Face:
         """A face box without landmarks: the landmarks where they usually lie in it."""
         x, y, w, h = (float(v) for v in box)
-        usual = np.array((detector or DETECTOR).landmarks_in_box)
+        usual = np.array(detector.landmarks_in_box)
         return cls((x, y, w, h), np.array([x, y]) + usual * [w, h])
 
     @staticmethod
-    def box_around_mouth(left, right, detector: DetectorParams | None = None) -> Box:
+    def box_around_mouth(left, right, detector: DetectorParams = DETECTOR) -> Box:
         """The face box (x, y, w, h) whose usual landmarks (DetectorParams.landmarks_in_box,
         box_aspect) put the mouth corners at ``left`` and ``right`` (x, y): the face of a drawn
         mouth, around which no detector finds one (the box may reach outside the picture)."""
-        d = detector or DETECTOR
-        (ul, vl), (ur, vr) = d.landmarks_in_box[3], d.landmarks_in_box[4]
+        (ul, vl), (ur, vr) = detector.landmarks_in_box[3], detector.landmarks_in_box[4]
         w = (right[0] - left[0]) / (ur - ul)
-        h = d.box_aspect * w
+        h = detector.box_aspect * w
         y = 0.5 * (left[1] + right[1]) - 0.5 * (vl + vr) * h
         return (round(left[0] - ul * w), round(y), round(w), round(h))
 

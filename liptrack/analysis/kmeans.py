@@ -70,6 +70,11 @@ class KMeansParams:
     mean_step: int = 1
     dev_step: int = 4
 
+    @property
+    def dev_bins(self) -> int:
+        """The histogram's deviation bins (deviations up to 128, ``dev_step`` levels each)."""
+        return 128 // self.dev_step
+
 
 def hue_mean(hue: np.ndarray, neighbourhood: int = 5) -> np.ndarray:
     """Neighbourhood mean of U (float32), the first k-means feature."""
@@ -161,7 +166,7 @@ def _histogram(mean, deviation, params: KMeansParams):
     # U lies in 0..255 (Eq. 2); anything else (NaN) would index outside the counts.
     if not ((mean >= 0.0) & (mean <= 255.0) & (deviation >= 0.0)).all():
         raise AnalysisError("hue features outside 0..255")
-    dev_bins = 128 // params.dev_step
+    dev_bins = params.dev_bins
     levels = (mean * np.float32(1.0 / params.mean_step) + np.float32(0.5)).astype(np.int32)
     low = int(levels.min())
     deviation_bin = np.minimum(
@@ -190,7 +195,7 @@ def classify(
     sampled = counts if sample is None else np.bincount(keys[sample], minlength=counts.size)
     total = hue.size if sample is None else max(1, int(np.count_nonzero(sample)))
     weight = sampled[bins].astype(np.float64)
-    dev_bins = 128 // params.dev_step
+    dev_bins = params.dev_bins
     features = (
         (bins // dev_bins + low) * float(params.mean_step),
         (bins % dev_bins) * float(params.dev_step),

@@ -585,7 +585,7 @@ class CameraFrames:
 def send(frames, address, realtime: bool = False, limit: int = 0, on_frame=None, **loop) -> dict:
     """Track and stream ``frames`` (footage or a camera) to ``address``; at the footage's
     rate when ``realtime``. Returns what was sent and how long each frame took to track."""
-    from .session import one_blas_thread
+    from .session import one_blas_thread  # here: a receiver does without the session's imports
 
     sender = Sender(address, frames.fps, frames.width, frames.height, **loop)
     start = time.perf_counter()

@@ -21,7 +21,7 @@ from ..analysis.kernels import worth_compiling
 from ..analysis.tracker import FrameResult, Tracker, TrackerParams, compile_loops
 from ..atomic import OutputError, atomic_path, check_outputs, check_writable
 from ..io.fapfile import fap_stream, write_fap
-from ..io.footage import Footage
+from ..io.footage import Footage, listed
 from ..io.trackfile import track_document, write_track
 from ..loop.feedback import FeedbackLoop, FeedbackParams
 from ..model.calibration import CalibrationError
@@ -435,18 +435,11 @@ def _track_steps(
         warnings.append("no FAPs: nothing was tracked")
     if unreadable:
         n = len(unreadable)
-        shown = ", ".join(unreadable[:3]) + (f" and {n - 3} more" if n > 3 else "")
         what = "frame" if footage.is_video else "picture"
-        warnings.append(f"{n} unreadable {what}{'s' if n > 1 else ''} kept as lost frames: {shown}")
-    damaged = getattr(footage, "damaged", None)
-    if damaged:
-        shown = "; ".join(damaged[:3]) + (f" and {len(damaged) - 3} more" if len(damaged) > 3 else "")
         warnings.append(
-            f"{len(damaged)} damaged picture{'s' if len(damaged) > 1 else ''} (the decoder says): {shown}"
+            f"{n} unreadable {what}{'s' if n > 1 else ''} kept as lost frames: {listed(unreadable)}"
         )
-    if getattr(footage, "short", None) and not cancelled:
-        damaged = " (damaged?)" if footage.is_video else ""
-        warnings.append(f"{footage.path.name}: {footage.short}{damaged}")
+    warnings += footage.notes()
     warning = "; ".join(warnings) or None
     if outputs.json is not None:
         write_track(outputs.json, document)

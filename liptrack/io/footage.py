@@ -101,16 +101,25 @@ def _read_image(path: Path) -> tuple[np.ndarray, str | None]:
 SHORT_TOLERANCE = 0.98
 
 
+def listed(items: list[str], sep: str = ", ", shown: int = 3) -> str:
+    """The first ``shown`` of ``items`` joined, and how many more there are."""
+    more = f" and {len(items) - shown} more" if len(items) > shown else ""
+    return sep.join(items[:shown]) + more
+
+
 class Footage:
     """An opened input. Iterate it for :class:`Frame` objects; frames are decoded lazily.
-    ``short`` says what the footage could not give: a folder's entries named like pictures
-    that are not regular files (left out), or, after a video was read, that it decoded fewer
-    frames than it announced."""
+    ``notes()`` says what it could not give, once it was read."""
 
-    short: str | None = None
+    #: A folder's entries named like pictures that are no regular files (left out: a pipe or
+    #: a device would hang the decoder).
+    left_out: list[str]
     #: Pictures decoded with their decoder's complaint (a JPEG cut short): "name: words".
     damaged: list[str]
+    #: A video that decoded fewer frames than it announced (after it was read).
+    short: str | None = None
     _first: np.ndarray | None = None
+    _complaint: str | None = None
 
     def __init__(self, path: str | os.PathLike, fps: float | None = None):
         self.path = Path(path)
@@ -120,18 +129,12 @@ class Footage:
             # A pipe would hang the decoder, a device never end.
             raise FootageError(f"{self.path}: not a regular file or folder (a pipe or a device)")
         self.images: list[Path] | None = None
-        self.damaged = []
+        self.left_out, self.damaged = [], []
         if self.path.is_dir():
             self.kind = "folder"
             named = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
             self.images = [p for p in named if p.is_file()]
-            # A pipe or a device named like a picture would hang the decoder: left out, said.
-            odd = [p.name for p in named if not p.is_file() and not p.is_dir()]
-            if odd:
-                shown = ", ".join(odd[:3]) + (f" and {len(odd) - 3} more" if len(odd) > 3 else "")
-                self.short = (
-                    f"{len(odd)} entr{'ies' if len(odd) > 1 else 'y'} left out, not regular files: {shown}"
-                )
+            self.left_out = [p.name for p in named if not p.is_file() and not p.is_dir()]
             if not self.images:
                 raise FootageError(f"{self.path}: the folder holds no image files")
             first = _read_image(self.images[0])[0]
@@ -140,8 +143,7 @@ class Footage:
         elif self.path.suffix.lower() in IMAGE_SUFFIXES:
             self.kind = "image"
             self.images = [self.path]
-            first, complaint = _read_image(self.path)
-            self._complaint = complaint
+            first, self._complaint = _read_image(self.path)
             self._first = first  # decoded once: a photo's whole footage
             self.fps = float(fps or 25.0)
             self.frame_count = 1
@@ -165,8 +167,26 @@ class Footage:
     def is_video(self) -> bool:
         return self.kind == "video"
 
+    def notes(self) -> list[str]:
+        """What the footage could not give, as the run's warnings: the entries left out, the
+        pictures decoded with a complaint, a video shorter than it announced."""
+        out = []
+        if self.left_out:
+            n = len(self.left_out)
+            entries = f"{n} entr{'ies' if n > 1 else 'y'}"
+            out.append(f"{self.path.name}: {entries} left out, not regular files: {listed(self.left_out)}")
+        if self.damaged:
+            n = len(self.damaged)
+            out.append(
+                f"{n} damaged picture{'s' if n > 1 else ''} (the decoder says): {listed(self.damaged, '; ')}"
+            )
+        if self.short:
+            out.append(f"{self.path.name}: {self.short} (damaged?)")
+        return out
+
     def __iter__(self) -> Iterator[Frame]:
         if self.images is not None:
+            self.damaged = []  # of this reading
             for i, p in enumerate(self.images):
                 source = p.name if self.kind == "folder" else None
                 try:

@@ -289,11 +289,11 @@ class LipEvidence:
         self,
         contrast: float,
         neutral_share: np.ndarray,
-        min_seen: float = 0.25,
-        hue_space: HueSpace | None = None,
+        min_seen: float,
+        hue_space: HueSpace,
     ):
         self.contrast, self.neutral_share, self.min_seen = contrast, neutral_share, min_seen
-        self.hue_space = hue_space or HueSpace()  # the neutral's (its face's balance), for every frame
+        self.hue_space = hue_space  # the neutral's (its face's balance), for every frame
 
     @classmethod
     def from_neutral(
@@ -301,7 +301,7 @@ class LipEvidence:
     ):
         # The face's gains are set once it is followed (face.skin_balance): any frame's that has them.
         spaces = [r.hue_space for r in results]
-        hue_space = next((h for h in spaces if h.balance is not None), spaces[0] if spaces else HueSpace())
+        hue_space = next((h for h in spaces if h.balance is not None), spaces[0])
         measured = [_part_hues(image, r.points, hue_space) for image, r in zip(images, results, strict=True)]
         measured = [m for m in measured if m is not None]
         if not measured:

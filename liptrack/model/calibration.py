@@ -64,10 +64,14 @@ class Calibration:
     closed: bool  # every frame used had the mouth closed
     face: tuple[float, float, float, float] | None = None  # face centre x, y, width, roll (NaN: unknown)
     roll0: float = 0.0  # corner line angle, radians
-    mns_method: str = DEFAULT.mns_method
     #: The rules it was found with (head_poses limits the roll by them).
     params: CalibrationParams = DEFAULT
     notes: list[str] = field(default_factory=list)
+
+    @property
+    def mns_method(self) -> str:
+        """How MNS0 was had (its rules' estimate: the tracker has no nose point)."""
+        return self.params.mns_method
 
     def to_json(self) -> dict:
         return {
@@ -188,7 +192,6 @@ def calibrate(
         closed=all(closed(f, params) for f in used),
         face=tuple(np.median(faces, axis=0).tolist()) if len(faces) == len(used) else None,
         roll0=float(np.median([_roll(f.points) for f in used])),
-        mns_method=params.mns_method,
         params=params,
     )
 
