@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import atexit
 import importlib.util
 import json
 import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import cv2
@@ -22,6 +24,11 @@ DEV = ROOT.parent / "shared" / "data" / "dev"
 SKIN = (120, 150, 205)  # BGR
 LIP = (95, 90, 175)
 CAVITY = (25, 20, 30)
+
+# liptrack's cache (rigs read before) starts empty for each test run, for the tests and the
+# commands they start, and leaves the user's own alone.
+os.environ["LIPTRACK_CACHE_DIR"] = tempfile.mkdtemp(prefix="liptrack-test-cache-")
+atexit.register(shutil.rmtree, os.environ["LIPTRACK_CACHE_DIR"], True)
 
 
 @pytest.fixture(scope="session")

@@ -2,6 +2,9 @@
 conversion (pose the rig with FAPs, project its feature points, convert them back)."""
 
 import importlib.util
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -163,3 +166,71 @@ def test_round_trip_through_the_rig(rig, fap, value):
     measured = points_to_faps(project_controls(rig, rig.pose(weights), camera), cal)
     for n in FAP_NUMBERS:
         assert abs(measured[n] - expected[n]) <= max(6.0, 0.03 * abs(expected[n])), (n, measured, expected)
+
+
+def _same_rig(a, b):
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.face_counts, b.face_counts)
+    np.testing.assert_array_equal(a.face_indices, b.face_indices)
+    np.testing.assert_array_equal(a.colours, b.colours)
+    assert (a.shape_names, a.feature_points, a.references, a.name) == (
+        b.shape_names,
+        b.feature_points,
+        b.references,
+        b.name,
+    )
+    for x, y in zip(a.shape_indices + a.shape_offsets, b.shape_indices + b.shape_offsets, strict=True):
+        assert x.dtype == y.dtype
+        np.testing.assert_array_equal(x, y)
+    assert [(m.name, m.colour, m.roughness) for m in a.materials] == [
+        (m.name, m.colour, m.roughness) for m in b.materials
+    ]
+    for m, n in zip(a.materials, b.materials, strict=True):
+        np.testing.assert_array_equal(m.faces, n.faces)
+
+
+def test_a_rig_read_before_comes_from_the_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("LIPTRACK_CACHE_DIR", str(tmp_path / "cache"))
+    first = load_rig()  # from USD (the cache is empty), then kept
+    assert len(list((tmp_path / "cache" / "rigs").glob("*.npz"))) == 1
+    _same_rig(load_rig(), first)  # from the cache (the next test: without pxr)
+
+
+def test_a_changed_rig_file_is_read_again(tmp_path, monkeypatch):
+    from liptrack.model.rig import write_rig
+
+    monkeypatch.setenv("LIPTRACK_CACHE_DIR", str(tmp_path / "cache"))
+    rig = load_rig()
+    path = tmp_path / "head.usdc"
+    write_rig(path, rig)
+    assert np.array_equal(load_rig(path).points, rig.points)
+    rig.points = rig.points + np.float32(0.01)
+    write_rig(path, rig)  # the same name, other bytes
+    np.testing.assert_array_equal(load_rig(path).points, rig.points)
+    assert len(list((tmp_path / "cache" / "rigs").glob("*.npz"))) == 2
+
+
+def test_a_damaged_or_unwritable_cache_is_no_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("LIPTRACK_CACHE_DIR", str(tmp_path / "cache"))
+    good = load_rig()
+    (entry,) = (tmp_path / "cache" / "rigs").glob("*.npz")
+    entry.write_bytes(entry.read_bytes()[:5000])  # cut short
+    _same_rig(load_rig(), good)
+    _same_rig(load_rig(), good)  # and written again whole
+    assert entry.stat().st_size > 5000
+    (tmp_path / "blocked").write_text("a file where the cache folder would be")
+    monkeypatch.setenv("LIPTRACK_CACHE_DIR", str(tmp_path / "blocked"))
+    _same_rig(load_rig(), good)
+
+
+def test_a_track_with_the_rig_cached_does_not_import_usd(tmp_path):
+    env = {**os.environ, "LIPTRACK_CACHE_DIR": str(tmp_path)}
+    code = (
+        "import sys\n"
+        "from liptrack.loop.feedback import FeedbackLoop\n"
+        "FeedbackLoop(320, 240)\n"
+        "print('pxr' in sys.modules)\n"
+    )
+    run = [sys.executable, "-c", code]
+    said = [subprocess.run(run, env=env, capture_output=True, text=True) for _ in (0, 1)]
+    assert [s.stdout.strip() for s in said] == ["True", "False"], [s.stderr for s in said]

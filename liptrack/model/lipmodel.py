@@ -73,19 +73,18 @@ def _material_lines(rig: Rig) -> dict[str, np.ndarray] | None:
     key_s, face_s = key[order], face[order]
     unique, first, count = np.unique(key_s, return_index=True, return_counts=True)
     centres = _face_centres(rig)
-    outer, inner_up, inner_lo = set(), set(), set()
-    for k, i, c in zip(unique, first, count, strict=True):
-        faces = face_s[i : i + c]
-        lip_faces = faces[is_lip[faces]]
-        if len(lip_faces) == 0:
-            continue
-        a, b = divmod(int(k), len(rig.points) + 1)
-        if c == 1:  # open boundary: the slit; the copies of its vertices that the upper
-            # lip's faces use are the upper lip's edge
-            mid_z = 0.5 * (rig.points[a, 2] + rig.points[b, 2])
-            (inner_up if centres[lip_faces[0], 2] > mid_z else inner_lo).update((a, b))
-        elif len(lip_faces) < c:  # a lip face next to a skin face: the vermilion border
-            outer.update((a, b))
+    lip_count = np.add.reduceat(is_lip[face_s].astype(np.int64), first)
+    a, b = np.divmod(unique, len(rig.points) + 1)
+    # An open boundary of the lips is the slit: the copies of its vertices that the upper
+    # lip's faces use are the upper lip's edge.
+    slit = (count == 1) & (lip_count == 1)
+    mid_z = 0.5 * (rig.points[a, 2] + rig.points[b, 2])
+    upper = centres[face_s[first], 2] > mid_z
+    inner_up = set(a[slit & upper]) | set(b[slit & upper])
+    inner_lo = set(a[slit & ~upper]) | set(b[slit & ~upper])
+    # A lip face next to a skin face: the vermilion border.
+    border = (lip_count > 0) & (lip_count < count)
+    outer = set(a[border]) | set(b[border])
     if len(outer) < 6 or len(inner_up) < 3 or len(inner_lo) < 3:
         return None
     # The border is split at the line through its two ends (the corners).

@@ -14,10 +14,13 @@ Key names: ``fap<NN>_<name>`` for a unidirectional FAP, ``fap<NN>_<name>_pos`` a
 
 from __future__ import annotations
 
+import hashlib
+import io
+import json
 import os
 import re
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -252,14 +255,107 @@ def _layout_problem(points, counts, indices, shape_indices, shape_offsets, featu
     return ""
 
 
+# -- the rig cache ----------------------------------------------------------------------
+#
+# Importing pxr costs about a quarter of a second, most of a short track's set-up, and a
+# track needs only the rig's arrays. So a rig read once is kept as arrays in the user's
+# cache, under the hash of its file's bytes: any change to the file is a new entry, and an
+# entry that cannot be read is read from the USD file again.
+
+
+def cache_folder() -> Path:
+    """Where liptrack keeps what it can make again: $LIPTRACK_CACHE_DIR, else the user's
+    cache ($XDG_CACHE_HOME or ~/.cache) / liptrack."""
+    if os.environ.get("LIPTRACK_CACHE_DIR"):
+        return Path(os.environ["LIPTRACK_CACHE_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "liptrack"
+
+
+#: Part of every entry's name: a change to what Rig holds or how it is stored is a new entry.
+_CACHE_FORMAT = "1:" + ",".join(f.name for f in fields(Rig))
+
+
+def _cache_entry(data: bytes) -> Path:
+    key = hashlib.sha256(_CACHE_FORMAT.encode() + data).hexdigest()[:32]
+    return cache_folder() / "rigs" / f"{key}.npz"
+
+
+def _cached_rig(entry: Path) -> Rig | None:
+    """The rig kept in ``entry``, or None where there is none or it cannot be read."""
+    try:
+        with np.load(entry, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            shapes = len(meta["shape_names"])
+            return Rig(
+                points=z["points"],
+                face_counts=z["face_counts"],
+                face_indices=z["face_indices"],
+                shape_names=meta["shape_names"],
+                shape_indices=[z[f"shape_indices_{k}"] for k in range(shapes)],
+                shape_offsets=[z[f"shape_offsets_{k}"] for k in range(shapes)],
+                feature_points=meta["feature_points"],
+                references=meta["references"],
+                colours=z["colours"] if "colours" in z else None,
+                materials=[
+                    Material(name, tuple(colour), z[f"material_faces_{k}"], roughness)
+                    for k, (name, colour, roughness) in enumerate(meta["materials"])
+                ],
+                name=meta["name"],
+            )
+    except Exception:  # absent, cut short, another format: read the USD file instead
+        return None
+
+
+def _keep_rig(entry: Path, rig: Rig) -> None:
+    """Keep ``rig`` in ``entry``, atomically; a cache that cannot be written is no error."""
+    meta = {
+        "shape_names": rig.shape_names,
+        "feature_points": rig.feature_points,
+        "references": rig.references,
+        "materials": [(m.name, list(m.colour), m.roughness) for m in rig.materials],
+        "name": rig.name,
+    }
+    arrays = {"meta": np.array(json.dumps(meta)), "points": rig.points}
+    arrays.update(face_counts=rig.face_counts, face_indices=rig.face_indices)
+    for k, (idx, off) in enumerate(zip(rig.shape_indices, rig.shape_offsets, strict=True)):
+        arrays[f"shape_indices_{k}"], arrays[f"shape_offsets_{k}"] = idx, off
+    for k, m in enumerate(rig.materials):
+        arrays[f"material_faces_{k}"] = m.faces
+    if rig.colours is not None:
+        arrays["colours"] = rig.colours
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(entry) as tmp:
+            Path(tmp).write_bytes(buffer.getvalue())
+    except (OSError, LiptrackError):
+        pass
+
+
 def load_rig(path: str | os.PathLike = DEFAULT_RIG) -> Rig:
-    """Read a rig written by :func:`write_rig` (or any UsdSkel mesh with blend shapes)."""
-    Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt = _usd()
+    """Read a rig written by :func:`write_rig` (or any UsdSkel mesh with blend shapes); a
+    rig read before comes from the cache (:func:`cache_folder`) without importing pxr."""
     path = Path(path)
     if not path.exists():
         raise RigError(f"{path}: no such rig file")
     if not path.is_file():
         raise RigError(f"{path}: not a regular file (a folder, a pipe or a device)")
+    try:
+        entry = _cache_entry(path.read_bytes())
+    except OSError as exc:
+        raise RigError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    rig = _cached_rig(entry)
+    if rig is None:
+        rig, clean = _read_usd_rig(path)
+        if clean:  # a rig USD warned about is read again, so that each load says why
+            _keep_rig(entry, rig)
+    return rig
+
+
+def _read_usd_rig(path: Path) -> tuple[Rig, bool]:
+    """The rig in the USD file ``path``, and whether USD read it without a warning."""
+    Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt = _usd()
     try:
         with native_stderr() as said:  # USD's warnings (a missing sublayer): ours to report
             stage = Usd.Stage.Open(str(path))
@@ -312,7 +408,7 @@ def load_rig(path: str | os.PathLike = DEFAULT_RIG) -> Rig:
     problem = _layout_problem(points, counts, indices, shape_indices, shape_offsets, features)
     if problem:
         raise RigError(f"{path}: {problem}")
-    return Rig(
+    rig = Rig(
         points=points,
         face_counts=counts,
         face_indices=indices,
@@ -325,3 +421,4 @@ def load_rig(path: str | os.PathLike = DEFAULT_RIG) -> Rig:
         materials=materials,
         name=prim.GetName(),
     )
+    return rig, not said
