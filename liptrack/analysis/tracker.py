@@ -249,13 +249,13 @@ class FrameResult:
             out["reason"] = self.reason
             return out
 
-        def r(v):
-            return round(float(v), 2)
+        def r(values) -> list:  # to a hundredth of a pixel, all at once (round() per value
+            return np.round(np.asarray(values, float), 2).tolist()  # was a third of a write)
 
-        out["points"] = {name: [r(x), r(y)] for name, (x, y) in self.points.items()}
-        out["outer"] = [[r(x), r(y)] for x, y in self.outer]
-        out["inner"] = [[r(x), r(y)] for x, y in self.inner]
-        out["bbox"] = [r(v) for v in self.bbox]
+        out["points"] = dict(zip(self.points, r(list(self.points.values())), strict=True))
+        out["outer"] = r(self.outer)
+        out["inner"] = r(self.inner)
+        out["bbox"] = r(self.bbox)
         if self.occluded:
             out["occluded"] = list(self.occluded)
         if self.feedback is not None:

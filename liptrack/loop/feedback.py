@@ -93,6 +93,8 @@ GROUPS = POINT_NAMES + ("inner",)
 
 #: Each control point's row in the (6, 2) arrays (POINT_NAMES order).
 _POINT_INDEX = {n: i for i, n in enumerate(POINT_NAMES)}
+#: Rows of each control point's Jacobian: both axes of a corner, a mid-lip point's ordinate.
+_JAC_ROWS = np.array([2.0 if n.startswith("corner") else 1.0 for n in POINT_NAMES])
 
 
 @dataclass(frozen=True)
@@ -779,18 +781,17 @@ class LipFeedback:
         frame fits within one exclusion_cost, no hypothesis can win. ``forced``: these."""
         p, rows = self.params, fit.rows
         hypotheses, incidence = self._hypotheses
-        everything = np.ones((1, fit.n_rows))
-        step, _ = rows.solve(everything)
         chosen: tuple[str, ...] = tuple(forced)
-        if not forced and (
-            rows.misfit(step, everything, p.row_cap)[0] >= p.exclusion_cost or not fit.plausible(step)[0]
-        ):
+        if not forced:
+            # All hypotheses in one solve; the first, no point out, keeps every row.
             group_rows = np.array([fit.groups[n] for n in GROUPS], float)
             keep = (incidence @ group_rows == 0).astype(float)
             steps, _ = rows.solve(keep)
-            cost = rows.misfit(steps, keep, p.row_cap) + p.exclusion_cost * incidence.sum(axis=1)
-            cost[~fit.plausible(steps)] = np.inf
-            chosen = hypotheses[int(np.argmin(cost))]
+            misfit, plausible = rows.misfit(steps, keep, p.row_cap), fit.plausible(steps)
+            if misfit[0] >= p.exclusion_cost or not plausible[0]:
+                cost = misfit + p.exclusion_cost * incidence.sum(axis=1)
+                cost[~plausible] = np.inf
+                chosen = hypotheses[int(np.argmin(cost))]
         fit.out = np.zeros(fit.n_rows, bool)
         for n in chosen:
             fit.out |= fit.groups[n]
@@ -809,15 +810,15 @@ class LipFeedback:
             corner_out = any(n.startswith("corner") for n in bad)
             good = [n for n in POINT_NAMES if n not in bad and not (n.startswith("corner") and corner_out)]
             keep = np.array([~fit.out] + [~(fit.out | fit.groups[n]) for n in good], float)
-            steps, normal = rows.solve(keep)
+            steps, cov = rows.solve_with_covariance(keep)
             # Linear predictions, to judge (the exact curves come at the end).
             model = fit.linear_points + np.einsum("pcu,bu->bpc", fit.linear_jac, steps)  # (1 + good, 6, 2)
             points = dict(zip(POINT_NAMES, model[0], strict=True))
-            cov = np.linalg.inv(normal)
+            spreads = fit.spreads(cov) / self.mns  # (1 + good, 6)
             for i, n in enumerate(good):
                 predicted[n] = model[1 + i, index[n]]
                 distance[n] = _distance(n, measured[index[n]], predicted[n]) / self.mns
-                spread[n] = _spread(cov[1 + i], fit.point_jac[n]) / self.mns
+                spread[n] = float(spreads[1 + i, index[n]])
             judged = [n for n in good if n in self.checked and distance[n] > p.significance * spread[n]]
             worst = max(judged, key=lambda n: distance[n] / fit.limits[n]) if judged else None
             if worst is None or distance[worst] <= fit.limits[worst] or len(bad) >= p.max_bad:
@@ -830,7 +831,7 @@ class LipFeedback:
             if n not in good:
                 predicted[n] = points[n]
                 distance[n] = _distance(n, measured[index[n]], points[n]) / self.mns
-                spread[n] = _spread(cov[0], fit.point_jac[n]) / self.mns
+                spread[n] = float(spreads[0, index[n]])
         return bad, steps, points
 
     def recheck(self, image: np.ndarray, result: FrameResult, names: list[str]) -> list[PointCheck]:
@@ -1379,6 +1380,14 @@ class _LeastSquares:
         normal = (keep @ self.outer).reshape(len(keep), n, n) + 1e-9 * np.eye(n)
         return np.linalg.solve(normal, (keep @ self.rhs)[..., None])[..., 0], normal
 
+    def solve_with_covariance(self, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Solutions (H, n) as :meth:`solve`, and their covariances (the inverse normal
+        matrices), from one inversion."""
+        n = self.a.shape[1]
+        normal = (keep @ self.outer).reshape(len(keep), n, n) + 1e-9 * np.eye(n)
+        cov = np.linalg.inv(normal)
+        return np.einsum("huv,hv->hu", cov, keep @ self.rhs), cov
+
     def misfit(self, x: np.ndarray, keep: np.ndarray, cap: float) -> np.ndarray:
         """Chi-square of each solution over its kept rows; a measured row adds at most
         ``cap``^2 (a lone snake point off its edge decides nothing)."""
@@ -1408,6 +1417,13 @@ class _FitRows:
     spread: dict[str, float] = field(default_factory=dict)  # of each prediction, MNS
     predicted: dict[str, np.ndarray] = field(default_factory=dict)
 
+    def spreads(self, cov: np.ndarray) -> np.ndarray:
+        """Standard deviations (H, 6) in pixels of the six model points fitted with the
+        covariances ``cov`` (H, 8, 8), propagated: both axes of a corner, the ordinate of a
+        mid-lip point (its linear_jac's abscissa row is zero)."""
+        variance = np.einsum("pcu,huv,pcv->hp", self.linear_jac, cov, self.linear_jac)
+        return np.sqrt(variance / _JAC_ROWS)
+
     def plausible(self, steps: np.ndarray) -> np.ndarray:
         """Per step (H, 8): lips in their order (outer upper above inner upper, and so on)
         and no coordinate moved more than the reach from what was tracked."""
@@ -1418,12 +1434,6 @@ class _FitRows:
             (outer_up <= inner_up + tol) & (inner_up <= inner_low + tol) & (inner_low <= outer_low + tol)
         )
         return ordered & (np.abs(steps).max(axis=1) <= self.reach)
-
-
-def _spread(cov: np.ndarray, jac: np.ndarray) -> float:
-    """Standard deviation (pixels) of a model point (Jacobian ``jac``, 1 or 2 rows) fitted
-    with covariance ``cov`` (the inverse normal matrix), propagated."""
-    return float(np.sqrt(np.trace(jac @ cov @ jac.T) / len(jac)))
 
 
 def _model_points(curves: np.ndarray, x_mid: float) -> np.ndarray:
