@@ -319,7 +319,11 @@ def main() -> int:
     result = {"repeat": args.repeat}
     with tempfile.TemporaryDirectory() as folder:
         tmp = Path(folder)
-        wall(liptrack("track", dev / GRID, "-o", tmp / "warm.json", "-q"))  # numba's cache, the disk cache
+        # As installed: the bytecode pip writes at install (an editable checkout has none
+        # where PYTHONDONTWRITEBYTECODE is set: a tenth of a second of compiling every run),
+        # numba's cache, the rig cache and the disk cache.
+        subprocess.run([sys.executable, "-m", "compileall", "-q", str(ROOT / "liptrack")], check=True)
+        wall(liptrack("track", dev / GRID, "-o", tmp / "warm.json", "-q"))
         result["tracks"] = tracks(dev, tmp, args.repeat, peer)
         result["photo_s"] = wall(liptrack("track", dev / PHOTO, "-o", tmp / "p.json", "-q"), args.repeat)
         print(f"  one photo: {result['photo_s']:.2f} s")
