@@ -167,6 +167,46 @@ def test_a_point_pushed_off_the_lip_is_corrected(checked, name, push):
             assert report[other].action == "kept"
 
 
+def test_a_failure_after_a_trusted_frame_is_still_corrected(checked):
+    # The previous frame trusted, then the point pushed off the lip: the correction moves it
+    # back towards where that frame had it, so the jump rule lets it through.
+    images, truth, looped, plain, loop = checked
+    feedback = copy.deepcopy(loop.feedback)  # the module's loop keeps its own state
+    frame = len(images) - 1
+    feedback.check(images[frame - 1], copy.deepcopy(plain[frame - 1]))
+    true = truth["frames"][frame]["points"]
+    width = np.hypot(*np.subtract(true["corner_right"], true["corner_left"]))
+    bad = _pushed(plain[frame], "outer_lower", 0.3 * width)
+    report = {c.point: c for c in feedback.check(images[frame], bad)}
+    assert report["outer_lower"].action in ("resegmented", "replaced"), report["outer_lower"].reason
+    assert point_errors(bad.points, true)["outer_lower"] < 7.0
+
+
+def test_a_model_jumping_away_from_a_point_that_stays_is_not_followed(dev_data):
+    # yiranran_31 opens its mouth early on, and the model's lower lip, calibrated on the
+    # closed neutral, rises away from the tracked one, which goes on from where the frame
+    # before trusted it: the tracked point stays, and it is the one nearer the reference.
+    video = dev_data / "clips" / "yiranran_31.mp4"
+    reference = json.loads((dev_data / "clips" / "reference" / "yiranran_31.dlib68.json").read_text())
+    truth = {f["frame"]: f["points"] for f in reference["frames"] if f.get("points")}
+    footage = open_footage(video)
+    tracker = Tracker(fps=footage.fps)
+    loop = FeedbackLoop(footage.width, footage.height)
+    done = []
+    for frame in footage:
+        if frame.index == 30:
+            break
+        done += [r for _, r in loop.push(frame.image, tracker.track(frame.image, frame.index, frame.time))]
+    done += [r for _, r in loop.finish()]
+    stayed = [(r, c) for r in done for c in r.feedback or () if "would jump" in c.reason]
+    assert len(stayed) >= 3
+    for r, c in stayed:
+        assert c.action == "kept"
+        kept = point_errors(r.points, truth[r.frame])[c.point]
+        model = point_errors({**r.points, c.point: c.model}, truth[r.frame])[c.point]
+        assert kept < model, (r.frame, c.point, kept, model)
+
+
 def test_a_point_that_cannot_be_found_again_is_replaced_by_the_model(checked):
     images, truth, looped, plain, loop = checked
     frame = len(images) - 1

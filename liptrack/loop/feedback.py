@@ -25,7 +25,9 @@ After the neutral frames have calibrated the face, each tracked frame goes throu
    confirms it, and otherwise the model's point is taken. One pass, no iteration.
 5. **Evidence**: the correction is kept only when it agrees better than the tracked
    point with the model and with the neighbouring frames, and (for a corner) the pixels
-   (this speaker's lip and skin hues, LipEvidence) do not speak against it; else the
+   (this speaker's lip and skin hues, LipEvidence) do not speak against it, and it does
+   not jump from where the previous frame trusted the point by more than the point's limit
+   beyond the tracked point's own move (that is the model moving, not the lips); else the
    tracked point stays.
 6. **Occlusion**: a lip part showing no lips where both the tracker and the previous
    frame put it is hidden: its points are held, marked ``occluded``, until it shows.
@@ -848,8 +850,9 @@ class LipFeedback:
         the model *and* nearer where the neighbouring frames put the point than the tracked
         point does (the model's point with the offset the point had from it when last
         trusted, at most ``trust_age`` frames ago), and, for a corner, when the pixels do not
-        speak against it (a corner moved off the lips);
-        otherwise the tracker's point stays. A lip part that shows no lip where it should
+        speak against it (a corner moved off the lips), and when it does not jump from where
+        the previous frame trusted the point by more than the limit beyond the tracked point's
+        own move; otherwise the tracker's point stays. A lip part that shows no lip where it should
         is occluded: its points are held where the previous frame had them (moved with the
         head) until the lips show again."""
         p = self.params
@@ -871,6 +874,7 @@ class LipFeedback:
         hidden, evidence = self._occluded(image, result, pose, previous, fit.bad) if not forced else ({}, {})
         report = []
         weights = None
+        continuous: set[str] = set()  # kept: the tracked point went on from its trusted place
         for i, name in enumerate(names):
             distance, limit = fit.distance[name], fit.limits[name]
             check = PointCheck(name, distance, "kept", tuple(model_frame[i]))
@@ -930,6 +934,14 @@ class LipFeedback:
                         expected = fit.predicted[name] + anchor[1]
                         to_prev = _distance(name, c, expected) / self.mns
                         tracked_prev = _distance(name, fit.measured[i], expected) / self.mns
+                    # And where the previous frame had the point: a correction that would
+                    # move it from there by more than the limit beyond the tracked point's own
+                    # move is the model jumping away from the lips, not the lips from the model
+                    # (lips stuck on a failure while the mouth moves on move less than that).
+                    jump = tracked_jump = 0.0
+                    if previous is not None and self._trusted_in(name, self.previous[0]):
+                        jump = _distance(name, c, previous[i]) / self.mns
+                        tracked_jump = _distance(name, fit.measured[i], previous[i]) / self.mns
                     lip_lost = name.startswith("corner") and self._corner_off_lip(
                         image, result, name, np.asarray(candidate, float)
                     )
@@ -941,6 +953,12 @@ class LipFeedback:
                         check.reason = f"{verdict}; kept: {how} goes against the pixels ({lip_lost})"
                     elif anchor is None:
                         check.reason = f"{verdict}; kept: no neighbouring frame to confirm the correction"
+                    elif jump > tracked_jump + limit:
+                        continuous.add(name)
+                        check.reason = (
+                            f"{verdict}; kept: {how} would jump {jump:.2f} MNS from frame "
+                            f"{self.previous[0]}'s point, the tracked one {tracked_jump:.2f}"
+                        )
                     elif to_prev >= tracked_prev:
                         check.reason = (
                             f"{verdict}; kept: {how} would lie further from frame {anchor[0]}'s point "
@@ -982,10 +1000,16 @@ class LipFeedback:
                     self.held.get(check.point, 0) + 1 if check.action == "occluded" else 0
                 )
                 # The last place the point was trusted: the model agreed well (a point just
-                # inside the limit may already carry a failure's pull), or it was corrected.
-                if check.action in ("resegmented", "replaced") or (
-                    check.action == "kept"
-                    and fit.distance[check.point] <= p.trusted * fit.limits[check.point]
+                # inside the limit may already carry a failure's pull), it was corrected, or
+                # it went on from where it was trusted while the model jumped away (its offset
+                # from the model is then the model's error, which the next frames allow for).
+                if (
+                    check.action in ("resegmented", "replaced")
+                    or check.point in continuous
+                    or (
+                        check.action == "kept"
+                        and fit.distance[check.point] <= p.trusted * fit.limits[check.point]
+                    )
                 ):
                     self.trusted[check.point] = (result.frame, final[i] - fit.predicted[check.point])
         return report
@@ -1005,6 +1029,12 @@ class LipFeedback:
         if not np.isfinite(now[k]) or now[k] < self.params.corner_evidence * then[k]:
             return f"lip evidence {now[k]:.2f} inside it against {then[k]:.2f}"
         return ""
+
+    def _trusted_in(self, name: str, frame: int) -> bool:
+        """Whether ``name`` was trusted in ``frame`` (see check: kept near the model,
+        corrected, or followed on from where it was trusted)."""
+        trusted = self.trusted.get(name)
+        return trusted is not None and trusted[0] == frame
 
     def _anchor(self, name: str, frame: int) -> tuple[int, np.ndarray] | None:
         """When ``name`` was last trusted and its offset then from the model's point (frame,
