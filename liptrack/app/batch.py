@@ -232,12 +232,17 @@ class ClusterChannel(_Channel):
 _pool_channel: _Channel = _Channel()
 
 
-def _init_pool_worker(queue, stop) -> None:
+def _init_pool_worker(queue, stop, threads: int) -> None:
     """A pool worker: Ctrl-C reaches the batch, which stops the takes through ``stop``
-    (so a take is never killed while it moves its files into place)."""
+    (so a take is never killed while it moves its files into place). OpenCV's own threads
+    (its parallel loops, FFmpeg's decoding) are the worker's share of the cores: the pool's
+    workers are the parallelism, and more threads than cores only take turns."""
     global _pool_channel
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _pool_channel = _PoolChannel(queue, stop)
+    import cv2
+
+    cv2.setNumThreads(threads)
 
 
 def _heap_for_frames() -> None:
@@ -466,11 +471,13 @@ def _on_pool(jobs, n_jobs, results, bars) -> bool:
 
     context = multiprocessing.get_context("spawn")  # no inherited threads or locks
     queue, stop = context.Queue(), context.Event()
+    workers = min(n_jobs, len(jobs))
+    threads = max(1, (os.cpu_count() or 1) // workers)
     with cf.ProcessPoolExecutor(
-        max_workers=min(n_jobs, len(jobs)),
+        max_workers=workers,
         mp_context=context,
         initializer=_init_pool_worker,
-        initargs=(queue, stop),
+        initargs=(queue, stop, threads),
     ) as pool:
         futures = {pool.submit(run_take, job): job for job in jobs}
 
