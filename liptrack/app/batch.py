@@ -472,7 +472,7 @@ def _on_pool(jobs, n_jobs, results, bars) -> bool:
     context = multiprocessing.get_context("spawn")  # no inherited threads or locks
     queue, stop = context.Queue(), context.Event()
     workers = min(n_jobs, len(jobs))
-    threads = max(1, (os.cpu_count() or 1) // workers)
+    threads = max(1, default_jobs() // workers)
     with cf.ProcessPoolExecutor(
         max_workers=workers,
         mp_context=context,

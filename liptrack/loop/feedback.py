@@ -788,7 +788,7 @@ class LipFeedback:
             # All hypotheses in one solve; the first, no point out, keeps every row.
             group_rows = np.array([fit.groups[n] for n in GROUPS], float)
             keep = (incidence @ group_rows == 0).astype(float)
-            steps, _ = rows.solve(keep)
+            steps = rows.solve(keep)
             misfit, plausible = rows.misfit(steps, keep, p.row_cap), fit.plausible(steps)
             if misfit[0] >= p.exclusion_cost or not plausible[0]:
                 cost = misfit + p.exclusion_cost * incidence.sum(axis=1)
@@ -1404,18 +1404,19 @@ class _LeastSquares:
         self.outer = (a[:, :, None] * a[:, None, :]).reshape(len(a), -1)
         self.rhs = a * b[:, None]
 
-    def solve(self, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Solutions (H, n) for row weights ``keep`` (H, rows), and their normal matrices."""
+    def _normal(self, keep: np.ndarray) -> np.ndarray:
+        """The normal matrices (H, n, n) of the rows weighted by ``keep`` (H, rows)."""
         n = self.a.shape[1]
-        normal = (keep @ self.outer).reshape(len(keep), n, n) + 1e-9 * np.eye(n)
-        return np.linalg.solve(normal, (keep @ self.rhs)[..., None])[..., 0], normal
+        return (keep @ self.outer).reshape(len(keep), n, n) + 1e-9 * np.eye(n)
+
+    def solve(self, keep: np.ndarray) -> np.ndarray:
+        """Solutions (H, n) for row weights ``keep`` (H, rows)."""
+        return np.linalg.solve(self._normal(keep), (keep @ self.rhs)[..., None])[..., 0]
 
     def solve_with_covariance(self, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Solutions (H, n) as :meth:`solve`, and their covariances (the inverse normal
         matrices), from one inversion."""
-        n = self.a.shape[1]
-        normal = (keep @ self.outer).reshape(len(keep), n, n) + 1e-9 * np.eye(n)
-        cov = np.linalg.inv(normal)
+        cov = np.linalg.inv(self._normal(keep))
         return np.einsum("huv,hv->hu", cov, keep @ self.rhs), cov
 
     def misfit(self, x: np.ndarray, keep: np.ndarray, cap: float) -> np.ndarray:

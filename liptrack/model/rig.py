@@ -15,7 +15,6 @@ Key names: ``fap<NN>_<name>`` for a unidirectional FAP, ``fap<NN>_<name>_pos`` a
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import os
 import re
@@ -323,12 +322,10 @@ def _keep_rig(entry: Path, rig: Rig) -> None:
         arrays[f"material_faces_{k}"] = m.faces
     if rig.colours is not None:
         arrays["colours"] = rig.colours
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
     try:
         entry.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(entry) as tmp:
-            Path(tmp).write_bytes(buffer.getvalue())
+        with atomic_path(entry) as tmp:  # its name ends in .npz: savez adds nothing
+            np.savez(tmp, **arrays)
     except (OSError, LiptrackError):
         pass
 
@@ -408,17 +405,19 @@ def _read_usd_rig(path: Path) -> tuple[Rig, bool]:
     problem = _layout_problem(points, counts, indices, shape_indices, shape_offsets, features)
     if problem:
         raise RigError(f"{path}: {problem}")
-    rig = Rig(
-        points=points,
-        face_counts=counts,
-        face_indices=indices,
-        shape_names=names,
-        shape_indices=shape_indices,
-        shape_offsets=shape_offsets,
-        feature_points={k: int(v) for k, v in features.items()},
-        references={k: float(v) for k, v in dict(data.get("references", {})).items()},
-        colours=colours,
-        materials=materials,
-        name=prim.GetName(),
+    return (
+        Rig(
+            points=points,
+            face_counts=counts,
+            face_indices=indices,
+            shape_names=names,
+            shape_indices=shape_indices,
+            shape_offsets=shape_offsets,
+            feature_points={k: int(v) for k, v in features.items()},
+            references={k: float(v) for k, v in dict(data.get("references", {})).items()},
+            colours=colours,
+            materials=materials,
+            name=prim.GetName(),
+        ),
+        not said,
     )
-    return rig, not said
