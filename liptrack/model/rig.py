@@ -405,19 +405,17 @@ def _read_usd_rig(path: Path) -> tuple[Rig, bool]:
     problem = _layout_problem(points, counts, indices, shape_indices, shape_offsets, features)
     if problem:
         raise RigError(f"{path}: {problem}")
-    return (
-        Rig(
-            points=points,
-            face_counts=counts,
-            face_indices=indices,
-            shape_names=names,
-            shape_indices=shape_indices,
-            shape_offsets=shape_offsets,
-            feature_points={k: int(v) for k, v in features.items()},
-            references={k: float(v) for k, v in dict(data.get("references", {})).items()},
-            colours=colours,
-            materials=materials,
-            name=prim.GetName(),
-        ),
-        not said,
+    rig = Rig(
+        points=points,
+        face_counts=counts,
+        face_indices=indices,
+        shape_names=names,
+        shape_indices=shape_indices,
+        shape_offsets=shape_offsets,
+        feature_points={k: int(v) for k, v in features.items()},
+        references={k: float(v) for k, v in dict(data.get("references", {})).items()},
+        colours=colours,
+        materials=materials,
+        name=prim.GetName(),
     )
+    return rig, not said
