@@ -8,7 +8,9 @@ file, so the command line can print one line instead of a traceback.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+import queue
+import threading
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,6 +43,10 @@ VIDEO_SUFFIXES = {
     ".y4m",
 }
 MIN_SIDE = 64
+#: Frames of a video decoded ahead of the work on them, by a thread of its own: FFmpeg
+#: decodes in native code, without holding Python's lock, while the chain works on the
+#: previous frame (a few frames: enough to ride over a slow one, a few MB in memory).
+READ_AHEAD = 4
 
 
 class FootageError(LiptrackError):
@@ -202,6 +208,9 @@ class Footage:
                         raise
                     yield Frame(i, i / self.fps, None, source, problem=str(exc).removeprefix(f"{p}: "))
             return
+        yield from read_ahead(self._decoded(), READ_AHEAD)
+
+    def _decoded(self) -> Iterator[Frame]:
         capture = cv2.VideoCapture(str(self.path))
         try:
             i = 0
@@ -222,6 +231,47 @@ class Footage:
         # said in the run's warning, not silently a shorter clip.
         if i < SHORT_TOLERANCE * self.frame_count - 1:
             self.short = f"only {i} of the {self.frame_count} frames the video announces could be decoded"
+
+
+def read_ahead(items: Generator, depth: int) -> Iterator:
+    """``items`` in their order, each produced by a thread of its own up to ``depth`` items
+    ahead of the caller. What ``items`` raises is raised here, in its place. Closing this
+    generator (the caller stops early, Ctrl-C) stops the thread and closes ``items`` there."""
+    ready: queue.Queue = queue.Queue(depth)
+    stop = threading.Event()
+    end = object()
+
+    def produce() -> None:
+        try:
+            for item in items:
+                ready.put((item, None))
+                if stop.is_set():
+                    break
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller, raised there
+            ready.put((end, exc))
+            return
+        finally:
+            items.close()
+        ready.put((end, None))
+
+    thread = threading.Thread(target=produce, name="liptrack-read-ahead", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item, exc = ready.get()
+            if exc is not None:
+                raise exc
+            if item is end:
+                return
+            yield item
+    finally:
+        stop.set()
+        while thread.is_alive():  # a producer blocked on a full queue: make room till it sees stop
+            try:
+                ready.get(timeout=0.05)
+            except queue.Empty:
+                pass
+        thread.join()
 
 
 def open_footage(path: str | os.PathLike, fps: float | None = None) -> Footage:
