@@ -37,7 +37,7 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from liptrack.analysis.tracker import Tracker  # noqa: E402
+from liptrack.analysis.tracker import Tracker, compile_loops  # noqa: E402
 from liptrack.atomic import atomic_path  # noqa: E402
 from liptrack.bench.metrics import point_errors  # noqa: E402
 from liptrack.bench.synthetic import CONDITIONS, FAILURES, inject_failure, render  # noqa: E402
@@ -143,6 +143,9 @@ def main() -> int:
     ap.add_argument("--out", default=str(ROOT / "out" / "bench"))
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
+    # The chain's loops compiled, as a track runs them (the same numbers; interpreted, the
+    # loop costs GRID 2.5 ms a checked frame instead of 1.0).
+    compile_loops()
     clips, dev, out = Path(args.clips), Path(args.dev), Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if not (clips / "clean.mp4").exists():

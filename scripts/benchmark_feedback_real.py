@@ -37,7 +37,7 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from liptrack.analysis.tracker import Tracker  # noqa: E402
+from liptrack.analysis.tracker import Tracker, compile_loops  # noqa: E402
 from liptrack.atomic import atomic_path  # noqa: E402
 from liptrack.bench.injected import KINDS, paint, window  # noqa: E402
 from liptrack.bench.metrics import point_errors  # noqa: E402
@@ -307,7 +307,8 @@ def main() -> int:
     from tqdm import tqdm
 
     results = []
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+    # Each worker runs the chain's loops compiled, as a track does (the same numbers).
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs), initializer=compile_loops) as pool:
         futures = [pool.submit(run_clip, name, str(v), str(r), kinds) for name, v, r in clips]
         for future in tqdm(as_completed(futures), total=len(futures), desc="clips", file=sys.stderr):
             results.append(future.result())
