@@ -210,6 +210,19 @@ def test_a_changed_rig_file_is_read_again(tmp_path, monkeypatch):
     assert len(list((tmp_path / "cache" / "rigs").glob("*.npz"))) == 2
 
 
+def test_a_rig_without_keys_or_materials_is_kept_too(tmp_path, monkeypatch):
+    """The cache joins the keys' and materials' arrays end to end: none of either is a rig
+    like any other."""
+    from liptrack.model.rig import _cache_entry, _cached_rig, _keep_rig
+
+    monkeypatch.setenv("LIPTRACK_CACHE_DIR", str(tmp_path / "cache"))
+    bare = load_rig()
+    bare.shape_names, bare.shape_indices, bare.shape_offsets, bare.materials = [], [], [], []
+    entry = _cache_entry(b"a bare rig")
+    _keep_rig(entry, bare)
+    _same_rig(_cached_rig(entry), bare)
+
+
 def test_a_damaged_or_unwritable_cache_is_no_error(tmp_path, monkeypatch):
     monkeypatch.setenv("LIPTRACK_CACHE_DIR", str(tmp_path / "cache"))
     good = load_rig()

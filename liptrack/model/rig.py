@@ -271,7 +271,7 @@ def cache_folder() -> Path:
 
 
 #: Part of every entry's name: a change to what Rig holds or how it is stored is a new entry.
-_CACHE_FORMAT = "1:" + ",".join(f.name for f in fields(Rig))
+_CACHE_FORMAT = "2:" + ",".join(f.name for f in fields(Rig))
 
 
 def _cache_entry(data: bytes) -> Path:
@@ -284,20 +284,23 @@ def _cached_rig(entry: Path) -> Rig | None:
     try:
         with np.load(entry, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            shapes = len(meta["shape_names"])
+            shape_indices = _parts(z["shape_indices"], meta["shape_lengths"])
+            shape_offsets = _parts(z["shape_offsets"], meta["shape_lengths"])
+            materials = meta["materials"]  # (name, colour, roughness, faces)
+            material_faces = _parts(z["material_faces"], [m[3] for m in materials])
             return Rig(
                 points=z["points"],
                 face_counts=z["face_counts"],
                 face_indices=z["face_indices"],
                 shape_names=meta["shape_names"],
-                shape_indices=[z[f"shape_indices_{k}"] for k in range(shapes)],
-                shape_offsets=[z[f"shape_offsets_{k}"] for k in range(shapes)],
+                shape_indices=shape_indices,
+                shape_offsets=shape_offsets,
                 feature_points=meta["feature_points"],
                 references=meta["references"],
                 colours=z["colours"] if "colours" in z else None,
                 materials=[
-                    Material(name, tuple(colour), z[f"material_faces_{k}"], roughness)
-                    for k, (name, colour, roughness) in enumerate(meta["materials"])
+                    Material(name, tuple(colour), faces, roughness)
+                    for (name, colour, roughness, _), faces in zip(materials, material_faces, strict=True)
                 ],
                 name=meta["name"],
             )
@@ -305,21 +308,35 @@ def _cached_rig(entry: Path) -> Rig | None:
         return None
 
 
+def _parts(joined: np.ndarray, lengths: list[int]) -> list[np.ndarray]:
+    """The arrays of ``lengths`` that _joined put end to end (each a copy: a Rig's own)."""
+    ends = np.cumsum(lengths, dtype=int)
+    if (ends[-1] if ends.size else 0) != len(joined):
+        raise ValueError("the parts do not fill the array")
+    return [joined[end - n : end].copy() for n, end in zip(lengths, ends, strict=True)]
+
+
+def _joined(arrays: list[np.ndarray], empty: np.ndarray) -> np.ndarray:
+    """``arrays`` end to end in one (a cache entry of a few arrays loads in a few ms where
+    one of a hundred costs twenty); ``empty`` where there are none."""
+    return np.concatenate(arrays) if arrays else empty
+
+
 def _keep_rig(entry: Path, rig: Rig) -> None:
     """Keep ``rig`` in ``entry``, atomically; a cache that cannot be written is no error."""
     meta = {
         "shape_names": rig.shape_names,
+        "shape_lengths": [len(idx) for idx in rig.shape_indices],
         "feature_points": rig.feature_points,
         "references": rig.references,
-        "materials": [(m.name, list(m.colour), m.roughness) for m in rig.materials],
+        "materials": [(m.name, list(m.colour), m.roughness, len(m.faces)) for m in rig.materials],
         "name": rig.name,
     }
     arrays = {"meta": np.array(json.dumps(meta)), "points": rig.points}
     arrays.update(face_counts=rig.face_counts, face_indices=rig.face_indices)
-    for k, (idx, off) in enumerate(zip(rig.shape_indices, rig.shape_offsets, strict=True)):
-        arrays[f"shape_indices_{k}"], arrays[f"shape_offsets_{k}"] = idx, off
-    for k, m in enumerate(rig.materials):
-        arrays[f"material_faces_{k}"] = m.faces
+    arrays["shape_indices"] = _joined(rig.shape_indices, np.zeros(0, int))
+    arrays["shape_offsets"] = _joined(rig.shape_offsets, np.zeros((0, 3)))
+    arrays["material_faces"] = _joined([m.faces for m in rig.materials], np.zeros(0, int))
     if rig.colours is not None:
         arrays["colours"] = rig.colours
     try:
