@@ -189,10 +189,16 @@ def batch(dev: Path, tmp: Path) -> dict:
     for jobs in (1, 2):
         out[f"jobs{jobs}_s"] = wall(liptrack(*common, "--out-dir", tmp / f"jobs{jobs}", "--jobs", jobs))
         print(f"  batch --jobs {jobs}: {out[f'jobs{jobs}_s']:.1f} s")
+    import dask
     from distributed import LocalCluster
 
     start = time.perf_counter()
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    # Workers as the README starts them: without Dask's sampling profiler, which stops a
+    # take every 10 ms to walk its Python stack (a few % of a take's time).
+    with (
+        dask.config.set({"distributed.worker.profile.enabled": False}),
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
+    ):
         out["cluster_start_s"] = time.perf_counter() - start
         address = cluster.scheduler_address
         out["cluster_s"] = wall(liptrack(*common, "--out-dir", tmp / "cluster", "--cluster", address))

@@ -222,6 +222,26 @@ def test_a_batch_on_a_local_dask_cluster_equals_the_local_run(takes, tmp_path):
     assert [r["status"] for r in _summary(tmp_path / "cluster")] == ["done"] * 3
 
 
+def test_a_cluster_worker_gives_opencv_its_share_of_the_machine_s_cores(takes, tmp_path):
+    """Two one-thread workers on this machine run two takes at once: each worker's OpenCV
+    has half the cores (its default, all of them, would only take turns with the other)."""
+    distributed = pytest.importorskip("distributed")
+    from liptrack.app.batch import default_jobs
+
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        assert (
+            main(
+                ["bake", str(takes), "--out-dir", str(tmp_path), "--cluster", cluster.scheduler_address, "-q"]
+            )
+            == 0
+        )
+        with distributed.Client(cluster.scheduler_address) as client:
+            threads = client.run(lambda: __import__("cv2").getNumThreads())
+    assert list(threads.values()) == [max(1, default_jobs() // 2)] * 2
+
+
 def test_dev_clips_bake_on_a_local_cluster_as_here(dev_data, tmp_path):
     clips = [
         dev_data / "grid_bbaf2n.mpg",
