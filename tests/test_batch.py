@@ -222,26 +222,6 @@ def test_a_batch_on_a_local_dask_cluster_equals_the_local_run(takes, tmp_path):
     assert [r["status"] for r in _summary(tmp_path / "cluster")] == ["done"] * 3
 
 
-def test_a_cluster_worker_gives_opencv_its_share_of_the_machine_s_cores(takes, tmp_path):
-    """Two one-thread workers on this machine run two takes at once: each worker's OpenCV
-    has half the cores (its default, all of them, would only take turns with the other)."""
-    distributed = pytest.importorskip("distributed")
-    from liptrack.app.batch import default_jobs
-
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-    ) as cluster:
-        assert (
-            main(
-                ["bake", str(takes), "--out-dir", str(tmp_path), "--cluster", cluster.scheduler_address, "-q"]
-            )
-            == 0
-        )
-        with distributed.Client(cluster.scheduler_address) as client:
-            threads = client.run(lambda: __import__("cv2").getNumThreads())
-    assert list(threads.values()) == [max(1, default_jobs() // 2)] * 2
-
-
 def test_dev_clips_bake_on_a_local_cluster_as_here(dev_data, tmp_path):
     clips = [
         dev_data / "grid_bbaf2n.mpg",
@@ -276,23 +256,27 @@ def test_no_scheduler_at_the_cluster_address_is_one_line(takes, tmp_path, capsys
     assert err.count("\n") == 0 and "no Dask scheduler answers there" in err
 
 
-def test_numpy_s_blas_runs_on_one_thread_while_a_job_runs_and_is_given_back(carphone):
-    """The loop's small products only make a BLAS thread pool spin (a 2-process batch a fifth
-    slower): while a job runs its BLAS has one thread; after it, the caller's setting again."""
+def test_blas_and_opencv_run_on_one_thread_while_a_job_runs_and_are_given_back(carphone):
+    """The chain's and the loop's pieces of work are small: a library's thread pool only
+    spins between them (a 2-process batch a fifth slower, an HD track a seventh). While a
+    job runs, numpy's BLAS and OpenCV each have one thread; after it, the caller's settings."""
+    import cv2
     from threadpoolctl import threadpool_info
 
     from liptrack.app.session import RunOptions, track_footage
     from liptrack.io.footage import open_footage
 
-    def blas_threads():
-        return {
+    def threads():
+        blas = {
             pool["filepath"]: pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"
         }
+        return blas, cv2.getNumThreads()
 
-    before = blas_threads()
-    assert before, "numpy has no BLAS that threadpoolctl sees"
+    cv2.setNumThreads(2)
+    before = threads()
+    assert before[0], "numpy has no BLAS that threadpoolctl sees"
     seen = []
     footage = open_footage(carphone)
-    track_footage(footage, RunOptions(), on_frame=lambda result: seen.append(blas_threads()))
-    assert seen and all(threads == dict.fromkeys(before, 1) for threads in seen)
-    assert blas_threads() == before
+    track_footage(footage, RunOptions(), on_frame=lambda result: seen.append(threads()))
+    assert seen and all(t == (dict.fromkeys(before[0], 1), 1) for t in seen)
+    assert threads() == before

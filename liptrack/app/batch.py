@@ -189,19 +189,6 @@ class _Channel:
     def stopped(self) -> bool:
         return False
 
-    def share_cores(self) -> None:
-        """Give OpenCV's threads this worker's share of its machine's cores (a pool's
-        workers are given theirs when they start)."""
-
-
-def _opencv_threads(takes_at_once: int) -> None:
-    """OpenCV's own threads (its parallel loops, FFmpeg's decoding) for a worker among
-    ``takes_at_once`` takes on its machine: the takes are the parallelism, and more threads
-    than cores only take turns."""
-    import cv2
-
-    cv2.setNumThreads(max(1, default_jobs() // max(1, takes_at_once)))
-
 
 class _PoolChannel(_Channel):
     """A process pool's: a queue and an event the pool's workers inherit."""
@@ -221,19 +208,9 @@ class ClusterChannel(_Channel):
     """A Dask cluster's: a named queue and event on the scheduler (picklable by name)."""
 
     name: str
-    #: Takes each machine (host) of the cluster runs at once: its workers' threads.
-    host_takes: dict[str, int] = field(default_factory=dict)
     #: A cluster's reports and stop checks are round trips to its scheduler, each holding
     #: the take up: once a second.
     poll_s = 1.0
-
-    def share_cores(self):
-        from distributed import get_worker
-        from distributed.comm import get_address_host
-
-        worker = get_worker()
-        host = get_address_host(worker.address)
-        _opencv_threads(self.host_takes.get(host) or getattr(worker.state, "nthreads", 1))
 
     def _objects(self):
         from distributed import Event, Queue
@@ -249,20 +226,18 @@ class ClusterChannel(_Channel):
         return self._objects()[1].is_set()
 
     def __getstate__(self):
-        return {"name": self.name, "host_takes": self.host_takes}
+        return {"name": self.name}
 
 
 _pool_channel: _Channel = _Channel()
 
 
-def _init_pool_worker(queue, stop, takes_at_once: int) -> None:
+def _init_pool_worker(queue, stop) -> None:
     """A pool worker: Ctrl-C reaches the batch, which stops the takes through ``stop``
-    (so a take is never killed while it moves its files into place); OpenCV's threads are
-    its share of the cores."""
+    (so a take is never killed while it moves its files into place)."""
     global _pool_channel
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _pool_channel = _PoolChannel(queue, stop)
-    _opencv_threads(takes_at_once)
 
 
 def _heap_for_frames() -> None:
@@ -292,7 +267,6 @@ def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
     from .session import TrackOutputs, track_footage
 
     channel = channel or _pool_channel
-    channel.share_cores()
     _heap_for_frames()
     start = time.perf_counter()
     result = TakeResult(job.take.name, str(job.take.source), "failed")
@@ -497,7 +471,7 @@ def _on_pool(jobs, n_jobs, results, bars) -> bool:
         max_workers=workers,
         mp_context=context,
         initializer=_init_pool_worker,
-        initargs=(queue, stop, workers),
+        initargs=(queue, stop),
     ) as pool:
         futures = {pool.submit(run_take, job): job for job in jobs}
 
@@ -522,10 +496,7 @@ def _on_cluster(jobs, address, results, bars) -> bool:
     except (OSError, TimeoutError, ValueError) as exc:
         raise BatchError(f"--cluster {address}: no Dask scheduler answers there ({exc})") from None
     name = f"liptrack-{uuid.uuid4().hex}"
-    host_takes: dict[str, int] = {}
-    for worker in client.scheduler_info()["workers"].values():
-        host_takes[worker["host"]] = host_takes.get(worker["host"], 0) + worker["nthreads"]
-    channel = ClusterChannel(name, host_takes)
+    channel = ClusterChannel(name)
     queue, stop = Queue(name, client=client), Event(name, client=client)
     try:
         executor = client.get_executor(pure=False)  # a concurrent.futures.Executor

@@ -585,13 +585,13 @@ class CameraFrames:
 def send(frames, address, realtime: bool = False, limit: int = 0, on_frame=None, **loop) -> dict:
     """Track and stream ``frames`` (footage or a camera) to ``address``; at the footage's
     rate when ``realtime``. Returns what was sent and how long each frame took to track."""
-    from .session import one_blas_thread  # here: a receiver does without the session's imports
+    from .session import one_thread_per_library  # here: a receiver does without the session's imports
 
     sender = Sender(address, frames.fps, frames.width, frames.height, **loop)
     start = time.perf_counter()
     work_ms = []
     count = 0
-    with one_blas_thread():
+    with one_thread_per_library():
         try:
             for frame in frames:
                 if limit and count >= limit:

@@ -165,19 +165,28 @@ class RunOptions:
 
 
 @contextlib.contextmanager
-def one_blas_thread():
-    """numpy's BLAS on one thread for the block (threadpoolctl; without it, as it is). The
-    loop's products are small (a few dozen keys by a few thousand vertices), which a BLAS
-    thread pool splits only to spin its threads between calls: measured here on 9 dev clips,
-    a bake takes a fifth less CPU, and a 2-process batch went from 11.7 to 8.8 s. The limit
-    holds only while a job runs: a caller's own numpy work is left as it was."""
+def one_thread_per_library():
+    """numpy's BLAS and OpenCV's parallel loops on one thread each for the block; after it,
+    the caller's settings again. A job is one thread of small pieces of work (the chain's
+    mouth-sized regions, the loop's few dozen keys), which a library's thread pool splits only
+    to spin its threads between calls, taking the core the frames are decoded on (read_ahead)
+    or another take's. Measured here: the 587-frame webcam clip 3.95 -> 3.69 s and the 607-frame
+    HD clip 6.54 -> 5.59 s with OpenCV's (medians of 6 and 4 interleaved runs); BLAS's took
+    a 2-process batch of 9 clips from 11.7 to 8.8 s."""
+    import cv2
+
+    opencv = cv2.getNumThreads()
+    cv2.setNumThreads(1)
     try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # not installed (Blender's extension does not bundle it)
-        yield
-        return
-    with threadpool_limits(limits=1, user_api="blas"):
-        yield
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:  # not installed (Blender's extension does not bundle it)
+            yield
+            return
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield
+    finally:
+        cv2.setNumThreads(opencv)
 
 
 def track_footage(
@@ -209,7 +218,7 @@ def track_footage(
     """
     job = TrackJob(footage, options, outputs, progress, on_frame, cancel, rig, model, caster)
     try:
-        with one_blas_thread():
+        with one_thread_per_library():
             while not job.done:
                 job.step()
     except KeyboardInterrupt:
