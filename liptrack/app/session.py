@@ -165,18 +165,21 @@ class RunOptions:
 
 
 @contextlib.contextmanager
-def one_thread_per_library():
-    """numpy's BLAS and OpenCV's parallel loops on one thread each for the block; after it,
-    the caller's settings again. A job is one thread of small pieces of work (the chain's
-    mouth-sized regions, the loop's few dozen keys), which a library's thread pool splits only
-    to spin its threads between calls, taking the core the frames are decoded on (read_ahead)
-    or another take's. Measured here: the 587-frame webcam clip 3.95 -> 3.69 s and the 607-frame
-    HD clip 6.54 -> 5.59 s with OpenCV's (medians of 6 and 4 interleaved runs); BLAS's took
-    a 2-process batch of 9 clips from 11.7 to 8.8 s."""
+def one_thread_per_library(opencv: bool = True):
+    """numpy's BLAS and (with ``opencv``) OpenCV's parallel loops on one thread each for the
+    block; after it, the caller's settings again. A video's job is one thread of small pieces
+    of work (the chain's mouth-sized regions, the loop's few dozen keys), which a library's
+    thread pool splits only to spin its threads between calls, taking the core the frames are
+    decoded on (read_ahead) or another take's. Measured here: the 587-frame webcam clip
+    3.95 -> 3.69 s and the 607-frame HD clip 6.54 -> 5.59 s with OpenCV's (medians of 6 and 4
+    interleaved runs); BLAS's took a 2-process batch of 9 clips from 11.7 to 8.8 s. (A photo's
+    time is mostly the face detector's network on the whole picture, which OpenCV's threads
+    do share.)"""
     import cv2
 
-    opencv = cv2.getNumThreads()
-    cv2.setNumThreads(1)
+    threads = cv2.getNumThreads()
+    if opencv:
+        cv2.setNumThreads(1)
     try:
         try:
             from threadpoolctl import threadpool_limits
@@ -186,7 +189,7 @@ def one_thread_per_library():
         with threadpool_limits(limits=1, user_api="blas"):
             yield
     finally:
-        cv2.setNumThreads(opencv)
+        cv2.setNumThreads(threads)
 
 
 def track_footage(
@@ -218,7 +221,7 @@ def track_footage(
     """
     job = TrackJob(footage, options, outputs, progress, on_frame, cancel, rig, model, caster)
     try:
-        with one_thread_per_library():
+        with one_thread_per_library(opencv=footage.is_video):
             while not job.done:
                 job.step()
     except KeyboardInterrupt:
