@@ -15,28 +15,41 @@ from liptrack.analysis import kernels
 from liptrack.io.footage import open_footage
 from liptrack.analysis.tracker import Tracker, compile_loops
 
+from liptrack.loop.feedback import FeedbackLoop
+
 def track():
     tracker = Tracker(fps=25.0)
     frames = [f for f in open_footage(sys.argv[1]) if f.index < 40]
-    return [tracker.track(f.image, f.index, f.time).to_json() for f in frames]
+    results = [tracker.track(f.image, f.index, f.time) for f in frames]
+    chain = [r.to_json() for r in results]
+    loop = FeedbackLoop(frames[0].image.shape[1], frames[0].image.shape[0])
+    checked = []
+    for f, r in zip(frames, results):
+        checked += [done.to_json() for _, done in loop.push(f.image, r)]
+    checked += [done.to_json() for _, done in loop.finish()]
+    return chain, checked
 
 assert not kernels.compiled()
-plain = track()
+plain, plain_checked = track()
 compile_loops()
 assert kernels.compiled()
-print(json.dumps({"same": plain == track(), "frames": len(plain),
-                  "tracked": sum(f["status"] != "lost" for f in plain)}))
+chain, checked = track()
+print(json.dumps({"same": plain == chain, "same_checked": plain_checked == checked, "frames": len(plain),
+                  "tracked": sum(f["status"] != "lost" for f in plain),
+                  "checked": sum(f.get("feedback") is not None for f in checked)}))
 """
 
 
 def test_interpreted_and_compiled_loops_track_the_same(carphone):
-    """40 carphone frames (first sight, then tracking), each loop interpreted and then
-    compiled in one fresh process: the same JSON, to the last digit."""
+    """40 carphone frames (first sight, then tracking) and the feedback loop's check of
+    them, each loop interpreted and then compiled in one fresh process: the same JSON, to
+    the last digit."""
     out = subprocess.run([sys.executable, "-c", SAME_TRACK, str(carphone)], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["frames"] == 40 and result["tracked"] >= 35
-    assert result["same"]
+    assert result["checked"] >= 20  # the loop checked frames, after its neutral
+    assert result["same"] and result["same_checked"]
 
 
 def test_short_jobs_run_interpreted_and_long_ones_compiled():

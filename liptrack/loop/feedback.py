@@ -42,6 +42,7 @@ The loop is causal: frames wait only until the neutral is known (at most
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -447,7 +448,8 @@ class LipFeedback:
         self._mapping = (coef, gain, offset, lo, np.inf)
         # The coordinates-to-FAPs map is linear but for the one-sided FAPs (open_jaw,
         # never negative): measured on a wide-open mouth, where every FAP is two-sided.
-        self._unidirectional = np.array([0.0 if f.bidirectional else 1.0 for f in FAPS])
+        self._one_sided = np.array([not f.bidirectional for f in FAPS])
+        self._fap_floor = np.where(self._one_sided, 0.0, -np.inf)  # what a FAP may not go below
         origin = (
             self._coordinates(calibration.points) + np.array([0, 0, 0, 0, 0, 10, 0, 10]) * calibration.mns0
         )
@@ -612,8 +614,8 @@ class LipFeedback:
         one-sided switch (a key at exactly zero) the two sides are averaged."""
         coef, gain, offset, lo, _ = self._mapping
         faps = self._fap_base + (u - self._fap_origin) @ self._fap_jac.T  # unclipped, linear
-        d_faps = self._fap_jac * np.where(self._unidirectional > 0, _side(faps), 1.0)[:, None]
-        pre = gain * (np.maximum(faps, np.where(self._unidirectional > 0, 0.0, -np.inf)) @ coef.T) + offset
+        d_faps = self._fap_jac * np.where(self._one_sided, _side(faps), 1.0)[:, None]
+        pre = gain * (np.maximum(faps, self._fap_floor) @ coef.T) + offset
         d_weights = (_side(pre - lo) * gain)[:, None] * (coef @ d_faps)  # (keys, 8)
         weights = np.maximum(pre, lo)
         cam = self._cam0 + (weights @ self._cam_offsets).reshape(-1, 3)
@@ -638,11 +640,10 @@ class LipFeedback:
         stages: how far each contour is trusted, the least-squares rows (snake points,
         corners, priors), the points out (hypotheses, then one by one), and where the model
         puts the bad ones exactly."""
-        curves = _curves(result)
-        sizes = np.cumsum([len(c) for c in curves])
-        flat = np.concatenate(curves + [np.array([result.points[n] for n in POINT_NAMES])])
-        flat = pose.to_neutral(flat[None])[0]
-        tracked, measured = np.split(flat[: sizes[-1]], sizes[:-1]), flat[sizes[-1] :]
+        curves = np.stack(_curves(result))  # (4, n, 2): the four curves have the snake's length
+        points = np.array([result.points[n] for n in POINT_NAMES])
+        flat = pose.to_neutral(np.concatenate([curves.reshape(-1, 2), points])[None])[0]
+        tracked, measured = flat[: -len(points)].reshape(curves.shape), flat[-len(points) :]
         u0 = self._coordinates(dict(zip(POINT_NAMES, measured, strict=True)))
         trust = self._trust(u0)
         fit = self._rows(u0, tracked, measured, trust)
@@ -676,25 +677,29 @@ class LipFeedback:
         mouth's the other way round; lips pressed thinner than the neutral's hide the inner
         contour."""
         p = self.params
-        width = max(1e-6, float(np.hypot(u0[U.RIGHT_X] - u0[U.LEFT_X], u0[U.RIGHT_Y] - u0[U.LEFT_Y])))
-        openness = max(0.0, (u0[U.INNER_LOWER] - u0[U.INNER_UPPER]) / width)
-        protrusion = np.clip((1.0 - width / self.calibration.mw0) / 0.15, 0.0, 1.0)
+        u = u0.tolist()  # scalars: Python's arithmetic, not numpy's per-call overhead
+        width = max(1e-6, math.hypot(u[U.RIGHT_X] - u[U.LEFT_X], u[U.RIGHT_Y] - u[U.LEFT_Y]))
+        openness = max(0.0, (u[U.INNER_LOWER] - u[U.INNER_UPPER]) / width)
+        protrusion = min(max((1.0 - width / self.calibration.mw0) / 0.15, 0.0), 1.0)
         trust_outer = 0.5 + 0.5 * min(1.0, openness / p.wide_open)
-        trust_inner = 0.5 + 0.5 * max(1.0 - min(1.0, openness / p.wide_open), float(protrusion))
-        if (_thickness(u0) < p.pressed_thickness * self.neutral_thickness).any():
+        trust_inner = 0.5 + 0.5 * max(1.0 - min(1.0, openness / p.wide_open), protrusion)
+        upper, lower = u[U.INNER_UPPER] - u[U.OUTER_UPPER], u[U.OUTER_LOWER] - u[U.INNER_LOWER]
+        pressed = p.pressed_thickness * self.neutral_thickness
+        if upper < pressed[0] or lower < pressed[1]:
             trust_inner = 0.5
         return {"outer": trust_outer, "inner": trust_inner}
 
-    def _rows(self, u0: np.ndarray, tracked, measured: np.ndarray, trust: dict[str, float]) -> _FitRows:
+    def _rows(
+        self, u0: np.ndarray, tracked: np.ndarray, measured: np.ndarray, trust: dict[str, float]
+    ) -> _FitRows:
         """The least-squares rows in the step du = u - u0 (the snake points inside each curve,
         weighted by their contour's trust; the corners; the priors), linearised once at the
         measured coordinates (the model is nearly linear over a frame's motion), and which
         rows belong to each point."""
         p = self.params
         trust_outer, trust_inner = trust["outer"], trust["inner"]
-        # Rows: the interior snake points of each curve (all four have the snake's length),
-        # then the corners.
-        snake = np.stack(tracked)  # (4, n, 2)
+        # Rows: the interior snake points of each curve, then the corners.
+        snake = tracked  # (4, n, 2)
         span = np.maximum(snake[:, -1:, 0] - snake[:, :1, 0], 1e-6)
         t_all = (snake[..., 0] - snake[:, :1, 0]) / span
         inside = (t_all > p.end_margin) & (t_all < 1 - p.end_margin)
@@ -742,16 +747,17 @@ class LipFeedback:
         )
         # Each control point is checked against the model fitted without it: without its
         # own rows (the middle of its curve; a corner and the curve ends next to it), so
-        # that the rest of the mouth and the priors say where it should be.
+        # that the rest of the mouth and the priors say where it should be. One row of
+        # ``members`` per group (GROUPS order), over the rows of ``a``.
+        n = len(ts)
+        members = np.zeros((len(GROUPS), len(a)), bool)
+        members[0, :n], members[0, n : n + 2] = ts < 0.25, True
+        members[1, :n], members[1, n + 2 : n + 4] = ts > 0.75, True
         middle = np.abs(ts - 0.5) < 0.3
-        none = np.zeros(12, bool)
-        groups = {
-            "corner_left": np.concatenate([ts < 0.25, [True, True, False, False], none]),
-            "corner_right": np.concatenate([ts > 0.75, [False, False, True, True], none]),
-        }
         for name, k in CURVE_OF.items():
-            groups[name] = np.concatenate([middle & (curve_of == k), [False] * 4, none])
-        groups["inner"] = groups["inner_upper"] | groups["inner_lower"]
+            members[_POINT_INDEX[name], :n] = middle & (curve_of == k)
+        members[-1] = members[_POINT_INDEX["inner_upper"]] | members[_POINT_INDEX["inner_lower"]]
+        groups = dict(zip(GROUPS, members, strict=True))
         # A model less sure of this speaker judges more leniently and reaches less far.
         threshold = p.threshold * (2.0 - self.confidence)
         limits = {}
@@ -764,6 +770,7 @@ class LipFeedback:
             rows=_LeastSquares(a, b, n_measured),
             n_rows=len(b),
             groups=groups,
+            members=members,
             u0=u0,
             measured=measured,
             x_mid=x_mid,
@@ -786,8 +793,7 @@ class LipFeedback:
         chosen: tuple[str, ...] = tuple(forced)
         if not forced:
             # All hypotheses in one solve; the first, no point out, keeps every row.
-            group_rows = np.array([fit.groups[n] for n in GROUPS], float)
-            keep = (incidence @ group_rows == 0).astype(float)
+            keep = (incidence @ fit.members == 0).astype(float)
             steps = rows.solve(keep)
             misfit, plausible = rows.misfit(steps, keep, p.row_cap), fit.plausible(steps)
             if misfit[0] >= p.exclusion_cost or not plausible[0]:
@@ -1411,13 +1417,12 @@ class _LeastSquares:
 
     def solve(self, keep: np.ndarray) -> np.ndarray:
         """Solutions (H, n) for row weights ``keep`` (H, rows)."""
-        return np.linalg.solve(self._normal(keep), (keep @ self.rhs)[..., None])[..., 0]
+        return _cholesky_solve(self._normal(keep), keep @ self.rhs, False)[0]
 
     def solve_with_covariance(self, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Solutions (H, n) as :meth:`solve`, and their covariances (the inverse normal
-        matrices), from one inversion."""
-        cov = np.linalg.inv(self._normal(keep))
-        return np.einsum("huv,hv->hu", cov, keep @ self.rhs), cov
+        matrices), from one factorisation."""
+        return _cholesky_solve(self._normal(keep), keep @ self.rhs, True)
 
     def misfit(self, x: np.ndarray, keep: np.ndarray, cap: float) -> np.ndarray:
         """Chi-square of each solution over its kept rows; a measured row adds at most
@@ -1427,6 +1432,46 @@ class _LeastSquares:
         return np.minimum(r2[:, :m], cap**2).sum(axis=1) + r2[:, m:].sum(axis=1)
 
 
+@kernel
+def _cholesky_solve(normal, rhs, inverse):
+    """Solutions (H, n) of the symmetric positive definite systems normal (H, n, n) x = rhs
+    (H, n), by Cholesky, and with ``inverse`` the inverse matrices (H, n, n) (else an empty
+    array). Compiled: numpy's batched solve spends most of its time per matrix on dispatch
+    for these 8 x 8 systems (the priors keep every one definite)."""
+    count, n = rhs.shape
+    x = np.empty((count, n))
+    inv = np.empty((count if inverse else 0, n, n))
+    low = np.zeros((n, n))
+    column = np.empty(n)
+    for h in range(count):
+        for i in range(n):
+            for j in range(i + 1):
+                total = normal[h, i, j]
+                for m in range(j):
+                    total -= low[i, m] * low[j, m]
+                if i == j:
+                    low[i, i] = np.sqrt(max(total, 1e-300))
+                else:
+                    low[i, j] = total / low[j, j]
+        for c in range(-1, n if inverse else 0):  # the right-hand side, then each unit vector
+            for i in range(n):  # L y = b
+                total = rhs[h, i] if c < 0 else (1.0 if i == c else 0.0)
+                for m in range(i):
+                    total -= low[i, m] * column[m]
+                column[i] = total / low[i, i]
+            for i in range(n - 1, -1, -1):  # L^T x = y
+                total = column[i]
+                for m in range(i + 1, n):
+                    total -= low[m, i] * column[m]
+                column[i] = total / low[i, i]
+            for i in range(n):
+                if c < 0:
+                    x[h, i] = column[i]
+                else:
+                    inv[h, i, c] = column[i]
+    return x, inv
+
+
 @dataclass
 class _FitRows:
     """One frame's least-squares problem for LipFeedback.fit and what its stages find."""
@@ -1434,6 +1479,7 @@ class _FitRows:
     rows: _LeastSquares
     n_rows: int
     groups: dict[str, np.ndarray]  # point (or "inner") -> its rows
+    members: np.ndarray  # (groups, rows) the same, GROUPS order
     u0: np.ndarray  # the measured coordinates (U)
     measured: np.ndarray  # (6, 2) the tracked points, POINT_NAMES order
     x_mid: float
