@@ -286,7 +286,7 @@ def test_compile_loops_compiles_every_loop_the_chain_runs():
     script = """
 import importlib
 from numba.core.registry import CPUDispatcher
-names = ("snake", "kmeans", "corners", "lipbox", "tracker")
+names = ("small", "snake", "kmeans", "corners", "lipbox", "tracker")
 modules = [importlib.import_module(f"liptrack.analysis.{n}") for n in names]
 def kernels():
     return {f"{m.__name__}.{n}": k for m in modules for n, k in vars(m).items()
@@ -294,14 +294,15 @@ def kernels():
 before = [n for n, k in kernels().items() if k.signatures]
 modules[-1].compile_loops()
 # The helpers the kernels call are compiled into them (no signature of their own).
-helpers = {f"liptrack.analysis.snake.{n}" for n in ("_force", "_cubic", "_add_row", "_solve_cholesky")}
+helpers = {f"liptrack.analysis.snake.{n}" for n in ("_force", "_cubic", "_add_row")}
+helpers |= {"liptrack.analysis.small.cholesky", "liptrack.analysis.small.cholesky_solve"}
 missing = [n for n, k in kernels().items() if n not in helpers and not k.signatures]
 print(len(kernels()), len(before), missing)
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     count, before, missing = out.stdout.split(" ", 2)
-    assert int(count) >= 18 and int(before) == 0
+    assert int(count) >= 19 and int(before) == 0
     assert missing.strip() == "[]", missing
 
 

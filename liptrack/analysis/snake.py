@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from ..errors import AnalysisError
+from . import small
 from .kernels import kernel
 
 
@@ -319,31 +320,6 @@ def _add_row(normal, rhs, t, y, sign):
 
 
 @kernel
-def _solve_cholesky(a, b):
-    """``a`` x = ``b`` for a symmetric positive definite 4 x 4 ``a`` (a cubic's normal equations)."""
-    lower = np.zeros((4, 4))
-    for i in range(4):
-        for j in range(i + 1):
-            s = a[i, j]
-            for k in range(j):
-                s -= lower[i, k] * lower[j, k]
-            lower[i, j] = np.sqrt(max(s, 1e-12)) if i == j else s / lower[j, j]
-    y = np.empty(4)
-    for i in range(4):
-        s = b[i]
-        for k in range(i):
-            s -= lower[i, k] * y[k]
-        y[i] = s / lower[i, i]
-    x = np.empty(4)
-    for i in range(3, -1, -1):
-        s = y[i]
-        for k in range(i + 1, 4):
-            s -= lower[k, i] * x[k]
-        x[i] = s / lower[i, i]
-    return x
-
-
-@kernel
 def _fit_cubic(profile, x0, left_x, left_y, right_x, right_y, xs, outlier_factor, outlier_floor):
     """A profile's least-squares cubic at ``xs``: its columns (NaN ones left out) and the two
     corners, each weighing as three columns, in the centred and scaled abscissa t (for the
@@ -367,7 +343,7 @@ def _fit_cubic(profile, x0, left_x, left_y, right_x, right_y, xs, outlier_factor
     for _ in range(3):
         _add_row(normal, rhs, (left_x - c) / half, left_y, 1.0)
         _add_row(normal, rhs, (right_x - c) / half, right_y, 1.0)
-    coef = _solve_cholesky(normal, rhs)
+    coef = small.cholesky_solve(small.cholesky(normal), rhs)
     off = np.empty(n)
     for i in range(n):
         off[i] = abs(_cubic(coef, ts[i]) - ys[i])
@@ -378,7 +354,7 @@ def _fit_cubic(profile, x0, left_x, left_y, right_x, right_y, xs, outlier_factor
         for i in range(n):
             if far[i]:
                 _add_row(normal, rhs, ts[i], ys[i], -1.0)
-        coef = _solve_cholesky(normal, rhs)
+        coef = small.cholesky_solve(small.cholesky(normal), rhs)
     out = np.empty(xs.size)
     for k in range(xs.size):
         out[k] = _cubic(coef, (xs[k] - c) / half)

@@ -49,6 +49,7 @@ from enum import IntEnum
 import cv2
 import numpy as np
 
+from ..analysis import small
 from ..analysis.face import MouthPrior
 from ..analysis.kernels import kernel
 from ..analysis.kmeans import LIPS, KMeansParams, classify
@@ -1441,34 +1442,14 @@ def _cholesky_solve(normal, rhs, inverse):
     count, n = rhs.shape
     x = np.empty((count, n))
     inv = np.empty((count if inverse else 0, n, n))
-    low = np.zeros((n, n))
-    column = np.empty(n)
     for h in range(count):
-        for i in range(n):
-            for j in range(i + 1):
-                total = normal[h, i, j]
-                for m in range(j):
-                    total -= low[i, m] * low[j, m]
-                if i == j:
-                    low[i, i] = np.sqrt(max(total, 1e-300))
-                else:
-                    low[i, j] = total / low[j, j]
-        for c in range(-1, n if inverse else 0):  # the right-hand side, then each unit vector
-            for i in range(n):  # L y = b
-                total = rhs[h, i] if c < 0 else (1.0 if i == c else 0.0)
-                for m in range(i):
-                    total -= low[i, m] * column[m]
-                column[i] = total / low[i, i]
-            for i in range(n - 1, -1, -1):  # L^T x = y
-                total = column[i]
-                for m in range(i + 1, n):
-                    total -= low[m, i] * column[m]
-                column[i] = total / low[i, i]
-            for i in range(n):
-                if c < 0:
-                    x[h, i] = column[i]
-                else:
-                    inv[h, i, c] = column[i]
+        lower = small.cholesky(normal[h])
+        x[h] = small.cholesky_solve(lower, rhs[h])
+        if inverse:
+            for c in range(n):
+                unit = np.zeros(n)
+                unit[c] = 1.0
+                inv[h, :, c] = small.cholesky_solve(lower, unit)
     return x, inv
 
 
