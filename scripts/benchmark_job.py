@@ -69,6 +69,7 @@ from liptrack.loop.feedback import FeedbackLoop
 from liptrack.io.footage import open_footage
 from liptrack.analysis.tracker import Tracker, compile_loops
 from liptrack.io.trackfile import track_document, write_track
+from liptrack.app.session import one_thread_per_library
 t1 = time.perf_counter()
 compile_loops()
 t2 = time.perf_counter()
@@ -76,6 +77,7 @@ footage = open_footage(sys.argv[1])
 tracker = Tracker(fps=footage.fps)
 loop = FeedbackLoop(footage.width, footage.height)
 t3 = time.perf_counter()
+one_thread_per_library(opencv=footage.is_video).__enter__()  # the libraries' threads as a track sets them
 decode = chain = check = 0.0
 done = []
 frames = iter(footage)

@@ -195,9 +195,9 @@ class MeshCaster:
 
     Each ray is tested (Moller-Trumbore) against the few triangles whose bounding sphere
     it meets, among the faces within ``radius`` of the mouth (a tenth of the default
-    head). No bounding-volume tree: the mesh is posed anew for every cast, and building
-    one would take 80 ms. (trimesh has the same test, but importing it pulls in scipy,
-    1.2 s, longer than a whole bake of a short clip.)
+    head), whose vertices alone are posed. No bounding-volume tree: the mesh is posed anew
+    for every cast, and building one would take 80 ms. (trimesh has the same test, but
+    importing it pulls in scipy, 1.2 s, longer than a whole bake of a short clip.)
     """
 
     def __init__(self, rig: Rig, radius: float = 0.06):
@@ -211,24 +211,45 @@ class MeshCaster:
         corners = rig.points[self.triangles].astype(np.float64)
         spread = np.linalg.norm(corners - corners.mean(axis=1, keepdims=True), axis=2).max(axis=1)
         self.radius = 1.5 * spread + 1e-4
+        self._radius2 = self.radius**2
         material = np.full(len(rig.face_counts), -1)
         for i, m in enumerate(rig.materials):
             material[m.faces] = i
         self.names = [m.name for m in rig.materials]
         self.triangle_material = material[owner[near]]
+        # Only the vertices of these triangles are posed (a third of the head's): each key's
+        # entries among them, at their place in the subset.
+        self._used, local = np.unique(self.triangles, return_inverse=True)
+        self._local = local.reshape(self.triangles.shape)  # the triangles in the used vertices
+        self._rest = rig.points[self._used].astype(np.float64)
+        self._keys = {}
+        for name, idx, off in zip(rig.shape_names, rig.shape_indices, rig.shape_offsets, strict=True):
+            inside = np.isin(idx, self._used)
+            self._keys[name] = (np.searchsorted(self._used, idx[inside]), off[inside])
+
+    def _pose(self, weights: dict[str, float]) -> np.ndarray:
+        """The used vertices posed as Rig.pose poses them (the same sums, in the same order)."""
+        posed = self._rest.copy()
+        for name, w in weights.items():
+            if w and name in self._keys:
+                where, offsets = self._keys[name]
+                posed[where] += w * offsets
+        return posed
 
     def cast(self, weights, origins, directions):
-        posed = self.rig.pose({k: v for k, v in weights.items() if k in self.rig.shape_names})
+        posed = self._pose(weights)
         origins = np.asarray(origins, float)
         directions = np.asarray(directions, float)
         hits = np.full(origins.shape, np.nan)
         parts: list[str | None] = [None] * len(origins)
-        t = self.triangles
+        t = self._local
         centre = (posed[t[:, 0]] + posed[t[:, 1]] + posed[t[:, 2]]) / 3.0
         for r, (o, d) in enumerate(zip(origins, directions, strict=True)):
+            # The triangles whose bounding sphere the ray meets (by the squared distance from
+            # its line: the spheres' margin makes rounding immaterial).
             rel = centre - o
-            off = np.linalg.norm(rel - (rel @ d)[:, None] * d, axis=1)
-            cand = np.flatnonzero(off <= self.radius)
+            along = rel @ (d / np.linalg.norm(d))
+            cand = np.flatnonzero(np.einsum("ij,ij->i", rel, rel) - along * along <= self._radius2)
             depth = _ray_triangles(o, d, posed[t[cand]])
             if cand.size == 0 or not np.isfinite(depth).any():
                 continue
