@@ -78,6 +78,41 @@ def _cell(image, result, ref_frame) -> bytes:
     return cv2.imencode(".png", pic)[1].tobytes()
 
 
+#: What the loop did with a point that was bad (loop off), from its check's action and reason
+#: (PointCheck): the reason's words for each rule, in the order check() applies them.
+WHY = (
+    ("not checked", None),
+    ("occluded", "occluded"),
+    ("replaced", "replaced"),
+    ("re-segmented", "resegmented"),
+    ("not flagged: within the limit", "within"),
+    ("model off the face", "the model is off the face"),
+    ("point not checked for this speaker", "not corrected:"),
+    ("corner further from the face's", "further from the face's"),
+    ("re-run confirms the tracker", "confirms the tracker"),
+    ("no nearer the model", "no nearer the model"),
+    ("against the pixels", "against the pixels"),
+    ("no neighbouring frame", "no neighbouring frame"),
+    ("would jump", "would jump"),
+    ("further from the neighbours' point", "further from frame"),
+)
+
+
+def _why(check) -> str:
+    """The WHY category of one point's check (None: the frame was not checked)."""
+    if check is None:
+        return "not checked"
+    if check.action != "kept":
+        return next(label for label, words in WHY if words == check.action)
+    verdict, _, rest = check.reason.partition(";")
+    if "within" in verdict:
+        return "not flagged: within the limit"
+    for label, words in WHY[5:]:
+        if words in rest:
+            return label
+    return "other"
+
+
 def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict | None = None) -> dict:
     """One clip with one kind painted (or "clean"): bad points off and on in the painted
     frames (and in the same frames of the ``clean`` run's errors, loop off), what the loop
@@ -90,6 +125,7 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
     e_off, e_on = {}, {}
     worst: list = []  # a heap of (mean error on, frame, picture) of corrected frames
     counts = {"corrected": 0, "occluded": 0, "changed_points": 0, "worse_points": 0}
+    why: dict[str, int] = {}  # what the loop did with the points bad off (WHY)
 
     def finished(image, result):
         f = ref_frames.get(result.frame)
@@ -100,6 +136,11 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
             return
         counts["corrected"] += result.status == "corrected"
         counts["occluded"] += bool(result.occluded)
+        checks = {c.point: c for c in result.feedback or ()}
+        for i, name in enumerate(POINT_NAMES):
+            if result.frame in e_off and e_off[result.frame][i] > BAD:
+                label = _why(checks.get(name))
+                why[label] = why.get(label, 0) + 1
         changed = [c for c in result.feedback or () if c.action != "kept"]
         if not changed:
             return
@@ -138,6 +179,7 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
         "median_on": float(np.nanmedian(mean_on)) if np.isfinite(mean_on).any() else None,
         "lost": int((~np.isfinite(off)).all(axis=1).sum()),
         **counts,
+        "why": why,
         "notes": loop.describe().get("notes", []),
         "seconds": round(time.perf_counter() - t0, 2),
         "worst": [(score, frame, png) for score, frame, png in sorted(worst, reverse=True)],
@@ -210,6 +252,9 @@ def report(results: list[dict], kinds: list[str], out: Path, sheets: bool) -> st
         "",
         "![points beyond 10 %](feedback_real.png)",
         "",
+    ]
+    lines += _why_table(results, kinds)
+    lines += [
         "## Clean clips: the loop never worse",
         "",
         "| clip | median off | median on | change | > 10 % off | > 10 % on | frames corrected | "
@@ -280,6 +325,31 @@ def report(results: list[dict], kinds: list[str], out: Path, sheets: bool) -> st
     with atomic_path(out / "feedback_real.json") as tmp:
         Path(tmp).write_text(json.dumps(doc, indent=1))
     return "\n".join(lines) + "\n"
+
+
+def _why_table(results: list[dict], kinds: list[str]) -> list[str]:
+    """What the loop did with the points that were bad with it off, per kind, as shares."""
+    labels = [label for label, _ in WHY] + ["other"]
+    tallies = {k: {} for k in kinds}
+    for res in results:
+        for kind in kinds:
+            for label, n in res["kinds"][kind]["why"].items():
+                tallies[kind][label] = tallies[kind].get(label, 0) + n
+    shown = [lb for lb in labels if any(t.get(lb) for t in tallies.values())]
+    lines = [
+        "## Why the loop left the bad points",
+        "",
+        f"Each point beyond {BAD:.0f} % with the loop off, in the painted frames, by what the loop did "
+        "with it (its check's action, or the rule that kept it: PointCheck.reason), % of those points.",
+        "",
+        "| failure | bad points off | " + " | ".join(shown) + " |",
+        "|---|---|" + "---|" * len(shown),
+    ]
+    for kind, tally in tallies.items():
+        total = sum(tally.values())
+        shares = [f"{100.0 * tally.get(lb, 0) / total:.1f}" if total else "-" for lb in shown]
+        lines.append(f"| {kind} | {total} | " + " | ".join(shares) + " |")
+    return lines + [""]
 
 
 def main() -> int:
