@@ -78,39 +78,35 @@ def _cell(image, result, ref_frame) -> bytes:
     return cv2.imencode(".png", pic)[1].tobytes()
 
 
-#: What the loop did with a point that was bad (loop off), from its check's action and reason
-#: (PointCheck): the reason's words for each rule, in the order check() applies them.
-WHY = (
-    ("not checked", None),
-    ("occluded", "occluded"),
-    ("replaced", "replaced"),
-    ("re-segmented", "resegmented"),
-    ("not flagged: within the limit", "within"),
-    ("model off the face", "the model is off the face"),
-    ("point not checked for this speaker", "not corrected:"),
-    ("corner further from the face's", "further from the face's"),
-    ("re-run confirms the tracker", "confirms the tracker"),
+#: What the loop did with a point that was bad (loop off): its check's action when it moved
+#: the point, else the rule that kept it, by the words of PointCheck.reason, in the order
+#: check() applies the rules.
+MOVED = {"occluded": "occluded", "replaced": "replaced", "resegmented": "re-segmented"}
+KEPT_BY = (
+    ("the model is off the face", "model off the face"),
+    ("not corrected:", "point not checked for this speaker"),
+    ("further from the face's", "corner further from the face's"),
+    ("confirms the tracker", "re-run confirms the tracker"),
     ("no nearer the model", "no nearer the model"),
     ("against the pixels", "against the pixels"),
     ("no neighbouring frame", "no neighbouring frame"),
     ("would jump", "would jump"),
-    ("further from the neighbours' point", "further from frame"),
+    ("further from frame", "further from the neighbours' point"),
 )
+NOT_FLAGGED, NOT_CHECKED = "not flagged: within the limit", "not checked"
+WHY = [NOT_CHECKED, *MOVED.values(), NOT_FLAGGED, *(label for _, label in KEPT_BY), "other"]
 
 
 def _why(check) -> str:
     """The WHY category of one point's check (None: the frame was not checked)."""
     if check is None:
-        return "not checked"
+        return NOT_CHECKED
     if check.action != "kept":
-        return next(label for label, words in WHY if words == check.action)
+        return MOVED.get(check.action, "other")
     verdict, _, rest = check.reason.partition(";")
     if "within" in verdict:
-        return "not flagged: within the limit"
-    for label, words in WHY[5:]:
-        if words in rest:
-            return label
-    return "other"
+        return NOT_FLAGGED
+    return next((label for words, label in KEPT_BY if words in rest), "other")
 
 
 def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict | None = None) -> dict:
@@ -136,11 +132,12 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
             return
         counts["corrected"] += result.status == "corrected"
         counts["occluded"] += bool(result.occluded)
-        checks = {c.point: c for c in result.feedback or ()}
-        for i, name in enumerate(POINT_NAMES):
-            if result.frame in e_off and e_off[result.frame][i] > BAD:
-                label = _why(checks.get(name))
-                why[label] = why.get(label, 0) + 1
+        if result.frame in e_off:
+            checks = {c.point: c for c in result.feedback or ()}
+            for name, error in zip(POINT_NAMES, e_off[result.frame], strict=True):
+                if error > BAD:
+                    label = _why(checks.get(name))
+                    why[label] = why.get(label, 0) + 1
         changed = [c for c in result.feedback or () if c.action != "kept"]
         if not changed:
             return
@@ -329,13 +326,12 @@ def report(results: list[dict], kinds: list[str], out: Path, sheets: bool) -> st
 
 def _why_table(results: list[dict], kinds: list[str]) -> list[str]:
     """What the loop did with the points that were bad with it off, per kind, as shares."""
-    labels = [label for label, _ in WHY] + ["other"]
     tallies = {k: {} for k in kinds}
     for res in results:
         for kind in kinds:
             for label, n in res["kinds"][kind]["why"].items():
                 tallies[kind][label] = tallies[kind].get(label, 0) + n
-    shown = [lb for lb in labels if any(t.get(lb) for t in tallies.values())]
+    shown = [lb for lb in WHY if any(t.get(lb) for t in tallies.values())]
     lines = [
         "## Why the loop left the bad points",
         "",

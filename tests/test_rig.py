@@ -79,6 +79,16 @@ def test_loader_poses_like_usdskel(rig):
         np.testing.assert_allclose(np.array(points), posed, atol=1e-6)
 
 
+def test_a_part_of_the_rig_poses_as_the_whole_does_on_its_vertices(rig):
+    """The ray caster poses only the vertices near the mouth: the part's pose is the whole
+    pose's rows, to the last bit."""
+    vertices = np.unique(np.flatnonzero(rig.points[:, 2] > np.median(rig.points[:, 2])))
+    part = rig.vertices_only(vertices)
+    weights = {name: 0.1 * (k % 7) - 0.2 for k, name in enumerate(rig.shape_names)}
+    np.testing.assert_array_equal(part.pose(weights), rig.pose(weights)[vertices])
+    assert part.face_counts.size == 0 and not part.feature_points
+
+
 def test_head_geometry(rig):
     assert 5000 <= len(rig.points) <= 20000
     fp = rig.feature

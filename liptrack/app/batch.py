@@ -466,9 +466,8 @@ def _on_pool(jobs, n_jobs, results, bars) -> bool:
 
     context = multiprocessing.get_context("spawn")  # no inherited threads or locks
     queue, stop = context.Queue(), context.Event()
-    workers = min(n_jobs, len(jobs))
     with cf.ProcessPoolExecutor(
-        max_workers=workers,
+        max_workers=min(n_jobs, len(jobs)),
         mp_context=context,
         initializer=_init_pool_worker,
         initargs=(queue, stop),

@@ -177,19 +177,17 @@ def one_thread_per_library(opencv: bool = True):
     do share.)"""
     import cv2
 
-    threads = cv2.getNumThreads()
-    if opencv:
-        cv2.setNumThreads(1)
-    try:
+    with contextlib.ExitStack() as limits:
         try:
             from threadpoolctl import threadpool_limits
         except ImportError:  # not installed (Blender's extension does not bundle it)
-            yield
-            return
-        with threadpool_limits(limits=1, user_api="blas"):
-            yield
-    finally:
-        cv2.setNumThreads(threads)
+            pass
+        else:
+            limits.enter_context(threadpool_limits(limits=1, user_api="blas"))
+        if opencv:
+            limits.callback(cv2.setNumThreads, cv2.getNumThreads())
+            cv2.setNumThreads(1)
+        yield
 
 
 def track_footage(

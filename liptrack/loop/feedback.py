@@ -684,9 +684,7 @@ class LipFeedback:
         protrusion = min(max((1.0 - width / self.calibration.mw0) / 0.15, 0.0), 1.0)
         trust_outer = 0.5 + 0.5 * min(1.0, openness / p.wide_open)
         trust_inner = 0.5 + 0.5 * max(1.0 - min(1.0, openness / p.wide_open), protrusion)
-        upper, lower = u[U.INNER_UPPER] - u[U.OUTER_UPPER], u[U.OUTER_LOWER] - u[U.INNER_LOWER]
-        pressed = p.pressed_thickness * self.neutral_thickness
-        if upper < pressed[0] or lower < pressed[1]:
+        if (_thickness(u0) < p.pressed_thickness * self.neutral_thickness).any():
             trust_inner = 0.5
         return {"outer": trust_outer, "inner": trust_inner}
 
@@ -1442,14 +1440,15 @@ def _cholesky_solve(normal, rhs, inverse):
     count, n = rhs.shape
     x = np.empty((count, n))
     inv = np.empty((count if inverse else 0, n, n))
+    unit = np.zeros(n)
     for h in range(count):
         lower = small.cholesky(normal[h])
         x[h] = small.cholesky_solve(lower, rhs[h])
         if inverse:
-            for c in range(n):
-                unit = np.zeros(n)
+            for c in range(n):  # column c of the inverse solves for the unit vector e_c
                 unit[c] = 1.0
                 inv[h, :, c] = small.cholesky_solve(lower, unit)
+                unit[c] = 0.0
     return x, inv
 
 

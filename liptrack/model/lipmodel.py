@@ -201,7 +201,6 @@ class MeshCaster:
     """
 
     def __init__(self, rig: Rig, radius: float = 0.06):
-        self.rig = rig
         triangles = rig.triangles()
         owner = np.repeat(np.arange(len(rig.face_counts)), np.maximum(rig.face_counts - 2, 0))
         centre = rig.feature("2.2") if "2.2" in rig.feature_points else rig.points.mean(axis=0)
@@ -217,27 +216,13 @@ class MeshCaster:
             material[m.faces] = i
         self.names = [m.name for m in rig.materials]
         self.triangle_material = material[owner[near]]
-        # Only the vertices of these triangles are posed (a third of the head's): each key's
-        # entries among them, at their place in the subset.
-        self._used, local = np.unique(self.triangles, return_inverse=True)
-        self._local = local.reshape(self.triangles.shape)  # the triangles in the used vertices
-        self._rest = rig.points[self._used].astype(np.float64)
-        self._keys = {}
-        for name, idx, off in zip(rig.shape_names, rig.shape_indices, rig.shape_offsets, strict=True):
-            inside = np.isin(idx, self._used)
-            self._keys[name] = (np.searchsorted(self._used, idx[inside]), off[inside])
-
-    def _pose(self, weights: dict[str, float]) -> np.ndarray:
-        """The used vertices posed as Rig.pose poses them (the same sums, in the same order)."""
-        posed = self._rest.copy()
-        for name, w in weights.items():
-            if w and name in self._keys:
-                where, offsets = self._keys[name]
-                posed[where] += w * offsets
-        return posed
+        # Only the vertices of these triangles are posed (a third of the head's).
+        used, local = np.unique(self.triangles, return_inverse=True)
+        self._part = rig.vertices_only(used)
+        self._local = local.reshape(self.triangles.shape)  # the triangles in the part's vertices
 
     def cast(self, weights, origins, directions):
-        posed = self._pose(weights)
+        posed = self._part.pose({k: v for k, v in weights.items() if k in self._part.shape_names})
         origins = np.asarray(origins, float)
         directions = np.asarray(directions, float)
         hits = np.full(origins.shape, np.nan)

@@ -113,6 +113,26 @@ class Rig:
                 posed[self.shape_indices[k]] += w * self.shape_offsets[k]
         return posed
 
+    def vertices_only(self, vertices: np.ndarray) -> Rig:
+        """The rig restricted to ``vertices`` (sorted, unique indices): their points and
+        colours, each key's entries among them renumbered; no faces, materials or feature
+        points (a part of the head to pose: its pose equals the whole pose's rows)."""
+        keys = []
+        for idx, off in zip(self.shape_indices, self.shape_offsets, strict=True):
+            inside = np.isin(idx, vertices)
+            keys.append((np.searchsorted(vertices, idx[inside]).astype(idx.dtype), off[inside]))
+        return Rig(
+            points=self.points[vertices],
+            face_counts=np.zeros(0, self.face_counts.dtype),
+            face_indices=np.zeros(0, self.face_indices.dtype),
+            shape_names=list(self.shape_names),
+            shape_indices=[idx for idx, _ in keys],
+            shape_offsets=[off for _, off in keys],
+            feature_points={},
+            colours=None if self.colours is None else self.colours[vertices],
+            name=f"{self.name} (part)",
+        )
+
     def triangles(self) -> np.ndarray:
         """(T, 3) triangle fan of every face, in face order."""
         counts = self.face_counts.astype(np.int64)
