@@ -328,6 +328,28 @@ def test_a_lip_coloured_patch_below_the_mouth_is_lost_not_tracked(carphone):
     assert result.reason.startswith(("mouth ", "lip region", "no lip region")), result.reason
 
 
+def test_lips_of_the_skin_s_hue_are_found_by_the_line_between_them(carphone):
+    """The carphone mouth recoloured to the cheek's chroma, its luminance kept (lips as red as
+    a beard's skin, pale lips in warm light): the lip class finds nothing, but the dark line
+    where the lips meet confirms the mouth where the face's landmarks put it, and the snakes
+    find it there (the mouth painted over flat, in the test above, is lost)."""
+    image = next(iter(open_footage(carphone))).image.copy()
+    found = Tracker().track(image)
+    assert found.tracked, found.reason
+    x0, y0, x1, y1 = (int(v) for v in found.bbox)
+    ycc = cv2.cvtColor(image, cv2.COLOR_BGR2YCrCb)
+    cheek = ycc[y0:y1, x0 - 10 : x0 - 4].reshape(-1, 3).mean(axis=0)
+    mouth = np.zeros(image.shape[:2], np.uint8)
+    centre, axes = (int((x0 + x1) / 2), int((y0 + y1) / 2)), (int((x1 - x0) / 2) + 4, int((y1 - y0) / 2) + 4)
+    cv2.ellipse(mouth, centre, axes, 0, 0, 360, 1, -1)
+    ycc[mouth > 0, 1:] = cheek[1:]
+    result = Tracker().track(cv2.cvtColor(ycc, cv2.COLOR_YCrCb2BGR))
+    assert result.tracked, result.reason
+    width = float(np.hypot(*np.subtract(found.points["corner_right"], found.points["corner_left"])))
+    off = {n: 100.0 * np.hypot(*np.subtract(result.points[n], found.points[n])) / width for n in POINT_NAMES}
+    assert np.mean(list(off.values())) < 12.0 and max(off.values()) < 20.0, off
+
+
 def test_the_face_is_detected_again_every_so_many_frames(carphone):
     """The detector runs on the first frame and then every ``redetect_every`` frames (its cost
     amortised), and the landmarks follow the head in between."""

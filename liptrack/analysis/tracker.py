@@ -32,7 +32,7 @@ import numpy as np
 from ..errors import AnalysisError
 from ..names import POINT_NAMES, TRACKED
 from . import face as face_framing
-from .corners import CornerParams, line_ends, refine_corners, side_skin
+from .corners import CornerParams, dark_line, line_ends, refine_corners, side_skin
 from .kernels import compile_kernels, kernel
 from .kmeans import FACE, LIPS, KMeansParams, classify, face_centres, lip_like
 from .lipbox import LipRegion, MFilterParams, extend_corners, follow_mouth, locate_mouth, m_filter
@@ -777,7 +777,9 @@ class Tracker:
         m = None
         if from_prior:
             work.template = _template_contour(prior, work.to_work, p.snake.points_per_lip)
-            region = _template_region(work.template, lip, p.prior.template_min_lips)
+            region = _template_region(
+                work.template, lip, p.prior.template_min_lips, work.luminance, work.classes == FACE
+            )
         elif not locating:
             lx, ly = work.to_work(links[:, 0], links[:, 1])
             region = follow_mouth(lip, np.stack([lx, ly], axis=1), work.link_box)
@@ -962,19 +964,45 @@ def _template_contour(prior: face_framing.MouthPrior, to_work, n: int) -> Contou
     return Contour(np.asarray(ux, float), np.asarray(uy, float), np.asarray(ly, float))
 
 
-def _template_region(template: Contour, lip: np.ndarray, min_lips: float) -> LipRegion | None:
+def _template_region(
+    template: Contour, lip: np.ndarray, min_lips: float, luminance: np.ndarray, skin: np.ndarray
+) -> LipRegion | None:
     """The template's box, and as the mouth's mask the lip pixels inside its outline; None when
-    the outline holds too few of them (a share ``min_lips`` of its pixels)."""
+    the mouth does not show there.
+
+    It shows as lip pixels, a share ``min_lips`` of the outline's. Lips the hue does not tell
+    from the skin (a beard's skin as red as the lips, pale lips in warm light) still show as
+    the dark line where they meet (corners.dark_line, thresholded against the ``skin`` pixels'
+    luminance): running through the outline's middle across half its width or more, and wider
+    than tall, it confirms the mouth, and the whole outline is the mask the snakes start from.
+    A mouth painted over or hidden by plain skin shows neither."""
     h, w = lip.shape
     outline = np.zeros((h, w), np.uint8)
     cv2.fillPoly(outline, [np.round(template.polygon() * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
     inside = outline.view(bool)
-    mask = lip & inside
-    if not inside.any() or mask.sum() < max(12, min_lips * inside.sum()):
+    if not inside.any():
         return None
     ys, xs = np.nonzero(inside)
     box = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
+    mask = lip & inside
+    if mask.sum() < max(12, min_lips * inside.sum()):
+        if not _line_between_lips(luminance, skin, box, inside):
+            return None
+        mask = inside
     return LipRegion(box=box, mask=mask, peak=None)
+
+
+def _line_between_lips(luminance: np.ndarray, skin: np.ndarray, box, inside: np.ndarray) -> bool:
+    """Whether the dark line where the lips meet (or the opening between them) runs through
+    the outline ``inside`` (its ``box``) across at least half its width, wider than tall."""
+    line = dark_line(luminance, box, float(np.mean(side_skin(luminance, skin, box))))
+    if line is None:
+        return False
+    ys, xs = np.nonzero(line & inside)
+    if xs.size == 0:
+        return False
+    width, height = xs.max() - xs.min() + 1, ys.max() - ys.min() + 1
+    return bool(width >= 0.5 * (box[2] - box[0] + 1) and width > height)
 
 
 def _between_corners(template: Contour, left, right) -> Contour:
