@@ -108,8 +108,10 @@ class PriorParams:
     #: The face's own pixels about its mouth (cheeks beside the corners, the chin), short of
     #: the background beside a face: the k-means classes' sample.
     face_zone: tuple[float, float, float] = (0.15, 1.0, 0.7)
-    #: Lips started from the template must show: this share of its outline in the lip class.
+    #: Lips started from the template must show: this share of its outline in the lip class,
+    #: or else the dark line where they meet across this share of its width (_line_between_lips).
     template_min_lips: float = 0.05
+    template_min_line: float = 0.5
     #: Where the landmarks put the mouth and what agrees with them (measured: face.MouthGeometry).
     geometry: face_framing.MouthGeometry = face_framing.MOUTH_GEOMETRY
 
@@ -777,9 +779,7 @@ class Tracker:
         m = None
         if from_prior:
             work.template = _template_contour(prior, work.to_work, p.snake.points_per_lip)
-            region = _template_region(
-                work.template, lip, p.prior.template_min_lips, work.luminance, work.classes == FACE
-            )
+            region = _template_region(work.template, lip, p.prior, work.luminance, work.classes == FACE)
         elif not locating:
             lx, ly = work.to_work(links[:, 0], links[:, 1])
             region = follow_mouth(lip, np.stack([lx, ly], axis=1), work.link_box)
@@ -965,17 +965,17 @@ def _template_contour(prior: face_framing.MouthPrior, to_work, n: int) -> Contou
 
 
 def _template_region(
-    template: Contour, lip: np.ndarray, min_lips: float, luminance: np.ndarray, skin: np.ndarray
+    template: Contour, lip: np.ndarray, p: PriorParams, luminance: np.ndarray, skin: np.ndarray
 ) -> LipRegion | None:
     """The template's box, and as the mouth's mask the lip pixels inside its outline; None when
     the mouth does not show there.
 
-    It shows as lip pixels, a share ``min_lips`` of the outline's. Lips the hue does not tell
+    It shows as lip pixels, a share ``p.template_min_lips`` of the outline's. Lips the hue does not tell
     from the skin (a beard's skin as red as the lips, pale lips in warm light) still show as
     the dark line where they meet (corners.dark_line, thresholded against the ``skin`` pixels'
-    luminance): running through the outline's middle across half its width or more, and wider
-    than tall, it confirms the mouth, and the whole outline is the mask the snakes start from.
-    A mouth painted over or hidden by plain skin shows neither."""
+    luminance): running through the outline's middle across ``p.template_min_line`` of its width
+    or more, and wider than tall, it confirms the mouth, and the whole outline is the mask the
+    snakes start from. A mouth painted over or hidden by plain skin shows neither."""
     h, w = lip.shape
     outline = np.zeros((h, w), np.uint8)
     cv2.fillPoly(outline, [np.round(template.polygon() * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
@@ -985,16 +985,18 @@ def _template_region(
     ys, xs = np.nonzero(inside)
     box = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
     mask = lip & inside
-    if mask.sum() < max(12, min_lips * inside.sum()):
-        if not _line_between_lips(luminance, skin, box, inside):
+    if mask.sum() < max(12, p.template_min_lips * inside.sum()):
+        if not _line_between_lips(luminance, skin, box, inside, p.template_min_line):
             return None
         mask = inside
     return LipRegion(box=box, mask=mask, peak=None)
 
 
-def _line_between_lips(luminance: np.ndarray, skin: np.ndarray, box, inside: np.ndarray) -> bool:
+def _line_between_lips(
+    luminance: np.ndarray, skin: np.ndarray, box, inside: np.ndarray, share: float
+) -> bool:
     """Whether the dark line where the lips meet (or the opening between them) runs through
-    the outline ``inside`` (its ``box``) across at least half its width, wider than tall."""
+    the outline ``inside`` (its ``box``) across at least ``share`` of its width, wider than tall."""
     line = dark_line(luminance, box, float(np.mean(side_skin(luminance, skin, box))))
     if line is None:
         return False
@@ -1002,7 +1004,7 @@ def _line_between_lips(luminance: np.ndarray, skin: np.ndarray, box, inside: np.
     if xs.size == 0:
         return False
     width, height = xs.max() - xs.min() + 1, ys.max() - ys.min() + 1
-    return bool(width >= 0.5 * (box[2] - box[0] + 1) and width > height)
+    return bool(width >= share * (box[2] - box[0] + 1) and width > height)
 
 
 def _between_corners(template: Contour, left, right) -> Contour:
