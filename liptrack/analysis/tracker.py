@@ -779,7 +779,7 @@ class Tracker:
         m = None
         if from_prior:
             work.template = _template_contour(prior, work.to_work, p.snake.points_per_lip)
-            region = _template_region(work.template, lip, p.prior, work.luminance, work.classes == FACE)
+            region = _template_region(work.template, lip, p.prior, work.luminance, work.classes)
         elif not locating:
             lx, ly = work.to_work(links[:, 0], links[:, 1])
             region = follow_mouth(lip, np.stack([lx, ly], axis=1), work.link_box)
@@ -965,17 +965,18 @@ def _template_contour(prior: face_framing.MouthPrior, to_work, n: int) -> Contou
 
 
 def _template_region(
-    template: Contour, lip: np.ndarray, p: PriorParams, luminance: np.ndarray, skin: np.ndarray
+    template: Contour, lip: np.ndarray, p: PriorParams, luminance: np.ndarray, classes: np.ndarray
 ) -> LipRegion | None:
     """The template's box, and as the mouth's mask the lip pixels inside its outline; None when
     the mouth does not show there.
 
-    It shows as lip pixels, a share ``p.template_min_lips`` of the outline's. Lips the hue does not tell
-    from the skin (a beard's skin as red as the lips, pale lips in warm light) still show as
-    the dark line where they meet (corners.dark_line, thresholded against the ``skin`` pixels'
-    luminance): running through the outline's middle across ``p.template_min_line`` of its width
-    or more, and wider than tall, it confirms the mouth, and the whole outline is the mask the
-    snakes start from. A mouth painted over or hidden by plain skin shows neither."""
+    It shows as lip pixels, a share ``p.template_min_lips`` of the outline's. Lips the hue does
+    not tell from the skin (a beard's skin as red as the lips, pale lips in warm light) still
+    show as the dark line where they meet (corners.dark_line, thresholded against the luminance
+    of the face class in ``classes``): running through the outline's middle across
+    ``p.template_min_line`` of its width or more, and wider than tall, it confirms the mouth,
+    and the whole outline is the mask the snakes start from. A mouth painted over or hidden by
+    plain skin shows neither."""
     h, w = lip.shape
     outline = np.zeros((h, w), np.uint8)
     cv2.fillPoly(outline, [np.round(template.polygon() * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
@@ -986,7 +987,7 @@ def _template_region(
     box = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
     mask = lip & inside
     if mask.sum() < max(12, p.template_min_lips * inside.sum()):
-        if not _line_between_lips(luminance, skin, box, inside, p.template_min_line):
+        if not _line_between_lips(luminance, classes == FACE, box, inside, p.template_min_line):
             return None
         mask = inside
     return LipRegion(box=box, mask=mask, peak=None)
