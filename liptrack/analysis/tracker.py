@@ -86,8 +86,9 @@ class PriorParams:
     #: A first sight further than this from where the landmarks put the six points (spreads,
     #: MouthPrior.deviation) is also started from the template; the nearer mouth is kept.
     accept_deviation: float = 1.5
-    #: A tracked mouth further than this is looked for afresh (speech moves it about one).
-    track_deviation: float = 3.5
+    #: A tracked mouth further than this is looked for afresh (real mouths: beyond it in 2-5 %
+    #: of frames; see TUNING.md).
+    track_deviation: float = 2.0
     #: The mouth may end this far beyond a detected corner (detected corners' distances).
     corner_slack: float = 0.3
     #: A found corner this close to the detected one is the chain's alone; further, the two
