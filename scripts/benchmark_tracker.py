@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from liptrack.analysis.tracker import STAGES, Tracker, TrackerParams  # noqa: E402
+from liptrack.analysis.tracker import STAGES, Tracker, TrackerParams, compile_loops  # noqa: E402
 from liptrack.bench.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
 from liptrack.io.footage import open_footage, sample_clip  # noqa: E402
 from liptrack.names import POINT_NAMES, TRACKED  # noqa: E402
@@ -207,6 +207,9 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
     cv2.setNumThreads(1)
+    # The chain's loops compiled, as a track of three frames or more runs them (the same
+    # numbers); interpreted, GRID reads 20-25 ms a frame instead of about 2.
+    compile_loops()
     dev, out = Path(args.dev), Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     lines = [
