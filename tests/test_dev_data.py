@@ -89,3 +89,34 @@ def test_the_feedback_loop_never_makes_a_dev_clip_worse(dev_data, clip):
         return float(np.nanmedian(compare_tracks(doc, reference)["errors"]))
 
     assert median() <= median(feedback=None) + 0.2
+
+
+@pytest.mark.parametrize("clip", ("clips/styletalk_sad_emotion_clip1.mp4", "clips/pcavs_00473.mp4"))
+def test_a_track_drifting_from_the_face_s_landmarks_is_looked_for_afresh(dev_data, clip):
+    """Pale lips on ruddy, folded skin: the lip map runs into a fold of the chin and a followed
+    mouth slides down along it. A tracked mouth further from where the landmarks put it than
+    nearly any real mouth (PriorParams.track_deviation) is looked for afresh; without that
+    check (an unreachable limit) the track's frames beyond 15 % of the mouth width are more
+    (measured, the chain alone: styletalk 103 against 126 of 210, median 14.8 against 18.0 %;
+    pcavs_00473 35 against 64 of 158, median 10.1 against 11.7 %)."""
+    from dataclasses import replace
+
+    from liptrack.analysis.tracker import TrackerParams
+
+    video = dev_data / clip
+    reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+
+    def errors(params):
+        footage = open_footage(video)
+        tracker = Tracker(params, fps=footage.fps)
+        frames = [tracker.track(f.image, f.index, f.time).to_json() for f in footage]
+        return np.nanmean(compare_tracks({"frames": frames}, reference)["errors"], axis=1)
+
+    checked = errors(TrackerParams())
+    unchecked = errors(TrackerParams(prior=replace(TrackerParams().prior, track_deviation=np.inf)))
+    assert np.isfinite(checked).all()  # nothing lost
+    assert np.mean(checked > 15.0) < np.mean(unchecked > 15.0), (
+        np.mean(checked > 15),
+        np.mean(unchecked > 15),
+    )
+    assert np.median(checked) < np.median(unchecked)
