@@ -196,14 +196,14 @@ def worst_clip_sheet(clip: Path, ref: Path, item: dict) -> list[tuple[str, np.nd
     return cells
 
 
-def plot_distributions(path: Path, photos: list[float], clips: list[float]) -> None:
+def plot_distributions(path: Path, photos: list[float], clips: list[float], frames: list[float]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 3.4), dpi=100)
-    for name, values in (("photos", photos), ("clips (median per clip)", clips)):
+    for name, values in (("photos", photos), ("clips (median per clip)", clips), ("clip frames", frames)):
         v = np.sort(np.array([60.0 if (e is None or not np.isfinite(e)) else min(e, 60.0) for e in values]))
         if v.size:
             ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", label=f"{name}, {v.size}")
@@ -220,7 +220,7 @@ def plot_distributions(path: Path, photos: list[float], clips: list[float]) -> N
 
 def _compare_lines(old: dict, new: dict) -> list[str]:
     lines = ["", "## Before / after", "", "| measure | before | after |", "|---|---|---|"]
-    for kind in ("photos", "clips"):
+    for kind in ("photos", "clips", "clip frames"):
         a, b = old.get("distribution", {}).get(kind), new["distribution"].get(kind)
         if not a or not b:
             continue
@@ -302,8 +302,12 @@ def main() -> int:
     dist = {}
     if photos:
         dist["photos"] = distribution(photo_errors)
+    # Every frame with a face in the reference, one item each (a lost frame is gross): a change
+    # that mends a clip's bad stretch shows here before it moves a clip's median.
+    frame_errors = [e for c in clip_items.values() for e in c["per_frame"].values()]
     if clip_items:
         dist["clips"] = distribution(clip_errors)
+        dist["clip frames"] = distribution(frame_errors)
     lost_frames = sum(c["lost"] for c in clip_items.values())
     summary = {
         "feedback": feedback,
@@ -322,7 +326,8 @@ def main() -> int:
         f"every dev clip ({len(clip_items)}: `liptrack track CLIP`, feedback loop "
         f"{'on' if feedback else 'off'}) against its annotation or the reference landmarker's track. "
         "An item's error: the mean distance of the six control points, in % of the reference's mouth "
-        "width (a photo's; a clip's median over the frames the tracker has points in). "
+        "width (a photo's; a clip's median over the frames the tracker has points in; `clip frames`: "
+        "every frame of every clip with a face in the reference, a lost one gross). "
         f"Gross: beyond {GROSS:.0f} %. {seconds:.0f} s with {args.jobs} workers.",
         "",
         "| items | count | median | 90th percentile | under 5 % | under 10 % | gross |",
@@ -399,7 +404,7 @@ def main() -> int:
                 rows.append(worst_clip_sheet(clip, ref, item))
             cv2.imwrite(str(out / "corpus_worst_clips.png"), contact_sheet(rows, cell_height=200))
             lines += ["", f"![the worst frames of the {WORST_CLIPS} worst clips](corpus_worst_clips.png)"]
-        plot_distributions(out / "corpus_distribution.png", photo_errors, clip_errors)
+        plot_distributions(out / "corpus_distribution.png", photo_errors, clip_errors, frame_errors)
         lines += ["", "![distributions](corpus_distribution.png)"]
     report = "\n".join(lines) + "\n"
     (out / "corpus.md").write_text(report)
