@@ -120,3 +120,27 @@ def test_a_track_drifting_from_the_face_s_landmarks_is_looked_for_afresh(dev_dat
         np.mean(unchecked > 15),
     )
     assert np.median(checked) < np.median(unchecked)
+
+
+@pytest.mark.parametrize("photo", ("helen_trainset_2229778733_3.jpg", "helen_trainset_2083979194_1.jpg"))
+def test_a_zoomed_look_that_strays_from_the_face_is_not_taken(dev_data, photo):
+    """A first sight is analysed again zoomed on the box just found; on these two photos the
+    zoomed look runs off the mouth (up toward the nose on a wide smile, along a tilted line on
+    dark lips) further from where the landmarks put it than a tracked mouth may be, and the
+    first look is kept (measured: 33.1 -> 15.0 % and 15.9 -> 8.3 %)."""
+    from dataclasses import replace
+
+    from liptrack.analysis.tracker import TrackerParams
+
+    path = dev_data / "photos" / photo
+    image = cv2.imread(str(path))
+    truth = points_from_ibug68(read_pts(path.with_suffix(".pts")))
+
+    def error(params):
+        result = Tracker(params).track(image)
+        assert result.tracked
+        return np.mean(list(point_errors(result.points, truth).values()))
+
+    # An unreachable limit takes every zoomed look (a still has no tracked frame to check).
+    unchecked = error(TrackerParams(prior=replace(TrackerParams().prior, track_deviation=np.inf)))
+    assert error(TrackerParams()) < min(20.0, 0.7 * unchecked)

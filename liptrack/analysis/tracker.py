@@ -467,11 +467,23 @@ class Tracker:
                 if not result.tracked:
                     result = first
                     self._mouth.box = first.bbox
+                elif self._strayed(result, first):
+                    # The zoomed look ran off the mouth (up toward the nose, down a fold of
+                    # the chin): the frame keeps the first look. The next frame starts from
+                    # the zoomed one, and its check against the face looks afresh if it is off.
+                    result = first
         except (cv2.error, AnalysisError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
             self._lose()
         return result
+
+    def _strayed(self, zoomed: FrameResult, first: FrameResult) -> bool:
+        """Whether the zoomed look at a first sight lies further from where the face's landmarks
+        put the mouth than a tracked mouth may (PriorParams.track_deviation), and further
+        than the first look."""
+        far = self._prior.deviation(zoomed.points)
+        return far > self.params.prior.track_deviation and far > self._prior.deviation(first.points)
 
     @staticmethod
     def _check_frame(bgr) -> str | None:
