@@ -144,3 +144,25 @@ def test_a_zoomed_look_that_strays_from_the_face_is_not_taken(dev_data, photo):
     # An unreachable limit takes every zoomed look (a still has no tracked frame to check).
     unchecked = error(TrackerParams(prior=replace(TrackerParams().prior, track_deviation=np.inf)))
     assert error(TrackerParams()) < min(20.0, 0.7 * unchecked)
+
+
+def test_a_first_sight_turned_from_the_face_s_line_is_weighed_against_the_template(dev_data):
+    """On this photo (a moustache, a beard) the lip map's mouth turns 10 degrees from the
+    face's line (annotated mouths stay within 8.7) though it lies near where the landmarks put
+    it; the lips started from the template too follow the face's line and are kept (measured:
+    21.5 -> 11.8 %)."""
+    from dataclasses import replace
+
+    from liptrack.analysis.tracker import TrackerParams
+
+    path = dev_data / "photos" / "helen_trainset_2279324750_1.jpg"
+    image = cv2.imread(str(path))
+    truth = points_from_ibug68(read_pts(path.with_suffix(".pts")))
+
+    def error(params):
+        result = Tracker(params).track(image)
+        assert result.tracked
+        return np.mean(list(point_errors(result.points, truth).values()))
+
+    unchecked = error(TrackerParams(prior=replace(TrackerParams().prior, max_turn=np.inf)))
+    assert error(TrackerParams()) < min(15.0, 0.7 * unchecked)

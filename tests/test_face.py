@@ -206,3 +206,22 @@ def test_the_detector_ships_inside_the_package_with_its_licence():
     assert digest in (folder / "README.md").read_text()
     licence = (folder / "LICENSE-YuNet").read_text()
     assert "MIT License" in licence and "Shiqi Yu" in licence and "Permission is hereby granted" in licence
+
+
+def test_a_mouth_s_turn_is_measured_from_the_face_s_line():
+    # A face rolled 20 degrees: eyes and detected corners on lines turned by it.
+    roll = np.radians(20.0)
+    along, down = np.array([np.cos(roll), np.sin(roll)]), np.array([-np.sin(roll), np.cos(roll)])
+    centre = np.array([200.0, 200.0])
+    landmarks = [centre + 60 * u - 80 * down for u in (-along, along)]
+    landmarks += [centre - 20 * down, centre - 40 * along, centre + 40 * along]
+    prior = MouthPrior.from_landmarks(np.array(landmarks))
+
+    def corners(degrees):
+        a = np.radians(degrees)
+        d = 45 * np.array([np.cos(a), np.sin(a)])
+        return {"corner_left": tuple(centre - d), "corner_right": tuple(centre + d)}
+
+    assert prior.turn(corners(20.0)) == pytest.approx(0.0, abs=1e-9)
+    assert prior.turn(corners(35.0)) == pytest.approx(15.0)
+    assert prior.turn(corners(5.0)) == pytest.approx(15.0)  # either way

@@ -364,6 +364,13 @@ class MouthPrior:
             total += math.hypot(u - tu, v - tv)
         return total / (len(self.geometry.template_points) * self.geometry.template_spread)
 
+    def turn(self, points: dict) -> float:
+        """How far (degrees, either way) the line through the control points' corners turns
+        from the mouth's line (the eyes' roll and the detected corners' line)."""
+        (lx, ly), (rx, ry) = points["corner_left"], points["corner_right"]
+        turn = math.degrees(math.atan2(ry - ly, rx - lx) - self.tilt)
+        return abs((turn + 180.0) % 360.0 - 180.0)
+
     def template(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The template's outer curves at n abscissae from the left detected corner to the right
         one (mouth coordinates u, upper v, lower v): parabolas through the corners and the outer

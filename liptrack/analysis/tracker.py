@@ -86,6 +86,9 @@ class PriorParams:
     #: A first sight further than this from where the landmarks put the six points (spreads,
     #: MouthPrior.deviation) is also started from the template; the nearer mouth is kept.
     accept_deviation: float = 1.5
+    #: ... as is one whose corners' line turns further than this from the face's (degrees;
+    #: annotated mouths: within 8.7), and of the two the one that does not is kept.
+    max_turn: float = 10.0
     #: A tracked mouth further than this is looked for afresh (real mouths: beyond it in 2-5 %
     #: of frames; see TUNING.md).
     track_deviation: float = 2.0
@@ -435,25 +438,19 @@ class Tracker:
                 acquiring = True
                 self._analyse(bgr, result)
             from_prior = False
-            doubtful = (
-                acquiring
-                and result.tracked
-                and self._prior.deviation(result.points) > self.params.prior.accept_deviation
-            )
+            doubtful = acquiring and result.tracked and self._doubtful(result)
             if acquiring and self._face.detected is not None and (doubtful or not result.tracked):
                 # No mouth in the lip map that the face agrees with, or one far from where the
-                # face puts it: the lips started there too, their edges found by the snakes,
-                # and the mouth that agrees better with the face is kept.
+                # face puts it or turned from its line (a corner slid down a fold): the lips
+                # started there too, their edges found by the snakes, and the mouth that
+                # agrees better with the face is kept.
                 first, kept = result, self._mouth
                 self._lose()
                 self._mouth.face_searched = True
                 result = FrameResult(frame=index, time=t, status="lost", source=source, timings=first.timings)
                 self._analyse(bgr, result, from_prior=True)
                 from_prior = result.tracked
-                prior = self._prior
-                if first.tracked and (
-                    not result.tracked or prior.deviation(first.points) <= prior.deviation(result.points)
-                ):
+                if first.tracked and (not result.tracked or self._agrees_better(first, result)):
                     result, from_prior = first, False
                     self._mouth = kept
                 elif not result.tracked:
@@ -477,6 +474,22 @@ class Tracker:
         if not result.tracked:
             self._lose()
         return result
+
+    def _doubtful(self, result: FrameResult) -> bool:
+        """Whether a first sight's mouth is far from where the face's landmarks put it, or its
+        corners' line turned from the face's (PriorParams.accept_deviation, max_turn)."""
+        p = self.params.prior
+        return self._prior.deviation(result.points) > p.accept_deviation or self._turned(result)
+
+    def _turned(self, result: FrameResult) -> bool:
+        return self._prior.turn(result.points) > self.params.prior.max_turn
+
+    def _agrees_better(self, found: FrameResult, started: FrameResult) -> bool:
+        """Whether the lip map's mouth agrees with the face at least as well as the one started
+        from the template: the one not turned from the face's line, else the nearer."""
+        if self._turned(found) != self._turned(started):
+            return not self._turned(found)
+        return self._prior.deviation(found.points) <= self._prior.deviation(started.points)
 
     def _strayed(self, zoomed: FrameResult, first: FrameResult) -> bool:
         """Whether the zoomed look at a first sight lies further from where the face's landmarks
