@@ -122,28 +122,30 @@ def test_a_track_drifting_from_the_face_s_landmarks_is_looked_for_afresh(dev_dat
     assert np.median(checked) < np.median(unchecked)
 
 
+def _photo_error(path, **prior) -> float:
+    """A photo's six-point error (% of its annotated mouth width), tracked with the prior's
+    fields ``prior`` changed."""
+    from dataclasses import replace
+
+    from liptrack.analysis.tracker import TrackerParams
+
+    params = TrackerParams(prior=replace(TrackerParams().prior, **prior))
+    result = Tracker(params).track(cv2.imread(str(path)))
+    assert result.tracked
+    truth = points_from_ibug68(read_pts(path.with_suffix(".pts")))
+    return np.mean(list(point_errors(result.points, truth).values()))
+
+
 @pytest.mark.parametrize("photo", ("helen_trainset_2229778733_3.jpg", "helen_trainset_2083979194_1.jpg"))
 def test_a_zoomed_look_that_strays_from_the_face_is_not_taken(dev_data, photo):
     """A first sight is analysed again zoomed on the box just found; on these two photos the
     zoomed look runs off the mouth (up toward the nose on a wide smile, along a tilted line on
     dark lips) further from where the landmarks put it than a tracked mouth may be, and the
     first look is kept (measured: 33.1 -> 15.0 % and 15.9 -> 8.3 %)."""
-    from dataclasses import replace
-
-    from liptrack.analysis.tracker import TrackerParams
-
     path = dev_data / "photos" / photo
-    image = cv2.imread(str(path))
-    truth = points_from_ibug68(read_pts(path.with_suffix(".pts")))
-
-    def error(params):
-        result = Tracker(params).track(image)
-        assert result.tracked
-        return np.mean(list(point_errors(result.points, truth).values()))
-
     # An unreachable limit takes every zoomed look (a still has no tracked frame to check).
-    unchecked = error(TrackerParams(prior=replace(TrackerParams().prior, track_deviation=np.inf)))
-    assert error(TrackerParams()) < min(20.0, 0.7 * unchecked)
+    unchecked = _photo_error(path, track_deviation=np.inf)
+    assert _photo_error(path) < min(20.0, 0.7 * unchecked)
 
 
 def test_a_first_sight_turned_from_the_face_s_line_is_weighed_against_the_template(dev_data):
@@ -151,18 +153,6 @@ def test_a_first_sight_turned_from_the_face_s_line_is_weighed_against_the_templa
     face's line (annotated mouths stay within 8.7) though it lies near where the landmarks put
     it; the lips started from the template too follow the face's line and are kept (measured:
     21.5 -> 11.8 %)."""
-    from dataclasses import replace
-
-    from liptrack.analysis.tracker import TrackerParams
-
     path = dev_data / "photos" / "helen_trainset_2279324750_1.jpg"
-    image = cv2.imread(str(path))
-    truth = points_from_ibug68(read_pts(path.with_suffix(".pts")))
-
-    def error(params):
-        result = Tracker(params).track(image)
-        assert result.tracked
-        return np.mean(list(point_errors(result.points, truth).values()))
-
-    unchecked = error(TrackerParams(prior=replace(TrackerParams().prior, max_turn=np.inf)))
-    assert error(TrackerParams()) < min(15.0, 0.7 * unchecked)
+    unchecked = _photo_error(path, max_turn=np.inf)
+    assert _photo_error(path) < min(15.0, 0.7 * unchecked)
