@@ -180,7 +180,15 @@ def test_ctrl_c_keeps_the_finished_takes_whole_and_leaves_nothing_of_the_others(
     listing.write_text("\n".join(str(p) for p in many) + "\n")
     command = [sys.executable, "-m", "liptrack", "bake", str(listing), "--out-dir", str(out)]
     command += ["--out", ".fap", "--jobs", "2", "-q"]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # The batch as a terminal runs it, Ctrl-C at its default: a test run in the background of a
+    # shell without job control (make test &) would hand it SIGINT ignored.
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.monotonic() + 120
     while not list(out.glob("*.fap")) and time.monotonic() < deadline and process.poll() is None:
         time.sleep(0.05)
