@@ -91,6 +91,15 @@ def test_the_feedback_loop_never_makes_a_dev_clip_worse(dev_data, clip):
     assert median() <= median(feedback=None) + 0.2
 
 
+def _with_prior(**fields):
+    """The tracker's default parameters with the prior's ``fields`` changed."""
+    from dataclasses import replace
+
+    from liptrack.analysis.tracker import TrackerParams
+
+    return TrackerParams(prior=replace(TrackerParams().prior, **fields))
+
+
 @pytest.mark.parametrize("clip", ("clips/styletalk_sad_emotion_clip1.mp4", "clips/pcavs_00473.mp4"))
 def test_a_track_drifting_from_the_face_s_landmarks_is_looked_for_afresh(dev_data, clip):
     """Pale lips on ruddy, folded skin: the lip map runs into a fold of the chin and a followed
@@ -99,10 +108,6 @@ def test_a_track_drifting_from_the_face_s_landmarks_is_looked_for_afresh(dev_dat
     check (an unreachable limit) the track's frames beyond 15 % of the mouth width are more
     (measured, the chain alone: styletalk 103 against 126 of 210, median 14.8 against 18.0 %;
     pcavs_00473 35 against 64 of 158, median 10.1 against 11.7 %)."""
-    from dataclasses import replace
-
-    from liptrack.analysis.tracker import TrackerParams
-
     video = dev_data / clip
     reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
 
@@ -112,8 +117,8 @@ def test_a_track_drifting_from_the_face_s_landmarks_is_looked_for_afresh(dev_dat
         frames = [tracker.track(f.image, f.index, f.time).to_json() for f in footage]
         return np.nanmean(compare_tracks({"frames": frames}, reference)["errors"], axis=1)
 
-    checked = errors(TrackerParams())
-    unchecked = errors(TrackerParams(prior=replace(TrackerParams().prior, track_deviation=np.inf)))
+    checked = errors(_with_prior())
+    unchecked = errors(_with_prior(track_deviation=np.inf))
     assert np.isfinite(checked).all()  # nothing lost
     assert np.mean(checked > 15.0) < np.mean(unchecked > 15.0), (
         np.mean(checked > 15),
@@ -125,12 +130,7 @@ def test_a_track_drifting_from_the_face_s_landmarks_is_looked_for_afresh(dev_dat
 def _photo_error(path, **prior) -> float:
     """A photo's six-point error (% of its annotated mouth width), tracked with the prior's
     fields ``prior`` changed."""
-    from dataclasses import replace
-
-    from liptrack.analysis.tracker import TrackerParams
-
-    params = TrackerParams(prior=replace(TrackerParams().prior, **prior))
-    result = Tracker(params).track(cv2.imread(str(path)))
+    result = Tracker(_with_prior(**prior)).track(cv2.imread(str(path)))
     assert result.tracked
     truth = points_from_ibug68(read_pts(path.with_suffix(".pts")))
     return np.mean(list(point_errors(result.points, truth).values()))

@@ -368,8 +368,8 @@ class MouthPrior:
         """How far (degrees, either way) the line through the control points' corners turns
         from the mouth's line (the eyes' roll and the detected corners' line)."""
         (lx, ly), (rx, ry) = points["corner_left"], points["corner_right"]
-        turn = math.degrees(math.atan2(ry - ly, rx - lx) - self.tilt)
-        return abs((turn + 180.0) % 360.0 - 180.0)
+        u, v = self.to_mouth((lx, rx), (ly, ry))
+        return abs(math.degrees(math.atan2(v[1] - v[0], u[1] - u[0])))
 
     def template(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The template's outer curves at n abscissae from the left detected corner to the right

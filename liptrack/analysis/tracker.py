@@ -487,8 +487,9 @@ class Tracker:
     def _agrees_better(self, found: FrameResult, started: FrameResult) -> bool:
         """Whether the lip map's mouth agrees with the face at least as well as the one started
         from the template: the one not turned from the face's line, else the nearer."""
-        if self._turned(found) != self._turned(started):
-            return not self._turned(found)
+        found_turned = self._turned(found)
+        if found_turned != self._turned(started):
+            return not found_turned
         return self._prior.deviation(found.points) <= self._prior.deviation(started.points)
 
     def _strayed(self, zoomed: FrameResult, first: FrameResult) -> bool:
