@@ -18,7 +18,7 @@ from liptrack.loop.feedback import FeedbackLoop, FeedbackParams, LipFeedback
 from liptrack.model.camera import align_camera
 from liptrack.model.lipmodel import CURVES, SAMPLES, LipModel, MeshCaster
 from liptrack.model.rig import Rig, load_rig
-from liptrack.names import ACTIONS, POINT_NAMES
+from liptrack.names import ACTIONS, PAPER_POINTS, POINT_NAMES
 
 
 @pytest.fixture(scope="module")
@@ -309,6 +309,53 @@ def test_a_neutral_without_lip_thickness_corrects_nothing(rendered):
     width = np.hypot(*np.subtract(result.points["corner_right"], result.points["corner_left"]))
     report = loop.feedback.check(image, _pushed(result, "outer_lower", 0.3 * width))
     assert all(c.action == "kept" for c in report)
+
+
+def _thinner_upper_lip(result, share: float):
+    """A copy of ``result`` whose inner upper curve is moved ``share`` of the way to the outer
+    upper one: a neutral whose upper lip was read that much thinner than it is."""
+    thin = copy.deepcopy(result)
+    outer, inner = thin.outer, thin.inner
+    n = (len(outer) + 2) // 2  # points of one curve: the upper ones come first
+    order = np.argsort(outer[:n, 0])
+    edge_x, edge_y = outer[:n, 0][order], outer[:n, 1][order]
+    inner[:n, 1] += share * (np.interp(inner[:n, 0], edge_x, edge_y) - inner[:n, 1])
+    x, y = thin.points["inner_upper"]
+    thin.points["inner_upper"] = (x, y + share * (float(np.interp(x, edge_x, edge_y)) - y))
+    return thin
+
+
+def test_a_neutral_with_a_doubtful_inner_contour_judges_but_corrects_nothing(rendered, checked):
+    """A neutral whose upper lip reads half as thick as the model's: its inner contour is
+    doubtful, and on the dev clips such a model's corrections put more right points wrong than
+    wrong points right. The loop still judges the four outer points (a vanishing lip part can
+    be occluded) but moves none: the lower lip pushed off the lip, which the loop with a good
+    neutral corrects, is kept, the report saying why."""
+    video, _ = rendered
+    footage = open_footage(video)
+    tracker = Tracker(fps=footage.fps)
+    loop = FeedbackLoop(footage.width, footage.height)
+    for frame in footage:
+        result = tracker.track(frame.image, frame.index, frame.time)
+        if frame.index < 12:  # the neutral's frames
+            result = _thinner_upper_lip(result, 0.5)
+        loop.push(frame.image, result)
+    loop.finish()
+    lips = loop.feedback
+    assert lips.checked == list(PAPER_POINTS) and not lips.correcting
+    assert any("no point is corrected" in note for note in lips.notes)
+    assert loop.describe()["correcting"] is False
+    images, truth, _, plain, good_loop = checked
+    frame = len(images) - 1
+    true = truth["frames"][frame]["points"]
+    width = np.hypot(*np.subtract(true["corner_right"], true["corner_left"]))
+    pushed = _pushed(plain[frame], "outer_lower", 0.3 * width)
+    corrected = {c.point: c for c in good_loop.feedback.check(images[frame], copy.deepcopy(pushed))}
+    assert corrected["outer_lower"].action in ("resegmented", "replaced")
+    report = {c.point: c for c in lips.check(images[frame], pushed)}
+    assert all(c.action == "kept" for c in report.values())
+    assert "beyond" in report["outer_lower"].reason
+    assert "not corrected: the neutral's inner contour is doubtful" in report["outer_lower"].reason
 
 
 def test_corrected_frames_in_the_track_file(rendered, tmp_path):

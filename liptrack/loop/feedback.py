@@ -119,8 +119,9 @@ class FeedbackParams:
     min_sigma: float = 0.5  # pixels
     thickness_sigma: float = 0.15
     #: Neutral lip thickness within these multiples of the model's is believed; outside,
-    #: the thickness sigma is multiplied by loose_thickness and only the paper's four
-    #: outer points are corrected (the neutral's inner contour was likely missed).
+    #: the thickness sigma is multiplied by loose_thickness, only the paper's four outer
+    #: points are judged (the neutral's inner contour was likely missed) and none is moved
+    #: but to hold an occluded one (measured: TUNING.md).
     plausible_thickness: tuple[float, float] = (0.6, 1.67)
     loose_thickness: float = 4.0
     #: ... and outside these, the neutral is no model of this speaker's lips at all (a lip
@@ -483,7 +484,8 @@ class LipFeedback:
         ratio = self.neutral_thickness / np.maximum(rig_thickness, 1e-6)
         lo, hi = params.plausible_thickness
         self.thickness_scale = 1.0
-        self.checked = list(POINT_NAMES)  # the points the loop may correct
+        self.checked = list(POINT_NAMES)  # the points the loop judges (and may correct)
+        self.correcting = True  # whether it may move a judged point (else it only holds occluded ones)
         self.unchecked_reason = ""
         self.notes: list[str] = []
         if images and self.evidence is None:
@@ -501,11 +503,16 @@ class LipFeedback:
             )
         elif not ((ratio >= lo) & (ratio <= hi)).all():
             self.thickness_scale = params.loose_thickness
+            # The four outer points are still judged (a lip part that vanishes is occluded),
+            # but none is moved: on the dev clips such a model's replacements and re-runs put
+            # more right points wrong than wrong points right, clean or with failures painted.
             self.checked = list(PAPER_POINTS)
+            self.correcting = False
             self.unchecked_reason = "the neutral's inner contour is doubtful"
             self.notes.append(
                 "the neutral's lips are {:.1f} and {:.1f} times as thick as the model's: its inner "
-                "contour is doubtful, so only the four outer points are corrected".format(*ratio)
+                "contour is doubtful, so its four outer points are judged (occlusion) but no point "
+                "is corrected".format(*ratio)
             )
         self.confidence, why = self._confidence(neutral)
         if self.confidence < params.min_confidence and self.checked:
@@ -896,6 +903,8 @@ class LipFeedback:
                 check.reason = f"{verdict}; not corrected: the model is off the face ({off_face})"
             elif not bad:
                 check.reason = verdict
+            elif not self.correcting and not forced:
+                check.reason = f"{verdict}; not corrected: {self.unchecked_reason}"
             elif not _nearer_the_face(prior, name, model_frame[i], result.points[name]):
                 check.reason = (
                     f"{verdict}; kept: the model's corner is further from the face's than the tracked one"
@@ -1320,6 +1329,7 @@ class FeedbackLoop:
             }
             out["calibration_frames"] = list(self.feedback.calibration.frames)
             out["checked_points"] = list(self.feedback.checked)
+            out["correcting"] = self.feedback.correcting
             out["confidence"] = round(self.feedback.confidence, 3)
             out["occlusion_judged"] = self.feedback.evidence is not None
         notes = ([self.note] if self.note else []) + (self.feedback.notes if self.feedback else [])
