@@ -182,30 +182,57 @@ def test_a_failure_after_a_trusted_frame_is_still_corrected(checked):
     assert point_errors(bad.points, true)["outer_lower"] < 7.0
 
 
-def test_a_model_jumping_away_from_a_point_that_stays_is_not_followed(dev_data):
-    # yiranran_31 opens its mouth early on and again about frame 45, and the model's lower
-    # lip, calibrated on the closed neutral, rises away from the tracked one, which goes on
-    # from where the frame before trusted it: the tracked point stays, and it is the one
-    # nearer the reference.
+def _yiranran_looped(dev_data, params: FeedbackParams):
+    """yiranran_31's first 60 frames tracked with the loop: (results, reference points by frame)."""
     video = dev_data / "clips" / "yiranran_31.mp4"
     reference = json.loads((dev_data / "clips" / "reference" / "yiranran_31.dlib68.json").read_text())
     truth = {f["frame"]: f["points"] for f in reference["frames"] if f.get("points")}
     footage = open_footage(video)
     tracker = Tracker(fps=footage.fps)
-    loop = FeedbackLoop(footage.width, footage.height)
+    loop = FeedbackLoop(footage.width, footage.height, params)
     done = []
     for frame in footage:
         if frame.index == 60:
             break
         done += [r for _, r in loop.push(frame.image, tracker.track(frame.image, frame.index, frame.time))]
     done += [r for _, r in loop.finish()]
-    stayed = [(r, c) for r in done for c in r.feedback or () if "would jump" in c.reason]
+    return done, truth
+
+
+@pytest.fixture(scope="module")
+def yiranran_looped(dev_data):
+    return _yiranran_looped(dev_data, FeedbackParams())
+
+
+def _kept_nearer_than_the_model(looped, words: str) -> None:
+    """The points the loop kept for the reason ``words`` (at least three) are nearer the
+    reference than the model's point."""
+    done, truth = looped
+    stayed = [(r, c) for r in done for c in r.feedback or () if words in c.reason]
     assert len(stayed) >= 3
     for r, c in stayed:
         assert c.action == "kept"
         kept = point_errors(r.points, truth[r.frame])[c.point]
         model = point_errors({**r.points, c.point: c.model}, truth[r.frame])[c.point]
         assert kept < model, (r.frame, c.point, kept, model)
+
+
+def test_a_model_jumping_away_from_a_point_that_stays_is_not_followed(dev_data):
+    # yiranran_31 opens its mouth early on and again about frame 45, and the model's lower
+    # lip, calibrated on the closed neutral, rises away from the tracked one, which goes on
+    # from where the frame before trusted it: the tracked point stays, and it is the one
+    # nearer the reference. (The pixels' check, which comes first, keeps most of these
+    # points too: it is off here, so that this rule is seen alone.)
+    unchecked_edges = FeedbackParams(edge_lip=np.inf, edge_skin=-np.inf)
+    _kept_nearer_than_the_model(_yiranran_looped(dev_data, unchecked_edges), "would jump")
+
+
+def test_an_outer_lip_point_is_not_pulled_in_across_the_lip(yiranran_looped):
+    # yiranran_31's lower lip is thicker than the model's and lit in its middle: the model's
+    # outer lower lip point lies inside the lip, and a zoomed re-run there finds the light
+    # middle's edge. The pixels between it and the tracked point are lip, so the tracked
+    # point (on the lip's edge) stays, and it is the one nearer the reference.
+    _kept_nearer_than_the_model(yiranran_looped, "lip between it and the tracked point")
 
 
 def test_a_point_that_cannot_be_found_again_is_replaced_by_the_model(checked):

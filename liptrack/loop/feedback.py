@@ -182,6 +182,13 @@ class FeedbackParams:
     #: A corrected corner must show at least this share of the tracked corner's lip evidence
     #: just inside it.
     corner_evidence: float = 0.7
+    #: An outer lip point is not moved inward across a band of the mouth's middle showing at
+    #: least ``edge_lip`` of its lip part's neutral lip evidence (more lip than not: the
+    #: tracked point is on the lip's edge), nor outward across one showing less than
+    #: ``edge_skin`` (skin: the model's point lies off the lips). A lip's edge blurs a band's
+    #: share toward a half either way (measured: TUNING.md).
+    edge_lip: float = 0.5
+    edge_skin: float = 0.3
     #: A lip part is judged only when at least this share of its pixels is reddish (lip or skin).
     min_seen: float = 0.25
     #: A point is re-segmented in a region zoomed to at least this many pixels tall (at most 4x).
@@ -226,17 +233,18 @@ PART_OF = {
 
 
 def _part_hues(
-    image: np.ndarray, points: dict, hue_space: HueSpace
+    image: np.ndarray, points: dict, hue_space: HueSpace, rows: tuple[float, float] | None = None
 ) -> tuple[list[np.ndarray], np.ndarray] | None:
     """LUX hues of the lip parts (PARTS order) where ``points`` put them, and of the skin
-    beside the mouth (both cheeks); None for a mouth too small to tell."""
+    beside the mouth (both cheeks); None for a mouth too small to tell. With ``rows`` (two
+    ordinates, frame pixels), the hues of the mouth's middle between them come last."""
     p = {k: np.asarray(v, float) for k, v in points.items()}
     left, right = p["corner_left"], p["corner_right"]
     width = float(np.hypot(*(right - left)))
     if not np.isfinite(width) or width < 6.0:
         return None
     h, w = image.shape[:2]
-    ys = [v[1] for v in p.values()]
+    ys = [v[1] for v in p.values()] + list(rows or ())
     x0, x1 = (
         int(max(0, min(left[0], right[0]) - 0.6 * width)),
         int(min(w, max(left[0], right[0]) + 0.6 * width)),
@@ -268,6 +276,8 @@ def _part_hues(
         box(left[0] + 0.04 * width, left[0] + 0.18 * width, left[1] - ry, left[1] + ry),
         box(right[0] - 0.18 * width, right[0] - 0.04 * width, right[1] - ry, right[1] + ry),
     ]
+    if rows is not None:
+        parts.append(band(*rows))
     cheeks = [
         box(
             c[0] + side * 0.45 * width - r,
@@ -352,6 +362,16 @@ class LipEvidence:
         if measured is None:
             return None
         return self._shares(*measured) / self.neutral_share
+
+    def between(self, image: np.ndarray, points: dict, name: str, y: float) -> float:
+        """The share of lip pixels in the mouth's middle between mid-lip point ``name`` and
+        ordinate ``y``, against its lip part's at the neutral (NaN: not judged)."""
+        measured = _part_hues(image, points, self.hue_space, (points[name][1], y))
+        if measured is None:
+            return float("nan")
+        parts, skin = measured
+        share = self._shares(parts[-1:], skin)[0]
+        return float(share / self.neutral_share[PARTS.index(PART_OF[name])])
 
 
 @dataclass
@@ -956,9 +976,10 @@ class LipFeedback:
                     if previous is not None and self._trusted_in(name, self.previous[0]):
                         jump = _distance(name, c, previous[i]) / self.mns
                         tracked_jump = _distance(name, fit.measured[i], previous[i]) / self.mns
-                    lip_lost = name.startswith("corner") and self._corner_off_lip(
-                        image, result, name, np.asarray(candidate, float)
-                    )
+                    if name.startswith("corner"):
+                        lip_lost = self._corner_off_lip(image, result, name, np.asarray(candidate, float))
+                    else:
+                        lip_lost = self._edge_crossed(image, result, name, float(candidate[1]))
                     if forced and name in forced:
                         check.action, check.reason = action, f"{verdict}; {how}: asked for"
                     elif not model_gain:
@@ -1042,6 +1063,23 @@ class LipFeedback:
             return ""
         if not np.isfinite(now[k]) or now[k] < self.params.corner_evidence * then[k]:
             return f"lip evidence {now[k]:.2f} inside it against {then[k]:.2f}"
+        return ""
+
+    def _edge_crossed(self, image, result, name: str, y: float) -> str:
+        """Why moving outer lip point ``name`` to ordinate ``y`` would go against the pixels
+        (empty: it would not): inward across the lip (the tracked point is on the lip's edge,
+        a model of thinner lips would pull it in), or outward across skin."""
+        if self.evidence is None or not name.startswith("outer"):
+            return ""
+        inward = (y > result.points[name][1]) == (name == "outer_upper")
+        share = self.evidence.between(image, result.points, name, y)
+        if not np.isfinite(share):
+            return ""
+        p = self.params
+        if inward and share >= p.edge_lip:
+            return f"lip between it and the tracked point (evidence {share:.2f})"
+        if not inward and share < p.edge_skin:
+            return f"skin between it and the tracked point (evidence {share:.2f})"
         return ""
 
     def _trusted_in(self, name: str, frame: int) -> bool:
