@@ -976,16 +976,13 @@ class LipFeedback:
                     if previous is not None and self._trusted_in(name, self.previous[0]):
                         jump = _distance(name, c, previous[i]) / self.mns
                         tracked_jump = _distance(name, fit.measured[i], previous[i]) / self.mns
-                    if name.startswith("corner"):
-                        lip_lost = self._corner_off_lip(image, result, name, np.asarray(candidate, float))
-                    else:
-                        lip_lost = self._edge_crossed(image, result, name, float(candidate[1]))
+                    against = self._against_the_pixels(image, result, name, np.asarray(candidate, float))
                     if forced and name in forced:
                         check.action, check.reason = action, f"{verdict}; {how}: asked for"
                     elif not model_gain:
                         check.reason = f"{verdict}; kept: {how} would lie no nearer the model"
-                    elif lip_lost:
-                        check.reason = f"{verdict}; kept: {how} goes against the pixels ({lip_lost})"
+                    elif against:
+                        check.reason = f"{verdict}; kept: {how} goes against the pixels ({against})"
                     elif anchor is None:
                         check.reason = f"{verdict}; kept: no neighbouring frame to confirm the correction"
                     elif jump > tracked_jump + limit:
@@ -1064,6 +1061,12 @@ class LipFeedback:
         if not np.isfinite(now[k]) or now[k] < self.params.corner_evidence * then[k]:
             return f"lip evidence {now[k]:.2f} inside it against {then[k]:.2f}"
         return ""
+
+    def _against_the_pixels(self, image, result, name: str, candidate: np.ndarray) -> str:
+        """Why the pixels speak against moving ``name`` to ``candidate`` (empty: they do not)."""
+        if name.startswith("corner"):
+            return self._corner_off_lip(image, result, name, candidate)
+        return self._edge_crossed(image, result, name, float(candidate[1]))
 
     def _edge_crossed(self, image, result, name: str, y: float) -> str:
         """Why moving outer lip point ``name`` to ordinate ``y`` would go against the pixels
