@@ -13,6 +13,9 @@ counts its six points), per kind summed over the clips (targets: at least 40 % f
 all, at least 20 % fewer in each kind, none worse), and the clean clips' median error with
 and without the loop (never worse by more than 0.2 % of the mouth width).
 
+The report also says what the loop's moves did, per action and point (how many of the points it
+moved were beyond 10 % before and after), on the clean clips and with failures painted.
+
 Writes out/bench/feedback_real.md and .json, a bar plot, and a contact sheet of the worst
 corrected frames (white crosses: the reference; magenta: corrected points, joined to a
 ring where the tracker had them; orange diamonds: the model's points; grey: occluded).
@@ -122,6 +125,8 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
     worst: list = []  # a heap of (mean error on, frame, picture) of corrected frames
     counts = {"corrected": 0, "occluded": 0, "changed_points": 0, "worse_points": 0}
     why: dict[str, int] = {}  # what the loop did with the points bad off (WHY)
+    #: Per "action point" the loop moved: [moved, bad before, bad after] (see _moves_table).
+    moves: dict[str, list[int]] = {}
 
     def finished(image, result):
         f = ref_frames.get(result.frame)
@@ -146,6 +151,10 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
             i = POINT_NAMES.index(c.point)
             counts["changed_points"] += 1
             counts["worse_points"] += bool(e[i] > before[i] + 1.0)
+            tally = moves.setdefault(f"{c.action} {c.point}", [0, 0, 0])
+            tally[0] += 1
+            tally[1] += bool(before[i] > BAD)
+            tally[2] += bool(e[i] > BAD)
         score = float(np.mean(np.minimum(e, 100.0)))
         if len(worst) < 3 or score > worst[0][0]:
             item = (score, result.frame, _cell(image, result, f))
@@ -177,6 +186,7 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
         "lost": int((~np.isfinite(off)).all(axis=1).sum()),
         **counts,
         "why": why,
+        "moves": moves,
         "notes": loop.describe().get("notes", []),
         "seconds": round(time.perf_counter() - t0, 2),
         "worst": [(score, frame, png) for score, frame, png in sorted(worst, reverse=True)],
@@ -251,6 +261,7 @@ def report(results: list[dict], kinds: list[str], out: Path, sheets: bool) -> st
         "",
     ]
     lines += _why_table(results, kinds)
+    lines += _moves_table(results, kinds)
     lines += [
         "## Clean clips: the loop never worse",
         "",
@@ -345,6 +356,34 @@ def _why_table(results: list[dict], kinds: list[str]) -> list[str]:
         total = sum(tally.values())
         shares = [f"{100.0 * tally.get(lb, 0) / total:.1f}" if total else "-" for lb in shown]
         lines.append(f"| {kind} | {total} | " + " | ".join(shares) + " |")
+    return lines + [""]
+
+
+def _moves_table(results: list[dict], kinds: list[str]) -> list[str]:
+    """What the loop's moves did, per action and point, on the clean clips and summed over the
+    painted kinds: a kind of move that makes more right points bad than bad points right is one
+    the loop should not make."""
+    tallies: dict[str, dict[str, np.ndarray]] = {"clean": {}, "painted": {}}
+    for res in results:
+        for kind in ("clean", *kinds):
+            side = tallies["clean" if kind == "clean" else "painted"]
+            for move, t in res["kinds"][kind]["moves"].items():
+                side[move] = side.get(move, np.zeros(3, int)) + t
+    lines = [
+        "## What the loop's moves did",
+        "",
+        f"The points the loop moved, by action and point: how many, and how many of them were "
+        f"beyond {BAD:.0f} % of the mouth width before the move and after it.",
+        "",
+        "| move | clean: moved | beyond before -> after | painted: moved | beyond before -> after |",
+        "|---|---|---|---|---|",
+    ]
+    for move in sorted(set(tallies["clean"]) | set(tallies["painted"])):
+        cells = []
+        for side in ("clean", "painted"):
+            n, before, after = tallies[side].get(move, np.zeros(3, int)).tolist()
+            cells.append(f"{n} | {before} -> {after}" if n else "- | -")
+        lines.append(f"| {move} | " + " | ".join(cells) + " |")
     return lines + [""]
 
 
