@@ -279,19 +279,23 @@ def test_a_model_off_the_face_corrects_nothing(checked):
     assert "further from the face's" in report["corner_right"].reason
 
 
+def _outer_edge(outer: np.ndarray, lip: str) -> tuple[np.ndarray, np.ndarray]:
+    """The outer contour's ``lip`` curve ("upper" or "lower") as abscissae in order and their
+    ordinates, for np.interp."""
+    n = (len(outer) + 2) // 2  # points of one outer curve; the lower curve runs back
+    edge = outer[:n] if lip == "upper" else np.concatenate([outer[:1], outer[n:][::-1], outer[n - 1 : n]])
+    order = np.argsort(edge[:, 0])
+    return edge[order, 0], edge[order, 1]
+
+
 def _inner_on_outer(result, lip: str):
     """A copy of ``result`` whose inner contour lies on the outer contour's ``lip`` edge
     ("upper" or "lower"): an inner snake that slid onto the lip's edge."""
     bad = copy.deepcopy(result)
-    outer, inner = bad.outer, bad.inner
-    n = (len(outer) + 2) // 2  # points of one outer curve; the lower curve runs back
-    edge = outer[:n] if lip == "upper" else np.concatenate([outer[:1], outer[n:][::-1], outer[n - 1 : n]])
-    xs = np.sort(edge[:, 0])
-    ys = np.interp(inner[:, 0], xs, edge[np.argsort(edge[:, 0]), 1])
-    inner[:, 1] = ys
+    xs, ys = _outer_edge(bad.outer, lip)
+    bad.inner[:, 1] = np.interp(bad.inner[:, 0], xs, ys)
     x, _ = bad.points["inner_upper"]
-    y = float(np.interp(x, xs, edge[np.argsort(edge[:, 0]), 1]))
-    bad.points["inner_upper"] = bad.points["inner_lower"] = (x, y)
+    bad.points["inner_upper"] = bad.points["inner_lower"] = (x, float(np.interp(x, xs, ys)))
     return bad
 
 
@@ -342,13 +346,12 @@ def _thinner_upper_lip(result, share: float):
     """A copy of ``result`` whose inner upper curve is moved ``share`` of the way to the outer
     upper one: a neutral whose upper lip was read that much thinner than it is."""
     thin = copy.deepcopy(result)
-    outer, inner = thin.outer, thin.inner
-    n = (len(outer) + 2) // 2  # points of one curve: the upper ones come first
-    order = np.argsort(outer[:n, 0])
-    edge_x, edge_y = outer[:n, 0][order], outer[:n, 1][order]
-    inner[:n, 1] += share * (np.interp(inner[:n, 0], edge_x, edge_y) - inner[:n, 1])
+    xs, ys = _outer_edge(thin.outer, "upper")
+    n = (len(thin.outer) + 2) // 2  # points of one curve: the upper ones come first
+    upper = thin.inner[:n]
+    upper[:, 1] += share * (np.interp(upper[:, 0], xs, ys) - upper[:, 1])
     x, y = thin.points["inner_upper"]
-    thin.points["inner_upper"] = (x, y + share * (float(np.interp(x, edge_x, edge_y)) - y))
+    thin.points["inner_upper"] = (x, y + share * (float(np.interp(x, xs, ys)) - y))
     return thin
 
 

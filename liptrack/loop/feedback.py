@@ -976,12 +976,12 @@ class LipFeedback:
                     if previous is not None and self._trusted_in(name, self.previous[0]):
                         jump = _distance(name, c, previous[i]) / self.mns
                         tracked_jump = _distance(name, fit.measured[i], previous[i]) / self.mns
-                    against = self._against_the_pixels(image, result, name, np.asarray(candidate, float))
                     if forced and name in forced:
                         check.action, check.reason = action, f"{verdict}; {how}: asked for"
                     elif not model_gain:
                         check.reason = f"{verdict}; kept: {how} would lie no nearer the model"
-                    elif against:
+                    # The pixels are read (a LUX of the mouth) only for a correction still standing.
+                    elif against := self._against_the_pixels(image, result, name, candidate):
                         check.reason = f"{verdict}; kept: {how} goes against the pixels ({against})"
                     elif anchor is None:
                         check.reason = f"{verdict}; kept: no neighbouring frame to confirm the correction"
@@ -1062,8 +1062,9 @@ class LipFeedback:
             return f"lip evidence {now[k]:.2f} inside it against {then[k]:.2f}"
         return ""
 
-    def _against_the_pixels(self, image, result, name: str, candidate: np.ndarray) -> str:
+    def _against_the_pixels(self, image, result, name: str, candidate) -> str:
         """Why the pixels speak against moving ``name`` to ``candidate`` (empty: they do not)."""
+        candidate = np.asarray(candidate, float)
         if name.startswith("corner"):
             return self._corner_off_lip(image, result, name, candidate)
         return self._edge_crossed(image, result, name, float(candidate[1]))
