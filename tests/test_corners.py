@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from liptrack.analysis.corners import refine_corners
+from liptrack.analysis.corners import CornerParams, refine_corners
 
 
 def side_lit_mouth():
@@ -71,3 +71,24 @@ def test_a_shaded_cheek_is_no_pocket():
     lum, box, left, right = smiling_corner(pocket=165.0)
     lum[:, 72:] = np.linspace(170.0, 60.0, 28, dtype=np.float32)[None, :]
     assert refine_corners(lum, box, left, right, (180.0, 180.0))[1] == (70.0, 30.5)
+
+
+def corner_into_a_fold():
+    """A closed mouth whose dark line (15) ends where the lip map does, at x = 70, and runs on
+    down a fold of the cheek (an aged face's marionette line), one row lower each column."""
+    lum = np.full((60, 100), 180.0, np.float32)
+    lum[25:37, 30:71] = 120.0  # the lips
+    lum[30:32, 30:71] = 15.0  # the line between them
+    for i, x in enumerate(range(71, 91)):
+        lum[31 + i : 33 + i, x] = 15.0  # the fold, falling 45 degrees
+    return lum, (30, 20, 70, 50), (30.0, 30.5), (70.0, 30.5)  # a box that reaches the fold
+
+
+def test_the_walk_stops_where_the_line_turns_down_a_fold():
+    """The walk stops within a row's slack and 0.8 rows a column of where it began; without
+    the limit it runs down the fold as far as it may reach (a quarter of the box's width)."""
+    lum, box, left, right = corner_into_a_fold()
+    _, corner = refine_corners(lum, box, left, right, (180.0, 180.0))
+    assert corner[0] <= 77 and corner[1] <= 38
+    _, down = refine_corners(lum, box, left, right, (180.0, 180.0), params=CornerParams(max_slope=np.inf))
+    assert down[0] >= 80 and down[1] >= 40

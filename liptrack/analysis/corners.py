@@ -32,6 +32,10 @@ class CornerParams:
     pocket_depth: float = 20.0
     valley_depth: float = 6.0
     valley_reach: int = 3
+    #: The line where the lips meet runs along the mouth (the region is level with the head):
+    #: a walk that has climbed or fallen more than this many rows a column walked (beyond one
+    #: row) has left it down a fold of an aged face or a smile's crease (see TUNING.md).
+    max_slope: float = 0.8
 
 
 def _search_window(luminance: np.ndarray, box: tuple[int, int, int, int], max_extension: float):
@@ -102,19 +106,22 @@ def _dark_region(window, mid0, mid1, skin_luminance):
     return region
 
 
-def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps: int):
-    """Follow the dark line column by column from ``corner``; stop where it ends or widens.
+def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps: int, max_slope: float):
+    """Follow the dark line column by column from ``corner``; stop where it ends, widens or
+    turns off the mouth's line.
 
     In each column the line is the run of dark rows touching the previous column's
     run; a run that grows by more than two rows is a shadow the line has run into
-    (a smile's fold, a cheek), not the narrowing commissure.
+    (a smile's fold, a cheek), not the narrowing commissure; a run whose middle has moved
+    more than ``max_slope`` rows a column (and a row) from where the walk began is a fold
+    the line has run down.
     """
-    found = _walk_line(line, float(corner[0]), float(corner[1]), outward, max_steps)
+    found = _walk_line(line, float(corner[0]), float(corner[1]), outward, max_steps, float(max_slope))
     return None if found[0] < 0 else (float(found[0]), float(found[1]))
 
 
 @kernel
-def _walk_line(line, cx, cy, outward, max_steps):
+def _walk_line(line, cx, cy, outward, max_steps, max_slope):
     """_walk compiled (a few cells a column): the end (x, y), or (-1, -1) when the corner's
     column has no dark row."""
     h, w = line.shape
@@ -134,7 +141,8 @@ def _walk_line(line, cx, cy, outward, max_steps):
     while b + 1 < h and line[b + 1, x]:
         b += 1
     best_x, best_y = float(x), 0.5 * (a + b)
-    for _ in range(max_steps):
+    start_y = best_y
+    for step in range(1, max_steps + 1):
         x += outward
         if not 0 <= x < w:
             break
@@ -145,6 +153,8 @@ def _walk_line(line, cx, cy, outward, max_steps):
                     na = r
                 nb = r
         if na < 0 or (nb - na) > (b - a) + 2:
+            break
+        if abs(0.5 * (na + nb) - start_y) > max_slope * step + 1.0:
             break
         a, b = na, nb
         best_x, best_y = float(x), 0.5 * (a + b)
@@ -297,7 +307,7 @@ def _to_end(
     """From ``start`` the dark line followed outward for at most ``limit`` columns (``start``
     itself where it holds none), then a shadow pocket within what is left of the limit."""
     smooth, (sx0, sy0) = window
-    found = (_walk(line, start, outward, limit) if line is not None else None) or start
+    found = (_walk(line, start, outward, limit, params.max_slope) if line is not None else None) or start
     used = int(abs(found[0] - start[0]))
     pocket = _pocket(smooth, (found[0] - sx0, found[1] - sy0), outward, limit - used, params)
     return (pocket[0] + sx0, pocket[1] + sy0) if pocket is not None else found
