@@ -39,7 +39,15 @@ import numpy as np  # noqa: E402
 
 from liptrack.analysis.tracker import FrameResult  # noqa: E402
 from liptrack.app.session import RunOptions, track_footage  # noqa: E402
-from liptrack.bench.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts  # noqa: E402
+from liptrack.bench.metrics import (  # noqa: E402
+    CLOSED_OPENING,
+    compare_tracks,
+    is_closed,
+    point_errors,
+    points_from_ibug68,
+    read_pts,
+    signed_offsets,
+)
 from liptrack.io.footage import open_footage  # noqa: E402
 from liptrack.loop.feedback import FeedbackParams  # noqa: E402
 from liptrack.names import POINT_NAMES  # noqa: E402
@@ -76,6 +84,9 @@ def _photo_entry(result: FrameResult, truth: dict) -> dict:
         errors = point_errors(result.points, truth)
         entry["error"] = float(np.mean([errors[n] for n in POINT_NAMES]))
         entry["per_point"] = {n: round(errors[n], 2) for n in POINT_NAMES}
+        offsets = signed_offsets(result.points, truth)
+        entry["offsets"] = {n: [round(v, 2) for v in offsets[n]] for n in POINT_NAMES}
+        entry["closed"] = is_closed(truth)
         entry["result"] = result.to_json()
     return entry
 
@@ -128,6 +139,14 @@ def run_clip(clip: str, ref: str, feedback: bool) -> dict:
         "per_frame": {
             int(f): (None if not np.isfinite(e) else round(float(e), 2))
             for f, e in zip(cmp["frames"], per_frame, strict=True)
+        },
+        # The tracked frames' signed offsets (6 points x along, across), closed and open mouths.
+        "offsets": {
+            state: cmp["offsets"][(cmp["closed"] == (state == "closed")) & np.isfinite(per_frame)]
+            .reshape(-1, 2 * len(POINT_NAMES))
+            .round(2)
+            .tolist()
+            for state in ("closed", "open")
         },
         "seconds": round(seconds, 2),
         "worst": [by_frame[f] for f in sorted(worst)],
@@ -216,6 +235,41 @@ def plot_distributions(path: Path, photos: list[float], clips: list[float], fram
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def _offset_lines(photos: dict, clip_items: dict) -> list[str]:
+    """The table of each point's median signed offset (metrics.signed_offsets), closed and open
+    mouths, photos and clip frames pooled: where the chain is off the same way on most faces."""
+    groups = {}
+    for state in ("closed", "open"):
+        rows = [
+            [c for n in POINT_NAMES for c in p["offsets"][n]]
+            for p in photos.values()
+            if "offsets" in p and p["closed"] == (state == "closed")
+        ]
+        groups[f"photos, {state}"] = np.array(rows, float).reshape(-1, 2 * len(POINT_NAMES))
+        frames = [row for c in clip_items.values() for row in c["offsets"][state]]
+        groups[f"clip frames, {state}"] = np.array(frames, float).reshape(-1, 2 * len(POINT_NAMES))
+    groups = {k: v for k, v in groups.items() if len(v)}
+    if not groups:
+        return []
+    lines = [
+        "",
+        "## Systematic offsets",
+        "",
+        "Each point's median signed offset from the reference, in % of the mouth width: along the "
+        "mouth (a corner + outward, the mouth found wider; a middle point + toward the right corner) "
+        f"and across it (+ down). Closed: the reference's inner lips within "
+        f"{100 * CLOSED_OPENING:.0f} % of its width. A sign shared by both references is the chain's "
+        "own bias, not one face's miss.",
+        "",
+        "| point | " + " | ".join(f"{k} ({len(v)}): along, across" for k, v in groups.items()) + " |",
+        "|---" * (1 + len(groups)) + "|",
+    ]
+    for i, name in enumerate(POINT_NAMES):
+        cells = [f"{np.median(v[:, 2 * i]):+.1f}, {np.median(v[:, 2 * i + 1]):+.1f}" for v in groups.values()]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _compare_lines(old: dict, new: dict) -> list[str]:
@@ -344,6 +398,7 @@ def main() -> int:
             f"{gross_frames} tracked frames beyond {GROSS:.0f} %; "
             f"{sum(c['error'] > 10 for c in clip_items.values())} clips beyond a 10 % median.",
         ]
+    lines += _offset_lines(photos, clip_items)
     if args.compare and Path(args.compare).exists():
         lines += _compare_lines(json.loads(Path(args.compare).read_text()), summary)
     if clip_items:

@@ -51,23 +51,70 @@ def point_errors(points: dict, truth: dict) -> dict[str, float]:
     }
 
 
+#: A mouth whose inner lips lie closer than this (a share of its width) is closed, for the
+#: offsets' split (a closed and an open mouth are off in different ways).
+CLOSED_OPENING = 0.05
+
+
+def _mouth_axes(truth: dict) -> tuple[float, np.ndarray, np.ndarray]:
+    """The true mouth's width and unit vectors along its corners' line and across it (down)."""
+    left, right = np.asarray(truth["corner_left"], float), np.asarray(truth["corner_right"], float)
+    width = float(np.linalg.norm(right - left))
+    along = (right - left) / width
+    return width, along, np.array([-along[1], along[0]])
+
+
+def signed_offsets(points: dict, truth: dict) -> dict[str, tuple[float, float]]:
+    """Where each tracked point lies from the truth, in percent of the true mouth width, along
+    the true corners' line and across it (+ down, toward the chin). Along, a corner's offset is
+    + outward (the mouth found wider) and a middle point's + toward the right corner: a bias
+    shared by many faces reads as a sign, where point_errors gives only distances."""
+    width, along, across = _mouth_axes(truth)
+    out = {}
+    for name in POINT_NAMES:
+        if name in truth and name in points:
+            d = np.subtract(points[name], truth[name]) / width * 100.0
+            a = float(d @ along)
+            out[name] = (-a if name == "corner_left" else a, float(d @ across))
+    return out
+
+
+def is_closed(truth: dict) -> bool:
+    """Whether the true mouth is closed: its inner lips within CLOSED_OPENING of its width."""
+    width, _, across = _mouth_axes(truth)
+    return float(np.subtract(truth["inner_lower"], truth["inner_upper"]) @ across) < CLOSED_OPENING * width
+
+
 def compare_tracks(track: dict, reference: dict) -> dict:
     """Per-frame errors of a track against a reference document (same frame numbers).
 
     Returns ``{"errors": (F, 6) array in % of mouth width (NaN where either side is
-    lost), "frames": frame numbers, "lost": frames the track lost but the reference has}``.
+    lost), "offsets": (F, 6, 2) the signed_offsets (NaN where lost), "closed": (F,) whether
+    the reference's mouth is closed, "frames": frame numbers, "lost": frames the track lost
+    but the reference has}``.
     """
     ref = {f["frame"]: f for f in reference["frames"] if f.get("status") in TRACKED}
-    rows, frames, lost = [], [], []
+    rows, offsets, closed, frames, lost = [], [], [], [], []
     for f in track["frames"]:
         r = ref.get(f["frame"])
         if r is None:
             continue
         frames.append(f["frame"])
+        closed.append(is_closed(r["points"]))
         if f.get("status") not in TRACKED:
             lost.append(f["frame"])
             rows.append([np.nan] * len(POINT_NAMES))
+            offsets.append([(np.nan, np.nan)] * len(POINT_NAMES))
             continue
         e = point_errors(f["points"], r["points"])
+        o = signed_offsets(f["points"], r["points"])
         rows.append([e[n] for n in POINT_NAMES])
-    return {"errors": np.array(rows, float).reshape(-1, len(POINT_NAMES)), "frames": frames, "lost": lost}
+        offsets.append([o[n] for n in POINT_NAMES])
+    n = len(POINT_NAMES)
+    return {
+        "errors": np.array(rows, float).reshape(-1, n),
+        "offsets": np.array(offsets, float).reshape(-1, n, 2),
+        "closed": np.array(closed, bool),
+        "frames": frames,
+        "lost": lost,
+    }
