@@ -7,7 +7,10 @@ For each condition of liptrack.bench.synthetic.CONDITIONS (rendering it first wi
 scripts/render_synthetic.py when --render is given or the clip is missing):
 mean and 95th-percentile error of each control point in % of the mouth width,
 the fraction of points beyond 10 %, and the FAP error (RMS, FAPU) per channel,
-with a picture of the worst frames. Also the LUX hue statistics of lips, skin
+with a picture of the worst frames. The corners are scored where the chain finds the line's
+ends (CornerParams.reported_inward and reported_down at 0): the rig's feature points 8.3 and
+8.4 are its mesh's corner vertices, about 3 % of the mouth's width outside those ends, not
+where annotators put a person's commissure (see TUNING.md). Also the LUX hue statistics of lips, skin
 and cavity in the renders next to the dev photos'. Writes out/bench/synthetic.md.
 """
 
@@ -16,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -24,7 +28,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 from liptrack.analysis.lux import lux  # noqa: E402
-from liptrack.app.session import track_footage  # noqa: E402
+from liptrack.analysis.tracker import TrackerParams  # noqa: E402
+from liptrack.app.session import RunOptions, track_footage  # noqa: E402
 from liptrack.bench.metrics import compare_tracks, read_pts  # noqa: E402
 from liptrack.bench.synthetic import CONDITIONS, render  # noqa: E402
 from liptrack.io.footage import open_footage  # noqa: E402
@@ -33,11 +38,12 @@ from liptrack.viz.overlay import contact_sheet, mouth_closeup  # noqa: E402
 
 MAIN_FAPS = (3, 51, 52, 53, 54)
 TARGETS = {"clean": 3.0, "lamp_switch": 6.0, "side_light": 6.0}
+AT_THE_LINE = TrackerParams(corners=replace(TrackerParams().corners, reported_inward=0.0, reported_down=0.0))
 
 
 def evaluate(video: Path, truth_path: Path):
     truth = json.loads(truth_path.read_text())
-    run = track_footage(open_footage(video))
+    run = track_footage(open_footage(video), RunOptions(tracker=AT_THE_LINE))
     doc = run.document
     cmp = compare_tracks(doc, truth)
     errors = cmp["errors"]
@@ -136,7 +142,9 @@ def main() -> int:
     lines = [
         "# Synthetic bench: the chain against exact ground truth",
         "",
-        "Errors in % of the mouth width (occluded truth points not scored); FAP RMS in FAPU.",
+        "Errors in % of the mouth width (occluded truth points not scored; the corners at the line's"
+        " ends, where the rig's feature points are, not where annotators put a person's);"
+        " FAP RMS in FAPU.",
         "",
         "| condition | lost | "
         + " | ".join(f"{n} mean / p95" for n in POINT_NAMES)

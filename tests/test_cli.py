@@ -349,9 +349,13 @@ def test_no_face_found_is_lost_unless_a_face_box_is_given(tmp_path):
     frame = json.loads((tmp_path / "t.json").read_text())["frames"][0]
     assert frame["status"] == "tracked", frame.get("reason")
     # (The clipped box's usual landmarks lie lower than the unclipped one's: the mouth is still
-    # found on the drawn lips, its corners within a few pixels.)
+    # found on the drawn lips, its corners within a few pixels of where the drawn ones are
+    # reported: CornerParams.reported_inward and reported_down.)
+    from liptrack.analysis.corners import CornerParams, reported_corners
+
     x, y = frame["points"]["corner_left"]
-    assert abs(x - truth["corner_left"][0]) < 6 and abs(y - truth["corner_left"][1]) < 4
+    tx, ty = reported_corners(truth, CornerParams())["corner_left"]
+    assert abs(x - tx) < 6 and abs(y - ty) < 4
 
 
 def test_cancel_keeps_the_frames_done(carphone, tmp_path):

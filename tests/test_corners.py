@@ -92,3 +92,19 @@ def test_the_walk_stops_where_the_line_turns_down_a_fold():
     assert corner[0] <= 77 and corner[1] <= 38
     _, down = refine_corners(lum, box, left, right, (180.0, 180.0), params=CornerParams(max_slope=np.inf))
     assert down[0] >= 80 and down[1] >= 40
+
+
+def test_the_corners_are_reported_inside_and_below_the_line_s_end_at_any_tilt():
+    from liptrack.analysis.corners import reported_corners
+
+    params = CornerParams(reported_inward=0.01, reported_down=0.02)
+    turn = np.deg2rad(30.0)
+    along, down = np.array([np.cos(turn), np.sin(turn)]), np.array([-np.sin(turn), np.cos(turn)])
+    left, right = np.array([50.0, 60.0]), np.array([50.0, 60.0]) + 100.0 * along
+    points = {"corner_left": tuple(left), "corner_right": tuple(right), "outer_upper": (90.0, 70.0)}
+    moved = reported_corners(points, params)
+    np.testing.assert_allclose(moved["corner_left"], left + 1.0 * along + 2.0 * down)
+    np.testing.assert_allclose(moved["corner_right"], right - 1.0 * along + 2.0 * down)
+    assert moved["outer_upper"] == (90.0, 70.0) and points["corner_left"] == tuple(left)
+    same = {"corner_left": (5.0, 5.0), "corner_right": (5.0, 5.0)}
+    assert reported_corners(same, params) == same  # no mouth width: nothing to move by

@@ -70,6 +70,31 @@ def test_the_dev_photos_faces_nobody_tuned_on(dev_data):
     assert np.mean(errors > 25.0) < 0.06
 
 
+def test_the_reported_corners_lie_nearer_the_annotated_ones(dev_data):
+    """CornerParams.reported_inward and reported_down against the line's ends themselves, on
+    the dev photos: the corners' median error is lower (measured 5.41 / 5.17 against 5.65 /
+    5.08 % of the mouth width, both corners together 5.3 against 5.4)."""
+    from dataclasses import replace
+
+    from liptrack.analysis.tracker import TrackerParams
+    from liptrack.app.session import RunOptions, track_footage
+
+    folder = dev_data / "photos"
+    at_the_line = TrackerParams(
+        corners=replace(TrackerParams().corners, reported_inward=0.0, reported_down=0.0)
+    )
+    medians = []
+    for params in (TrackerParams(), at_the_line):
+        options = RunOptions(tracker=params, animation=None, feedback=None, stills=True)
+        errors = []
+        for result in track_footage(open_footage(folder), options).results:
+            if result.tracked:
+                truth = points_from_ibug68(read_pts(folder / result.source.replace(".jpg", ".pts")))
+                errors += [point_errors(result.points, truth)[n] for n in ("corner_left", "corner_right")]
+        medians.append(np.median(errors))
+    assert medians[0] < medians[1] - 0.05, medians
+
+
 @pytest.mark.parametrize(
     "clip",
     (*GRID, "tpsmm_driving.mp4", "clips/sadtalker_RD_Radio34_000.mp4", "clips/styleheat_demo_video.mp4"),

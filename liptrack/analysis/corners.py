@@ -36,6 +36,31 @@ class CornerParams:
     #: a walk that has climbed or fallen more than this many rows a column walked (beyond one
     #: row) has left it down a fold of an aged face or a smile's crease (see TUNING.md).
     max_slope: float = 0.8
+    #: Where a corner is reported from the line's end the chain found it at, in fractions of
+    #: the mouth's width: inward along the corners' line and down across it. Annotators and
+    #: landmarkers put the commissure there, a little inside and below where the dark line
+    #: fades (both of the dev corpus' references; see TUNING.md). Only what a run reports
+    #: moves (reported_corners, after the feedback loop, which checks the line's ends).
+    reported_inward: float = 0.01
+    reported_down: float = 0.015
+
+
+def reported_corners(points: dict, params: CornerParams) -> dict:
+    """``points`` (name -> (x, y)) with both corners moved to where they are reported
+    (CornerParams.reported_inward and reported_down), in the mouth's own frame: along the
+    corners' line and across it, at any tilt. The other points are kept."""
+    left = np.asarray(points["corner_left"], float)
+    right = np.asarray(points["corner_right"], float)
+    width = float(np.linalg.norm(right - left))
+    if width == 0.0:
+        return dict(points)
+    along = (right - left) / width
+    down = np.array([-along[1], along[0]]) * params.reported_down * width
+    inward = along * params.reported_inward * width
+    moved = dict(points)
+    moved["corner_left"] = tuple(float(v) for v in left + inward + down)
+    moved["corner_right"] = tuple(float(v) for v in right - inward + down)
+    return moved
 
 
 def _search_window(luminance: np.ndarray, box: tuple[int, int, int, int], max_extension: float):

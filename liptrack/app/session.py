@@ -17,6 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..analysis.corners import reported_corners
 from ..analysis.kernels import worth_compiling
 from ..analysis.tracker import FrameResult, Tracker, TrackerParams, compile_loops
 from ..atomic import OutputError, atomic_path, check_outputs, check_writable
@@ -360,6 +361,8 @@ def _track_steps(
 
     def emit(image: np.ndarray, result: FrameResult) -> None:
         """Outputs of one finished frame (the loop may hold frames back until the neutral)."""
+        if result.points:  # the corners where annotations put them, once the loop has checked them
+            result.points = reported_corners(result.points, params.corners)
         frames_json.append(result.to_json())
         if overlay is not None:
             corrected = {c.point for c in result.feedback or () if c.action != "kept"}
