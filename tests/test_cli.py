@@ -54,6 +54,29 @@ def carphone_track(carphone, tmp_path_factory):
     return out, json.loads((out / "t.json").read_text())
 
 
+def test_no_smoothing_writes_the_points_as_found(carphone_track, carphone, tmp_path):
+    """--no-smoothing: the same frames, each one's points as the chain and the loop found them;
+    the default smooths them over time: under a pixel in most frames, and the points' path
+    from frame to frame shorter (the jitter and the misread frames gone)."""
+    _, smooth = carphone_track
+    assert main(["track", str(carphone), "-o", str(tmp_path / "raw.json"), "--no-smoothing", "-q"]) == 0
+    raw = json.loads((tmp_path / "raw.json").read_text())
+    assert [f["status"] for f in raw["frames"]] == [f["status"] for f in smooth["frames"]]
+    moves = [
+        math.dist(a["points"][n], b["points"][n])
+        for a, b in zip(raw["frames"], smooth["frames"], strict=True)
+        if a.get("points")
+        for n in POINT_NAMES
+    ]
+    assert 0.0 < np.median(moves) < 1.0, np.median(moves)
+
+    def path(doc):
+        p = np.array([[f["points"][n] for n in POINT_NAMES] for f in doc["frames"] if f.get("points")])
+        return np.linalg.norm(np.diff(p, axis=0), axis=2).sum()
+
+    assert path(smooth) < 0.8 * path(raw), (path(smooth), path(raw))
+
+
 def test_carphone_end_to_end(carphone_track, carphone):
     out, doc = carphone_track
     assert doc["format"] == "liptrack.track/1" and doc["source"] == carphone.name
@@ -371,7 +394,8 @@ def test_cancel_keeps_the_frames_done(carphone, tmp_path):
     )
     doc = json.loads((tmp_path / "t.json").read_text())
     assert run.cancelled and doc["cancelled"] is True
-    assert [f["frame"] for f in doc["frames"]] == list(range(10))
+    # Every frame tracked before the cancel is kept: the 10 done and the 2 the smoother held.
+    assert [f["frame"] for f in doc["frames"]] == list(range(12))
     cap = cv2.VideoCapture(str(tmp_path / "o.mp4"))
-    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 10
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 12
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o.mp4", "t.json"]  # no temporary left

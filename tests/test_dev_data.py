@@ -96,6 +96,25 @@ def test_the_reported_corners_lie_nearer_the_annotated_ones(dev_data):
 
 
 @pytest.mark.parametrize(
+    "clip", ("clips/styletalk_sad_emotion_clip1.mp4", "clips/xportrait_driving_video.mp4")
+)
+def test_a_track_smoothed_over_time_is_nearer_the_reference(dev_data, clip):
+    """dynamics.PointSmoother (RunOptions.smoothing) against each frame's points as found, on
+    the two clips whose mouth most often flips for a frame or two (measured: styletalk 14.95
+    -> 12.76 % median, xportrait 11.97 -> 10.04), and frames beyond 15 % fewer."""
+    from liptrack.app.session import RunOptions, track_footage
+
+    video = dev_data / clip
+    reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+    errors = []
+    for smoothing in (True, False):
+        doc = track_footage(open_footage(video), RunOptions(animation=None, smoothing=smoothing)).document
+        errors.append(np.nanmean(compare_tracks(doc, reference)["errors"], axis=1))
+    assert np.nanmedian(errors[0]) < np.nanmedian(errors[1]) - 1.0
+    assert np.sum(errors[0] > 15.0) < np.sum(errors[1] > 15.0)
+
+
+@pytest.mark.parametrize(
     "clip",
     (*GRID, "tpsmm_driving.mp4", "clips/sadtalker_RD_Radio34_000.mp4", "clips/styleheat_demo_video.mp4"),
 )

@@ -251,3 +251,47 @@ def test_fill_gaps_per_channel():
     np.testing.assert_allclose(
         fill_gaps(values, np.array([True, False, False, True])), [[0, 0], [1, 1], [2, 2], [3, 3]]
     )
+
+
+def _smoothed(results):
+    from liptrack.model.dynamics import PointSmoother
+
+    smoother, out = PointSmoother(), []
+    for r in results:
+        out += smoother.push(r.frame, r)
+    return out + smoother.finish()
+
+
+def test_the_points_lose_a_one_frame_misread_and_keep_a_steady_motion():
+    # The lower lip opening 1 pixel a frame, one frame misread 12 pixels low.
+    frames = [frame(i, moved(outer_lower=(0.0, float(i)))) for i in range(10)]
+    frames[5].points = moved(outer_lower=(0.0, 5.0 + 12.0))
+    done = _smoothed(frames)
+    assert [item for item, _ in done] == list(range(10))  # every frame, in order
+    lower = [r.points["outer_lower"][1] - NEUTRAL["outer_lower"][1] for _, r in done]
+    # Of the 12 pixels, less than a frame's motion is left (the median of three takes the
+    # next frame's value beside a misread); the steady frames are untouched.
+    assert np.allclose(lower, range(10), atol=0.8), lower
+    assert lower[:3] == [0.0, 1.0, 2.0] and lower[8:] == [8.0, 9.0]
+    assert all(r.points["corner_left"] == NEUTRAL["corner_left"] for _, r in done)
+
+
+def test_a_lost_frame_ends_the_points_run():
+    frames = [frame(i, moved(outer_lower=(0.0, 10.0 * (i % 2)))) for i in range(7)]
+    frames[3] = frame(3, status="lost")
+    done = dict(_smoothed(frames))
+    assert done[3].points is None and done[3].status == "lost"
+    # Frames 2 and 4 end their runs: kept as tracked, never mixed with the lost frame's.
+    assert done[2].points["outer_lower"] == frames[2].points["outer_lower"]
+    assert done[4].points["outer_lower"] == frames[4].points["outer_lower"]
+    # Inside a run, a point that flips every frame is brought to its middle.
+    assert done[1].points["outer_lower"][1] == pytest.approx(NEUTRAL["outer_lower"][1])
+
+
+def test_the_points_are_held_two_frames_and_the_rest_comes_at_the_end():
+    from liptrack.model.dynamics import PointSmoother
+
+    smoother = PointSmoother()
+    assert smoother.push("a", frame(0)) == [] and smoother.push("b", frame(1)) == []
+    assert [item for item, _ in smoother.push("c", frame(2))] == ["a"]
+    assert [item for item, _ in smoother.finish()] == ["b", "c"]

@@ -110,7 +110,8 @@ def _feedback(args) -> FeedbackParams:
 
 def _options(args, face: tuple[int, int, int, int] | None = None, stills: bool = False) -> RunOptions:
     """The run's options from the command line (one object for track, bake and batches)."""
-    return RunOptions(TrackerParams(face=face), _animation(args), _feedback(args), stills)
+    smoothing = not getattr(args, "no_smoothing", False)
+    return RunOptions(TrackerParams(face=face), _animation(args), _feedback(args), stills, smoothing)
 
 
 def _summary(run, out: Path | None) -> str:
@@ -484,6 +485,15 @@ def _feedback_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _smoothing_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--no-smoothing",
+        action="store_true",
+        help="write each frame's points as the chain and the loop found them (by default a video's points "
+        "are smoothed over time: a median of three frames, then weights 1/4, 1/2, 1/4)",
+    )
+
+
 FACE_HELP = (
     "the face to track, as a box in pixels: the detected face it overlaps most, or this box itself "
     "when none is found in it (a box reaching outside the frames is clipped; write "
@@ -532,6 +542,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _animation_options(t)
     _feedback_options(t)
+    _smoothing_option(t)
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _batch_options(t)
     t.set_defaults(func=cmd_track)
@@ -565,6 +576,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--fps", type=float, help="frame rate for image folders (default 25)")
     _animation_options(b)
     _feedback_options(b)
+    _smoothing_option(b)
     b.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     _batch_options(b)
     b.set_defaults(func=cmd_bake)

@@ -26,6 +26,7 @@ from ..io.footage import Footage, listed
 from ..io.trackfile import track_document, write_track
 from ..loop.feedback import FeedbackLoop, FeedbackParams
 from ..model.calibration import CalibrationError
+from ..model.dynamics import PointSmoother
 from ..model.faps import AnimationParams, add_faps
 from ..model.lipmodel import ModelError
 from ..model.retarget import Mapping, load_mapping, mapping_source
@@ -157,12 +158,15 @@ class RunOptions:
     """How a run tracks and animates, one object for the command line, bake, batches and
     the Blender extension: the tracker's parameters, the animation (calibration range,
     mirroring, dynamics, mapping; None: no FAPs), the feedback loop (None or
-    ``enabled=False``: off), and ``stills`` (unrelated photos: no state between them)."""
+    ``enabled=False``: off), ``stills`` (unrelated photos: no state between them) and
+    ``smoothing`` (a video's points and contours smoothed over time, dynamics.PointSmoother:
+    the track file, the overlay and the FAPs read them; never for stills)."""
 
     tracker: TrackerParams = field(default_factory=TrackerParams)
     animation: AnimationParams | None = DEFAULT_ANIMATION
     feedback: FeedbackParams | None = DEFAULT_FEEDBACK
     stills: bool = False
+    smoothing: bool = True
 
 
 @contextlib.contextmanager
@@ -377,6 +381,14 @@ def _track_steps(
         if on_frame is not None:
             on_frame(result)
 
+    # The loop checks each frame as the chain saw it; what is written is smoothed over time.
+    smoother = PointSmoother() if options.smoothing and not stills and footage.frame_count > 1 else None
+
+    def smoothed(ready):
+        if smoother is None:
+            return ready
+        return [out for image, done in ready for out in smoother.push(image, done)]
+
     if worth_compiling(footage.frame_count):
         # Compiled (or loaded) before the first frame, which would otherwise stall silently,
         # and the bar with it; a short job runs them interpreted (kernels).
@@ -410,7 +422,7 @@ def _track_steps(
             else:
                 result = tracker.track(image, frame.index, frame.time, frame.source)
             ready = loop.push(image, result) if loop is not None else [(image, result)]
-            for image, done in ready:
+            for image, done in smoothed(ready):
                 emit(image, done)
             if bar is not None:
                 bar.update(1)
@@ -419,7 +431,10 @@ def _track_steps(
         cancelled, interrupted = True, exc
     finally:
         if loop is not None:  # frames held for the neutral are checked and kept, even on cancel
-            for image, done in loop.finish():
+            for image, done in smoothed(loop.finish()):
+                emit(image, done)
+        if smoother is not None:
+            for image, done in smoother.finish():
                 emit(image, done)
         if bar is not None:
             bar.close()

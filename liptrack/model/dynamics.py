@@ -14,8 +14,14 @@ goes through
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from ..names import POINT_NAMES
+
+if TYPE_CHECKING:
+    from ..analysis.tracker import FrameResult
 
 #: Defaults for speech at 25-30 fps: a 30 ms time constant (natural frequency about
 #: 5.3 Hz, above the 2-5 Hz of syllables) and a damping of 0.8 (a step overshoots by
@@ -141,3 +147,92 @@ class StreamFilter:
             phi[1, 0] * self._pos + phi[1, 1] * self._vel + gamma[1] * x,
         )
         return self._pos.copy()
+
+
+class PointSmoother:
+    """Tukey's 3H smoother on a track's points and contours, two frames late: per
+    coordinate, a centred median of three frames (a frame the chain misread, a mouth that
+    flipped to another hypothesis for one frame) and then the Hanning weights 1/4, 1/2, 1/4
+    (the jitter of a frame's snakes). Only over runs of consecutive tracked frames: a lost
+    frame or a gap ends a run, and a run's first and last frames keep their own values.
+
+    ``push(item, result)`` takes each frame in order (``item`` rides along: the frame's
+    picture) and returns the (item, result) pairs now done, their points and contours
+    replaced by the smoothed ones; ``finish()`` returns the rest. On the dev clips (feedback
+    loop on): the clips' median error 5.43 -> 5.26 % of the mouth width, their frames' 90th
+    percentile 11.7 -> 10.9, frames beyond 15 % 6.1 -> 4.0 % (see TUNING.md)."""
+
+    def __init__(self):
+        self._pending: list = []  # (item, result, values or None), not yet returned
+        self._done: list = []  # the last two returned frames' (result, raw values)
+
+    @staticmethod
+    def _values(result: FrameResult) -> np.ndarray | None:
+        if not result.tracked or not result.points:
+            return None
+        parts = [np.asarray([result.points[n] for n in POINT_NAMES], float).ravel()]
+        for contour in (result.outer, result.inner):
+            if contour is not None:
+                parts.append(np.asarray(contour, float).ravel())
+        return np.concatenate(parts)
+
+    def push(self, item, result: FrameResult) -> list:
+        self._pending.append((item, result, self._values(result)))
+        out = []
+        while len(self._pending) >= 3:  # the oldest has the two frames after it
+            out.append(self._release())
+        return out
+
+    def finish(self) -> list:
+        return [self._release() for _ in range(len(self._pending))]
+
+    def _release(self):
+        window = [(r, v) for r, v in self._done] + [(r, v) for _, r, v in self._pending[:3]]
+        at = len(self._done)  # the released frame's place in the window
+        item, result, raw = self._pending.pop(0)
+        # Values linked to the released frame by consecutive tracked frames of one shape.
+        linked = [None] * len(window)
+        linked[at] = raw
+        for step in (-1, 1):
+            k = at
+            while raw is not None and 0 <= k + step < len(window):
+                r, v = window[k + step]
+                prev_r = window[k][0]
+                if v is None or v.shape != raw.shape or abs(r.frame - prev_r.frame) != 1:
+                    break
+                k += step
+                linked[k] = v
+
+        def median(k):
+            if 0 < k < len(window) - 1 and all(linked[j] is not None for j in (k - 1, k, k + 1)):
+                return np.median(np.stack(linked[k - 1 : k + 2]), axis=0)
+            return linked[k]
+
+        if (
+            raw is not None
+            and 0 < at < len(window) - 1
+            and linked[at - 1] is not None
+            and linked[at + 1] is not None
+        ):
+            smoothed = 0.25 * median(at - 1) + 0.5 * median(at) + 0.25 * median(at + 1)
+            self._apply(result, smoothed)
+        elif raw is not None:
+            self._apply(result, median(at))
+        self._done = (self._done + [(result, raw)])[-2:]
+        return item, result
+
+    @staticmethod
+    def _apply(result: FrameResult, values: np.ndarray) -> None:
+        points = values[: 2 * len(POINT_NAMES)].reshape(-1, 2)
+        result.points = {n: (float(x), float(y)) for n, (x, y) in zip(POINT_NAMES, points, strict=True)}
+        offset = 2 * len(POINT_NAMES)
+        for attr in ("outer", "inner"):
+            contour = getattr(result, attr)
+            if contour is not None:
+                size = np.asarray(contour).size
+                setattr(
+                    result,
+                    attr,
+                    values[offset : offset + size].reshape(-1, 2).astype(np.asarray(contour).dtype),
+                )
+                offset += size
