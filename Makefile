@@ -22,7 +22,7 @@ test: $(VENV)/.installed
 	$(PY) -m pytest
 
 bench: $(VENV)/.installed
-	$(PY) scripts/benchmark_corpus.py
+	$(PY) scripts/benchmark_corpus.py --mirrored
 	$(PY) scripts/benchmark_feedback_real.py
 	$(PY) scripts/benchmark_tracker.py
 	$(PY) scripts/benchmark_faps.py

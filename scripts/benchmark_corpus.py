@@ -2,6 +2,7 @@
 
     python scripts/benchmark_corpus.py [--dev ../shared/data/dev] [--out out/bench] [--jobs N]
                                        [--no-feedback] [--only photos|clips] [--compare OLD.json]
+                                       [--mirrored]
 
 Photos: each folder of annotated photos (``photos/`` and the top level) tracked in one run as
 ``liptrack track DIR --stills`` does (the tracker's own face detection, nothing carried from one
@@ -17,6 +18,11 @@ failures beyond 25 %), the lost frames, a plot of the distributions, a contact s
 worst photos and one of the worst frames of the 3 worst clips, the points drawn (the reference's
 as white crosses). Writes out/bench/corpus.md and corpus.json (per item: with ``--compare`` an
 earlier corpus.json gives a before/after table).
+
+``--mirrored`` tracks the whole corpus again mirrored left to right (the points mirrored back
+before they are scored) and reports its distribution beside the corpus's: the same faces, but a
+chain that leans on the corpus's own particulars (a side the light comes from, a turn most heads
+share, a fix fitted to one clip's fold) does worse there. Unseen material is neither.
 """
 
 from __future__ import annotations
@@ -48,7 +54,7 @@ from liptrack.bench.metrics import (  # noqa: E402
     read_pts,
     signed_offsets,
 )
-from liptrack.io.footage import open_footage  # noqa: E402
+from liptrack.io.footage import Footage, open_footage  # noqa: E402
 from liptrack.loop.feedback import FeedbackParams  # noqa: E402
 from liptrack.names import POINT_NAMES  # noqa: E402
 from liptrack.viz.overlay import contact_sheet, mouth_closeup  # noqa: E402
@@ -78,6 +84,26 @@ def dev_clips(dev: Path) -> list[tuple[Path, Path]]:
     return pairs
 
 
+class MirroredFootage(Footage):
+    """A footage whose frames come mirrored left to right; ``widths`` holds each frame's width
+    by its source (a folder's pictures differ), to mirror the points back."""
+
+    def __iter__(self):
+        self.widths = {}
+        for frame in super().__iter__():
+            if frame.image is not None:
+                frame.image = np.ascontiguousarray(frame.image[:, ::-1])
+                self.widths[frame.source] = frame.image.shape[1]
+            yield frame
+
+
+def mirrored_back(points: dict, width: int) -> dict:
+    """Points found on a mirrored frame, in the frame itself: x mirrored, the corners swapped
+    (``corner_left`` is the image's left corner)."""
+    swap = {"corner_left": "corner_right", "corner_right": "corner_left"}
+    return {swap.get(n, n): (width - 1 - x, y) for n, (x, y) in points.items()}
+
+
 def _photo_entry(result: FrameResult, truth: dict) -> dict:
     entry = {"status": result.status, "reason": result.reason}
     if result.tracked:
@@ -91,10 +117,10 @@ def _photo_entry(result: FrameResult, truth: dict) -> dict:
     return entry
 
 
-def run_photos(folder: str) -> dict[str, dict]:
+def run_photos(folder: str, mirrored: bool = False) -> dict[str, dict]:
     """Every annotated photo of ``folder`` tracked in one run, as ``liptrack track DIR --stills``."""
     folder = Path(folder)
-    footage = open_footage(folder)
+    footage = MirroredFootage(folder) if mirrored else open_footage(folder)
     run = track_footage(footage, RunOptions(animation=None, feedback=None, stills=True))
     out = {}
     for result in run.results:
@@ -102,16 +128,24 @@ def run_photos(folder: str) -> dict[str, dict]:
         if not pts.exists():
             continue
         truth = points_from_ibug68(read_pts(pts))
+        if mirrored and result.tracked:
+            result.points = mirrored_back(result.points, footage.widths[result.source])
+            result.outer = result.inner = None
         out[str(folder / result.source)] = _photo_entry(result, truth)
     return out
 
 
-def run_clip(clip: str, ref: str, feedback: bool) -> dict:
+def run_clip(clip: str, ref: str, feedback: bool, mirrored: bool = False) -> dict:
     """A clip tracked as ``liptrack track CLIP`` does, scored against its reference track."""
     t0 = time.perf_counter()
-    footage = open_footage(clip)
+    footage = MirroredFootage(clip) if mirrored else open_footage(clip)
     run = track_footage(footage, RunOptions(feedback=FeedbackParams() if feedback else None))
     seconds = time.perf_counter() - t0
+    if mirrored:
+        for f in run.document["frames"]:
+            if f.get("points"):
+                f["points"] = mirrored_back(f["points"], footage.width)
+            f.pop("outer", None), f.pop("inner", None)
     reference = json.loads(Path(ref).read_text())
     cmp = compare_tracks(run.document, reference)
     per_frame = cmp["errors"].mean(axis=1)  # NaN where the tracker lost the frame
@@ -171,6 +205,19 @@ def distribution(errors: list[float]) -> dict:
         "under10": float(np.mean(e < 10.0)),
         "gross": float(np.mean(e > GROSS)),
     }
+
+
+def _distributions(photos: dict, clip_items: dict) -> dict:
+    """The distributions of the photos', the clips' and the clips' frames' errors."""
+    dist = {}
+    if photos:
+        dist["photos"] = distribution([p.get("error") for p in photos.values()])
+    if clip_items:
+        dist["clips"] = distribution([c["error"] for c in clip_items.values()])
+        # Every frame with a face in the reference, one item each (a lost frame is gross): a
+        # change that mends a clip's bad stretch shows here before it moves a clip's median.
+        dist["clip frames"] = distribution([e for c in clip_items.values() for e in c["per_frame"].values()])
+    return dist
 
 
 def _fmt(v: float) -> str:
@@ -324,6 +371,7 @@ def main() -> int:
     ap.add_argument("--only", choices=("photos", "clips"))
     ap.add_argument("--compare", help="an earlier corpus.json: a before/after table")
     ap.add_argument("--no-sheets", action="store_true", help="skip the contact sheets (faster)")
+    ap.add_argument("--mirrored", action="store_true", help="the corpus mirrored left to right too")
     args = ap.parse_args()
     dev, out = Path(args.dev), Path(args.out)
     if not dev.is_dir():
@@ -336,6 +384,8 @@ def main() -> int:
     t0 = time.perf_counter()
     photos: dict[str, dict] = {}
     clip_items: dict[str, dict] = {}
+    mirrored_photos: dict[str, dict] = {}
+    mirrored_clips: dict[str, dict] = {}
     from tqdm import tqdm
 
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
@@ -345,23 +395,27 @@ def main() -> int:
             jobs.append(("photos", pool.submit(run_photos, str(folder))))
         for clip, ref in clips:
             jobs.append((clip, pool.submit(run_clip, str(clip), str(ref), feedback)))
+        for mirrored in (True,) if args.mirrored else ():
+            for folder in folders:
+                jobs.append(("mirrored photos", pool.submit(run_photos, str(folder), mirrored)))
+            for clip, ref in clips:
+                jobs.append(
+                    (("mirrored", clip), pool.submit(run_clip, str(clip), str(ref), feedback, mirrored))
+                )
         for kind, job in tqdm(jobs, desc="corpus", unit="item", file=sys.stderr):
             if kind == "photos":
                 photos.update(job.result())
+            elif kind == "mirrored photos":
+                mirrored_photos.update(job.result())
+            elif isinstance(kind, tuple):
+                mirrored_clips[str(kind[1].relative_to(dev))] = job.result()
             else:
                 clip_items[str(kind.relative_to(dev))] = job.result()
     seconds = time.perf_counter() - t0
     photo_errors = [p.get("error") for p in photos.values()]
     clip_errors = [c["error"] for c in clip_items.values()]
-    dist = {}
-    if photos:
-        dist["photos"] = distribution(photo_errors)
-    # Every frame with a face in the reference, one item each (a lost frame is gross): a change
-    # that mends a clip's bad stretch shows here before it moves a clip's median.
     frame_errors = [e for c in clip_items.values() for e in c["per_frame"].values()]
-    if clip_items:
-        dist["clips"] = distribution(clip_errors)
-        dist["clip frames"] = distribution(frame_errors)
+    dist = _distributions(photos, clip_items)
     lost_frames = sum(c["lost"] for c in clip_items.values())
     summary = {
         "feedback": feedback,
@@ -398,6 +452,40 @@ def main() -> int:
             f"{gross_frames} tracked frames beyond {GROSS:.0f} %; "
             f"{sum(c['error'] > 10 for c in clip_items.values())} clips beyond a 10 % median.",
         ]
+    if args.mirrored:
+        mirrored = _distributions(mirrored_photos, mirrored_clips)
+        summary["mirrored"] = {
+            "distribution": mirrored,
+            "lost_frames": sum(c["lost"] for c in mirrored_clips.values()),
+            "photos": {
+                Path(k).relative_to(dev).as_posix(): v.get("error") for k, v in mirrored_photos.items()
+            },
+            "clips": {k: v["error"] for k, v in mirrored_clips.items()},
+        }
+        lines += [
+            "",
+            "## The corpus mirrored",
+            "",
+            "The same photos and clips mirrored left to right (the points mirrored back before they "
+            "are scored): a chain that leans on the corpus's own particulars (the side the light comes "
+            "from, a turn most heads share, a fix fitted to one clip) does worse here.",
+            "",
+            "| items | count | median | 90th percentile | under 5 % | under 10 % | gross |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for kind, d in mirrored.items():
+            lines.append(_distribution_rows(kind + ", mirrored", d))
+        lines.append(
+            f"\nClips mirrored: {summary['mirrored']['lost_frames']} frames lost, "
+            f"{sum(c['error'] > 10 for c in mirrored_clips.values())} clips beyond a 10 % median "
+            "("
+            + ", ".join(
+                f"{Path(k).stem} {c['error']:.1f} against {clip_items[k]['error']:.1f}"
+                for k, c in sorted(mirrored_clips.items(), key=lambda kv: -kv[1]["error"])
+                if c["error"] > 10
+            )
+            + ")."
+        )
     lines += _offset_lines(photos, clip_items)
     if args.compare and Path(args.compare).exists():
         lines += _compare_lines(json.loads(Path(args.compare).read_text()), summary)

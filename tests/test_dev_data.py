@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from liptrack.analysis.corners import CornerParams
 from liptrack.analysis.tracker import Tracker
 from liptrack.bench.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts
 from liptrack.io.footage import open_footage
@@ -68,6 +69,27 @@ def test_the_dev_photos_faces_nobody_tuned_on(dev_data):
     assert np.median(errors) < 7.5
     assert np.mean(errors < 10.0) > 0.68
     assert np.mean(errors > 25.0) < 0.06
+
+
+def test_a_photo_looked_at_both_ways_is_nearer_its_annotation(dev_data):
+    """Tracker.track_still (as `--stills` runs every photo: as it is and mirrored, weighed by
+    the face) against one look per photo: the median and the 90th percentile over the dev
+    photos are lower (measured 6.10 -> 5.81 % and 14.29 -> 13.51 % with the top level's three)."""
+    from liptrack.analysis.corners import reported_corners
+    from liptrack.app.session import RunOptions, track_footage
+
+    folder = dev_data / "photos"
+    run = track_footage(open_footage(folder), RunOptions(animation=None, feedback=None, stills=True))
+    both, once = [], []
+    for result in run.results:
+        picture = folder / result.source
+        truth = points_from_ibug68(read_pts(picture.with_suffix(".pts")))
+        single = Tracker().track(cv2.imread(str(picture)))
+        for errors, r in ((both, result), (once, single)):
+            points = r.points if r is result or not r.tracked else reported_corners(r.points, CornerParams())
+            errors.append(np.mean(list(point_errors(points, truth).values())) if r.tracked else np.inf)
+    assert np.median(both) < np.median(once) - 0.1, (np.median(both), np.median(once))
+    assert np.percentile(both, 90) < np.percentile(once, 90) - 0.3
 
 
 def test_the_reported_corners_lie_nearer_the_annotated_ones(dev_data):

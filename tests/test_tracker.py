@@ -55,6 +55,43 @@ def test_open_mouth_is_one_mouth_with_an_inner_contour():
     assert result.points["inner_lower"][1] - result.points["inner_upper"][1] > 8
 
 
+def test_a_result_mirrored_twice_is_itself_and_keeps_its_sides_named_by_the_image():
+    img, truth = drawn_mouth(opening=6, centre=(150, 190))
+    result = Tracker(TrackerParams(face=face_box_for(truth))).track(img)
+    assert result.tracked, result.reason
+    width = img.shape[1]
+    once = result.mirrored(width)
+    assert once.points["corner_left"][0] < once.points["corner_right"][0]
+    assert once.points["corner_left"][0] == pytest.approx(width - 1 - result.points["corner_right"][0])
+    # The contour starts at the left corner again, upper curve first.
+    assert np.allclose(once.outer[0], once.points["corner_left"], atol=1.0)
+    assert once.outer[1, 1] < once.outer[-1, 1]  # upper curve above the lower one
+    assert once.landmarks[3, 0] < once.landmarks[4, 0] and once.bbox[0] < once.bbox[2]
+    twice = once.mirrored(width)
+    for name in POINT_NAMES:
+        assert twice.points[name] == pytest.approx(result.points[name])
+    for field in ("outer", "inner", "landmarks"):
+        np.testing.assert_allclose(getattr(twice, field), getattr(result, field))
+    assert twice.bbox == pytest.approx(result.bbox) and twice.face == result.face
+
+
+def test_a_still_is_looked_at_both_ways_and_a_mirrored_still_gives_the_mirrored_mouth():
+    img, truth = drawn_mouth(opening=6, centre=(150, 190))
+    face = face_box_for(truth)
+    tracker = Tracker(TrackerParams(face=face))
+    still = tracker.track_still(img)
+    assert still.tracked, still.reason
+    assert max(errors(still, truth).values()) < 3.0, errors(still, truth)
+    width = img.shape[1]
+    mirrored_face = (width - face[0] - face[2], *face[1:])
+    seen = Tracker(TrackerParams(face=mirrored_face)).track_still(np.ascontiguousarray(img[:, ::-1]))
+    back = seen.mirrored(width)
+    for name in POINT_NAMES:
+        assert np.hypot(*np.subtract(back.points[name], still.points[name])) < 0.5, name
+    # Nothing is carried from one still to the next.
+    assert tracker.track_still(img).points == still.points
+
+
 def test_outer_snake_converges_from_a_perturbed_start():
     img, truth = drawn_mouth()
     luminance, hue, _ = lux(img)

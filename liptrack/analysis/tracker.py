@@ -23,7 +23,7 @@ import math
 import threading
 import time as _time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import cv2
@@ -240,6 +240,39 @@ class FrameResult:
         (x0, y0), (x1, y1) = self.points["corner_left"], self.points["corner_right"]
         return float(np.hypot(x1 - x0, y1 - y0))
 
+    def mirrored(self, width: int) -> FrameResult:
+        """This result as found on the frame mirrored left to right (``width`` pixels wide),
+        in the frame itself: x mirrored, the names by the image's side swapped, each contour's
+        curves from the left corner again. No stages, no checks."""
+
+        def x(v):
+            return width - 1 - v
+
+        out = replace(self, stages=None, feedback=None, middle_shift=-self.middle_shift)
+        if self.points:
+            swap = {"corner_left": "corner_right", "corner_right": "corner_left"}
+            moved = {swap.get(n, n): (x(px), py) for n, (px, py) in self.points.items()}
+            out.points = {n: moved[n] for n in POINT_NAMES if n in moved}
+        for name in ("outer", "inner"):
+            polygon = getattr(self, name)
+            if polygon is not None:
+                n = (len(polygon) + 2) // 2  # upper curve left to right, lower right to left
+                flipped = np.column_stack([x(polygon[:, 0]), polygon[:, 1]])
+                setattr(out, name, np.concatenate([flipped[:n][::-1], flipped[n:][::-1]]))
+        if self.bbox is not None:
+            x0, y0, x1, y1 = self.bbox
+            out.bbox = (x(x1), y0, x(x0), y1)
+        if self.face is not None:
+            fx, fy, fw, fh = self.face
+            out.face = (width - fx - fw, fy, fw, fh)
+        if self.landmarks is not None:
+            flipped = np.column_stack([x(self.landmarks[:, 0]), self.landmarks[:, 1]])
+            out.landmarks = flipped[[1, 0, 2, 4, 3]]  # face.LANDMARKS by the image's side
+        if self.face_geometry is not None:
+            cx, cy, fw, fh, roll = self.face_geometry
+            out.face_geometry = (x(cx), cy, fw, fh, -roll)
+        return out
+
     def to_json(self) -> dict:
         """The frame's entry in the ``liptrack.track/1`` layout."""
         out: dict = {"frame": self.frame, "time": round(self.time, 6), "status": self.status}
@@ -400,6 +433,59 @@ class Tracker:
         self._count = 0
 
     # -- per frame --------------------------------------------------------------------
+
+    def track_still(
+        self, bgr: np.ndarray, frame: int | None = None, time: float | None = None, source: str | None = None
+    ) -> FrameResult:
+        """Analyse a photo: nothing carried from other pictures, and looked at twice, as it is
+        and mirrored left to right (the mirrored look searches near the face found), the two
+        mouths averaged, each weighed by how likely the face makes it; where only one look
+        finds the mouth, that one. The detector and the chain each lean a little to one side of
+        a picture, and which faces that suits is chance: the dev photos mirrored gave the chain
+        alone a median of 7.0 % against 6.1 % (TUNING.md). A photo costs a second chain run and
+        a detection near the face, tens of milliseconds."""
+        self.reset()
+        result = self.track(bgr, frame, time, source)
+        if not isinstance(bgr, np.ndarray) or bgr.ndim != 3:
+            return result
+        width = bgr.shape[1]
+        # The face found here, mirrored, is where the mirrored look searches (near it only).
+        face = self.params.face
+        if result.face is not None:
+            fx, fy, fw, fh = result.face
+            face = (width - fx - fw, fy, fw, fh)
+        elif face is not None:
+            face = (width - face[0] - face[2], face[1], face[2], face[3])
+        mirror = Tracker(replace(self.params, face=face), fps=self.fps)
+        seen = mirror.track(np.ascontiguousarray(bgr[:, ::-1]), frame, time, source)
+        if not seen.tracked:
+            return result
+        seen = seen.mirrored(width)
+        if not result.tracked:
+            seen.timings, seen.stages = result.timings, result.stages
+            return seen
+        # Each look weighed by how likely the face makes its mouth (its deviation from where the
+        # landmarks put the lips, in spreads, as a normal's): two mouths the face agrees with are
+        # averaged, one far from it gives way to the nearer.
+        prior = self._prior
+        k = 0.5
+        if prior is not None:
+            d = np.array([prior.deviation(result.points), prior.deviation(seen.points)])
+            w = np.exp(-0.5 * (d**2 - d.min() ** 2))
+            k = float(w[1] / w.sum())  # the mirrored look's share
+
+        def blend(a, b):
+            return (1.0 - k) * np.asarray(a, float) + k * np.asarray(b, float)
+
+        result.points = {n: tuple(blend(result.points[n], seen.points[n]).tolist()) for n in POINT_NAMES}
+        for name in ("outer", "inner"):
+            mine, theirs = getattr(result, name), getattr(seen, name)
+            if mine is not None and theirs is not None and mine.shape == theirs.shape:
+                setattr(result, name, blend(mine, theirs))
+        result.bbox = tuple(blend(result.bbox, seen.bbox).tolist())
+        for stage, ms in seen.timings.items():
+            result.timings[stage] = result.timings.get(stage, 0.0) + ms
+        return result
 
     def track(
         self, bgr: np.ndarray, frame: int | None = None, time: float | None = None, source: str | None = None

@@ -381,6 +381,7 @@ def _track_steps(
         if on_frame is not None:
             on_frame(result)
 
+    photo = stills or footage.kind == "image"  # unrelated pictures: each one looked at both ways
     # The loop checks each frame as the chain saw it; what is written is smoothed over time.
     smoother = PointSmoother() if options.smoothing and not stills and footage.frame_count > 1 else None
 
@@ -411,14 +412,14 @@ def _track_steps(
             if stopped() or (cancel is not None and cancel()):
                 cancelled = True
                 break
-            if stills:
-                tracker.reset()
             image = frame.image
             if image is None:  # a picture or a frame that cannot be read: lost, the run goes on
                 source = None if footage.is_video else frame.source  # a video's frames have no file
                 result = FrameResult(frame.index, frame.time, "lost", frame.problem, source=source)
                 image = np.zeros((footage.height, footage.width, 3), np.uint8)
                 unreadable.append(frame.source)
+            elif photo:
+                result = tracker.track_still(image, frame.index, frame.time, frame.source)
             else:
                 result = tracker.track(image, frame.index, frame.time, frame.source)
             ready = loop.push(image, result) if loop is not None else [(image, result)]
