@@ -97,7 +97,23 @@ KEPT_BY = (
     ("further from frame", "further from the neighbours' point"),
 )
 NOT_FLAGGED, NOT_CHECKED = "not flagged: within the limit", "not checked"
-WHY = [NOT_CHECKED, *MOVED.values(), NOT_FLAGGED, *(label for _, label in KEPT_BY), "other"]
+#: A point beyond its limit that the fit did not find bad (feedback.ModelFit.spared).
+SPARED = (
+    ("fitted to the rest is no mouth", "beyond the limit: the rest is no mouth"),
+    ("spreads of the model", "beyond the limit: within the model's spread"),
+    ("out already", "beyond the limit: max_bad points out already"),
+    ("the other corner is out", "beyond the limit: the other corner out"),
+    ("without it is no mouth", "beyond the limit: no mouth without it"),
+    ("does not make the rest agree", "beyond the limit: leaving it out does not help"),
+)
+WHY = [
+    NOT_CHECKED,
+    *MOVED.values(),
+    NOT_FLAGGED,
+    *(label for _, label in SPARED),
+    *(label for _, label in KEPT_BY),
+    "other",
+]
 
 
 def _why(check) -> str:
@@ -107,6 +123,8 @@ def _why(check) -> str:
     if check.action != "kept":
         return MOVED.get(check.action, "other")
     verdict, _, rest = check.reason.partition(";")
+    if "not bad:" in verdict:
+        return next(label for words, label in SPARED if words in verdict)
     if "within" in verdict:
         return NOT_FLAGGED
     return next((label for words, label in KEPT_BY if words in rest), "other")

@@ -525,6 +525,16 @@ def test_every_point_of_every_checked_frame_says_why(carphone_runs):
             if c.action in ("resegmented", "replaced"):
                 # Borne out by the evidence: nearer the model and the previous frame.
                 assert "nearer the model and frame" in c.reason, c.reason
+    # A point beyond its limit that is kept says why it was not found bad, never "within".
+    for kind in carphone_runs:
+        for r in carphone_runs[kind][0]:
+            for c in r.feedback or ():
+                verdict = c.reason.split(";")[0]
+                if "(within" in verdict:
+                    limit = float(verdict.rsplit("within ", 1)[1].rstrip(")"))
+                    assert c.distance_mns <= limit + 0.005, (kind, r.frame, c.reason)
+                elif "not bad:" in verdict:
+                    assert c.action == "kept" or c.action == "occluded", c
     described = loop.describe()
     assert 0.0 <= described["confidence"] <= 1.0 and described["occlusion_judged"]
 

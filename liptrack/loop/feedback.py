@@ -387,6 +387,8 @@ class ModelFit:
     distance: dict[str, float]  # tracked to predicted, MNS
     limits: dict[str, float]  # beyond this a point is bad, MNS
     bad: list[str]  # the points found bad, worst first
+    #: Why a point beyond its limit is not bad (name -> words), for its report.
+    spared: dict[str, str] = field(default_factory=dict)
 
 
 class FrameCamera:
@@ -680,14 +682,27 @@ class LipFeedback:
         # A point is bad when it is out, far enough from the model to matter and well
         # beyond the spread of the prediction, and the model without the points out is
         # still a mouth.
-        if not fit.plausible(steps[:1])[0] and not forced:
-            bad = []
         p, distance, limits = self.params, fit.distance, fit.limits
-        bad = [
-            n
-            for n in bad
-            if n in forced or (distance[n] > limits[n] and distance[n] > p.significance * fit.spread[n])
-        ]
+        no_mouth = not fit.plausible(steps[:1])[0] and not forced
+        if no_mouth:
+            bad = []
+        spared = {}
+        for n in POINT_NAMES:
+            if distance[n] <= limits[n]:
+                continue
+            if no_mouth:
+                spared[n] = "the model fitted to the rest is no mouth"
+            elif distance[n] <= p.significance * fit.spread[n]:
+                spared[n] = (
+                    f"within {p.significance:g} spreads of the model's prediction ({fit.spread[n]:.2f} MNS)"
+                )
+            elif n not in bad:
+                if n.startswith("corner") and any(m.startswith("corner") for m in bad):
+                    why = "the other corner is out (this one is held by symmetry alone)"
+                else:
+                    why = fit.stopped or "leaving it out does not make the rest agree"
+                spared[n] = f"not singled out: {why}"
+        bad = [n for n in bad if n in forced or (distance[n] > limits[n] and n not in spared)]
         if bad:
             # Where the model puts the bad points: its curves evaluated exactly (the fit may
             # have crossed a key's switch from one side to the other), and judged again.
@@ -697,7 +712,7 @@ class LipFeedback:
                 fit.predicted[n] = points[n]
                 distance[n] = _distance(n, measured[_POINT_INDEX[n]], points[n]) / self.mns
             bad = [n for n in bad if n in forced or distance[n] > limits[n]]
-        return ModelFit(u0 + steps[0], trust, points, fit.predicted, measured, distance, limits, bad)
+        return ModelFit(u0 + steps[0], trust, points, fit.predicted, measured, distance, limits, bad, spared)
 
     def _trust(self, u0: np.ndarray) -> dict[str, float]:
         """How far the outer and the inner contour are trusted (0.5 little .. 1 full): a
@@ -855,9 +870,13 @@ class LipFeedback:
                 spread[n] = float(spreads[1 + i, index[n]])
             judged = [n for n in good if n in self.checked and distance[n] > p.significance * spread[n]]
             worst = max(judged, key=lambda n: distance[n] / fit.limits[n]) if judged else None
-            if worst is None or distance[worst] <= fit.limits[worst] or len(bad) >= p.max_bad:
+            if worst is None or distance[worst] <= fit.limits[worst]:
+                break
+            if len(bad) >= p.max_bad:
+                fit.stopped = f"{p.max_bad} points of the frame are out already"
                 break
             if not fit.plausible(steps[1 + good.index(worst)][None])[0]:
+                fit.stopped = "the model without it is no mouth"
                 break  # the model without it is no mouth: it cannot judge this point
             bad.append(worst)
             fit.out |= fit.groups[worst]
@@ -911,7 +930,12 @@ class LipFeedback:
             distance, limit = fit.distance[name], fit.limits[name]
             check = PointCheck(name, distance, "kept", tuple(model_frame[i]))
             bad = name in fit.bad
-            verdict = f"{distance:.2f} MNS from the model ({'beyond' if bad else 'within'} {limit:.2f})"
+            if bad or distance <= limit:
+                verdict = f"{distance:.2f} MNS from the model ({'beyond' if bad else 'within'} {limit:.2f})"
+            else:
+                verdict = (
+                    f"{distance:.2f} MNS from the model (beyond {limit:.2f}, not bad: {fit.spared[name]})"
+                )
             if name in hidden:
                 check.action, check.tracked = "occluded", result.points[name]
                 held = pose.from_neutral(previous[i][None, None])[0, 0]
@@ -1525,6 +1549,7 @@ class _FitRows:
     distance: dict[str, float] = field(default_factory=dict)  # tracked to predicted, MNS
     spread: dict[str, float] = field(default_factory=dict)  # of each prediction, MNS
     predicted: dict[str, np.ndarray] = field(default_factory=dict)
+    stopped: str = ""  # why the one-by-one search stopped short of a point beyond its limit
 
     def spreads(self, cov: np.ndarray) -> np.ndarray:
         """Standard deviations (H, 6) in pixels of the six model points fitted with the
