@@ -135,11 +135,12 @@ def run_photos(folder: str, mirrored: bool = False) -> dict[str, dict]:
     return out
 
 
-def run_clip(clip: str, ref: str, feedback: bool, mirrored: bool = False) -> dict:
+def run_clip(clip: str, ref: str, feedback: bool, mirrored: bool = False, both_ways: bool = False) -> dict:
     """A clip tracked as ``liptrack track CLIP`` does, scored against its reference track."""
     t0 = time.perf_counter()
     footage = MirroredFootage(clip) if mirrored else open_footage(clip)
-    run = track_footage(footage, RunOptions(feedback=FeedbackParams() if feedback else None))
+    options = RunOptions(feedback=FeedbackParams() if feedback else None, both_ways=both_ways)
+    run = track_footage(footage, options)
     seconds = time.perf_counter() - t0
     if mirrored:
         for f in run.document["frames"]:
@@ -372,6 +373,9 @@ def main() -> int:
     ap.add_argument("--compare", help="an earlier corpus.json: a before/after table")
     ap.add_argument("--no-sheets", action="store_true", help="skip the contact sheets (faster)")
     ap.add_argument("--mirrored", action="store_true", help="the corpus mirrored left to right too")
+    ap.add_argument(
+        "--both-ways", action="store_true", help="the clips tracked as `liptrack track --both-ways`"
+    )
     args = ap.parse_args()
     dev, out = Path(args.dev), Path(args.out)
     if not dev.is_dir():
@@ -394,13 +398,16 @@ def main() -> int:
         for folder in folders:
             jobs.append(("photos", pool.submit(run_photos, str(folder))))
         for clip, ref in clips:
-            jobs.append((clip, pool.submit(run_clip, str(clip), str(ref), feedback)))
+            jobs.append((clip, pool.submit(run_clip, str(clip), str(ref), feedback, False, args.both_ways)))
         for mirrored in (True,) if args.mirrored else ():
             for folder in folders:
                 jobs.append(("mirrored photos", pool.submit(run_photos, str(folder), mirrored)))
             for clip, ref in clips:
                 jobs.append(
-                    (("mirrored", clip), pool.submit(run_clip, str(clip), str(ref), feedback, mirrored))
+                    (
+                        ("mirrored", clip),
+                        pool.submit(run_clip, str(clip), str(ref), feedback, mirrored, args.both_ways),
+                    )
                 )
         for kind, job in tqdm(jobs, desc="corpus", unit="item", file=sys.stderr):
             if kind == "photos":

@@ -77,6 +77,27 @@ def test_no_smoothing_writes_the_points_as_found(carphone_track, carphone, tmp_p
     assert path(smooth) < 0.8 * path(raw), (path(smooth), path(raw))
 
 
+def test_both_ways_looks_at_every_frame_mirrored_too(carphone_track, carphone, tmp_path):
+    """--both-ways: the same frames tracked, each mouth the average of two looks (the frame as
+    it is and mirrored), so the points move a little from the one look's, never far."""
+    _, once = carphone_track
+    assert main(["track", str(carphone), "-o", str(tmp_path / "both.json"), "--both-ways", "-q"]) == 0
+    both = json.loads((tmp_path / "both.json").read_text())
+    assert [f["status"] in TRACKED for f in both["frames"]] == [
+        f["status"] in TRACKED for f in once["frames"]
+    ]
+    moves = [
+        math.dist(a["points"][n], b["points"][n])
+        for a, b in zip(once["frames"], both["frames"], strict=True)
+        if a.get("points") and b.get("points")
+        for n in POINT_NAMES
+    ]
+    width = np.median(
+        [math.dist(f["points"]["corner_left"], f["points"]["corner_right"]) for f in once["frames"]]
+    )
+    assert 0.0 < np.median(moves) < 0.1 * width, (np.median(moves), width)
+
+
 def test_carphone_end_to_end(carphone_track, carphone):
     out, doc = carphone_track
     assert doc["format"] == "liptrack.track/1" and doc["source"] == carphone.name

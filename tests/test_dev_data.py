@@ -136,6 +136,30 @@ def test_a_track_smoothed_over_time_is_nearer_the_reference(dev_data, clip):
     assert np.sum(errors[0] > 15.0) < np.sum(errors[1] > 15.0)
 
 
+def test_clips_looked_at_both_ways_are_nearer_the_reference(dev_data):
+    """`--both-ways` (RunOptions.both_ways: every frame looked at mirrored too by a second
+    tracker) against one look, over the top level's three clips and two of clips/: their
+    frames' median and 90th percentile are lower (measured 4.98 -> 4.74 % and 9.01 -> 8.78 %;
+    the whole corpus' clips 5.27 -> 4.85 % median), and no frame is lost."""
+    from liptrack.app.session import RunOptions, track_footage
+
+    clips = (*GRID, "tpsmm_driving.mp4", "clips/sadtalker_RD_Radio34_000.mp4")
+    clips += ("clips/sadtalker_WDA_AlexandriaOcasioCortez_000.mp4",)
+    pooled = {}
+    for both_ways in (True, False):
+        errors = []
+        for clip in clips:
+            video = dev_data / clip
+            reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+            doc = track_footage(open_footage(video), RunOptions(animation=None, both_ways=both_ways)).document
+            cmp = compare_tracks(doc, reference)
+            assert not cmp["lost"], clip
+            errors += np.nanmean(cmp["errors"], axis=1).tolist()
+        pooled[both_ways] = np.array(errors)
+    assert np.median(pooled[True]) < np.median(pooled[False]) - 0.1
+    assert np.percentile(pooled[True], 90) < np.percentile(pooled[False], 90)
+
+
 @pytest.mark.parametrize(
     "clip",
     (*GRID, "tpsmm_driving.mp4", "clips/sadtalker_RD_Radio34_000.mp4", "clips/styleheat_demo_video.mp4"),

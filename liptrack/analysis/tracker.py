@@ -460,13 +460,20 @@ class Tracker:
         seen = mirror.track(np.ascontiguousarray(bgr[:, ::-1]), frame, time, source)
         if not seen.tracked:
             return result
-        seen = seen.mirrored(width)
+        return self.with_mirrored_look(result, seen.mirrored(width))
+
+    def with_mirrored_look(self, result: FrameResult, seen: FrameResult) -> FrameResult:
+        """``result`` (this tracker's look at a frame) and ``seen`` (another tracker's look at
+        the frame mirrored, mirrored back: FrameResult.mirrored) as one: the two mouths
+        averaged, each weighed by how likely this face makes it (its deviation from where the
+        landmarks put the lips, in spreads, as a normal's: two mouths the face agrees with are
+        averaged, one far from it gives way to the nearer); where only one look found the
+        mouth, that one. ``result`` is changed in place, or ``seen`` returned."""
+        if not seen.tracked:
+            return result
         if not result.tracked:
             seen.timings, seen.stages = result.timings, result.stages
             return seen
-        # Each look weighed by how likely the face makes its mouth (its deviation from where the
-        # landmarks put the lips, in spreads, as a normal's): two mouths the face agrees with are
-        # averaged, one far from it gives way to the nearer.
         prior = self._prior
         k = 0.5
         if prior is not None:
@@ -484,7 +491,7 @@ class Tracker:
                 setattr(result, name, blend(mine, theirs))
         result.bbox = tuple(blend(result.bbox, seen.bbox).tolist())
         for stage, ms in seen.timings.items():
-            result.timings[stage] = result.timings.get(stage, 0.0) + ms
+            result.timings[f"mirrored {stage}"] = ms
         return result
 
     def track(

@@ -11,7 +11,7 @@ import contextlib
 import os
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -160,13 +160,16 @@ class RunOptions:
     mirroring, dynamics, mapping; None: no FAPs), the feedback loop (None or
     ``enabled=False``: off), ``stills`` (unrelated photos: no state between them) and
     ``smoothing`` (a video's points and contours smoothed over time, dynamics.PointSmoother:
-    the track file, the overlay and the FAPs read them; never for stills)."""
+    the track file, the overlay and the FAPs read them; never for stills) and ``both_ways``
+    (a video's frames looked at mirrored too, by a second tracker, the two mouths averaged
+    as a photo's are: Tracker.with_mirrored_look; twice the chain's time)."""
 
     tracker: TrackerParams = field(default_factory=TrackerParams)
     animation: AnimationParams | None = DEFAULT_ANIMATION
     feedback: FeedbackParams | None = DEFAULT_FEEDBACK
     stills: bool = False
     smoothing: bool = True
+    both_ways: bool = False
 
 
 @contextlib.contextmanager
@@ -382,6 +385,12 @@ def _track_steps(
             on_frame(result)
 
     photo = stills or footage.kind == "image"  # unrelated pictures: each one looked at both ways
+    mirror = None
+    if options.both_ways and not photo:
+        face = params.face
+        if face is not None:
+            face = (footage.width - face[0] - face[2], *face[1:])
+        mirror = Tracker(replace(params, face=face), fps=footage.fps)
     # The loop checks each frame as the chain saw it; what is written is smoothed over time.
     smoother = PointSmoother() if options.smoothing and not stills and footage.frame_count > 1 else None
 
@@ -422,6 +431,9 @@ def _track_steps(
                 result = tracker.track_still(image, frame.index, frame.time, frame.source)
             else:
                 result = tracker.track(image, frame.index, frame.time, frame.source)
+                if mirror is not None:
+                    seen = mirror.track(np.ascontiguousarray(image[:, ::-1]), frame.index, frame.time)
+                    result = tracker.with_mirrored_look(result, seen.mirrored(image.shape[1]))
             ready = loop.push(image, result) if loop is not None else [(image, result)]
             for image, done in smoothed(ready):
                 emit(image, done)
