@@ -92,7 +92,7 @@ class MirroredFootage(Footage):
         self.widths = {}
         for frame in super().__iter__():
             if frame.image is not None:
-                frame.image = np.ascontiguousarray(frame.image[:, ::-1])
+                frame.image = cv2.flip(frame.image, 1)
                 self.widths[frame.source] = frame.image.shape[1]
             yield frame
 

@@ -457,7 +457,7 @@ class Tracker:
         elif face is not None:
             face = (width - face[0] - face[2], face[1], face[2], face[3])
         mirror = Tracker(replace(self.params, face=face), fps=self.fps)
-        seen = mirror.track(np.ascontiguousarray(bgr[:, ::-1]), frame, time, source)
+        seen = mirror.track(cv2.flip(bgr, 1), frame, time, source)
         if not seen.tracked:
             return result
         return self.with_mirrored_look(result, seen.mirrored(width))

@@ -499,7 +499,7 @@ def _smoothing_option(p: argparse.ArgumentParser) -> None:
         "--both-ways",
         action="store_true",
         help="look at every frame of a video mirrored too and average the two mouths, as a photo is "
-        "(twice the chain's time; on the dev clips their median error 5.3 -> 4.9 %%)",
+        "(a second chain run a frame; on the dev clips their median error 5.3 -> 4.9 %%)",
     )
 
 

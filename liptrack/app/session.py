@@ -162,7 +162,7 @@ class RunOptions:
     ``smoothing`` (a video's points and contours smoothed over time, dynamics.PointSmoother:
     the track file, the overlay and the FAPs read them; never for stills) and ``both_ways``
     (a video's frames looked at mirrored too, by a second tracker, the two mouths averaged
-    as a photo's are: Tracker.with_mirrored_look; twice the chain's time)."""
+    as a photo's are: Tracker.with_mirrored_look; a second chain run a frame)."""
 
     tracker: TrackerParams = field(default_factory=TrackerParams)
     animation: AnimationParams | None = DEFAULT_ANIMATION
@@ -432,7 +432,7 @@ def _track_steps(
             else:
                 result = tracker.track(image, frame.index, frame.time, frame.source)
                 if mirror is not None:
-                    seen = mirror.track(np.ascontiguousarray(image[:, ::-1]), frame.index, frame.time)
+                    seen = mirror.track(cv2.flip(image, 1), frame.index, frame.time)
                     result = tracker.with_mirrored_look(result, seen.mirrored(image.shape[1]))
             ready = loop.push(image, result) if loop is not None else [(image, result)]
             for image, done in smoothed(ready):
