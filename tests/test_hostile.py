@@ -334,3 +334,32 @@ def test_a_picture_cut_short_is_tracked_with_the_decoder_s_words(workdir):
     assert status == 1 and lines == [
         "liptrack: cut.png: not a readable image (corrupt or unsupported format: libpng error: Read Error)"
     ], lines
+
+
+def test_a_stop_asked_for_while_native_code_runs_waits_for_it():
+    """interrupts.deferred: SIGTERM inside the block (numba compiling through llvmlite, whose
+    callbacks would print an exception raised in them and lose it) is taken at its end, as a
+    KeyboardInterrupt; outside it, at once."""
+    import os
+    import signal
+
+    from liptrack.app import interrupts
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    interrupts.install()
+    try:
+        reached = False
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts.deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                for _ in range(1000):  # the handler runs between these bytecodes
+                    pass
+                reached = True
+        assert reached
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(1000):
+                pass
+    finally:
+        for s, handler in before.items():
+            signal.signal(s, handler)

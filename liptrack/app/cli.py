@@ -9,9 +9,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import signal
 import sys
-import threading
 from pathlib import Path
 
 from ..analysis.face import clip_box
@@ -26,6 +24,7 @@ from ..model.dynamics import DAMPING, TIME_CONSTANT, DynamicsParams
 from ..model.faps import AnimationParams, recalibrate
 from ..model.retarget import load_mapping, mapping_source, parse_gains
 from ..names import TRACKED
+from . import interrupts
 from .live import LIVE_PORT
 from .session import Cancelled, CancelledEarly, RunOptions, TrackOutputs, track_footage
 
@@ -613,17 +612,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _terminated(signum, frame):
-    """SIGTERM (a job killed, a session closed) ends the run as Ctrl-C does: the frames done
-    are written and no temporary file is left behind."""
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _terminated)
+    # SIGTERM (a job killed, a session closed) ends the run as Ctrl-C does: the frames done are
+    # written and no temporary file is left behind (see interrupts.py).
+    interrupts.install()
     # FFmpeg, inside OpenCV, writes its own lines about damaged frames; the command line
     # reports input problems itself, one line each. (Set the variable to see FFmpeg's.)
     os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")

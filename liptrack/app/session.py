@@ -31,6 +31,7 @@ from ..model.faps import AnimationParams, add_faps
 from ..model.lipmodel import ModelError
 from ..model.retarget import Mapping, load_mapping, mapping_source
 from ..viz.overlay import draw_result, enlargement, stage_images, stages_sheet
+from . import interrupts
 
 #: The videos an overlay can be (the containers OpenCV writes here).
 VIDEO_OUT_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v"}
@@ -402,16 +403,18 @@ def _track_steps(
     if worth_compiling(footage.frame_count):
         # Compiled (or loaded) before the first frame, which would otherwise stall silently,
         # and the bar with it; a short job runs them interpreted (kernels).
-        compile_loops(
-            (
-                lambda: print(
-                    "compiling the tracker's loops (once after installing, about 10 s) ...", file=sys.stderr
+        with interrupts.deferred():  # numba calls back into Python: a stop waits for it
+            compile_loops(
+                (
+                    lambda: print(
+                        "compiling the tracker's loops (once after installing, about 10 s) ...",
+                        file=sys.stderr,
+                    )
                 )
+                if progress
+                else None,
+                warm_up=progress,
             )
-            if progress
-            else None,
-            warm_up=progress,
-        )
     if progress and footage.is_video:
         from tqdm import tqdm
 
