@@ -84,6 +84,15 @@ assert bpy.ops.liptrack.calibrate() == {"FINISHED"}
 text = bpy.data.texts[f"liptrack {settings.clip.name}.json"].as_string()
 result["calibrated"] = json.loads(text)["calibration"]["frames"]
 settings.calibration_start = settings.calibration_end = -1
+# Both ways: every frame looked at mirrored too, the same frames tracked, the points moved a little.
+one_way = json.loads(bpy.data.texts[f"liptrack {settings.clip.name}.json"].as_string())
+settings.both_ways = True
+assert bpy.ops.liptrack.track() == {"FINISHED"}
+both = json.loads(bpy.data.texts[f"liptrack {settings.clip.name}.json"].as_string())
+settings.both_ways = False
+result["both_ways"] = [
+    [f.get("points", {}).get("outer_lower") for f in doc["frames"]] for doc in (one_way, both)
+]
 # Cancelling (ESC, or a frame limit: the same call on the job) keeps the frames done.
 assert bpy.ops.liptrack.track(frames=25) == {"FINISHED"}
 partial = json.loads(bpy.data.texts[f"liptrack {settings.clip.name}.json"].as_string())
@@ -200,6 +209,16 @@ def test_two_d_tracks_follow_the_control_points(in_blender):
 def test_cancelled_tracking_keeps_the_frames_done(in_blender):
     result, _ = in_blender
     assert result["partial"] == [25, True]
+
+
+def test_both_ways_in_blender_tracks_the_same_frames_a_little_differently(in_blender):
+    """The panel's "Both ways" (RunOptions.both_ways): every frame found again, each outer lower
+    point within a few pixels of the one-way track's, not all the same."""
+    result, _ = in_blender
+    one_way, both = result["both_ways"]
+    assert len(one_way) == len(both) and [p is None for p in one_way] == [p is None for p in both]
+    moves = [np.hypot(a[0] - b[0], a[1] - b[1]) for a, b in zip(one_way, both, strict=True) if a and b]
+    assert 0.0 < np.median(moves) < 3.0 and max(moves) < 15.0, (np.median(moves), max(moves))
 
 
 def test_live_link_drives_the_keys_and_needs_the_interface(in_blender):

@@ -94,7 +94,7 @@ class LIPTRACK_OT_track(bpy.types.Operator, _Reporting):
             rig = adapters.rig_from_object(target)
             model = LipModel.from_rig(rig, animation.mapping)
             caster = adapters.BVHCaster(target)
-        options = RunOptions(animation=animation, feedback=feedback)
+        options = RunOptions(animation=animation, feedback=feedback, both_ways=settings.both_ways)
         self._job = TrackJob(footage, options, TrackOutputs(), rig=rig, model=model, caster=caster)
         self._job.limit = self.frames  # stops as ESC does, keeping the frames done
         self._clip = clip

@@ -21,6 +21,7 @@ def _draw(layout, context):
     row.prop(s, "damping")
     col.prop(s, "gains")
     col.prop(s, "mirrored")
+    col.prop(s, "both_ways")
     row = col.row(align=True)
     row.prop(s, "feedback")
     sub = row.row()

@@ -40,6 +40,12 @@ class LiptrackSettings(bpy.types.PropertyGroup):
         name="Gains", description="Per-channel gain, e.g. fap03_open_jaw=1.2, jawOpen=0.9"
     )
     mirrored: bpy.props.BoolProperty(name="Mirrored (selfie)", default=False)
+    both_ways: bpy.props.BoolProperty(
+        name="Both ways",
+        default=False,
+        description="Also look at every frame mirrored and average the two mouths: "
+        "nearer the lips on most faces, a second tracking run a frame",
+    )
     feedback: bpy.props.BoolProperty(name="Feedback loop", default=True)
     threshold: bpy.props.FloatProperty(name="Threshold (MNS)", default=DEFAULT_THRESHOLD, min=0.01, max=5.0)
     status: bpy.props.StringProperty(name="Status", default="")
