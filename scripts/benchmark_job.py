@@ -11,7 +11,8 @@ of --repeat runs):
   clip (yiranran, 1280x720, 607 frames), loop on, against the peer the dev references
   come from: dlib's HOG face detector and 68-point predictor on every frame, as its examples
   run it (upsampled once) and without upsampling; the whole process too (imports, models,
-  decoding). Target: 15 times faster. The peer needs ``pip install '.[peer]'``.
+  decoding). Target: 15 times faster. Also with ``--both-ways`` (every frame looked at mirrored
+  too: a second chain run a frame). The peer needs ``pip install '.[peer]'``.
 * one photo (``liptrack track photo.jpg``; target 0.8 s) and ``liptrack bake`` of the 75 GRID
   frames to USD + GLB + .fap (target 1.5 s).
 * where a track's time goes: imports, compiled loops, set-up (rig, model, loop), decoding,
@@ -152,7 +153,8 @@ def tracks(dev: Path, tmp: Path, repeat: int, peer: bool) -> list[dict]:
     for path in (dev / WEBCAM, looped(dev / WEBCAM, tmp), dev / LONG):
         ours = wall(liptrack("track", path, "-o", tmp / "t.json", "-q"), repeat)
         frames = len(json.loads((tmp / "t.json").read_text())["frames"])
-        row = {"clip": path.name, "frames": frames, "liptrack_s": ours}
+        both = wall(liptrack("track", path, "-o", tmp / "t.json", "-q", "--both-ways"), repeat)
+        row = {"clip": path.name, "frames": frames, "liptrack_s": ours, "both_ways_s": both}
         if peer:
             for upsample in (1, 0):
                 seconds = wall([sys.executable, "-c", PEER, str(path), str(upsample)])
@@ -256,15 +258,21 @@ def report(result: dict) -> str:
         f"Machine: {os.cpu_count()} cores; each figure the median of {result['repeat']} fresh processes.",
         "",
     ]
-    lines += ["| clip | frames | liptrack track | dlib (upsampled once) | x | dlib (no upsampling) | x |"]
-    lines += ["|---|---|---|---|---|---|---|"]
+    lines += [
+        "| clip | frames | liptrack track | with --both-ways | dlib (upsampled once) | x | x, both ways "
+        "| dlib (no upsampling) | x |"
+    ]
+    lines += ["|---|---|---|---|---|---|---|---|---|"]
     for r in result["tracks"]:
-        peer = "- | - | - | -"
+        peer = "- | - | - | - | -"
         if "dlib_up1_s" in r:
-            peer = f"{r['dlib_up1_s']:.1f} s | {r['speedup_up1']:.1f} | "
+            both = r["dlib_up1_s"] / r["both_ways_s"]
+            peer = f"{r['dlib_up1_s']:.1f} s | {r['speedup_up1']:.1f} | {both:.1f} | "
             peer += f"{r['dlib_up0_s']:.1f} s | {r['speedup_up0']:.1f}"
-        lines.append(f"| {r['clip']} | {r['frames']} | {r['liptrack_s']:.2f} s | {peer} |")
-    lines += ["", "Target: 15 times dlib's wall time, loop on.", ""]
+        lines.append(
+            f"| {r['clip']} | {r['frames']} | {r['liptrack_s']:.2f} s | {r['both_ways_s']:.2f} s | {peer} |"
+        )
+    lines += ["", "Target: 15 times dlib's wall time, loop on (one look, the default).", ""]
     lines += ["| command | wall time | target |", "|---|---|---|"]
     lines.append(f"| `liptrack track {PHOTO}` | {result['photo_s']:.2f} s | 0.8 s |")
     lines.append(
