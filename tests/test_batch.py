@@ -288,3 +288,29 @@ def test_blas_and_opencv_run_on_one_thread_while_a_job_runs_and_are_given_back(c
     track_footage(footage, RunOptions(), on_frame=lambda result: seen.append(threads()))
     assert seen and all(t == (dict.fromkeys(before[0], 1), 1) for t in seen)
     assert threads() == before
+
+
+def test_a_take_s_staging_folder_survives_another_take_removing_the_empty_root(tmp_path, monkeypatch):
+    """Two takes at once: one that has just finished removes the staging root when it is empty,
+    which can fall between the other's creating the root and its own folder (that take failed
+    with "No such file or directory" in a clean-clone CI run). The folder is made again."""
+    from pathlib import Path
+
+    from liptrack.app import batch
+
+    root = tmp_path / batch.STAGING
+    folder = root / "take-0001"
+    real_mkdir = Path.mkdir
+    raced = []
+
+    def mkdir(self, *args, **kwargs):
+        if self == folder and not raced:
+            raced.append(True)
+            real_mkdir(root)  # this take made the root ...
+            root.rmdir()  # ... and the other take's clean-up removed it, still empty
+            raise FileNotFoundError(2, "No such file or directory", str(self))
+        return real_mkdir(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "mkdir", mkdir)
+    batch._make_staging(folder)
+    assert raced and folder.is_dir()

@@ -258,6 +258,19 @@ def _heap_for_frames() -> None:
     libc.mallopt(m_trim_threshold, 64 * 1024 * 1024)
 
 
+def _make_staging(folder: Path, tries: int = 5) -> None:
+    """A take's own staging folder, and the staging root above it where none is left: another
+    take that has just finished removes the root when it is empty, which can fall between the
+    root's creation and this folder's (the take then failed with "No such file or directory")."""
+    for _ in range(tries - 1):
+        try:
+            folder.mkdir(parents=True)
+            return
+        except FileNotFoundError:
+            continue
+    folder.mkdir(parents=True)
+
+
 def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
     """Run one take (in a worker): its outputs staged, then moved into place when it has
     finished; any failure is the take's result, never the batch's end."""
@@ -290,7 +303,7 @@ def run_take(job: TakeJob, channel: _Channel | None = None) -> TakeResult:
                 reported[0] = time.monotonic()
                 channel.report(job.take.name, done[0], footage.frame_count)
 
-        staging.mkdir(parents=True)
+        _make_staging(staging)
         options = dict(job.options)
         singles = {options[k].name for k in ("overlay", "preview") if options.get(k)}
         for key in ("overlay", "preview"):  # staged as the rest
