@@ -97,13 +97,6 @@ class MirroredFootage(Footage):
             yield frame
 
 
-def mirrored_back(points: dict, width: int) -> dict:
-    """Points found on a mirrored frame, in the frame itself: x mirrored, the corners swapped
-    (``corner_left`` is the image's left corner)."""
-    swap = {"corner_left": "corner_right", "corner_right": "corner_left"}
-    return {swap.get(n, n): (width - 1 - x, y) for n, (x, y) in points.items()}
-
-
 def _photo_entry(result: FrameResult, truth: dict) -> dict:
     entry = {"status": result.status, "reason": result.reason}
     if result.tracked:
@@ -128,9 +121,8 @@ def run_photos(folder: str, mirrored: bool = False) -> dict[str, dict]:
         if not pts.exists():
             continue
         truth = points_from_ibug68(read_pts(pts))
-        if mirrored and result.tracked:
-            result.points = mirrored_back(result.points, footage.widths[result.source])
-            result.outer = result.inner = None
+        if mirrored:  # found on the mirrored picture: in the picture itself
+            result = result.mirrored(footage.widths[result.source])
         out[str(folder / result.source)] = _photo_entry(result, truth)
     return out
 
@@ -142,27 +134,23 @@ def run_clip(clip: str, ref: str, feedback: bool, mirrored: bool = False, both_w
     options = RunOptions(feedback=FeedbackParams() if feedback else None, both_ways=both_ways)
     run = track_footage(footage, options)
     seconds = time.perf_counter() - t0
-    if mirrored:
-        for f in run.document["frames"]:
-            if f.get("points"):
-                f["points"] = mirrored_back(f["points"], footage.width)
-            f.pop("outer", None), f.pop("inner", None)
+    document = run.document
+    if mirrored:  # found on the mirrored frames: in the frames themselves
+        document = {"frames": [r.mirrored(footage.width).to_json() for r in run.results]}
     reference = json.loads(Path(ref).read_text())
-    cmp = compare_tracks(run.document, reference)
+    cmp = compare_tracks(document, reference)
     per_frame = cmp["errors"].mean(axis=1)  # NaN where the tracker lost the frame
     scored = per_frame[np.isfinite(per_frame)]
     # The worst frames' entries, for the contact sheet (the frames lost when fewer are scored).
     order = np.argsort(-np.nan_to_num(per_frame, nan=-1.0))
     worst = [int(cmp["frames"][i]) for i in order[:WORST_FRAMES] if np.isfinite(per_frame[i])]
     worst += [int(f) for f in cmp["lost"][: WORST_FRAMES - len(worst)]]
-    by_frame = {f["frame"]: f for f in run.document["frames"]}
+    by_frame = {f["frame"]: f for f in document["frames"]}
     return {
-        "frames": len(run.document["frames"]),
+        "frames": len(document["frames"]),
         "reference_frames": len(cmp["frames"]),
         "lost": len(cmp["lost"]),
-        "lost_reasons": sorted(
-            {f.get("reason") or "" for f in run.document["frames"] if f["status"] == "lost"}
-        ),
+        "lost_reasons": sorted({f.get("reason") or "" for f in document["frames"] if f["status"] == "lost"}),
         "error": float(np.median(scored)) if scored.size else float("nan"),
         "p90": float(np.percentile(scored, 90)) if scored.size else float("nan"),
         "gross_frames": int((scored > GROSS).sum()),

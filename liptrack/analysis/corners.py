@@ -45,21 +45,31 @@ class CornerParams:
     reported_down: float = 0.015
 
 
-def reported_corners(points: dict, params: CornerParams) -> dict:
-    """``points`` (name -> (x, y)) with both corners moved to where they are reported
-    (CornerParams.reported_inward and reported_down), in the mouth's own frame: along the
-    corners' line and across it, at any tilt. The other points are kept."""
+def mouth_axes(points: dict) -> tuple[float, np.ndarray, np.ndarray]:
+    """A mouth's frame from its corners (``points``: name -> (x, y)): its width and the unit
+    vectors along the corners' line (left to right) and across it (down, toward the chin); for
+    corners that coincide, a width of 0 and no directions (zero vectors)."""
     left = np.asarray(points["corner_left"], float)
     right = np.asarray(points["corner_right"], float)
     width = float(np.linalg.norm(right - left))
     if width == 0.0:
-        return dict(points)
+        return 0.0, np.zeros(2), np.zeros(2)
     along = (right - left) / width
-    down = np.array([-along[1], along[0]]) * params.reported_down * width
+    return width, along, np.array([-along[1], along[0]])
+
+
+def reported_corners(points: dict, params: CornerParams) -> dict:
+    """``points`` (name -> (x, y)) with both corners moved to where they are reported
+    (CornerParams.reported_inward and reported_down), in the mouth's own frame (mouth_axes):
+    along the corners' line and across it, at any tilt. The other points are kept."""
+    width, along, across = mouth_axes(points)
+    if width == 0.0:
+        return dict(points)
+    down = across * params.reported_down * width
     inward = along * params.reported_inward * width
     moved = dict(points)
-    moved["corner_left"] = tuple(float(v) for v in left + inward + down)
-    moved["corner_right"] = tuple(float(v) for v in right - inward + down)
+    moved["corner_left"] = tuple(float(v) for v in np.asarray(points["corner_left"], float) + inward + down)
+    moved["corner_right"] = tuple(float(v) for v in np.asarray(points["corner_right"], float) - inward + down)
     return moved
 
 

@@ -488,6 +488,12 @@ class MouthPrior:
         return None
 
 
+def mirrored_box(box, width: int):
+    """An (x, y, w, h) box of a frame ``width`` pixels wide, on the frame mirrored left to right."""
+    x, y, w, h = box
+    return (width - x - w, y, w, h)
+
+
 def clip_box(box: Box, frame_shape: tuple[int, ...]) -> Box | None:
     """``box`` clipped to the frame, or None when nothing of it is inside."""
     x, y, w, h = box

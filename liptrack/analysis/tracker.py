@@ -263,8 +263,7 @@ class FrameResult:
             x0, y0, x1, y1 = self.bbox
             out.bbox = (x(x1), y0, x(x0), y1)
         if self.face is not None:
-            fx, fy, fw, fh = self.face
-            out.face = (width - fx - fw, fy, fw, fh)
+            out.face = face_framing.mirrored_box(self.face, width)
         if self.landmarks is not None:
             flipped = np.column_stack([x(self.landmarks[:, 0]), self.landmarks[:, 1]])
             out.landmarks = flipped[[1, 0, 2, 4, 3]]  # face.LANDMARKS by the image's side
@@ -450,17 +449,19 @@ class Tracker:
             return result
         width = bgr.shape[1]
         # The face found here, mirrored, is where the mirrored look searches (near it only).
-        face = self.params.face
-        if result.face is not None:
-            fx, fy, fw, fh = result.face
-            face = (width - fx - fw, fy, fw, fh)
-        elif face is not None:
-            face = (width - face[0] - face[2], face[1], face[2], face[3])
-        mirror = Tracker(replace(self.params, face=face), fps=self.fps)
+        face = result.face if result.face is not None else self.params.face
+        mirror = self.mirrored(width, face)
         seen = mirror.track(cv2.flip(bgr, 1), frame, time, source)
-        if not seen.tracked:
-            return result
         return self.with_mirrored_look(result, seen.mirrored(width))
+
+    def mirrored(self, width: int, face: Box | None = None) -> Tracker:
+        """A tracker of these parameters for the frames mirrored left to right (``width``
+        pixels wide): its face, where it searches, is ``face`` (this tracker's box by default)
+        mirrored."""
+        face = self.params.face if face is None else face
+        if face is not None:
+            face = face_framing.mirrored_box(face, width)
+        return Tracker(replace(self.params, face=face), fps=self.fps)
 
     def with_mirrored_look(self, result: FrameResult, seen: FrameResult) -> FrameResult:
         """``result`` (this tracker's look at a frame) and ``seen`` (another tracker's look at

@@ -11,7 +11,7 @@ import contextlib
 import os
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -386,14 +386,9 @@ def _track_steps(
             on_frame(result)
 
     photo = stills or footage.kind == "image"  # unrelated pictures: each one looked at both ways
-    mirror = None
-    if options.both_ways and not photo:
-        face = params.face
-        if face is not None:
-            face = (footage.width - face[0] - face[2], *face[1:])
-        mirror = Tracker(replace(params, face=face), fps=footage.fps)
+    mirror = tracker.mirrored(footage.width) if options.both_ways and not photo else None
     # The loop checks each frame as the chain saw it; what is written is smoothed over time.
-    smoother = PointSmoother() if options.smoothing and not stills and footage.frame_count > 1 else None
+    smoother = PointSmoother() if options.smoothing and not photo else None
 
     def smoothed(ready):
         if smoother is None:

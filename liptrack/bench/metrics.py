@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.corners import mouth_axes
 from ..names import POINT_NAMES, TRACKED
 
 #: The six tracker points in the iBUG 68-point layout (0-based).
@@ -56,20 +57,12 @@ def point_errors(points: dict, truth: dict) -> dict[str, float]:
 CLOSED_OPENING = 0.05
 
 
-def _mouth_axes(truth: dict) -> tuple[float, np.ndarray, np.ndarray]:
-    """The true mouth's width and unit vectors along its corners' line and across it (down)."""
-    left, right = np.asarray(truth["corner_left"], float), np.asarray(truth["corner_right"], float)
-    width = float(np.linalg.norm(right - left))
-    along = (right - left) / width
-    return width, along, np.array([-along[1], along[0]])
-
-
 def signed_offsets(points: dict, truth: dict) -> dict[str, tuple[float, float]]:
     """Where each tracked point lies from the truth, in percent of the true mouth width, along
     the true corners' line and across it (+ down, toward the chin). Along, a corner's offset is
     + outward (the mouth found wider) and a middle point's + toward the right corner: a bias
     shared by many faces reads as a sign, where point_errors gives only distances."""
-    width, along, across = _mouth_axes(truth)
+    width, along, across = mouth_axes(truth)
     out = {}
     for name in POINT_NAMES:
         if name in truth and name in points:
@@ -81,7 +74,7 @@ def signed_offsets(points: dict, truth: dict) -> dict[str, tuple[float, float]]:
 
 def is_closed(truth: dict) -> bool:
     """Whether the true mouth is closed: its inner lips within CLOSED_OPENING of its width."""
-    width, _, across = _mouth_axes(truth)
+    width, _, across = mouth_axes(truth)
     return float(np.subtract(truth["inner_lower"], truth["inner_upper"]) @ across) < CLOSED_OPENING * width
 
 

@@ -163,8 +163,10 @@ class PointSmoother:
     percentile 11.7 -> 10.9, frames beyond 15 % 6.1 -> 4.0 % (see TUNING.md)."""
 
     def __init__(self):
-        self._pending: list = []  # (item, result, values or None), not yet returned
-        self._done: list = []  # the last two returned frames' (result, raw values)
+        #: [item, result, values (None: no points), median of three (once known)]: the two
+        #: frames returned last, then those still waiting.
+        self._frames: list[list] = []
+        self._waiting = 0
 
     @staticmethod
     def _values(result: FrameResult) -> np.ndarray | None:
@@ -177,48 +179,43 @@ class PointSmoother:
         return np.concatenate(parts)
 
     def push(self, item, result: FrameResult) -> list:
-        self._pending.append((item, result, self._values(result)))
+        self._frames.append([item, result, self._values(result), None])
+        self._waiting += 1
         out = []
-        while len(self._pending) >= 3:  # the oldest has the two frames after it
+        while self._waiting >= 3:  # the oldest waiting frame has the two after it
             out.append(self._release())
         return out
 
     def finish(self) -> list:
-        return [self._release() for _ in range(len(self._pending))]
+        return [self._release() for _ in range(self._waiting)]
+
+    def _in_run(self, k: int) -> bool:
+        """Whether frame k and both its neighbours are consecutive tracked frames of one shape."""
+        if not 0 < k < len(self._frames) - 1:
+            return False
+        (_, a, va, _), (_, b, vb, _), (_, c, vc, _) = self._frames[k - 1 : k + 2]
+        if va is None or vb is None or vc is None or not va.shape == vb.shape == vc.shape:
+            return False
+        return b.frame - a.frame == 1 and c.frame - b.frame == 1
+
+    def _median(self, k: int) -> np.ndarray:
+        """Frame k's median of three (computed once), or its own values at a run's end."""
+        entry = self._frames[k]
+        if entry[3] is None:
+            if not self._in_run(k):
+                return entry[2]
+            entry[3] = np.median(np.stack([f[2] for f in self._frames[k - 1 : k + 2]]), axis=0)
+        return entry[3]
 
     def _release(self):
-        window = [(r, v) for r, v in self._done] + [(r, v) for _, r, v in self._pending[:3]]
-        at = len(self._done)  # the released frame's place in the window
-        item, result, raw = self._pending.pop(0)
-        # Values linked to the released frame by consecutive tracked frames of one shape.
-        linked = [None] * len(window)
-        linked[at] = raw
-        for step in (-1, 1):
-            k = at
-            while raw is not None and 0 <= k + step < len(window):
-                r, v = window[k + step]
-                prev_r = window[k][0]
-                if v is None or v.shape != raw.shape or abs(r.frame - prev_r.frame) != 1:
-                    break
-                k += step
-                linked[k] = v
-
-        def median(k):
-            if 0 < k < len(window) - 1 and all(linked[j] is not None for j in (k - 1, k, k + 1)):
-                return np.median(np.stack(linked[k - 1 : k + 2]), axis=0)
-            return linked[k]
-
-        if (
-            raw is not None
-            and 0 < at < len(window) - 1
-            and linked[at - 1] is not None
-            and linked[at + 1] is not None
-        ):
-            smoothed = 0.25 * median(at - 1) + 0.5 * median(at) + 0.25 * median(at + 1)
-            self._apply(result, smoothed)
-        elif raw is not None:
-            self._apply(result, median(at))
-        self._done = (self._done + [(result, raw)])[-2:]
+        k = len(self._frames) - self._waiting
+        item, result = self._frames[k][:2]
+        if self._in_run(k):
+            self._apply(
+                result, 0.25 * self._median(k - 1) + 0.5 * self._median(k) + 0.25 * self._median(k + 1)
+            )
+        self._waiting -= 1
+        del self._frames[: max(0, k - 1)]  # the next release reads this frame and the one before
         return item, result
 
     @staticmethod
