@@ -12,6 +12,7 @@ from liptrack.analysis.snake import (
     SnakeParams,
     converge_outer,
     converge_pair,
+    drop_outer_lower,
     edge_potentials,
     gradient_maps,
     initial_outer,
@@ -21,6 +22,7 @@ from liptrack.analysis.tracker import (
     POINT_NAMES,
     Tracker,
     TrackerParams,
+    _lip_below_opening,
     _lip_thickness,
     _middle_third,
     _teeth_above,
@@ -280,6 +282,42 @@ def test_teeth_right_above_the_outer_upper_curve_are_measured():
     outer, mask, luminance, hue = _teeth_maps(20.0)
     luminance[14:20] = 140.0  # a teeth-like hue, but darker than the skin: no teeth
     assert teeth(outer, mask, luminance, hue) == 0.0
+
+
+def test_a_lower_lip_right_below_the_opening_is_measured():
+    """An outer lower curve on the teeth's lower edge, the lower lip in the lip map below it:
+    how far the lip reaches below; none where the curve is on the lower lip's own edge or has
+    no opening above it."""
+
+    def below(lower_row, hue=None):
+        outer, mask, luminance, teeth_hue = _teeth_maps(11.0)
+        outer = Contour(outer.xs, outer.upper, np.full(outer.xs.size, float(lower_row)))
+        middle = _middle_third(outer, mask, luminance, teeth_hue if hue is None else hue)
+        return _lip_below_opening(middle, mask, skin_hue=200.0, p=TrackerParams())
+
+    assert below(19.0) == 9.0  # on the teeth's lower edge: the lip runs to row 28
+    assert below(28.0) == 0.0  # on the lower lip's edge: skin below
+    _, _, _, hue = _teeth_maps(11.0)
+    hue[14:20] = 205.0  # skin-hued above the curve, not an opening
+    assert below(19.0, hue) == 0.0
+
+
+def test_a_dropped_outer_lower_curve_converges_on_the_lower_lip():
+    """An outer lower curve stuck on the line between the lips, dropped, finds the lower lip's
+    edge; the upper curve is left as it was."""
+    img, truth = drawn_mouth()
+    luminance, hue, _ = lux(img)
+    maps = edge_potentials(*gradient_maps(hue, luminance, 1.5), SnakeParams())
+    n = 16
+    xs = np.linspace(truth["corner_left"][0], truth["corner_right"][0], n)
+    t = np.linspace(-1, 1, n)
+    true_up, true_lo = 190 - 14 * (1 - t**2), 190 + 16 * (1 - t**2)
+    stuck = Contour(xs, true_up.copy(), np.full(n, 190.0))
+    not_dropped = drop_outer_lower(stuck, 0.0, maps, 190.0, SnakeParams())
+    assert np.abs(not_dropped.lower - true_lo).max() > 10.0  # where it was, it stays
+    dropped = drop_outer_lower(stuck, 14.0, maps, 190.0, SnakeParams())
+    assert np.abs(dropped.lower - true_lo)[1:-1].max() < 1.5
+    np.testing.assert_array_equal(dropped.upper, true_up)
 
 
 def test_a_lifted_outer_upper_curve_converges_on_the_upper_lip():

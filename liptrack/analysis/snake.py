@@ -376,6 +376,15 @@ def lift_outer_upper(contour: Contour, lift: float, maps, centre_y: float, param
     return Contour(contour.xs, np.minimum(moved.upper, contour.lower), contour.lower)
 
 
+def drop_outer_lower(contour: Contour, drop: float, maps, centre_y: float, params: SnakeParams) -> Contour:
+    """The outer lower curve moved down by ``drop`` pixels in the middle, tapering to the fixed
+    corners, and converged again; the upper curve stays as it is."""
+    t = (contour.xs - contour.xs[0]) * (2.0 / max(1e-6, contour.xs[-1] - contour.xs[0])) - 1.0
+    start = Contour(contour.xs, contour.upper, contour.lower + drop * (1.0 - t * t))
+    moved, _ = converge_outer(start, maps, centre_y, params)
+    return Contour(contour.xs, contour.upper, np.maximum(moved.lower, contour.lower))
+
+
 def initial_inner(
     outer: Contour, upper_thickness: float, lower_thickness: float, params: SnakeParams
 ) -> Contour:

@@ -45,6 +45,7 @@ from .snake import (
     SnakeParams,
     converge_inner,
     converge_outer,
+    drop_outer_lower,
     edge_potentials,
     gradient_maps,
     initial_inner,
@@ -971,6 +972,10 @@ class Tracker:
                 outer, teeth + p.upper_lip_above_teeth, work.maps, work.centre_y, p.snake
             )
             middle = _middle_third(outer, region.mask, luminance, hue)
+        below = _lip_below_opening(middle, work.lip, work.skin_hue, p)
+        if below > 0:
+            outer = drop_outer_lower(outer, below, work.maps, work.centre_y, p.snake)
+            middle = _middle_third(outer, region.mask, luminance, hue)
         work.outer, work.middle = outer, middle
 
     def _inner_contour(self, work: _Work) -> None:
@@ -1389,6 +1394,62 @@ def _teeth_above(
         np.maximum(middle.lip_luminance, skin_luminance),
         middle.first,
         middle.top,
+        skin_hue + p.teeth_hue_share * (255.0 - skin_hue),
+        p.teeth_reach,
+    )
+    found = runs[runs >= 0]
+    if 2 * found.size <= runs.size:
+        return 0.0
+    return float(median(found))
+
+
+@kernel
+def _lip_runs_below(lip, hue, first, bottom, hue_above, reach):
+    """Per column, how far the run of lip pixels that starts within ``reach`` rows below the
+    outer lower curve reaches below it (rows), where the opening (a hue above ``hue_above``:
+    teeth or the cavity) lies within ``reach`` rows above the curve; -1 elsewhere."""
+    h = lip.shape[0]
+    out = np.full(bottom.size, -1, np.intp)
+    for j in range(bottom.size):
+        c, b = first + j, bottom[j]
+        opening = False
+        for r in range(max(b - reach, 0), b):
+            if hue[r, c] > hue_above:
+                opening = True
+                break
+        if not opening:
+            continue
+        start = -1
+        for r in range(b + 1, min(b + reach, h - 1) + 1):
+            if lip[r, c]:
+                start = r
+                break
+        if start < 0:
+            continue
+        end = start
+        while end + 1 < h and lip[end + 1, c]:
+            end += 1
+        out[j] = end - b
+    return out
+
+
+def _lip_below_opening(
+    middle: _MiddleThird | None, lip: np.ndarray, skin_hue: float, p: TrackerParams
+) -> float:
+    """How far the lower lip reaches below the outer lower curve (rows; the median over the
+    middle third's columns), when in most of those columns the curve has the opening right
+    above it and lip pixels right below: 0 otherwise.
+
+    The curve is then on the lower lip's inner edge, where the teeth's or the cavity's
+    brightness step is stronger than the lip's edge on the chin (wide smiles, an open mouth
+    whose lower lip the lip map holds apart from the mouth's component)."""
+    if middle is None:
+        return 0.0
+    runs = _lip_runs_below(
+        lip,
+        middle.hue,
+        middle.first,
+        middle.bottom,
         skin_hue + p.teeth_hue_share * (255.0 - skin_hue),
         p.teeth_reach,
     )
