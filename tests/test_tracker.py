@@ -22,6 +22,7 @@ from liptrack.analysis.tracker import (
     POINT_NAMES,
     Tracker,
     TrackerParams,
+    _line_between_lips,
     _lip_below_opening,
     _lip_thickness,
     _middle_third,
@@ -318,6 +319,29 @@ def test_a_dropped_outer_lower_curve_converges_on_the_lower_lip():
     dropped = drop_outer_lower(stuck, 14.0, maps, 190.0, SnakeParams())
     assert np.abs(dropped.lower - true_lo)[1:-1].max() < 1.5
     np.testing.assert_array_equal(dropped.upper, true_up)
+
+
+def test_the_line_between_the_lips_confirms_a_template_a_little_off_it():
+    """The dark line where closed lips meet confirms the face's template when it runs across
+    the template's box, even where the outline (placed by the landmarks, a few pixels off the
+    lips) holds only its middle; a line that never meets the outline confirms nothing."""
+    h, w = 60, 100
+    xs = np.arange(w)
+    t = np.clip((xs - 50) / 30.0, -1.0, 1.0)
+    rows = np.arange(h)[:, None]
+    inside = (np.abs(rows - 28.0) <= 3.0 * (1.0 - t**2)) & (np.abs(xs - 50) <= 30)
+    box = (20, 25, 80, 31)
+    skin = np.ones((h, w), bool)
+
+    def confirmed(line_rows):
+        luminance = np.full((h, w), 150.0, np.float32)
+        luminance[line_rows, 20:81] = 60.0
+        skin[:] = luminance > 100
+        return _line_between_lips(luminance, skin, box, inside, share=0.5)
+
+    assert confirmed(slice(27, 29))  # through the outline's middle
+    assert confirmed(slice(31, 33))  # at its lower edge: only its middle column inside
+    assert not confirmed(slice(45, 47))  # below it, never meeting it
 
 
 def test_a_lifted_outer_upper_curve_converges_on_the_upper_lip():

@@ -1122,14 +1122,20 @@ def _template_region(
 def _line_between_lips(
     luminance: np.ndarray, skin: np.ndarray, box, inside: np.ndarray, share: float
 ) -> bool:
-    """Whether the dark line where the lips meet (or the opening between them) runs through
-    the outline ``inside`` (its ``box``) across at least ``share`` of its width, wider than tall."""
+    """Whether the dark line where the lips meet (or the opening between them) meets the
+    outline ``inside`` and runs across at least ``share`` of its ``box``'s width, wider than
+    tall, within half the box's height above and below it: the outline comes from the
+    landmarks, and lies a few pixels off a closed mouth's line as often as not (the dev clips
+    mirrored lost 13 frames so, TUNING.md)."""
     line = dark_line(luminance, box, float(np.mean(side_skin(luminance, skin, box))))
     if line is None:
         return False
-    ys, xs = np.nonzero(line & inside)
-    if xs.size == 0:
+    if not (line & inside).any():
         return False
+    x0, y0, x1, y1 = box
+    pad = (y1 - y0 + 1) // 2
+    near = line[max(0, y0 - pad) : y1 + pad + 1, x0 : x1 + 1]
+    ys, xs = np.nonzero(near)
     width, height = xs.max() - xs.min() + 1, ys.max() - ys.min() + 1
     return bool(width >= share * (box[2] - box[0] + 1) and width > height)
 
