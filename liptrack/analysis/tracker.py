@@ -467,34 +467,29 @@ class Tracker:
     def with_mirrored_look(self, result: FrameResult, seen: FrameResult) -> FrameResult:
         """``result`` (this tracker's look at a frame) and ``seen`` (another tracker's look at
         the frame mirrored, mirrored back: FrameResult.mirrored) as one: the two mouths
-        averaged, each weighed by how likely this face makes it (its deviation from where the
-        landmarks put the lips, in spreads, as a normal's: two mouths the face agrees with are
-        averaged, one far from it gives way to the nearer); where only one look found the
-        mouth, that one. ``result`` is changed in place, or ``seen`` returned."""
+        averaged, each weighed by how likely this face makes it (_blend_looks); where only one
+        look found the mouth, that one. ``result`` is changed in place, or ``seen`` returned."""
         if not seen.tracked:
             return result
         if not result.tracked:
             seen.timings, seen.stages = result.timings, result.stages
             return seen
-        prior = self._prior
-        k = 0.5
-        if prior is not None:
-            d = np.array([prior.deviation(result.points), prior.deviation(seen.points)])
-            w = np.exp(-0.5 * (d**2 - d.min() ** 2))
-            k = float(w[1] / w.sum())  # the mirrored look's share
-
-        def blend(a, b):
-            return (1.0 - k) * np.asarray(a, float) + k * np.asarray(b, float)
-
-        result.points = {n: tuple(blend(result.points[n], seen.points[n]).tolist()) for n in POINT_NAMES}
-        for name in ("outer", "inner"):
-            mine, theirs = getattr(result, name), getattr(seen, name)
-            if mine is not None and theirs is not None and mine.shape == theirs.shape:
-                setattr(result, name, blend(mine, theirs))
-        result.bbox = tuple(blend(result.bbox, seen.bbox).tolist())
+        self._blend_looks(result, seen)
         for stage, ms in seen.timings.items():
             result.timings[f"mirrored {stage}"] = ms
         return result
+
+    def _blend_looks(self, result: FrameResult, other: FrameResult) -> None:
+        """``result``'s mouth averaged with ``other``'s (another look at the same frame), each
+        weighed by how likely this face makes it: its deviation from where the landmarks put
+        the lips, in spreads, as a normal's (two mouths the face agrees with are averaged, one
+        far from it gives way to the nearer); halves without the face's landmarks."""
+        k = 0.5
+        if self._prior is not None:
+            d = np.array([self._prior.deviation(result.points), self._prior.deviation(other.points)])
+            w = np.exp(-0.5 * (d**2 - d.min() ** 2))
+            k = float(w[1] / w.sum())  # the other look's share
+        _blended(result, other, k)
 
     def track(
         self, bgr: np.ndarray, frame: int | None = None, time: float | None = None, source: str | None = None
@@ -564,6 +559,10 @@ class Tracker:
                     # the chin): the frame keeps the first look. The next frame starts from
                     # the zoomed one, and its check against the face looks afresh if it is off.
                     result = first
+                else:
+                    # Zoomed or not, the chain lands a pixel or two either way of the lips'
+                    # edges: the two looks averaged as a photo's two ways are (TUNING.md).
+                    self._blend_looks(result, first)
         except (cv2.error, AnalysisError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
@@ -1079,6 +1078,21 @@ class Tracker:
         if bh / scale > prior.geometry.max_height * prior.eyes:
             return "lip region too tall for the face"
         return None
+
+
+def _blended(result: FrameResult, other: FrameResult, k: float) -> None:
+    """``result``'s mouth moved a share ``k`` of the way to ``other``'s (another look at the
+    same frame): its points, its contours (where both have as many points) and its box."""
+
+    def blend(a, b):
+        return (1.0 - k) * np.asarray(a, float) + k * np.asarray(b, float)
+
+    result.points = {n: tuple(blend(result.points[n], other.points[n]).tolist()) for n in POINT_NAMES}
+    for name in ("outer", "inner"):
+        mine, theirs = getattr(result, name), getattr(other, name)
+        if mine is not None and theirs is not None and mine.shape == theirs.shape:
+            setattr(result, name, blend(mine, theirs))
+    result.bbox = tuple(blend(result.bbox, other.bbox).tolist())
 
 
 def _template_contour(prior: face_framing.MouthPrior, to_work, n: int) -> Contour:
