@@ -95,6 +95,33 @@ def test_a_still_is_looked_at_both_ways_and_a_mirrored_still_gives_the_mirrored_
     assert tracker.track_still(img).points == still.points
 
 
+def test_two_looks_at_a_frame_are_averaged_the_nearer_the_face_weighing_more():
+    """Tracker._blend_looks (a first sight's first and zoomed looks, a frame's two ways): two
+    mouths the face agrees with are averaged; one far from where the landmarks put the lips
+    gives way to the other."""
+    import copy
+
+    img, truth = drawn_mouth()
+    tracker = Tracker(TrackerParams(face=FACE))
+    result = tracker.track(img)
+    assert result.tracked, result.reason
+    width = result.mouth_width
+
+    def moved(dx, dy):
+        other = copy.deepcopy(result)
+        other.points = {n: (x + dx, y + dy) for n, (x, y) in result.points.items()}
+        other.outer, other.inner = other.outer + (dx, dy), other.inner + (dx, dy)
+        return other
+
+    near, far = copy.deepcopy(result), copy.deepcopy(result)
+    tracker._blend_looks(near, moved(2.0, 0.0))
+    tracker._blend_looks(far, moved(0.0, 0.6 * width))
+    for name in POINT_NAMES:
+        assert near.points[name][0] == pytest.approx(result.points[name][0] + 1.0, abs=0.1)
+        assert 0.0 <= far.points[name][1] - result.points[name][1] < 0.05 * width
+    np.testing.assert_allclose(near.outer, result.outer + (1.0, 0.0), atol=0.1)
+
+
 def test_outer_snake_converges_from_a_perturbed_start():
     img, truth = drawn_mouth()
     luminance, hue, _ = lux(img)
