@@ -367,11 +367,16 @@ def converge_outer(contour: Contour, maps, centre_y: float, params: SnakeParams)
     return Contour(contour.xs, up, lo), it
 
 
+def _bulge(xs: np.ndarray) -> np.ndarray:
+    """1 in the middle of the abscissae ``xs``, 0 at their ends: a parabola's."""
+    t = (xs - xs[0]) * (2.0 / max(1e-6, xs[-1] - xs[0])) - 1.0
+    return 1.0 - t * t
+
+
 def lift_outer_upper(contour: Contour, lift: float, maps, centre_y: float, params: SnakeParams) -> Contour:
     """The outer upper curve moved up by ``lift`` pixels in the middle, tapering to the fixed
     corners, and converged again; the lower curve stays as it is."""
-    t = (contour.xs - contour.xs[0]) * (2.0 / max(1e-6, contour.xs[-1] - contour.xs[0])) - 1.0
-    start = Contour(contour.xs, contour.upper - lift * (1.0 - t * t), contour.lower)
+    start = Contour(contour.xs, contour.upper - lift * _bulge(contour.xs), contour.lower)
     moved, _ = converge_outer(start, maps, centre_y, params)
     return Contour(contour.xs, np.minimum(moved.upper, contour.lower), contour.lower)
 
@@ -379,8 +384,7 @@ def lift_outer_upper(contour: Contour, lift: float, maps, centre_y: float, param
 def drop_outer_lower(contour: Contour, drop: float, maps, centre_y: float, params: SnakeParams) -> Contour:
     """The outer lower curve moved down by ``drop`` pixels in the middle, tapering to the fixed
     corners, and converged again; the upper curve stays as it is."""
-    t = (contour.xs - contour.xs[0]) * (2.0 / max(1e-6, contour.xs[-1] - contour.xs[0])) - 1.0
-    start = Contour(contour.xs, contour.upper, contour.lower + drop * (1.0 - t * t))
+    start = Contour(contour.xs, contour.upper, contour.lower + drop * _bulge(contour.xs))
     moved, _ = converge_outer(start, maps, centre_y, params)
     return Contour(contour.xs, contour.upper, np.maximum(moved.lower, contour.lower))
 

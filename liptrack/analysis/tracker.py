@@ -1414,7 +1414,7 @@ def _teeth_above(
         np.maximum(middle.lip_luminance, skin_luminance),
         middle.first,
         middle.top,
-        skin_hue + p.teeth_hue_share * (255.0 - skin_hue),
+        _opening_hue(skin_hue, p),
         p.teeth_reach,
     )
     found = runs[runs >= 0]
@@ -1470,13 +1470,19 @@ def _lip_below_opening(
         middle.hue,
         middle.first,
         middle.bottom,
-        skin_hue + p.teeth_hue_share * (255.0 - skin_hue),
+        _opening_hue(skin_hue, p),
         p.teeth_reach,
     )
     found = runs[runs >= 0]
     if 2 * found.size <= runs.size:
         return 0.0
     return float(median(found))
+
+
+def _opening_hue(skin_hue: float, p: TrackerParams) -> float:
+    """The hue beyond which a pixel is the mouth's opening (teeth or the cavity), not skin:
+    TrackerParams.teeth_hue_share of the way from the skin's hue to Eq. 2's 255."""
+    return skin_hue + p.teeth_hue_share * (255.0 - skin_hue)
 
 
 def _lip_thickness(middle: _MiddleThird | None, skin_hue: float) -> tuple[float, float]:
