@@ -312,6 +312,17 @@ def test_teeth_right_above_the_outer_upper_curve_are_measured():
     assert teeth(outer, mask, luminance, hue) == 0.0
 
 
+def _drawn_outer_edges():
+    """The default drawn mouth's edge potentials, 16 abscissae across it and its outer curves
+    there."""
+    img, truth = drawn_mouth()
+    luminance, hue, _ = lux(img)
+    maps = edge_potentials(*gradient_maps(hue, luminance, 1.5), SnakeParams())
+    xs = np.linspace(truth["corner_left"][0], truth["corner_right"][0], 16)
+    t = np.linspace(-1, 1, 16)
+    return maps, xs, 190 - 14 * (1 - t**2), 190 + 16 * (1 - t**2)
+
+
 def test_a_lower_lip_right_below_the_opening_is_measured():
     """An outer lower curve on the teeth's lower edge, the lower lip in the lip map below it:
     how far the lip reaches below; none where the curve is on the lower lip's own edge or has
@@ -328,24 +339,6 @@ def test_a_lower_lip_right_below_the_opening_is_measured():
     _, _, _, hue = _teeth_maps(11.0)
     hue[14:20] = 205.0  # skin-hued above the curve, not an opening
     assert below(19.0, hue) == 0.0
-
-
-def test_a_dropped_outer_lower_curve_converges_on_the_lower_lip():
-    """An outer lower curve stuck on the line between the lips, dropped, finds the lower lip's
-    edge; the upper curve is left as it was."""
-    img, truth = drawn_mouth()
-    luminance, hue, _ = lux(img)
-    maps = edge_potentials(*gradient_maps(hue, luminance, 1.5), SnakeParams())
-    n = 16
-    xs = np.linspace(truth["corner_left"][0], truth["corner_right"][0], n)
-    t = np.linspace(-1, 1, n)
-    true_up, true_lo = 190 - 14 * (1 - t**2), 190 + 16 * (1 - t**2)
-    stuck = Contour(xs, true_up.copy(), np.full(n, 190.0))
-    not_dropped = drop_outer_lower(stuck, 0.0, maps, 190.0, SnakeParams())
-    assert np.abs(not_dropped.lower - true_lo).max() > 10.0  # where it was, it stays
-    dropped = drop_outer_lower(stuck, 14.0, maps, 190.0, SnakeParams())
-    assert np.abs(dropped.lower - true_lo)[1:-1].max() < 1.5
-    np.testing.assert_array_equal(dropped.upper, true_up)
 
 
 def test_the_line_between_the_lips_confirms_a_template_a_little_off_it():
@@ -371,22 +364,21 @@ def test_the_line_between_the_lips_confirms_a_template_a_little_off_it():
     assert not confirmed(slice(45, 47))  # below it, never meeting it
 
 
-def test_a_lifted_outer_upper_curve_converges_on_the_upper_lip():
-    """An outer upper curve stuck on the line between the lips, lifted, finds the upper lip's
-    edge again; the lower curve is left as it was."""
-    img, truth = drawn_mouth()
-    luminance, hue, _ = lux(img)
-    maps = edge_potentials(*gradient_maps(hue, luminance, 1.5), SnakeParams())
-    n = 16
-    xs = np.linspace(truth["corner_left"][0], truth["corner_right"][0], n)
-    t = np.linspace(-1, 1, n)
-    true_up, true_lo = 190 - 14 * (1 - t**2), 190 + 16 * (1 - t**2)
-    stuck = Contour(xs, np.full(n, 190.0), true_lo.copy())
-    not_lifted = lift_outer_upper(stuck, 0.0, maps, 190.0, SnakeParams())
-    assert np.abs(not_lifted.upper - true_up).max() > 10.0  # where it was, it stays
-    lifted = lift_outer_upper(stuck, 12.0, maps, 190.0, SnakeParams())
-    assert np.abs(lifted.upper - true_up)[1:-1].max() < 1.5
-    np.testing.assert_array_equal(lifted.lower, true_lo)
+def test_an_outer_curve_stuck_on_the_line_between_the_lips_moved_finds_its_lip_s_edge():
+    """An outer upper curve lifted (teeth under it), or an outer lower one dropped (the lower
+    lip below the opening), from the line between the lips, converges on its lip's edge; the
+    other curve is left as it was, and a curve not moved stays where it was."""
+    maps, xs, true_up, true_lo = _drawn_outer_edges()
+    line = np.full(xs.size, 190.0)
+    for move, stuck, moved_curve, kept_curve, truth, kept in (
+        (lift_outer_upper, Contour(xs, line, true_lo.copy()), "upper", "lower", true_up, true_lo),
+        (drop_outer_lower, Contour(xs, true_up.copy(), line), "lower", "upper", true_lo, true_up),
+    ):
+        not_moved = move(stuck, 0.0, maps, 190.0, SnakeParams())
+        assert np.abs(getattr(not_moved, moved_curve) - truth).max() > 10.0
+        moved = move(stuck, 13.0, maps, 190.0, SnakeParams())
+        assert np.abs(getattr(moved, moved_curve) - truth)[1:-1].max() < 1.5, move.__name__
+        np.testing.assert_array_equal(getattr(moved, kept_curve), kept)
 
 
 def test_a_snake_that_is_not_a_number_is_reported_not_run():

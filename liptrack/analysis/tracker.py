@@ -1417,10 +1417,7 @@ def _teeth_above(
         _opening_hue(skin_hue, p),
         p.teeth_reach,
     )
-    found = runs[runs >= 0]
-    if 2 * found.size <= runs.size:
-        return 0.0
-    return float(median(found))
+    return _in_most_columns(runs)
 
 
 @kernel
@@ -1473,6 +1470,12 @@ def _lip_below_opening(
         _opening_hue(skin_hue, p),
         p.teeth_reach,
     )
+    return _in_most_columns(runs)
+
+
+def _in_most_columns(runs: np.ndarray) -> float:
+    """The median of the columns' runs (-1: a column without one) when most columns have one,
+    else 0."""
     found = runs[runs >= 0]
     if 2 * found.size <= runs.size:
         return 0.0
