@@ -308,8 +308,9 @@ def _offset_lines(photos: dict, clip_items: dict) -> list[str]:
     return lines
 
 
-def _compare_lines(old: dict, new: dict) -> list[str]:
-    lines = ["", "## Before / after", "", "| measure | before | after |", "|---|---|---|"]
+def _distribution_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
+    """The before/after table's rows of two runs' distributions (``prefix``: "mirrored ")."""
+    lines = []
     for kind in ("photos", "clips", "clip frames"):
         a, b = old.get("distribution", {}).get(kind), new["distribution"].get(kind)
         if not a or not b:
@@ -322,8 +323,16 @@ def _compare_lines(old: dict, new: dict) -> list[str]:
             ("gross", f"beyond {GROSS:.0f} %", True),
         ):
             f = (lambda v: f"{100 * v:.0f} %") if pct else (lambda v: _fmt(v))
-            lines.append(f"| {kind}: {label} | {f(a[key])} | {f(b[key])} |")
-    lines.append(f"| clips: lost frames | {old.get('lost_frames', '?')} | {new['lost_frames']} |")
+            lines.append(f"| {prefix}{kind}: {label} | {f(a[key])} | {f(b[key])} |")
+    lines.append(f"| {prefix}clips: lost frames | {old.get('lost_frames', '?')} | {new['lost_frames']} |")
+    return lines
+
+
+def _compare_lines(old: dict, new: dict) -> list[str]:
+    lines = ["", "## Before / after", "", "| measure | before | after |", "|---|---|---|"]
+    lines += _distribution_changes(old, new)
+    if old.get("mirrored") and new.get("mirrored"):  # the nearest to unseen faces: judged too
+        lines += _distribution_changes(old["mirrored"], new["mirrored"], "mirrored ")
     changed = []
     for kind in ("photos", "clips"):
         for name, item in new.get(kind, {}).items():
