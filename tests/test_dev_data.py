@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from liptrack.analysis.corners import CornerParams
-from liptrack.analysis.tracker import Tracker
+from liptrack.analysis.tracker import Tracker, TrackerParams
 from liptrack.bench.metrics import compare_tracks, point_errors, points_from_ibug68, read_pts
 from liptrack.io.footage import open_footage
 
@@ -85,7 +85,7 @@ def test_a_photo_looked_at_both_ways_is_nearer_its_annotation(dev_data):
     for result in run.results:
         picture = folder / result.source
         truth = points_from_ibug68(read_pts(picture.with_suffix(".pts")))
-        single = Tracker().track(cv2.imread(str(picture)))
+        single = Tracker(TrackerParams(mirrored_first_sight=False)).track(cv2.imread(str(picture)))
         for errors, r in ((both, result), (once, single)):
             points = r.points if r is result or not r.tracked else reported_corners(r.points, CornerParams())
             errors.append(np.mean(list(point_errors(points, truth).values())) if r.tracked else np.inf)
@@ -124,8 +124,9 @@ def test_the_reported_corners_lie_nearer_the_annotated_ones(dev_data):
 def test_a_track_smoothed_over_time_is_nearer_the_reference(dev_data, clip):
     """dynamics.PointSmoother (RunOptions.smoothing) against each frame's points as found, on
     the two clips whose mouth most often flips for a frame or two: the median and the 90th
-    percentile of the frames lower (measured: styletalk 14.86 -> 12.59 % and 23.25 -> 18.78,
-    xportrait 11.55 -> 9.80 and 26.29 -> 23.44)."""
+    percentile of the frames lower (measured: styletalk 14.63 -> 12.52 % and 22.77 -> 17.63,
+    xportrait 10.27 -> 9.36 and 26.29 -> 23.67; before a first sight was looked at mirrored
+    too, xportrait 11.55 -> 9.80)."""
     from liptrack.app.session import RunOptions, track_footage
 
     video = dev_data / clip
@@ -134,7 +135,7 @@ def test_a_track_smoothed_over_time_is_nearer_the_reference(dev_data, clip):
     for smoothing in (True, False):
         doc = track_footage(open_footage(video), RunOptions(animation=None, smoothing=smoothing)).document
         errors.append(np.nanmean(compare_tracks(doc, reference)["errors"], axis=1))
-    assert np.nanmedian(errors[0]) < np.nanmedian(errors[1]) - 1.0
+    assert np.nanmedian(errors[0]) < np.nanmedian(errors[1]) - 0.5
     assert np.nanpercentile(errors[0], 90) < np.nanpercentile(errors[1], 90) - 1.0
 
 
@@ -184,12 +185,13 @@ def test_the_feedback_loop_never_makes_a_dev_clip_worse(dev_data, clip):
 
 
 def _with_prior(**fields):
-    """The tracker's default parameters with the prior's ``fields`` changed."""
+    """The tracker's default parameters with the prior's ``fields`` changed, looking once (no
+    mirrored look at a first sight: these tests weigh one look's rules)."""
     from dataclasses import replace
 
     from liptrack.analysis.tracker import TrackerParams
 
-    return TrackerParams(prior=replace(TrackerParams().prior, **fields))
+    return TrackerParams(prior=replace(TrackerParams().prior, **fields), mirrored_first_sight=False)
 
 
 @pytest.mark.parametrize("clip", ("clips/styletalk_sad_emotion_clip1.mp4", "clips/pcavs_00473.mp4"))

@@ -95,6 +95,23 @@ def test_a_still_is_looked_at_both_ways_and_a_mirrored_still_gives_the_mirrored_
     assert tracker.track_still(img).points == still.points
 
 
+def test_a_first_sight_is_looked_at_mirrored_too_and_a_tracked_frame_is_not():
+    """A shot's first mouth is also looked at mirrored (its timings say so) and lies within a
+    pixel of the mouth found once; the next frame, tracked, is looked at once; a tracker with
+    TrackerParams.mirrored_first_sight off, and the mirrored look itself, never look twice."""
+    img, truth = drawn_mouth(opening=4)
+    tracker = Tracker(TrackerParams(face=FACE))
+    first, second = tracker.track(img), tracker.track(img)
+    assert first.tracked and second.tracked
+    assert any(k.startswith("mirrored ") for k in first.timings)
+    assert not any(k.startswith("mirrored ") for k in second.timings)
+    once = Tracker(TrackerParams(face=FACE, mirrored_first_sight=False)).track(img)
+    assert not any(k.startswith("mirrored ") for k in once.timings)
+    for name in POINT_NAMES:
+        assert np.hypot(*np.subtract(first.points[name], once.points[name])) < 1.0, name
+    assert tracker.mirrored(img.shape[1]).params.mirrored_first_sight is False
+
+
 def test_two_looks_at_a_frame_are_averaged_the_nearer_the_face_weighing_more():
     """Tracker._blend_looks (a first sight's first and zoomed looks, a frame's two ways): two
     mouths the face agrees with are averaged; one far from where the landmarks put the lips

@@ -156,6 +156,9 @@ class TrackerParams:
     #: with it: the snakes move vertically, so a tilted mouth would bend their curves (see
     #: resample.turned_region).
     turn_above: float = 2.0
+    #: A first sight (a shot's first mouth, or one looked for afresh) is looked at mirrored too
+    #: and the two mouths averaged (Tracker.track; a mirrored look itself does not).
+    mirrored_first_sight: bool = True
     #: Teeth: brighter than lips and skin, of a hue beyond this share of the way from the
     #: skin's to Eq. 2's 255 (skin in a highlight stays nearer its own hue) ...
     teeth_hue_share: float = 0.5
@@ -445,7 +448,7 @@ class Tracker:
         alone a median of 7.0 % against 6.1 % (TUNING.md). A photo costs a second chain run and
         a detection near the face, tens of milliseconds."""
         self.reset()
-        result = self.track(bgr, frame, time, source)
+        result = self._track(bgr, frame, time, source, mirrored_first_sight=False)
         if not isinstance(bgr, np.ndarray) or bgr.ndim != 3:
             return result
         width = bgr.shape[1]
@@ -462,7 +465,7 @@ class Tracker:
         face = self.params.face if face is None else face
         if face is not None:
             face = face_framing.mirrored_box(face, width)
-        return Tracker(replace(self.params, face=face), fps=self.fps)
+        return Tracker(replace(self.params, face=face, mirrored_first_sight=False), fps=self.fps)
 
     def with_mirrored_look(self, result: FrameResult, seen: FrameResult) -> FrameResult:
         """``result`` (this tracker's look at a frame) and ``seen`` (another tracker's look at
@@ -494,7 +497,16 @@ class Tracker:
     def track(
         self, bgr: np.ndarray, frame: int | None = None, time: float | None = None, source: str | None = None
     ) -> FrameResult:
-        """Analyse one frame. Never raises on bad content: a frame it cannot read is lost."""
+        """Analyse one frame. Never raises on bad content: a frame it cannot read is lost.
+
+        A first sight (a shot's first mouth, or one looked for afresh) is also looked at
+        mirrored left to right, by a tracker that searches near the face found, and the two
+        mouths averaged as a photo's are (with_mirrored_look): the frames after it are tracked
+        from it, and the detector and the chain each lean a little to one side of a picture.
+        Tens of milliseconds a first sight."""
+        return self._track(bgr, frame, time, source, self.params.mirrored_first_sight)
+
+    def _track(self, bgr, frame, time, source, mirrored_first_sight: bool) -> FrameResult:
         index = self._count if frame is None else int(frame)
         self._count = index + 1
         t = index / self.fps if time is None else float(time)
@@ -563,6 +575,10 @@ class Tracker:
                     # Zoomed or not, the chain lands a pixel or two either way of the lips'
                     # edges: the two looks averaged as a photo's two ways are (TUNING.md).
                     self._blend_looks(result, first)
+                if mirrored_first_sight and result.tracked:
+                    width = bgr.shape[1]
+                    seen = self.mirrored(width, result.face).track(cv2.flip(bgr, 1), index, t, source)
+                    result = self.with_mirrored_look(result, seen.mirrored(width))
         except (cv2.error, AnalysisError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
