@@ -396,16 +396,12 @@ def main() -> int:
             jobs.append(("photos", pool.submit(run_photos, str(folder))))
         for clip, ref in clips:
             jobs.append((clip, pool.submit(run_clip, str(clip), str(ref), feedback, False, args.both_ways)))
-        for mirrored in (True,) if args.mirrored else ():
+        if args.mirrored:
             for folder in folders:
-                jobs.append(("mirrored photos", pool.submit(run_photos, str(folder), mirrored)))
+                jobs.append(("mirrored photos", pool.submit(run_photos, str(folder), True)))
             for clip, ref in clips:
-                jobs.append(
-                    (
-                        ("mirrored", clip),
-                        pool.submit(run_clip, str(clip), str(ref), feedback, mirrored, args.both_ways),
-                    )
-                )
+                job = pool.submit(run_clip, str(clip), str(ref), feedback, True, args.both_ways)
+                jobs.append((("mirrored", clip), job))
         for kind, job in tqdm(jobs, desc="corpus", unit="item", file=sys.stderr):
             if kind == "photos":
                 photos.update(job.result())

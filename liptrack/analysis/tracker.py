@@ -451,12 +451,9 @@ class Tracker:
         result = self._track(bgr, frame, time, source, mirrored_first_sight=False)
         if not isinstance(bgr, np.ndarray) or bgr.ndim != 3:
             return result
-        width = bgr.shape[1]
         # The face found here, mirrored, is where the mirrored look searches (near it only).
         face = result.face if result.face is not None else self.params.face
-        mirror = self.mirrored(width, face)
-        seen = mirror.track(cv2.flip(bgr, 1), frame, time, source)
-        return self.with_mirrored_look(result, seen.mirrored(width))
+        return self.with_look_of(self.mirrored(bgr.shape[1], face), bgr, result, frame, time, source)
 
     def mirrored(self, width: int, face: Box | None = None) -> Tracker:
         """A tracker of these parameters for the frames mirrored left to right (``width``
@@ -466,6 +463,14 @@ class Tracker:
         if face is not None:
             face = face_framing.mirrored_box(face, width)
         return Tracker(replace(self.params, face=face, mirrored_first_sight=False), fps=self.fps)
+
+    def with_look_of(
+        self, mirror: Tracker, bgr: np.ndarray, result: FrameResult, frame, time, source=None
+    ) -> FrameResult:
+        """``result`` (this tracker's look at ``bgr``) with ``mirror``'s look at the frame
+        mirrored (a tracker from ``mirrored``), as one (with_mirrored_look)."""
+        seen = mirror.track(cv2.flip(bgr, 1), frame, time, source)
+        return self.with_mirrored_look(result, seen.mirrored(bgr.shape[1]))
 
     def with_mirrored_look(self, result: FrameResult, seen: FrameResult) -> FrameResult:
         """``result`` (this tracker's look at a frame) and ``seen`` (another tracker's look at
@@ -492,7 +497,16 @@ class Tracker:
             d = np.array([self._prior.deviation(result.points), self._prior.deviation(other.points)])
             w = np.exp(-0.5 * (d**2 - d.min() ** 2))
             k = float(w[1] / w.sum())  # the other look's share
-        _blended(result, other, k)
+
+        def blend(a, b):
+            return (1.0 - k) * np.asarray(a, float) + k * np.asarray(b, float)
+
+        result.points = {n: tuple(blend(result.points[n], other.points[n]).tolist()) for n in POINT_NAMES}
+        for name in ("outer", "inner"):  # the contours where both have as many points
+            mine, theirs = getattr(result, name), getattr(other, name)
+            if mine is not None and theirs is not None and mine.shape == theirs.shape:
+                setattr(result, name, blend(mine, theirs))
+        result.bbox = tuple(blend(result.bbox, other.bbox).tolist())
 
     def track(
         self, bgr: np.ndarray, frame: int | None = None, time: float | None = None, source: str | None = None
@@ -576,9 +590,8 @@ class Tracker:
                     # edges: the two looks averaged as a photo's two ways are (TUNING.md).
                     self._blend_looks(result, first)
                 if mirrored_first_sight and result.tracked:
-                    width = bgr.shape[1]
-                    seen = self.mirrored(width, result.face).track(cv2.flip(bgr, 1), index, t, source)
-                    result = self.with_mirrored_look(result, seen.mirrored(width))
+                    mirror = self.mirrored(bgr.shape[1], result.face)
+                    result = self.with_look_of(mirror, bgr, result, index, t, source)
         except (cv2.error, AnalysisError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
@@ -1094,21 +1107,6 @@ class Tracker:
         if bh / scale > prior.geometry.max_height * prior.eyes:
             return "lip region too tall for the face"
         return None
-
-
-def _blended(result: FrameResult, other: FrameResult, k: float) -> None:
-    """``result``'s mouth moved a share ``k`` of the way to ``other``'s (another look at the
-    same frame): its points, its contours (where both have as many points) and its box."""
-
-    def blend(a, b):
-        return (1.0 - k) * np.asarray(a, float) + k * np.asarray(b, float)
-
-    result.points = {n: tuple(blend(result.points[n], other.points[n]).tolist()) for n in POINT_NAMES}
-    for name in ("outer", "inner"):
-        mine, theirs = getattr(result, name), getattr(other, name)
-        if mine is not None and theirs is not None and mine.shape == theirs.shape:
-            setattr(result, name, blend(mine, theirs))
-    result.bbox = tuple(blend(result.bbox, other.bbox).tolist())
 
 
 def _template_contour(prior: face_framing.MouthPrior, to_work, n: int) -> Contour:

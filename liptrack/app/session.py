@@ -430,8 +430,7 @@ def _track_steps(
             else:
                 result = tracker.track(image, frame.index, frame.time, frame.source)
                 if mirror is not None:
-                    seen = mirror.track(cv2.flip(image, 1), frame.index, frame.time)
-                    result = tracker.with_mirrored_look(result, seen.mirrored(image.shape[1]))
+                    result = tracker.with_look_of(mirror, image, result, frame.index, frame.time)
             ready = loop.push(image, result) if loop is not None else [(image, result)]
             for image, done in smoothed(ready):
                 emit(image, done)
