@@ -85,7 +85,7 @@ def test_a_photo_looked_at_both_ways_is_nearer_its_annotation(dev_data):
     for result in run.results:
         picture = folder / result.source
         truth = points_from_ibug68(read_pts(picture.with_suffix(".pts")))
-        single = Tracker(TrackerParams(mirrored_first_sight=False)).track(cv2.imread(str(picture)))
+        single = Tracker(TrackerParams(mirrored_looks=False)).track(cv2.imread(str(picture)))
         for errors, r in ((both, result), (once, single)):
             points = r.points if r is result or not r.tracked else reported_corners(r.points, CornerParams())
             errors.append(np.mean(list(point_errors(points, truth).values())) if r.tracked else np.inf)
@@ -124,9 +124,10 @@ def test_the_reported_corners_lie_nearer_the_annotated_ones(dev_data):
 def test_a_track_smoothed_over_time_is_nearer_the_reference(dev_data, clip):
     """dynamics.PointSmoother (RunOptions.smoothing) against each frame's points as found, on
     the two clips whose mouth most often flips for a frame or two: the median and the 90th
-    percentile of the frames lower (measured: styletalk 14.63 -> 12.52 % and 22.77 -> 17.63,
-    xportrait 10.27 -> 9.36 and 26.29 -> 23.67; before a first sight was looked at mirrored
-    too, xportrait 11.55 -> 9.80)."""
+    percentile of the frames lower (measured: styletalk 9.99 -> 9.30 % and 17.15 -> 15.13,
+    xportrait 9.51 -> 9.05 and 25.96 -> 25.10; before a mouth the face doubts was looked at
+    mirrored too, styletalk 14.63 -> 12.52 and xportrait 10.27 -> 9.36: those looks mend some
+    of the flips themselves)."""
     from liptrack.app.session import RunOptions, track_footage
 
     video = dev_data / clip
@@ -135,19 +136,22 @@ def test_a_track_smoothed_over_time_is_nearer_the_reference(dev_data, clip):
     for smoothing in (True, False):
         doc = track_footage(open_footage(video), RunOptions(animation=None, smoothing=smoothing)).document
         errors.append(np.nanmean(compare_tracks(doc, reference)["errors"], axis=1))
-    assert np.nanmedian(errors[0]) < np.nanmedian(errors[1]) - 0.5
-    assert np.nanpercentile(errors[0], 90) < np.nanpercentile(errors[1], 90) - 1.0
+    assert np.nanmedian(errors[0]) < np.nanmedian(errors[1]) - 0.3
+    assert np.nanpercentile(errors[0], 90) < np.nanpercentile(errors[1], 90) - 0.5
 
 
 def test_clips_looked_at_both_ways_are_nearer_the_reference(dev_data):
     """`--both-ways` (RunOptions.both_ways: every frame looked at mirrored too by a second
-    tracker) against one look, over the top level's three clips and two of clips/: their
-    frames' median and 90th percentile are lower (measured 4.98 -> 4.74 % and 9.01 -> 8.78 %;
-    the whole corpus' clips 5.27 -> 4.85 % median), and no frame is lost."""
+    tracker) against one look, over the top level's three clips and four of clips/: their
+    frames' median is lower and their 90th percentile about the same (measured 4.69 -> 4.59 %
+    and 7.81 -> 7.81 %; the whole corpus' clips 4.89 -> 4.64 % median, but its frames' 90th
+    percentile 10.00 -> 10.42), and no frame is lost. (One look already looks at a mouth the
+    face doubts mirrored, which took most of the gain, and the tail's, on the first five.)"""
     from liptrack.app.session import RunOptions, track_footage
 
     clips = (*GRID, "tpsmm_driving.mp4", "clips/sadtalker_RD_Radio34_000.mp4")
-    clips += ("clips/sadtalker_WDA_AlexandriaOcasioCortez_000.mp4",)
+    clips += ("clips/sadtalker_WDA_AlexandriaOcasioCortez_000.mp4", "clips/dpe_d.mp4")
+    clips += ("clips/dreamtalk_W011_front_neutral_level1_001.mp4",)
     pooled = {}
     for both_ways in (True, False):
         errors = []
@@ -159,8 +163,8 @@ def test_clips_looked_at_both_ways_are_nearer_the_reference(dev_data):
             assert not cmp["lost"], clip
             errors += np.nanmean(cmp["errors"], axis=1).tolist()
         pooled[both_ways] = np.array(errors)
-    assert np.median(pooled[True]) < np.median(pooled[False]) - 0.1
-    assert np.percentile(pooled[True], 90) < np.percentile(pooled[False], 90)
+    assert np.median(pooled[True]) < np.median(pooled[False]) - 0.05
+    assert np.percentile(pooled[True], 90) < np.percentile(pooled[False], 90) + 0.3
 
 
 @pytest.mark.parametrize(
@@ -191,7 +195,7 @@ def _with_prior(**fields):
 
     from liptrack.analysis.tracker import TrackerParams
 
-    return TrackerParams(prior=replace(TrackerParams().prior, **fields), mirrored_first_sight=False)
+    return TrackerParams(prior=replace(TrackerParams().prior, **fields), mirrored_looks=False)
 
 
 @pytest.mark.parametrize("clip", ("clips/styletalk_sad_emotion_clip1.mp4", "clips/pcavs_00473.mp4"))

@@ -1,5 +1,7 @@
 """The whole chain and the snakes on drawn mouths with known contours."""
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -98,18 +100,36 @@ def test_a_still_is_looked_at_both_ways_and_a_mirrored_still_gives_the_mirrored_
 def test_a_first_sight_is_looked_at_mirrored_too_and_a_tracked_frame_is_not():
     """A shot's first mouth is also looked at mirrored (its timings say so) and lies within a
     pixel of the mouth found once; the next frame, tracked, is looked at once; a tracker with
-    TrackerParams.mirrored_first_sight off, and the mirrored look itself, never look twice."""
+    TrackerParams.mirrored_looks off, and the mirrored look itself, never look twice."""
     img, truth = drawn_mouth(opening=4)
     tracker = Tracker(TrackerParams(face=FACE))
     first, second = tracker.track(img), tracker.track(img)
     assert first.tracked and second.tracked
     assert any(k.startswith("mirrored ") for k in first.timings)
     assert not any(k.startswith("mirrored ") for k in second.timings)
-    once = Tracker(TrackerParams(face=FACE, mirrored_first_sight=False)).track(img)
+    once = Tracker(TrackerParams(face=FACE, mirrored_looks=False)).track(img)
     assert not any(k.startswith("mirrored ") for k in once.timings)
     for name in POINT_NAMES:
         assert np.hypot(*np.subtract(first.points[name], once.points[name])) < 1.0, name
-    assert tracker.mirrored(img.shape[1]).params.mirrored_first_sight is False
+    assert tracker.mirrored(img.shape[1]).params.mirrored_looks is False
+
+
+def test_a_tracked_mouth_the_face_doubts_is_looked_at_mirrored_without_a_detection():
+    """A face box a little low puts the landmarks' mouth 1-1.5 spreads from the drawn one
+    (PriorParams.mirror_deviation 1.0 < it < accept_deviation): the tracked frame is looked
+    at mirrored too, by a tracker that starts from the followed face (no detection of its
+    own), and the two looks' mouth stays on the drawn one."""
+    img, truth = drawn_mouth(opening=4)
+    x, y, w, h = FACE
+    tracker = Tracker(TrackerParams(face=(x, y + 6, w, h)))
+    tracker.track(img)
+    second = tracker.track(img)
+    assert second.tracked and tracker._prior.deviation(second.points) > 1.0
+    assert "mirrored lux" in second.timings and "mirrored detection" not in second.timings
+    assert max(errors(second, truth).values()) < 2.0
+    near = Tracker(TrackerParams(face=FACE))
+    near.track(img)
+    assert not any(k.startswith("mirrored ") for k in near.track(img).timings)
 
 
 def test_two_looks_at_a_frame_are_averaged_the_nearer_the_face_weighing_more():
@@ -215,7 +235,10 @@ def test_a_rolling_head_is_tracked_in_a_region_turned_level(carphone):
     """The carphone clip's first 60 frames turned progressively by up to 20 degrees about the
     frame's centre: tracked again, its points should be the unturned clip's, turned. The
     snakes move vertically only, so analysed level (turned by the head's roll) they stay
-    close; left tilted (turning switched off) they drift as the roll grows."""
+    close; left tilted (turning switched off) they drift as the roll grows. One look each
+    (TrackerParams.mirrored_looks off): the rolled face's landmarks are doubted on other
+    frames than the level one's, and each mirrored look is a fresh start that this rule is
+    not about (a rolled corpus: TUNING.md)."""
     frames = [f.image for f in open_footage(carphone)][:60]
     h, w = frames[0].shape[:2]
     turns = [cv2.getRotationMatrix2D((w / 2, h / 2), 20.0 * i / 59, 1.0) for i in range(60)]
@@ -223,7 +246,8 @@ def test_a_rolling_head_is_tracked_in_a_region_turned_level(carphone):
         cv2.warpAffine(f, m, (w, h), borderMode=cv2.BORDER_REFLECT)
         for f, m in zip(frames, turns, strict=True)
     ]
-    tracker = Tracker()
+    once = TrackerParams(mirrored_looks=False)
+    tracker = Tracker(once)
     expected = []
     for i, (f, m) in enumerate(zip(frames, turns, strict=True)):
         r = tracker.track(f, i)
@@ -243,9 +267,9 @@ def test_a_rolling_head_is_tracked_in_a_region_turned_level(carphone):
             )
         return np.array(out), r
 
-    level, last_result = distances(TrackerParams())
+    level, last_result = distances(once)
     assert abs(np.degrees(last_result.face_geometry[4]) + 20) < 6  # the head tracker measured the roll
-    tilted, _ = distances(TrackerParams(turn_above=90.0))
+    tilted, _ = distances(replace(once, turn_above=90.0))
     last = slice(40, 60)  # rolled 13-20 degrees
     assert np.median(level[last]) < 5.0
     assert np.median(level[last]) < 0.7 * np.median(tilted[last]), (

@@ -119,6 +119,10 @@ class Face:
         cx, cy = a * cx + b * cy + tx, c * cx + d * cy + ty
         return Face((cx - scale * w / 2, cy - scale * h / 2, scale * w, scale * h), points, self.score)
 
+    def mirrored(self, width: int) -> Face:
+        """The face as on the frame mirrored left to right (``width`` pixels wide)."""
+        return Face(mirrored_box(self.box, width), mirrored_landmarks(self.landmarks, width), self.score)
+
 
 def eyes_roll(landmarks: np.ndarray) -> float:
     """The roll (radians, the image's y down) of the line through the eyes of five landmarks."""
@@ -486,6 +490,13 @@ class MouthPrior:
         if (lowv - uv) * to_eyes > g.max_height:
             return "mouth too tall for the face"
         return None
+
+
+def mirrored_landmarks(landmarks: np.ndarray, width: int) -> np.ndarray:
+    """Landmarks ((5, 2), LANDMARKS order) as on the frame mirrored left to right (``width``
+    pixels wide): x mirrored, and in LANDMARKS order by the image's side again."""
+    flipped = np.column_stack([width - 1 - landmarks[:, 0], landmarks[:, 1]])
+    return flipped[[1, 0, 2, 4, 3]]
 
 
 def mirrored_box(box, width: int):

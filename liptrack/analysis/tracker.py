@@ -91,8 +91,10 @@ class PriorParams:
     #: annotated mouths: within 8.7), and of the two the one that does not is kept.
     max_turn: float = 10.0
     #: A tracked mouth further than this is looked for afresh (real mouths: beyond it in 2-5 %
-    #: of frames; see TUNING.md).
+    #: of frames; see TUNING.md) ...
     track_deviation: float = 2.0
+    #: ... and one further than this is looked at mirrored too (TrackerParams.mirrored_looks).
+    mirror_deviation: float = 1.0
     #: The mouth may end this far beyond a detected corner (detected corners' distances).
     corner_slack: float = 0.3
     #: A found corner this close to the detected one is the chain's alone; further, the two
@@ -156,9 +158,10 @@ class TrackerParams:
     #: with it: the snakes move vertically, so a tilted mouth would bend their curves (see
     #: resample.turned_region).
     turn_above: float = 2.0
-    #: A first sight (a shot's first mouth, or one looked for afresh) is looked at mirrored too
-    #: and the two mouths averaged (Tracker.track; a mirrored look itself does not).
-    mirrored_first_sight: bool = True
+    #: A first sight (a shot's first mouth, or one looked for afresh), and a tracked mouth the
+    #: face doubts (PriorParams.mirror_deviation), are looked at mirrored too and the two
+    #: mouths averaged (Tracker.track; a mirrored look itself does not).
+    mirrored_looks: bool = True
     #: Teeth: brighter than lips and skin, of a hue beyond this share of the way from the
     #: skin's to Eq. 2's 255 (skin in a highlight stays nearer its own hue) ...
     teeth_hue_share: float = 0.5
@@ -269,8 +272,7 @@ class FrameResult:
         if self.face is not None:
             out.face = face_framing.mirrored_box(self.face, width)
         if self.landmarks is not None:
-            flipped = np.column_stack([x(self.landmarks[:, 0]), self.landmarks[:, 1]])
-            out.landmarks = flipped[[1, 0, 2, 4, 3]]  # face.LANDMARKS by the image's side
+            out.landmarks = face_framing.mirrored_landmarks(self.landmarks, width)
         if self.face_geometry is not None:
             cx, cy, fw, fh, roll = self.face_geometry
             out.face_geometry = (x(cx), cy, fw, fh, -roll)
@@ -448,7 +450,7 @@ class Tracker:
         alone a median of 7.0 % against 6.1 % (TUNING.md). A photo costs a second chain run and
         a detection near the face, tens of milliseconds."""
         self.reset()
-        result = self._track(bgr, frame, time, source, mirrored_first_sight=False)
+        result = self._track(bgr, frame, time, source, look_mirrored=False)
         if not isinstance(bgr, np.ndarray) or bgr.ndim != 3:
             return result
         # The face found here, mirrored, is where the mirrored look searches (near it only).
@@ -462,38 +464,52 @@ class Tracker:
         face = self.params.face if face is None else face
         if face is not None:
             face = face_framing.mirrored_box(face, width)
-        return Tracker(replace(self.params, face=face, mirrored_first_sight=False), fps=self.fps)
+        return Tracker(replace(self.params, face=face, mirrored_looks=False), fps=self.fps)
 
     def with_look_of(
-        self, mirror: Tracker, bgr: np.ndarray, result: FrameResult, frame, time, source=None
+        self,
+        mirror: Tracker,
+        bgr: np.ndarray,
+        result: FrameResult,
+        frame,
+        time,
+        source=None,
+        face: face_framing.Face | None = None,
     ) -> FrameResult:
         """``result`` (this tracker's look at ``bgr``) with ``mirror``'s look at the frame
-        mirrored (a tracker from ``mirrored``), as one (with_mirrored_look)."""
-        seen = mirror.track(cv2.flip(bgr, 1), frame, time, source)
-        return self.with_mirrored_look(result, seen.mirrored(bgr.shape[1]))
+        mirrored (a tracker from ``mirrored``), as one (with_mirrored_look). ``face``: the
+        face in ``bgr`` that ``mirror`` starts from, mirrored (by default it detects its own);
+        the face is then what is in doubt, and the two mouths count alike."""
+        flipped = cv2.flip(bgr, 1)
+        if face is not None:
+            mirror._start_from(flipped, face.mirrored(bgr.shape[1]), frame)
+        seen = mirror.track(flipped, frame, time, source)
+        return self.with_mirrored_look(result, seen.mirrored(bgr.shape[1]), weighed=face is None)
 
-    def with_mirrored_look(self, result: FrameResult, seen: FrameResult) -> FrameResult:
+    def with_mirrored_look(self, result: FrameResult, seen: FrameResult, weighed: bool = True) -> FrameResult:
         """``result`` (this tracker's look at a frame) and ``seen`` (another tracker's look at
         the frame mirrored, mirrored back: FrameResult.mirrored) as one: the two mouths
-        averaged, each weighed by how likely this face makes it (_blend_looks); where only one
-        look found the mouth, that one. ``result`` is changed in place, or ``seen`` returned."""
+        averaged, each weighed by how likely this face makes it (_blend_looks; halves when not
+        ``weighed``); where only one look found the mouth, that one. ``result`` is changed in
+        place, or ``seen`` returned."""
         if not seen.tracked:
             return result
         if not result.tracked:
             seen.timings, seen.stages = result.timings, result.stages
             return seen
-        self._blend_looks(result, seen)
+        self._blend_looks(result, seen, weighed)
         for stage, ms in seen.timings.items():
             result.timings[f"mirrored {stage}"] = ms
         return result
 
-    def _blend_looks(self, result: FrameResult, other: FrameResult) -> None:
+    def _blend_looks(self, result: FrameResult, other: FrameResult, weighed: bool = True) -> None:
         """``result``'s mouth averaged with ``other``'s (another look at the same frame), each
         weighed by how likely this face makes it: its deviation from where the landmarks put
         the lips, in spreads, as a normal's (two mouths the face agrees with are averaged, one
-        far from it gives way to the nearer); halves without the face's landmarks."""
+        far from it gives way to the nearer); halves without the face's landmarks or when not
+        ``weighed``."""
         k = 0.5
-        if self._prior is not None:
+        if weighed and self._prior is not None:
             d = np.array([self._prior.deviation(result.points), self._prior.deviation(other.points)])
             w = np.exp(-0.5 * (d**2 - d.min() ** 2))
             k = float(w[1] / w.sum())  # the other look's share
@@ -517,10 +533,12 @@ class Tracker:
         mirrored left to right, by a tracker that searches near the face found, and the two
         mouths averaged as a photo's are (with_mirrored_look): the frames after it are tracked
         from it, and the detector and the chain each lean a little to one side of a picture.
-        Tens of milliseconds a first sight."""
-        return self._track(bgr, frame, time, source, self.params.mirrored_first_sight)
+        Tens of milliseconds a first sight. So is a tracked mouth further from where the face's
+        landmarks put it than PriorParams.mirror_deviation, by a tracker that starts from the
+        face as followed (no detection: a few milliseconds)."""
+        return self._track(bgr, frame, time, source, self.params.mirrored_looks)
 
-    def _track(self, bgr, frame, time, source, mirrored_first_sight: bool) -> FrameResult:
+    def _track(self, bgr, frame, time, source, look_mirrored: bool) -> FrameResult:
         index = self._count if frame is None else int(frame)
         self._count = index + 1
         t = index / self.fps if time is None else float(time)
@@ -589,14 +607,25 @@ class Tracker:
                     # Zoomed or not, the chain lands a pixel or two either way of the lips'
                     # edges: the two looks averaged as a photo's two ways are (TUNING.md).
                     self._blend_looks(result, first)
-                if mirrored_first_sight and result.tracked:
+                if look_mirrored and result.tracked:
                     mirror = self.mirrored(bgr.shape[1], result.face)
                     result = self.with_look_of(mirror, bgr, result, index, t, source)
+            elif look_mirrored and result.tracked and self._doubted(result):
+                # A tracked mouth the face doubts: looked at mirrored too, by a tracker that
+                # starts from this face as followed (a detection costs more than the look),
+                # and the two mouths averaged alike: the face is what is in doubt.
+                mirror = self.mirrored(bgr.shape[1], result.face)
+                result = self.with_look_of(mirror, bgr, result, index, t, source, self._face.detected)
         except (cv2.error, AnalysisError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
             self._lose()
         return result
+
+    def _doubted(self, result: FrameResult) -> bool:
+        """Whether a tracked mouth lies further from where the face's landmarks put it than
+        PriorParams.mirror_deviation."""
+        return self._prior.deviation(result.points) > self.params.prior.mirror_deviation
 
     def _doubtful(self, result: FrameResult) -> bool:
         """Whether a first sight's mouth is far from where the face's landmarks put it, or its
@@ -655,6 +684,13 @@ class Tracker:
             given = face_framing.Face.from_box(self.params.face, d)
             return face_framing.detect_face(bgr, given, params=d) or given
         return face_framing.detect_face(bgr, params=d)
+
+    def _start_from(self, bgr: np.ndarray, face: face_framing.Face, frame: int) -> None:
+        """Follow ``face`` from ``bgr`` (frame ``frame``) as if detected there: a look that
+        shares another tracker's face detects none of its own until a re-check is due."""
+        self._place_face(bgr, face)
+        self._mouth.face_searched = True
+        self._face.detected_on = frame + 1
 
     def _place_face(self, bgr: np.ndarray, found: face_framing.Face | None) -> None:
         """A fresh detection. Its landmarks replace the followed ones (the head tracker's
