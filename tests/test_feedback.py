@@ -558,13 +558,13 @@ def test_a_hidden_lip_is_occluded_held_and_tracked_again(carphone_runs):
         by_frame = {r.frame: r for r in results}
         if kind == "lip_occlusion":
             # The upper lip is the one hidden: its points are held on most painted frames, the
-            # lower lip's on few (3 of 10: where half the lips are hidden, the tracker's two
-            # looks at the mouth the face doubts disagree, and their average leaves the lower
-            # lip's pixels on some frames).
+            # lower lip's on few (1 of 10: where half the lips are hidden, the tracker's two
+            # looks at the mouth the face doubts disagree, and their average can leave the lower
+            # lip's pixels).
             held = [sum(name in r.occluded for r in inside) for name in POINT_NAMES]
             upper = max(held[POINT_NAMES.index(n)] for n in ("outer_upper", "inner_upper"))
             lower = max(held[POINT_NAMES.index(n)] for n in ("outer_lower", "inner_lower"))
-            assert upper >= 0.6 * (last - first) and lower <= 0.4 * (last - first), held
+            assert upper >= 0.6 * (last - first) and lower <= 0.2 * (last - first), held
         for r in inside:
             checks = {c.point: c for c in r.feedback}
             doc = r.to_json()
