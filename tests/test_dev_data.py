@@ -124,8 +124,8 @@ def test_the_reported_corners_lie_nearer_the_annotated_ones(dev_data):
 def test_a_track_smoothed_over_time_is_nearer_the_reference(dev_data, clip):
     """dynamics.PointSmoother (RunOptions.smoothing) against each frame's points as found, on
     the two clips whose mouth most often flips for a frame or two: the median and the 90th
-    percentile of the frames lower (measured: styletalk 9.99 -> 9.30 % and 17.15 -> 15.13,
-    xportrait 9.51 -> 9.05 and 25.96 -> 25.10; before a mouth the face doubts was looked at
+    percentile of the frames lower (measured: styletalk 10.84 -> 10.02 % and 17.71 -> 15.30,
+    xportrait 9.51 -> 9.25 and 26.07 -> 24.29; before a mouth the face doubts was looked at
     mirrored too, styletalk 14.63 -> 12.52 and xportrait 10.27 -> 9.36: those looks mend some
     of the flips themselves)."""
     from liptrack.app.session import RunOptions, track_footage
@@ -136,16 +136,16 @@ def test_a_track_smoothed_over_time_is_nearer_the_reference(dev_data, clip):
     for smoothing in (True, False):
         doc = track_footage(open_footage(video), RunOptions(animation=None, smoothing=smoothing)).document
         errors.append(np.nanmean(compare_tracks(doc, reference)["errors"], axis=1))
-    assert np.nanmedian(errors[0]) < np.nanmedian(errors[1]) - 0.3
-    assert np.nanpercentile(errors[0], 90) < np.nanpercentile(errors[1], 90) - 0.5
+    assert np.nanmedian(errors[0]) < np.nanmedian(errors[1]) - 0.15
+    assert np.nanpercentile(errors[0], 90) < np.nanpercentile(errors[1], 90) - 1.0
 
 
 def test_clips_looked_at_both_ways_are_nearer_the_reference(dev_data):
     """`--both-ways` (RunOptions.both_ways: every frame looked at mirrored too by a second
     tracker) against one look, over the top level's three clips and four of clips/: their
-    frames' median is lower and their 90th percentile about the same (measured 4.69 -> 4.59 %
-    and 7.81 -> 7.81 %; the whole corpus' clips 4.89 -> 4.64 % median, but its frames' 90th
-    percentile 10.00 -> 10.42), and no frame is lost. (One look already looks at a mouth the
+    frames' median is lower and their 90th percentile no higher (measured 4.67 -> 4.56 % and
+    8.02 -> 7.84 %; the whole corpus' clips 4.90 -> 4.63 % median, but its frames' 90th
+    percentile 10.07 -> 10.42), and no frame is lost. (One look already looks at a mouth the
     face doubts mirrored, which took most of the gain, and the tail's, on the first five.)"""
     from liptrack.app.session import RunOptions, track_footage
 

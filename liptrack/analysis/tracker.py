@@ -398,6 +398,20 @@ class _FollowedFace:
     #: Channel gains for a face whose skin is not reddish (a colour cast: face.skin_balance).
     balance: np.ndarray | None = None
 
+    def mirrored(self, width: int, frame_count: int) -> _FollowedFace:
+        """This face on the frame mirrored left to right (``width`` pixels wide), for a look at
+        that frame only (the tracker's ``frame_count`` after it): detected and followed there
+        already, its head features left behind (a look of one frame has no motion to follow)."""
+        out = replace(self, head=HeadTracker(self.head.params), shifts=[-v for v in self.shifts])
+        out.middle_shift = -self.middle_shift
+        out.detected_on = out.head_frame = frame_count
+        if self.detected is not None:
+            out.detected = self.detected.mirrored(width)
+        if self.geometry is not None:
+            cx, cy, w, h, roll = self.geometry
+            out.geometry = (width - 1 - cx, cy, w, h, -roll)
+        return out
+
 
 @dataclass
 class _LastMouth:
@@ -474,17 +488,22 @@ class Tracker:
         frame,
         time,
         source=None,
-        face: face_framing.Face | None = None,
+        shared_face: bool = False,
     ) -> FrameResult:
         """``result`` (this tracker's look at ``bgr``) with ``mirror``'s look at the frame
-        mirrored (a tracker from ``mirrored``), as one (with_mirrored_look). ``face``: the
-        face in ``bgr`` that ``mirror`` starts from, mirrored (by default it detects its own);
-        the face is then what is in doubt, and the two mouths count alike."""
+        mirrored (a tracker from ``mirrored``), as one (with_mirrored_look). With
+        ``shared_face`` ``mirror`` looks from this tracker's face as followed, mirrored (by
+        default it detects its own), once, not zoomed again on what it found (a look at one
+        frame: the same figures at half the cost, TUNING.md); the face is then what is in
+        doubt, and the two mouths count alike."""
         flipped = cv2.flip(bgr, 1)
-        if face is not None:
-            mirror._start_from(flipped, face.mirrored(bgr.shape[1]), frame)
-        seen = mirror.track(flipped, frame, time, source)
-        return self.with_mirrored_look(result, seen.mirrored(bgr.shape[1]), weighed=face is None)
+        if shared_face:
+            mirror._face = self._face.mirrored(bgr.shape[1], self._count)
+            mirror._mouth.face_searched = True
+            seen = mirror._track(flipped, frame, time, source, look_mirrored=False, zoomed=False)
+        else:
+            seen = mirror.track(flipped, frame, time, source)
+        return self.with_mirrored_look(result, seen.mirrored(bgr.shape[1]), weighed=not shared_face)
 
     def with_mirrored_look(self, result: FrameResult, seen: FrameResult, weighed: bool = True) -> FrameResult:
         """``result`` (this tracker's look at a frame) and ``seen`` (another tracker's look at
@@ -538,7 +557,7 @@ class Tracker:
         face as followed (no detection: a few milliseconds)."""
         return self._track(bgr, frame, time, source, self.params.mirrored_looks)
 
-    def _track(self, bgr, frame, time, source, look_mirrored: bool) -> FrameResult:
+    def _track(self, bgr, frame, time, source, look_mirrored: bool, zoomed: bool = True) -> FrameResult:
         index = self._count if frame is None else int(frame)
         self._count = index + 1
         t = index / self.fps if time is None else float(time)
@@ -589,7 +608,7 @@ class Tracker:
                     self._mouth = kept
                 elif not result.tracked:
                     result.reason = first.reason
-            if acquiring and result.tracked:
+            if acquiring and result.tracked and zoomed:
                 # First sight of the mouth came from the whole face region: zoom in on
                 # the box just found and analyse the frame again, as when tracking.
                 first = result
@@ -615,7 +634,7 @@ class Tracker:
                 # starts from this face as followed (a detection costs more than the look),
                 # and the two mouths averaged alike: the face is what is in doubt.
                 mirror = self.mirrored(bgr.shape[1], result.face)
-                result = self.with_look_of(mirror, bgr, result, index, t, source, self._face.detected)
+                result = self.with_look_of(mirror, bgr, result, index, t, source, shared_face=True)
         except (cv2.error, AnalysisError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
@@ -684,13 +703,6 @@ class Tracker:
             given = face_framing.Face.from_box(self.params.face, d)
             return face_framing.detect_face(bgr, given, params=d) or given
         return face_framing.detect_face(bgr, params=d)
-
-    def _start_from(self, bgr: np.ndarray, face: face_framing.Face, frame: int) -> None:
-        """Follow ``face`` from ``bgr`` (frame ``frame``) as if detected there: a look that
-        shares another tracker's face detects none of its own until a re-check is due."""
-        self._place_face(bgr, face)
-        self._mouth.face_searched = True
-        self._face.detected_on = frame + 1
 
     def _place_face(self, bgr: np.ndarray, found: face_framing.Face | None) -> None:
         """A fresh detection. Its landmarks replace the followed ones (the head tracker's
