@@ -274,8 +274,7 @@ class FrameResult:
         if self.landmarks is not None:
             out.landmarks = face_framing.mirrored_landmarks(self.landmarks, width)
         if self.face_geometry is not None:
-            cx, cy, fw, fh, roll = self.face_geometry
-            out.face_geometry = (x(cx), cy, fw, fh, -roll)
+            out.face_geometry = _mirrored_geometry(self.face_geometry, width)
         return out
 
     def to_json(self) -> dict:
@@ -408,9 +407,15 @@ class _FollowedFace:
         if self.detected is not None:
             out.detected = self.detected.mirrored(width)
         if self.geometry is not None:
-            cx, cy, w, h, roll = self.geometry
-            out.geometry = (width - 1 - cx, cy, w, h, -roll)
+            out.geometry = _mirrored_geometry(self.geometry, width)
         return out
+
+
+def _mirrored_geometry(geometry: tuple, width: int) -> tuple:
+    """A head's centre x, y, width, height and roll (frame px, radians) as on the frame
+    mirrored left to right (``width`` pixels wide)."""
+    cx, cy, w, h, roll = geometry
+    return (width - 1 - cx, cy, w, h, -roll)
 
 
 @dataclass
@@ -608,37 +613,42 @@ class Tracker:
                     self._mouth = kept
                 elif not result.tracked:
                     result.reason = first.reason
-            if acquiring and result.tracked and zoomed:
-                # First sight of the mouth came from the whole face region: zoom in on
-                # the box just found and analyse the frame again, as when tracking.
-                first = result
-                result = FrameResult(frame=index, time=t, status="lost", source=source, timings=first.timings)
-                self._analyse(bgr, result, relock=True, from_prior=from_prior)
-                if not result.tracked:
-                    result = first
-                    self._mouth.box = first.bbox
-                elif self._strayed(result, first):
-                    # The zoomed look ran off the mouth (up toward the nose, down a fold of
-                    # the chin): the frame keeps the first look. The next frame starts from
-                    # the zoomed one, and its check against the face looks afresh if it is off.
-                    result = first
-                else:
-                    # Zoomed or not, the chain lands a pixel or two either way of the lips'
-                    # edges: the two looks averaged as a photo's two ways are (TUNING.md).
-                    self._blend_looks(result, first)
-                if look_mirrored and result.tracked:
+            if acquiring and result.tracked:
+                if zoomed:
+                    result = self._zoomed_look(bgr, result, from_prior)
+                if look_mirrored:
                     mirror = self.mirrored(bgr.shape[1], result.face)
                     result = self.with_look_of(mirror, bgr, result, index, t, source)
             elif look_mirrored and result.tracked and self._doubted(result):
                 # A tracked mouth the face doubts: looked at mirrored too, by a tracker that
                 # starts from this face as followed (a detection costs more than the look),
                 # and the two mouths averaged alike: the face is what is in doubt.
-                mirror = self.mirrored(bgr.shape[1], result.face)
+                mirror = self.mirrored(bgr.shape[1])
                 result = self.with_look_of(mirror, bgr, result, index, t, source, shared_face=True)
         except (cv2.error, AnalysisError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
             self._lose()
+        return result
+
+    def _zoomed_look(self, bgr: np.ndarray, first: FrameResult, from_prior: bool) -> FrameResult:
+        """A first sight (``first``, found in the whole face region) analysed again zoomed on
+        the box just found, as when tracking, and the two looks as one."""
+        result = FrameResult(
+            frame=first.frame, time=first.time, status="lost", source=first.source, timings=first.timings
+        )
+        self._analyse(bgr, result, relock=True, from_prior=from_prior)
+        if not result.tracked:
+            self._mouth.box = first.bbox
+            return first
+        if self._strayed(result, first):
+            # The zoomed look ran off the mouth (up toward the nose, down a fold of the chin):
+            # the frame keeps the first look. The next frame starts from the zoomed one, and
+            # its check against the face looks afresh if it is off.
+            return first
+        # Zoomed or not, the chain lands a pixel or two either way of the lips' edges: the
+        # two looks averaged as a photo's two ways are (TUNING.md).
+        self._blend_looks(result, first)
         return result
 
     def _doubted(self, result: FrameResult) -> bool:
