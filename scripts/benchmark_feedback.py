@@ -6,7 +6,7 @@
 * Injected failures (liptrack.bench.synthetic.FAILURES) painted on the clean render: a
   highlight on the lower lip, a beard-coloured patch at a corner, teeth with a dark gap
   in the open mouth, a hand over a corner for half a second. Mean control-point error
-  and the points beyond 10 % of the mouth width, loop off and on (target: at least 40 %
+  and the points beyond 10 % of the mouth width, loop off and on (target: at least 50 %
   fewer such points with the loop on).
 * Clean renders (every condition of liptrack.bench.synthetic.CONDITIONS) and the dev clips
   against the reference landmarker: the loop must not make things worse (mean within
@@ -47,6 +47,8 @@ from liptrack.names import POINT_NAMES  # noqa: E402
 from liptrack.viz.overlay import contact_sheet, mouth_closeup, off_on_plot  # noqa: E402
 
 DEV_CLIPS = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg", "tpsmm_driving.mp4")
+#: The loop must remove at least this share of the bad points (%; issue 19: "keep >= 50 % fewer").
+FEWER = 50
 
 
 def injected_clip(clips: Path, failure: str) -> tuple[Path, Path]:
@@ -182,11 +184,11 @@ def main() -> int:
             cv2.imwrite(str(out / f"feedback_{failure}.png"), sheet)
             pictures.append(f"### {failure}\n\n![{failure}](feedback_{failure}.png)\n")
     fewer = 100.0 * (1 - total[1] / total[0]) if total[0] else 0.0
-    verdict = "met" if fewer >= 40 else "NOT met"
+    verdict = "met" if fewer >= FEWER else "NOT met"
     lines += [
         "",
         f"All failures: {total[0]} -> {total[1]} points beyond 10 %, {fewer:.0f} % fewer "
-        f"(target ≥ 40 %: {verdict}).",
+        f"(target ≥ {FEWER} %: {verdict}).",
         "",
     ]
     off_on_plot(bars, out / "feedback_failures.png", "points beyond 10 % of the mouth width")

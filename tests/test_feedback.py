@@ -221,17 +221,17 @@ def test_a_model_jumping_away_from_a_point_that_stays_is_not_followed(dev_data):
     # yiranran_31 opens its mouth early on and again about frame 45, and the model's lower
     # lip, calibrated on the closed neutral, rises away from the tracked one, which goes on
     # from where the frame before trusted it: the tracked point stays, and it is the one
-    # nearer the reference. (The pixels' check, which comes first, keeps most of these
-    # points too: it is off here, so that this rule is seen alone.)
-    unchecked_edges = FeedbackParams(edge_lip=np.inf, edge_skin=-np.inf)
+    # nearer the reference. (The pixels' check, which comes first, keeps these points too:
+    # it is off here, so that this rule is seen alone.)
+    unchecked_edges = FeedbackParams(edge_skin=np.nan)  # NaN: no share is beyond it either way
     _kept_nearer_than_the_model(_yiranran_looped(dev_data, unchecked_edges), "would jump")
 
 
-def test_an_outer_lip_point_is_not_pulled_in_across_the_lip(yiranran_looped):
-    # yiranran_31's lower lip is thicker than the model's and lit in its middle: the model's
-    # outer lower lip point lies inside the lip, and a zoomed re-run there finds the light
-    # middle's edge. The pixels between it and the tracked point are lip, so the tracked
-    # point (on the lip's edge) stays, and it is the one nearer the reference.
+def test_an_outer_lip_point_is_not_pulled_in(yiranran_looped):
+    # yiranran_31's neutral is tracked with thin lips, its lower lip is thick and lit in its
+    # middle: the model's outer lower lip point lies inside the lip, and a zoomed re-run there
+    # finds the light middle's edge. The pixels between it and the tracked point are not skin,
+    # so the tracked point (on the lip's edge) stays, and it is the one nearer the reference.
     _kept_nearer_than_the_model(yiranran_looped, "lip between it and the tracked point")
 
 

@@ -24,8 +24,9 @@ After the neutral frames have calibrated the face, each tracked frame goes throu
    taken when it agrees with the model, the tracked point kept when the re-run
    confirms it, and otherwise the model's point is taken. One pass, no iteration.
 5. **Evidence**: the correction is kept only when it agrees better than the tracked
-   point with the model and with the neighbouring frames, and (for a corner) the pixels
-   (this speaker's lip and skin hues, LipEvidence) do not speak against it, and it does
+   point with the model and with the neighbouring frames, and the pixels (this speaker's lip
+   and skin hues, LipEvidence) do not speak against it (a corner moved off the lips, an outer
+   point pulled in across lip or pushed out across skin), and it does
    not jump from where the previous frame trusted the point by more than the point's limit
    beyond the tracked point's own move (that is the model moving, not the lips); else the
    tracked point stays.
@@ -182,12 +183,11 @@ class FeedbackParams:
     #: A corrected corner must show at least this share of the tracked corner's lip evidence
     #: just inside it.
     corner_evidence: float = 0.7
-    #: An outer lip point is not moved inward across a band of the mouth's middle showing at
-    #: least ``edge_lip`` of its lip part's neutral lip evidence (more lip than not: the
-    #: tracked point is on the lip's edge), nor outward across one showing less than
-    #: ``edge_skin`` (skin: the model's point lies off the lips). A lip's edge blurs a band's
-    #: share toward a half either way (measured: TUNING.md).
-    edge_lip: float = 0.5
+    #: An outer lip point is moved inward only across skin, outward only across lip: the band
+    #: of the mouth's middle between it and the correction shows less than ``edge_skin`` of its
+    #: lip part's neutral lip evidence (the tracked point lay off the lips), or at least that
+    #: (the corrected point lies on them). A move in across more lip than that was, on the dev
+    #: clips, a model of thinner lips pulling a right point off the lip's edge (TUNING.md).
     edge_skin: float = 0.3
     #: A lip part is judged only when at least this share of its pixels is reddish (lip or skin).
     min_seen: float = 0.25
@@ -1095,18 +1095,17 @@ class LipFeedback:
 
     def _edge_crossed(self, image, result, name: str, y: float) -> str:
         """Why moving outer lip point ``name`` to ordinate ``y`` would go against the pixels
-        (empty: it would not): inward across the lip (the tracked point is on the lip's edge,
-        a model of thinner lips would pull it in), or outward across skin."""
+        (empty: it would not): inward across lip (the tracked point is on the lips), or
+        outward across skin (the corrected one would lie off them)."""
         if self.evidence is None or not name.startswith("outer"):
             return ""
-        inward = (y > result.points[name][1]) == (name == "outer_upper")
         share = self.evidence.between(image, result.points, name, y)
         if not np.isfinite(share):
             return ""
-        p = self.params
-        if inward and share >= p.edge_lip:
+        inward = (y > result.points[name][1]) == (name == "outer_upper")
+        if inward and share >= self.params.edge_skin:
             return f"lip between it and the tracked point (evidence {share:.2f})"
-        if not inward and share < p.edge_skin:
+        if not inward and share < self.params.edge_skin:
             return f"skin between it and the tracked point (evidence {share:.2f})"
         return ""
 
