@@ -472,12 +472,13 @@ def _loop_run(video, kind=None, reference=None):
 
 @pytest.fixture(scope="module")
 def carphone_runs(carphone):
-    """The carphone clip through the loop clean, and with a finger over the upper lip and a
-    hand crossing the mouth painted where the clean run's own track puts the lips."""
+    """The carphone clip through the loop clean, and with a finger over the upper lip, a
+    hand crossing the mouth and a highlight on the lower lip painted where the clean run's own
+    track puts the lips."""
     clean, loop = _loop_run(carphone)
     reference = {r.frame: {"points": r.points} for r in clean if r.tracked}
     runs = {"clean": (clean, loop)}
-    for kind in ("lip_occlusion", "hand"):
+    for kind in ("lip_occlusion", "hand", "highlight"):
         runs[kind] = _loop_run(carphone, kind, reference)
     return runs
 
@@ -537,6 +538,26 @@ def test_every_point_of_every_checked_frame_says_why(carphone_runs):
                     assert c.action == "kept" or c.action == "occluded", c
     described = loop.describe()
     assert 0.0 <= described["confidence"] <= 1.0 and described["occlusion_judged"]
+
+
+def test_a_rerun_taken_in_by_the_failure_confirms_nothing(carphone_runs):
+    # A highlight painted on carphone's lower lip: the tracker's inner lower point stops at it,
+    # and the zoomed re-run tuned for a highlight stops there too. Taken in as the tracker was,
+    # it does not confirm the tracker: the model's point is taken, and it is nearer the clean
+    # run's (measured: 8 such points, 23-26 % -> 2.5-11 % of the mouth width).
+    clean = {r.frame: r.points for r in carphone_runs["clean"][0] if r.tracked}
+    landed = [
+        (r, c)
+        for r in carphone_runs["highlight"][0]
+        for c in r.feedback or ()
+        if "(highlight) lands on the tracked point" in c.reason
+    ]
+    assert len(landed) >= 3
+    for r, c in landed:
+        assert c.action == "replaced", c.reason
+        before = point_errors({c.point: c.tracked}, clean[r.frame])[c.point]
+        after = point_errors(r.points, clean[r.frame])[c.point]
+        assert after < before - 5.0, (r.frame, c.point, before, after)
 
 
 def test_a_hidden_lip_is_occluded_held_and_tracked_again(carphone_runs):

@@ -21,8 +21,9 @@ After the neutral frames have calibrated the face, each tracked frame goes throu
    model's prediction) is re-segmented in a zoomed region of
    interest, with tuning parameters chosen from what is there (a highlight, a beard,
    teeth or a dark gap: the model's ray cast and the pixels tell); the re-run is
-   taken when it agrees with the model, the tracked point kept when the re-run
-   confirms it, and otherwise the model's point is taken. One pass, no iteration.
+   taken when it agrees with the model, the tracked point kept when a plain re-run
+   confirms it (one tuned for a failure that lands on the tracked point did not see past
+   it), and otherwise the model's point is taken. One pass, no iteration.
 5. **Evidence**: the correction is kept only when it agrees better than the tracked
    point with the model and with the neighbouring frames, and the pixels (this speaker's lip
    and skin hues, LipEvidence) do not speak against it (a corner moved off the lips, an outer
@@ -113,7 +114,7 @@ class FeedbackParams:
     threshold: float = 0.25
     #: A re-run is accepted within this fraction of the limit from the model.
     agree: float = 0.5
-    #: A re-run within this of the tracked point confirms it (the model was wrong).
+    #: A plain re-run within this of the tracked point confirms it (the model was wrong).
     confirm: float = 0.08
     #: Spread of a snake point around the model (before trust), and of the priors.
     point_sigma: float = 0.05
@@ -967,7 +968,15 @@ class LipFeedback:
                     to_tracked = float(np.hypot(*(f - fit.measured[i]))) / self.mns
                 if found is not None and to_model <= p.agree * limit:
                     candidate, c, action, how = found, f, "resegmented", f"re-segmented ({check.context})"
-                elif found is not None and to_tracked <= p.confirm and distance <= 1.5 * limit and not forced:
+                # A re-run tuned for a failure (a highlight, teeth, a beard) that lands where the
+                # tracker did was taken in by it as the tracker was: it confirms nothing.
+                elif (
+                    found is not None
+                    and check.context == "plain"
+                    and to_tracked <= p.confirm
+                    and distance <= 1.5 * limit
+                    and not forced
+                ):
                     candidate, action = None, "kept"
                     check.reason = (
                         f"{verdict}; kept: the zoomed re-run ({check.context}) confirms the tracker"
@@ -979,6 +988,8 @@ class LipFeedback:
                         "replaced",
                         "replaced by the model's",
                     )
+                    if found is not None and to_tracked <= p.confirm:
+                        how += f" (the zoomed re-run ({check.context}) lands on the tracked point)"
                 if candidate is not None:
                     # c: the candidate in the neutral frame (fit.measured: the tracked point there).
                     model_gain = _distance(name, c, fit.predicted[name]) < _distance(
