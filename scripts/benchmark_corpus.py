@@ -43,7 +43,7 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from liptrack.analysis.tracker import FrameResult  # noqa: E402
+from liptrack.analysis.tracker import FrameResult, TrackerParams  # noqa: E402
 from liptrack.app.session import RunOptions, track_footage  # noqa: E402
 from liptrack.bench.metrics import (  # noqa: E402
     CLOSED_OPENING,
@@ -127,11 +127,23 @@ def run_photos(folder: str, mirrored: bool = False) -> dict[str, dict]:
     return out
 
 
-def run_clip(clip: str, ref: str, feedback: bool, mirrored: bool = False, both_ways: bool = False) -> dict:
-    """A clip tracked as ``liptrack track CLIP`` does, scored against its reference track."""
+def run_clip(
+    clip: str,
+    ref: str,
+    feedback: bool,
+    mirrored: bool = False,
+    both_ways: bool = False,
+    one_way: bool = False,
+) -> dict:
+    """A clip tracked as ``liptrack track CLIP`` does (with ``--both-ways`` or ``--one-way``),
+    scored against its reference track."""
     t0 = time.perf_counter()
     footage = MirroredFootage(clip) if mirrored else open_footage(clip)
-    options = RunOptions(feedback=FeedbackParams() if feedback else None, both_ways=both_ways)
+    options = RunOptions(
+        TrackerParams(mirrored_looks=not one_way),
+        feedback=FeedbackParams() if feedback else None,
+        both_ways=both_ways,
+    )
     run = track_footage(footage, options)
     seconds = time.perf_counter() - t0
     document = run.document
@@ -373,6 +385,7 @@ def main() -> int:
     ap.add_argument(
         "--both-ways", action="store_true", help="the clips tracked as `liptrack track --both-ways`"
     )
+    ap.add_argument("--one-way", action="store_true", help="the clips tracked as `liptrack track --one-way`")
     args = ap.parse_args()
     dev, out = Path(args.dev), Path(args.out)
     if not dev.is_dir():
@@ -395,12 +408,13 @@ def main() -> int:
         for folder in folders:
             jobs.append(("photos", pool.submit(run_photos, str(folder))))
         for clip, ref in clips:
-            jobs.append((clip, pool.submit(run_clip, str(clip), str(ref), feedback, False, args.both_ways)))
+            looks = (args.both_ways, args.one_way)
+            jobs.append((clip, pool.submit(run_clip, str(clip), str(ref), feedback, False, *looks)))
         if args.mirrored:
             for folder in folders:
                 jobs.append(("mirrored photos", pool.submit(run_photos, str(folder), True)))
             for clip, ref in clips:
-                job = pool.submit(run_clip, str(clip), str(ref), feedback, True, args.both_ways)
+                job = pool.submit(run_clip, str(clip), str(ref), feedback, True, args.both_ways, args.one_way)
                 jobs.append((("mirrored", clip), job))
         for kind, job in tqdm(jobs, desc="corpus", unit="item", file=sys.stderr):
             if kind == "photos":

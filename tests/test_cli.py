@@ -98,6 +98,24 @@ def test_both_ways_looks_at_every_frame_mirrored_too(carphone_track, carphone, t
     assert 0.0 < np.median(moves) < 0.1 * width, (np.median(moves), width)
 
 
+def test_one_way_looks_at_each_frame_only_as_it_is(carphone_track, carphone, tmp_path):
+    """--one-way: the same frames tracked, but a first sight and a mouth the face doubts are
+    not looked at mirrored too: those frames' points differ from the default's (carphone's
+    small face is doubted on most frames), the others' are the same."""
+    _, default = carphone_track
+    assert main(["track", str(carphone), "-o", str(tmp_path / "one.json"), "--one-way", "-q"]) == 0
+    one = json.loads((tmp_path / "one.json").read_text())
+    assert [f["status"] in TRACKED for f in one["frames"]] == [
+        f["status"] in TRACKED for f in default["frames"]
+    ]
+    moved = [
+        max(math.dist(a["points"][n], b["points"][n]) for n in POINT_NAMES)
+        for a, b in zip(one["frames"], default["frames"], strict=True)
+        if a.get("points") and b.get("points")
+    ]
+    assert sum(m > 0.5 for m in moved) >= 10, moved
+
+
 def test_carphone_end_to_end(carphone_track, carphone):
     out, doc = carphone_track
     assert doc["format"] == "liptrack.track/1" and doc["source"] == carphone.name
@@ -327,6 +345,7 @@ def _bad_inputs(tmp: Path):
         "output is a folder": ([good, "-o", empty_dir], "is a folder"),
         "bad overlay type": ([good, "--overlay", tmp / "o.xyz"], "unknown overlay type"),
         "bad feedback threshold": ([good, "--feedback-threshold", "0"], "--feedback-threshold"),
+        "both ways and one way": ([good, "--both-ways", "--one-way"], "--both-ways and --one-way"),
     }
 
 
@@ -348,6 +367,7 @@ def _bad_inputs(tmp: Path):
         "output is a folder",
         "bad overlay type",
         "bad feedback threshold",
+        "both ways and one way",
     ],
 )
 def test_bad_input_is_one_clear_line(case, tmp_path):

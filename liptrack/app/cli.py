@@ -110,10 +110,11 @@ def _feedback(args) -> FeedbackParams:
 def _options(args, face: tuple[int, int, int, int] | None = None, stills: bool = False) -> RunOptions:
     """The run's options from the command line (one object for track, bake and batches)."""
     smoothing = not getattr(args, "no_smoothing", False)
-    both_ways = getattr(args, "both_ways", False)
-    return RunOptions(
-        TrackerParams(face=face), _animation(args), _feedback(args), stills, smoothing, both_ways
-    )
+    both_ways, one_way = getattr(args, "both_ways", False), getattr(args, "one_way", False)
+    if both_ways and one_way:
+        raise UsageError("--both-ways and --one-way contradict each other: give one")
+    tracker = TrackerParams(face=face, mirrored_looks=not one_way)
+    return RunOptions(tracker, _animation(args), _feedback(args), stills, smoothing, both_ways)
 
 
 def _summary(run, out: Path | None) -> str:
@@ -499,6 +500,12 @@ def _smoothing_option(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="look at every frame of a video mirrored too and average the two mouths, as a photo is "
         "(a second chain run a frame; on the dev clips their median error 5.3 -> 4.9 %%)",
+    )
+    p.add_argument(
+        "--one-way",
+        action="store_true",
+        help="look at a video's frames only as they are: by default a first sight and a mouth the face "
+        "doubts are looked at mirrored too (about half the frames); faster, less sure",
     )
 
 
