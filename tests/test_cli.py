@@ -77,15 +77,23 @@ def test_no_smoothing_writes_the_points_as_found(carphone_track, carphone, tmp_p
     assert path(smooth) < 0.8 * path(raw), (path(smooth), path(raw))
 
 
+def _looked_otherwise(carphone, default: dict, folder: Path, flag: str) -> dict:
+    """carphone tracked with ``flag`` (one of the looks' switches): the same frames tracked as
+    by ``default``; its track document."""
+    out = folder / f"{flag.strip('-')}.json"
+    assert main(["track", str(carphone), "-o", str(out), flag, "-q"]) == 0
+    doc = json.loads(out.read_text())
+    assert [f["status"] in TRACKED for f in doc["frames"]] == [
+        f["status"] in TRACKED for f in default["frames"]
+    ]
+    return doc
+
+
 def test_both_ways_looks_at_every_frame_mirrored_too(carphone_track, carphone, tmp_path):
     """--both-ways: the same frames tracked, each mouth the average of two looks (the frame as
     it is and mirrored), so the points move a little from the one look's, never far."""
     _, once = carphone_track
-    assert main(["track", str(carphone), "-o", str(tmp_path / "both.json"), "--both-ways", "-q"]) == 0
-    both = json.loads((tmp_path / "both.json").read_text())
-    assert [f["status"] in TRACKED for f in both["frames"]] == [
-        f["status"] in TRACKED for f in once["frames"]
-    ]
+    both = _looked_otherwise(carphone, once, tmp_path, "--both-ways")
     moves = [
         math.dist(a["points"][n], b["points"][n])
         for a, b in zip(once["frames"], both["frames"], strict=True)
@@ -101,13 +109,9 @@ def test_both_ways_looks_at_every_frame_mirrored_too(carphone_track, carphone, t
 def test_one_way_looks_at_each_frame_only_as_it_is(carphone_track, carphone, tmp_path):
     """--one-way: the same frames tracked, but a first sight and a mouth the face doubts are
     not looked at mirrored too: those frames' points differ from the default's (carphone's
-    small face is doubted on most frames), the others' are the same."""
+    small face is doubted on most frames)."""
     _, default = carphone_track
-    assert main(["track", str(carphone), "-o", str(tmp_path / "one.json"), "--one-way", "-q"]) == 0
-    one = json.loads((tmp_path / "one.json").read_text())
-    assert [f["status"] in TRACKED for f in one["frames"]] == [
-        f["status"] in TRACKED for f in default["frames"]
-    ]
+    one = _looked_otherwise(carphone, default, tmp_path, "--one-way")
     moved = [
         max(math.dist(a["points"][n], b["points"][n]) for n in POINT_NAMES)
         for a, b in zip(one["frames"], default["frames"], strict=True)
