@@ -91,6 +91,7 @@ KEPT_BY = (
     ("further from the face's", "corner further from the face's"),
     ("confirms the tracker", "re-run confirms the tracker"),
     ("no nearer the model", "no nearer the model"),
+    ("lower the inner upper lip", "inner upper lip lowered"),
     ("against the pixels", "against the pixels"),
     ("no neighbouring frame", "no neighbouring frame"),
     ("would jump", "would jump"),

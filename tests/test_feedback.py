@@ -235,6 +235,25 @@ def test_an_outer_lip_point_is_not_pulled_in(yiranran_looped):
     _kept_nearer_than_the_model(yiranran_looped, "lip between it and the tracked point")
 
 
+def test_the_models_inner_upper_lip_lies_low_on_an_open_mouth(yiranran_looped):
+    # The model keeps the neutral's upper lip thickness, and an opening mouth's upper lip thins:
+    # on yiranran_31's open frames the model's inner upper point lies below the reference's
+    # (so on each of the seven dev clips the loop corrects on, by 0.8-10.5 % of the mouth width
+    # in the median), which is why the model's point never lowers the tracked one (check).
+    done, truth = yiranran_looped
+    below = []
+    for r in done:
+        t = truth.get(r.frame)
+        if r.feedback is None or t is None:
+            continue
+        width = np.hypot(*np.subtract(t["corner_right"], t["corner_left"]))
+        if t["inner_lower"][1] - t["inner_upper"][1] < 0.08 * width:
+            continue  # closed
+        model = {c.point: c.model for c in r.feedback}["inner_upper"]
+        below.append((model[1] - t["inner_upper"][1]) / width)
+    assert len(below) >= 20 and np.median(below) > 0.01, (len(below), np.median(below))
+
+
 def test_a_point_that_cannot_be_found_again_is_replaced_by_the_model(checked):
     images, truth, looped, plain, loop = checked
     frame = len(images) - 1

@@ -27,7 +27,8 @@ After the neutral frames have calibrated the face, each tracked frame goes throu
 5. **Evidence**: the correction is kept only when it agrees better than the tracked
    point with the model and with the neighbouring frames, and the pixels (this speaker's lip
    and skin hues, LipEvidence) do not speak against it (a corner moved off the lips, an outer
-   point pulled in across lip or pushed out across skin), and it does
+   point pulled in across lip or pushed out across skin), it is not the model's point lowering
+   the inner upper lip (the model's upper lip keeps the neutral's thickness), and it does
    not jump from where the previous frame trusted the point by more than the point's limit
    beyond the tracked point's own move (that is the model moving, not the lips); else the
    tracked point stays.
@@ -1015,6 +1016,16 @@ class LipFeedback:
                         check.action, check.reason = action, f"{verdict}; {how}: asked for"
                     elif not model_gain:
                         check.reason = f"{verdict}; kept: {how} would lie no nearer the model"
+                    elif (
+                        action == "replaced"
+                        and name == "inner_upper"
+                        and candidate[1] > result.points[name][1]
+                    ):
+                        # The model's upper lip keeps the neutral's thickness; an opening mouth's
+                        # thins, so its inner upper point lies low (the open frames of the seven
+                        # dev clips the loop corrects on: 0.8-10.5 % of the mouth width below the
+                        # reference's in the median; painted, its moves down made 1 -> 24 points bad).
+                        check.reason = f"{verdict}; kept: {how} would lower the inner upper lip"
                     # The pixels are read (a LUX of the mouth) only for a correction still standing.
                     elif against := self._against_the_pixels(image, result, name, candidate):
                         check.reason = f"{verdict}; kept: {how} goes against the pixels ({against})"
