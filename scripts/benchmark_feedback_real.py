@@ -170,7 +170,7 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
             i = POINT_NAMES.index(c.point)
             counts["changed_points"] += 1
             counts["worse_points"] += bool(e[i] > before[i] + 1.0)
-            tally = moves.setdefault(f"{c.action} {c.point}", [0, 0, 0])
+            tally = moves.setdefault(_move(c, result), [0, 0, 0])
             tally[0] += 1
             tally[1] += bool(before[i] > BAD)
             tally[2] += bool(e[i] > BAD)
@@ -378,10 +378,19 @@ def _why_table(results: list[dict], kinds: list[str]) -> list[str]:
     return lines + [""]
 
 
+def _move(check, result) -> str:
+    """A changed point's kind of move: its action and point, and for a mid-lip point which way
+    it went (the model's contours can err one way: see TUNING.md)."""
+    move = f"{check.action} {check.point}"
+    if check.point.startswith("corner") or check.tracked is None:
+        return move
+    return f"{move} {'down' if result.points[check.point][1] > check.tracked[1] else 'up'}"
+
+
 def _moves_table(results: list[dict], kinds: list[str]) -> list[str]:
-    """What the loop's moves did, per action and point, on the clean clips and summed over the
-    painted kinds: a kind of move that makes more right points bad than bad points right is one
-    the loop should not make."""
+    """What the loop's moves did, per action, point and way, on the clean clips and summed over
+    the painted kinds: a kind of move that makes more right points bad than bad points right is
+    one the loop should not make."""
     tallies: dict[str, dict[str, np.ndarray]] = {"clean": {}, "painted": {}}
     for res in results:
         for kind in ("clean", *kinds):
@@ -391,7 +400,8 @@ def _moves_table(results: list[dict], kinds: list[str]) -> list[str]:
     lines = [
         "## What the loop's moves did",
         "",
-        f"The points the loop moved, by action and point: how many, and how many of them were "
+        f"The points the loop moved, by action and point (a mid-lip point's way, up or down, in "
+        f"the frame): how many, and how many of them were "
         f"beyond {BAD:.0f} % of the mouth width before the move and after it.",
         "",
         "| move | clean: moved | beyond before -> after | painted: moved | beyond before -> after |",
