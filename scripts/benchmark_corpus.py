@@ -405,16 +405,16 @@ def main() -> int:
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         # Photos in chunks of one folder's pictures (each chunk one --stills run), clips one each.
         jobs = []
+        looks = (args.both_ways, args.one_way)  # run_clip's last two
         for folder in folders:
             jobs.append(("photos", pool.submit(run_photos, str(folder))))
         for clip, ref in clips:
-            looks = (args.both_ways, args.one_way)
             jobs.append((clip, pool.submit(run_clip, str(clip), str(ref), feedback, False, *looks)))
         if args.mirrored:
             for folder in folders:
                 jobs.append(("mirrored photos", pool.submit(run_photos, str(folder), True)))
             for clip, ref in clips:
-                job = pool.submit(run_clip, str(clip), str(ref), feedback, True, args.both_ways, args.one_way)
+                job = pool.submit(run_clip, str(clip), str(ref), feedback, True, *looks)
                 jobs.append((("mirrored", clip), job))
         for kind, job in tqdm(jobs, desc="corpus", unit="item", file=sys.stderr):
             if kind == "photos":

@@ -486,29 +486,25 @@ class Tracker:
         return Tracker(replace(self.params, face=face, mirrored_looks=False), fps=self.fps)
 
     def with_look_of(
-        self,
-        mirror: Tracker,
-        bgr: np.ndarray,
-        result: FrameResult,
-        frame,
-        time,
-        source=None,
-        shared_face: bool = False,
+        self, mirror: Tracker, bgr: np.ndarray, result: FrameResult, frame, time, source=None
     ) -> FrameResult:
         """``result`` (this tracker's look at ``bgr``) with ``mirror``'s look at the frame
-        mirrored (a tracker from ``mirrored``), as one (with_mirrored_look). With
-        ``shared_face`` ``mirror`` looks from this tracker's face as followed, mirrored (by
-        default it detects its own), once, not zoomed again on what it found (a look at one
-        frame: the same figures at half the cost, TUNING.md); the face is then what is in
-        doubt, and the two mouths count alike."""
-        flipped = cv2.flip(bgr, 1)
-        if shared_face:
-            mirror._face = self._face.mirrored(bgr.shape[1], self._count)
-            mirror._mouth.face_searched = True
-            seen = mirror._track(flipped, frame, time, source, look_mirrored=False, zoomed=False)
-        else:
-            seen = mirror.track(flipped, frame, time, source)
-        return self.with_mirrored_look(result, seen.mirrored(bgr.shape[1]), weighed=not shared_face)
+        mirrored (a tracker from ``mirrored``), as one (with_mirrored_look)."""
+        seen = mirror.track(cv2.flip(bgr, 1), frame, time, source)
+        return self.with_mirrored_look(result, seen.mirrored(bgr.shape[1]))
+
+    def _doubted_look(self, bgr: np.ndarray, result: FrameResult, frame, time, source) -> FrameResult:
+        """``result``, a tracked mouth the face doubts, with a look at the frame mirrored by a
+        tracker that starts from this tracker's face as followed, mirrored (a detection costs
+        more than the look), once and not zoomed again on what it found (a look at one frame:
+        the same figures at half the cost, TUNING.md); the two mouths averaged alike, as the
+        face is what is in doubt."""
+        width = bgr.shape[1]
+        mirror = self.mirrored(width)
+        mirror._face = self._face.mirrored(width, self._count)
+        mirror._mouth.face_searched = True
+        seen = mirror._track(cv2.flip(bgr, 1), frame, time, source, look_mirrored=False, zoomed=False)
+        return self.with_mirrored_look(result, seen.mirrored(width), weighed=False)
 
     def with_mirrored_look(self, result: FrameResult, seen: FrameResult, weighed: bool = True) -> FrameResult:
         """``result`` (this tracker's look at a frame) and ``seen`` (another tracker's look at
@@ -620,11 +616,7 @@ class Tracker:
                     mirror = self.mirrored(bgr.shape[1], result.face)
                     result = self.with_look_of(mirror, bgr, result, index, t, source)
             elif look_mirrored and result.tracked and self._doubted(result):
-                # A tracked mouth the face doubts: looked at mirrored too, by a tracker that
-                # starts from this face as followed (a detection costs more than the look),
-                # and the two mouths averaged alike: the face is what is in doubt.
-                mirror = self.mirrored(bgr.shape[1])
-                result = self.with_look_of(mirror, bgr, result, index, t, source, shared_face=True)
+                result = self._doubted_look(bgr, result, index, t, source)
         except (cv2.error, AnalysisError, FloatingPointError, np.linalg.LinAlgError) as exc:
             result.status, result.reason = "lost", f"analysis failed: {exc}"
         if not result.tracked:
