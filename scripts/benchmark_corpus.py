@@ -47,8 +47,12 @@ from liptrack.analysis.tracker import FrameResult, TrackerParams  # noqa: E402
 from liptrack.app.session import RunOptions, track_footage  # noqa: E402
 from liptrack.bench.metrics import (  # noqa: E402
     CLOSED_OPENING,
+    OPEN_OPENING,
+    SHOWN_OPEN,
     compare_tracks,
     is_closed,
+    mouth_state_misses,
+    opening,
     point_errors,
     points_from_ibug68,
     read_pts,
@@ -106,6 +110,7 @@ def _photo_entry(result: FrameResult, truth: dict) -> dict:
         offsets = signed_offsets(result.points, truth)
         entry["offsets"] = {n: [round(v, 2) for v in offsets[n]] for n in POINT_NAMES}
         entry["closed"] = is_closed(truth)
+        entry["opening"] = [round(opening(result.points, truth), 2), round(opening(truth, truth), 2)]
         entry["result"] = result.to_json()
     return entry
 
@@ -183,6 +188,8 @@ def run_clip(
             .tolist()
             for state in ("closed", "open")
         },
+        # The tracked frames' inner openings, tracked and the reference's (mouth_state_misses).
+        "openings": cmp["openings"][np.isfinite(per_frame)].round(2).tolist(),
         "seconds": round(seconds, 2),
         "worst": [by_frame[f] for f in sorted(worst)],
         "fps": footage.fps,
@@ -318,6 +325,50 @@ def _offset_lines(photos: dict, clip_items: dict) -> list[str]:
         cells = [f"{np.median(v[:, 2 * i]):+.1f}, {np.median(v[:, 2 * i + 1]):+.1f}" for v in groups.values()]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines
+
+
+def _state_lines(photos: dict, clip_items: dict) -> list[str]:
+    """The table of mouths shown in the wrong state (metrics.mouth_state_misses): a closed
+    mouth the animation opens, an open one it shuts. A corner a few pixels off moves the error
+    as much and shows far less."""
+    groups = {"photos": [p["opening"] for p in photos.values() if "opening" in p]}
+    groups["clip frames"] = [o for c in clip_items.values() for o in c.get("openings", [])]
+    rows = []
+    for name, openings in groups.items():
+        if openings:
+            m = mouth_state_misses(np.array(openings, float))
+            rows.append(
+                f"| {name} | {m['closed']} | {100 * m['shown_open']:.0f} % | {m['open']} "
+                f"| {100 * m['shown_closed']:.0f} % |"
+            )
+    if not rows:
+        return []
+    worst = sorted(
+        (
+            (Path(k).stem, mouth_state_misses(np.array(c.get("openings", []), float)))
+            for k, c in clip_items.items()
+        ),
+        key=lambda kv: -kv[1]["shown_open"],
+    )
+    worst = [
+        f"{name} {100 * m['shown_open']:.0f} % of {m['closed']}"
+        for name, m in worst[:4]
+        if m["shown_open"] > 0
+    ]
+    return [
+        "",
+        "## Mouths shown in the wrong state",
+        "",
+        f"Closed: the reference's inner lips within {100 * CLOSED_OPENING:.0f} % of its mouth width; shown "
+        f"open: tracked more than {SHOWN_OPEN:.0f} % wider apart than the reference's (the animated lips "
+        f"part where the speaker's are shut). Open: {OPEN_OPENING:.0f} % or more; shown closed: tracked "
+        f"within {100 * CLOSED_OPENING:.0f} % (a spoken vowel missing).",
+        "",
+        "| items | closed | shown open | open | shown closed |",
+        "|---|---|---|---|---|",
+        *rows,
+        *(["", "Clips whose closed frames are shown open most: " + ", ".join(worst) + "."] if worst else []),
+    ]
 
 
 def _distribution_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
@@ -501,6 +552,7 @@ def main() -> int:
             + ")."
         )
     lines += _offset_lines(photos, clip_items)
+    lines += _state_lines(photos, clip_items)
     if args.compare and Path(args.compare).exists():
         lines += _compare_lines(json.loads(Path(args.compare).read_text()), summary)
     if clip_items:

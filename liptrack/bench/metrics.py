@@ -74,8 +74,40 @@ def signed_offsets(points: dict, truth: dict) -> dict[str, tuple[float, float]]:
 
 def is_closed(truth: dict) -> bool:
     """Whether the true mouth is closed: its inner lips within CLOSED_OPENING of its width."""
+    return opening(truth, truth) < 100.0 * CLOSED_OPENING
+
+
+#: Tracked this much more open than the truth (% of its mouth width), a closed mouth is shown
+#: open: the animated lips part where the speaker's are shut.
+SHOWN_OPEN = 10.0
+#: An open mouth (its inner lips at least OPEN_OPENING apart) tracked with its inner lips
+#: within CLOSED_OPENING is shown closed: a spoken vowel missing from the animation.
+OPEN_OPENING = 15.0
+
+
+def opening(points: dict, truth: dict) -> float:
+    """How far apart the inner lips of ``points`` are, across the true mouth (its corners'
+    line), in percent of the true mouth width: what parts the animated lips."""
     width, _, across = mouth_axes(truth)
-    return float(np.subtract(truth["inner_lower"], truth["inner_upper"]) @ across) < CLOSED_OPENING * width
+    return 100.0 * float(np.subtract(points["inner_lower"], points["inner_upper"]) @ across) / width
+
+
+def mouth_state_misses(openings: np.ndarray) -> dict:
+    """Of items' (tracked, true) inner openings ((N, 2), % of the true mouth width; rows with
+    NaN left out): how many true mouths were closed and the share of them shown open (tracked
+    SHOWN_OPEN wider than they are), and how many were open (OPEN_OPENING or more) and the share
+    of them shown closed (tracked within CLOSED_OPENING)."""
+    o = np.asarray(openings, float).reshape(-1, 2)
+    o = o[np.isfinite(o).all(axis=1)]
+    tracked, true = o[:, 0], o[:, 1]
+    closed = true < 100.0 * CLOSED_OPENING
+    wide = true >= OPEN_OPENING
+    return {
+        "closed": int(closed.sum()),
+        "shown_open": float(np.mean(tracked[closed] - true[closed] > SHOWN_OPEN)) if closed.any() else 0.0,
+        "open": int(wide.sum()),
+        "shown_closed": float(np.mean(tracked[wide] < 100.0 * CLOSED_OPENING)) if wide.any() else 0.0,
+    }
 
 
 def compare_tracks(track: dict, reference: dict) -> dict:
@@ -83,18 +115,21 @@ def compare_tracks(track: dict, reference: dict) -> dict:
 
     Returns ``{"errors": (F, 6) array in % of mouth width (NaN where either side is
     lost), "offsets": (F, 6, 2) the signed_offsets (NaN where lost), "closed": (F,) whether
-    the reference's mouth is closed, "frames": frame numbers, "lost": frames the track lost
-    but the reference has}``.
+    the reference's mouth is closed, "openings": (F, 2) the tracked and the reference's
+    inner openings (opening; the tracked NaN where lost), "frames": frame numbers, "lost":
+    frames the track lost but the reference has}``.
     """
     ref = {f["frame"]: f for f in reference["frames"] if f.get("status") in TRACKED}
-    rows, offsets, closed, frames, lost = [], [], [], [], []
+    rows, offsets, closed, openings, frames, lost = [], [], [], [], [], []
     for f in track["frames"]:
         r = ref.get(f["frame"])
         if r is None:
             continue
         frames.append(f["frame"])
         closed.append(is_closed(r["points"]))
+        true_opening = opening(r["points"], r["points"])
         if f.get("status") not in TRACKED:
+            openings.append((np.nan, true_opening))
             lost.append(f["frame"])
             rows.append([np.nan] * len(POINT_NAMES))
             offsets.append([(np.nan, np.nan)] * len(POINT_NAMES))
@@ -103,11 +138,13 @@ def compare_tracks(track: dict, reference: dict) -> dict:
         o = signed_offsets(f["points"], r["points"])
         rows.append([e[n] for n in POINT_NAMES])
         offsets.append([o[n] for n in POINT_NAMES])
+        openings.append((opening(f["points"], r["points"]), true_opening))
     n = len(POINT_NAMES)
     return {
         "errors": np.array(rows, float).reshape(-1, n),
         "offsets": np.array(offsets, float).reshape(-1, n, 2),
         "closed": np.array(closed, bool),
+        "openings": np.array(openings, float).reshape(-1, 2),
         "frames": frames,
         "lost": lost,
     }
