@@ -182,21 +182,27 @@ def test_a_failure_after_a_trusted_frame_is_still_corrected(checked):
     assert point_errors(bad.points, true)["outer_lower"] < 7.0
 
 
-def _yiranran_looped(dev_data, params: FeedbackParams):
-    """yiranran_31's first 60 frames tracked with the loop: (results, reference points by frame)."""
-    video = dev_data / "clips" / "yiranran_31.mp4"
-    reference = json.loads((dev_data / "clips" / "reference" / "yiranran_31.dlib68.json").read_text())
+def _clip_looped(dev_data, name: str, frames: int, params: FeedbackParams):
+    """A dev clip's first ``frames`` frames tracked with the loop: (results, reference points
+    by frame)."""
+    video = dev_data / "clips" / f"{name}.mp4"
+    reference = json.loads((dev_data / "clips" / "reference" / f"{name}.dlib68.json").read_text())
     truth = {f["frame"]: f["points"] for f in reference["frames"] if f.get("points")}
     footage = open_footage(video)
     tracker = Tracker(fps=footage.fps)
     loop = FeedbackLoop(footage.width, footage.height, params)
     done = []
     for frame in footage:
-        if frame.index == 60:
+        if frame.index == frames:
             break
         done += [r for _, r in loop.push(frame.image, tracker.track(frame.image, frame.index, frame.time))]
     done += [r for _, r in loop.finish()]
     return done, truth
+
+
+def _yiranran_looped(dev_data, params: FeedbackParams):
+    """yiranran_31's first 60 frames tracked with the loop."""
+    return _clip_looped(dev_data, "yiranran_31", 60, params)
 
 
 @pytest.fixture(scope="module")
@@ -233,6 +239,23 @@ def test_an_outer_lip_point_is_not_pulled_in(yiranran_looped):
     # finds the light middle's edge. The pixels between it and the tracked point are not skin,
     # so the tracked point (on the lip's edge) stays, and it is the one nearer the reference.
     _kept_nearer_than_the_model(yiranran_looped, "lip between it and the tracked point")
+
+
+def test_an_open_mouth_is_not_opened_further_across_lip(dev_data):
+    # skyreels_driving_video_2's mouth is open from about frame 44, and the model puts its inner
+    # lower point 13-23 % of the mouth width below the reference's, inside the lower lip. The
+    # pixels between it and the tracked point are lip: the tracked point, on the lip's inner
+    # edge, stays, and it is mostly the one nearer the reference (on frame 1 it is not).
+    done, truth = _clip_looped(dev_data, "skyreels_driving_video_2", 63, FeedbackParams())
+    nearer = []
+    for r in done:
+        for c in r.feedback or ():
+            if "open an open mouth further" in c.reason:
+                assert c.action == "kept" and c.point in ("inner_lower", "inner_upper")
+                kept = point_errors(r.points, truth[r.frame])[c.point]
+                model = point_errors({**r.points, c.point: c.model}, truth[r.frame])[c.point]
+                nearer.append(kept < model)
+    assert len(nearer) >= 10 and np.mean(nearer) >= 0.8, nearer
 
 
 def test_the_models_inner_upper_lip_lies_low_on_an_open_mouth(yiranran_looped):

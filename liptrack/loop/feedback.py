@@ -27,8 +27,9 @@ After the neutral frames have calibrated the face, each tracked frame goes throu
 5. **Evidence**: the correction is kept only when it agrees better than the tracked
    point with the model and with the neighbouring frames, and the pixels (this speaker's lip
    and skin hues, LipEvidence) do not speak against it (a corner moved off the lips, an outer
-   point pulled in across lip or pushed out across skin), it is not the model's point lowering
-   the inner upper lip (the model's upper lip keeps the neutral's thickness), and it does
+   point pulled in across lip or pushed out across skin, an open mouth opened further across
+   lip), it is not the model's point lowering the inner upper lip (the model's upper lip
+   keeps the neutral's thickness), and it does
    not jump from where the previous frame trusted the point by more than the point's limit
    beyond the tracked point's own move (that is the model moving, not the lips); else the
    tracked point stays.
@@ -64,6 +65,7 @@ from ..model.calibration import (
     CalibrationParams,
     HeadPose,
     calibrate,
+    closed,
     head_pose,
     neutral_settled,
 )
@@ -189,7 +191,9 @@ class FeedbackParams:
     #: of the mouth's middle between it and the correction shows less than ``edge_skin`` of its
     #: lip part's neutral lip evidence (the tracked point lay off the lips), or at least that
     #: (the corrected point lies on them). A move in across more lip than that was, on the dev
-    #: clips, a model of thinner lips pulling a right point off the lip's edge (TUNING.md).
+    #: clips, a model of thinner lips pulling a right point off the lip's edge (TUNING.md). An
+    #: inner point of a mouth the tracker has open is not moved to open it further across that
+    #: much lip (the tracked point is on the lip's inner edge).
     edge_skin: float = 0.3
     #: A lip part is judged only when at least this share of its pixels is reddish (lip or skin).
     min_seen: float = 0.25
@@ -1116,18 +1120,29 @@ class LipFeedback:
         return self._edge_crossed(image, result, name, float(candidate[1]))
 
     def _edge_crossed(self, image, result, name: str, y: float) -> str:
-        """Why moving outer lip point ``name`` to ordinate ``y`` would go against the pixels
-        (empty: it would not): inward across lip (the tracked point is on the lips), or
-        outward across skin (the corrected one would lie off them)."""
-        if self.evidence is None or not name.startswith("outer"):
+        """Why moving mid-lip point ``name`` to ordinate ``y`` would go against the pixels
+        (empty: it would not): an outer point inward across lip (the tracked point is on the
+        lips) or outward across skin (the corrected one would lie off them); an inner point of
+        a mouth the tracker has open moved to open it further across lip (the tracked point is
+        on the lip's inner edge). A mouth the tracker has shut may be opened whatever lies
+        between: inside the mouth a tongue is as lip-hued as the lips."""
+        if self.evidence is None:
             return ""
+        inner = name.startswith("inner")
+        if inner:
+            opening = (y > result.points[name][1]) == (name == "inner_lower")
+            if not opening or closed(result, self.calibration.params):
+                return ""
         share = self.evidence.between(image, result.points, name, y)
         if not np.isfinite(share):
             return ""
+        lip = share >= self.params.edge_skin
+        if inner:
+            return f"it would open an open mouth further across lip (evidence {share:.2f})" if lip else ""
         inward = (y > result.points[name][1]) == (name == "outer_upper")
-        if inward and share >= self.params.edge_skin:
+        if inward and lip:
             return f"lip between it and the tracked point (evidence {share:.2f})"
-        if not inward and share < self.params.edge_skin:
+        if not inward and not lip:
             return f"skin between it and the tracked point (evidence {share:.2f})"
         return ""
 
