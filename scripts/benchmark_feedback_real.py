@@ -14,7 +14,8 @@ all, at least 20 % fewer in each kind, none worse), and the clean clips' median 
 and without the loop (never worse by more than 0.2 % of the mouth width).
 
 The report also says what the loop's moves did, per action and point (how many of the points it
-moved were beyond 10 % before and after), on the clean clips and with failures painted.
+moved were beyond 10 % before and after), on the clean clips and with failures painted, and how
+many mouths are shown in the wrong state (closed ones tracked open, open ones closed) off and on.
 
 Writes out/bench/feedback_real.md and .json, a bar plot, and a contact sheet of the worst
 corrected frames (white crosses: the reference; magenta: corrected points, joined to a
@@ -43,7 +44,7 @@ import numpy as np  # noqa: E402
 from liptrack.analysis.tracker import Tracker, compile_loops  # noqa: E402
 from liptrack.atomic import atomic_path  # noqa: E402
 from liptrack.bench.injected import KINDS, paint, window  # noqa: E402
-from liptrack.bench.metrics import point_errors  # noqa: E402
+from liptrack.bench.metrics import mouth_state_misses, opening, point_errors  # noqa: E402
 from liptrack.io.footage import open_footage  # noqa: E402
 from liptrack.loop.feedback import FeedbackLoop  # noqa: E402
 from liptrack.names import POINT_NAMES  # noqa: E402
@@ -71,6 +72,23 @@ def _errors(result, ref_frame) -> np.ndarray:
         return np.full(len(POINT_NAMES), np.inf)
     e = point_errors(result.points, ref_frame["points"])
     return np.array([e[n] for n in POINT_NAMES])
+
+
+def _opening(result, ref_frame) -> tuple[float, float]:
+    """The tracked and the reference's inner openings (metrics.opening; NaN tracked: lost)."""
+    true = opening(ref_frame["points"], ref_frame["points"])
+    return (opening(result.points, ref_frame["points"]) if result.tracked else np.nan), true
+
+
+def _state_counts(openings: list) -> list[int]:
+    """[closed, shown open, open, shown closed] of (tracked, true) openings (mouth_state_misses)."""
+    m = mouth_state_misses(np.array(openings, float))
+    return [
+        m["closed"],
+        round(m["shown_open"] * m["closed"]),
+        m["open"],
+        round(m["shown_closed"] * m["open"]),
+    ]
 
 
 def _cell(image, result, ref_frame) -> bytes:
@@ -141,6 +159,7 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
     tracker = Tracker(fps=footage.fps)
     loop = FeedbackLoop(footage.width, footage.height)
     e_off, e_on = {}, {}
+    open_off, open_on = {}, {}  # frame -> (tracked, reference) inner openings
     worst: list = []  # a heap of (mean error on, frame, picture) of corrected frames
     counts = {"corrected": 0, "occluded": 0, "changed_points": 0, "worse_points": 0}
     why: dict[str, int] = {}  # what the loop did with the points bad off (WHY)
@@ -152,6 +171,7 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
         if f is None:
             return
         e = e_on[result.frame] = _errors(result, f)
+        open_on[result.frame] = _opening(result, f)
         if not first <= result.frame < last:
             return
         counts["corrected"] += result.status == "corrected"
@@ -185,6 +205,7 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
         result = tracker.track(image, frame.index, frame.time)
         if f is not None:
             e_off[frame.index] = _errors(result, f)
+            open_off[frame.index] = _opening(result, f)
         for im, r in loop.push(image, copy.deepcopy(result)):
             finished(im, r)
     for im, r in loop.finish():
@@ -203,6 +224,9 @@ def run_kind(video: str, ref_frames: dict, frames: int, kind: str, clean: dict |
         "median_off": float(np.nanmedian(mean_off)) if np.isfinite(mean_off).any() else None,
         "median_on": float(np.nanmedian(mean_on)) if np.isfinite(mean_on).any() else None,
         "lost": int((~np.isfinite(off)).all(axis=1).sum()),
+        # Mouths shown in the wrong state in the painted frames (_state_counts), off and on.
+        "states_off": _state_counts([open_off[i] for i in painted]),
+        "states_on": _state_counts([open_on[i] for i in painted if i in open_on]),
         **counts,
         "why": why,
         "moves": moves,
@@ -281,6 +305,7 @@ def report(results: list[dict], kinds: list[str], out: Path, sheets: bool) -> st
     ]
     lines += _why_table(results, kinds)
     lines += _moves_table(results, kinds)
+    lines += _states_table(results, kinds)
     lines += [
         "## Clean clips: the loop never worse",
         "",
@@ -376,6 +401,28 @@ def _why_table(results: list[dict], kinds: list[str]) -> list[str]:
         shares = [f"{100.0 * tally.get(lb, 0) / total:.1f}" if total else "-" for lb in shown]
         lines.append(f"| {kind} | {total} | " + " | ".join(shares) + " |")
     return lines + [""]
+
+
+def _states_table(results: list[dict], kinds: list[str]) -> list[str]:
+    """Mouths shown in the wrong state, loop off -> on, per kind and on the clean clips: what
+    an animator sees of the loop (a closed mouth opened, a vowel lost), which the point counts
+    weigh no more than a corner a few pixels off."""
+    lines = [
+        "## Mouths shown in the wrong state",
+        "",
+        "In the painted frames (every frame of the clean clips), against the clean clip's reference: "
+        "closed mouths (its inner lips within 5 % of its mouth width) tracked more than 10 % more "
+        "open, and open ones (15 % or more) tracked within 5 % (metrics.mouth_state_misses); a "
+        "lost frame is neither. Loop off -> on.",
+        "",
+        "| failure | closed frames | shown open | open frames | shown closed |",
+        "|---|---|---|---|---|",
+    ]
+    for kind in ("clean", *kinds):
+        off = np.sum([r["kinds"][kind]["states_off"] for r in results], axis=0)
+        on = np.sum([r["kinds"][kind]["states_on"] for r in results], axis=0)
+        lines.append(f"| {kind} | {off[0]} | {off[1]} -> {on[1]} | {off[2]} | {off[3]} -> {on[3]} |")
+    return [*lines, ""]
 
 
 def _move(check, result) -> str:
