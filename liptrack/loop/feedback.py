@@ -29,10 +29,9 @@ After the neutral frames have calibrated the face, each tracked frame goes throu
    and skin hues, LipEvidence) do not speak against it (a corner moved off the lips, an outer
    point pulled in across lip or pushed out across skin, an open mouth opened further across
    lip), it is not the model's point lowering the inner upper lip (the model's upper lip
-   keeps the neutral's thickness), and it does
-   not jump from where the previous frame trusted the point by more than the point's limit
-   beyond the tracked point's own move (that is the model moving, not the lips); else the
-   tracked point stays.
+   keeps the neutral's thickness), and it does not jump from where the previous frame
+   trusted the point by more than the point's limit beyond the tracked point's own move
+   (that is the model moving, not the lips); else the tracked point stays.
 6. **Occlusion**: a lip part showing no lips where both the tracker and the previous
    frame put it is hidden: its points are held, marked ``occluded``, until it shows.
 7. **Confidence**: how far the neutral can be trusted scales the threshold and the reach
