@@ -258,6 +258,32 @@ def test_an_open_mouth_is_not_opened_further_across_lip(dev_data):
     assert len(nearer) >= 10 and np.mean(nearer) >= 0.8, nearer
 
 
+@pytest.mark.parametrize(
+    ("clip", "believed"),
+    [("tpsmm_driving", True), ("pcavs_00473", True), ("grid_lbax4n", False)],
+)
+def test_a_neutral_is_believed_when_its_lips_are_as_thick_as_real_lips(dev_data, clip, believed):
+    # tpsmm's and pcavs_00473's neutral upper lips are tracked 0.07-0.08 of the mouth width thick,
+    # half the rig's, and their references' are 0.07-0.11: real lips, believed (the rig's upper
+    # lip is thicker than most speakers'). grid_lbax4n's neutral lower lip is tracked thicker
+    # than nearly all real ones (0.39 of the mouth width; its reference's 0.20): doubtful, no point moved.
+    video = next(
+        p
+        for p in (dev_data / f"{clip}.mpg", dev_data / f"{clip}.mp4", dev_data / "clips" / f"{clip}.mp4")
+        if p.exists()
+    )
+    footage = open_footage(video)
+    tracker = Tracker(fps=footage.fps)
+    loop = FeedbackLoop(footage.width, footage.height)
+    for frame in footage:
+        loop.push(frame.image, tracker.track(frame.image, frame.index, frame.time))
+        if loop.feedback is not None or frame.index > 60:
+            break
+    lips = loop.feedback
+    assert lips is not None
+    assert lips.correcting is believed, lips.notes
+
+
 def test_the_models_inner_upper_lip_lies_low_on_an_open_mouth(yiranran_looped):
     # The model keeps the neutral's upper lip thickness, and an opening mouth's upper lip thins:
     # on yiranran_31's open frames the model's inner upper point lies below the reference's
@@ -398,15 +424,18 @@ def _thinner_upper_lip(result, share: float):
 
 
 def test_a_neutral_with_a_doubtful_inner_contour_judges_but_corrects_nothing(rendered, checked):
-    """A neutral whose upper lip reads half as thick as the model's: its inner contour is
-    doubtful, and on the dev clips such a model's corrections put more right points wrong than
-    wrong points right. The loop still judges the four outer points (a vanishing lip part can
-    be occluded) but moves none: the lower lip pushed off the lip, which the loop with a good
-    neutral corrects, is kept, the report saying why."""
+    """A neutral whose upper lip reads half as thick as it is, beyond the lips the loop believes
+    (here: upper lips of at least 0.09 of the mouth width; the rendered one is about 0.14): its
+    inner contour is doubtful, and on the dev clips such a model's corrections put more right
+    points wrong than wrong points right. The loop still judges the four outer points (a
+    vanishing lip part can be occluded) but moves none: the lower lip pushed off the lip, which
+    the loop with a good neutral corrects, is kept, the report saying why."""
     video, _ = rendered
     footage = open_footage(video)
     tracker = Tracker(fps=footage.fps)
-    loop = FeedbackLoop(footage.width, footage.height)
+    loop = FeedbackLoop(
+        footage.width, footage.height, FeedbackParams(plausible_lips=((0.09, 0.3), (0.1, 0.3)))
+    )
     for frame in footage:
         result = tracker.track(frame.image, frame.index, frame.time)
         if frame.index < 12:  # the neutral's frames

@@ -122,15 +122,17 @@ class FeedbackParams:
     point_sigma: float = 0.05
     min_sigma: float = 0.5  # pixels
     thickness_sigma: float = 0.15
-    #: Neutral lip thickness within these multiples of the model's is believed; outside,
-    #: the thickness sigma is multiplied by loose_thickness, only the paper's four outer
-    #: points are judged (the neutral's inner contour was likely missed) and none is moved
-    #: but to hold an occluded one (measured: TUNING.md).
-    plausible_thickness: tuple[float, float] = (0.6, 1.67)
+    #: A neutral's upper and lower lip as thick as real lips are (fractions of its mouth
+    #: width: the 3rd to 97th percentiles of the 71 closed annotated dev photos; the dev clips'
+    #: reference tracks' medians, 0.055-0.172 and 0.12-0.25, lie inside) are believed; a lip
+    #: outside is a neutral whose inner contour was likely missed: the thickness sigma is
+    #: multiplied by loose_thickness, only the paper's four outer points are judged and none
+    #: is moved but to hold an occluded one (measured: TUNING.md).
+    plausible_lips: tuple[tuple[float, float], tuple[float, float]] = ((0.034, 0.206), (0.048, 0.262))
     loose_thickness: float = 4.0
-    #: ... and outside these, the neutral is no model of this speaker's lips at all (a lip
-    #: of no thickness: the inner contour sat on the outer one): the loop checks and
-    #: reports but corrects nothing (measured: TUNING.md).
+    #: Outside these multiples of the model's lip thickness, the neutral is no model of this
+    #: speaker's lips at all (a lip of no thickness: the inner contour sat on the outer one):
+    #: the loop checks and reports but corrects nothing (measured: TUNING.md).
     usable_thickness: tuple[float, float] = (0.3, 3.0)
     symmetry_sigma: float = 0.2
     #: A weak pull toward the neutral (so a coordinate whose rows are all out stays defined).
@@ -499,17 +501,20 @@ class LipFeedback:
             )
         if rows:
             self.shape = np.median(np.array(rows), axis=0)
-        # The neutral's lips against the rig's: a neutral whose inner contour was missed
-        # (a mouth that was not quite closed, say) gives lips of implausible thickness;
-        # then the thickness priors, learnt from it, are loosened and the inner points
-        # are not corrected.
+        # The neutral's lips against real lips (and, for a lip of no thickness at all, the
+        # rig's): a neutral whose inner contour was missed (a mouth that was not quite closed,
+        # say) gives lips of implausible thickness; then the thickness priors, learnt from it,
+        # are loosened and the inner points are not corrected. (Against the rig's lips, whose
+        # upper lip is thicker than most speakers', half the dev clips were judged so.)
         x_mid = 0.5 * (self.neutral_u[U.LEFT_X] + self.neutral_u[U.RIGHT_X])
         rig = _model_points(base[None], x_mid)[0, :, 1]  # POINT_NAMES order
         rig_thickness = np.array([rig[4] - rig[2], rig[3] - rig[5]])
         nu = self.neutral_u
         self.neutral_thickness = _thickness(nu)
         ratio = self.neutral_thickness / np.maximum(rig_thickness, 1e-6)
-        lo, hi = params.plausible_thickness
+        width = math.hypot(nu[U.RIGHT_X] - nu[U.LEFT_X], nu[U.RIGHT_Y] - nu[U.LEFT_Y])
+        lips = self.neutral_thickness / max(width, 1e-6)
+        plausible = all(lo <= t <= hi for t, (lo, hi) in zip(lips, params.plausible_lips, strict=True))
         self.thickness_scale = 1.0
         self.checked = list(POINT_NAMES)  # the points the loop judges (and may correct)
         self.correcting = True  # whether it may move a judged point (else it only holds occluded ones)
@@ -528,7 +533,7 @@ class LipFeedback:
                 "the neutral's lips are {:.1f} and {:.1f} times as thick as the model's: the neutral "
                 "is no model of these lips, so no point is corrected".format(*ratio)
             )
-        elif not ((ratio >= lo) & (ratio <= hi)).all():
+        elif not plausible:
             self.thickness_scale = params.loose_thickness
             # The four outer points are still judged (a lip part that vanishes is occluded),
             # but none is moved: on the dev clips such a model's replacements and re-runs put
@@ -537,9 +542,9 @@ class LipFeedback:
             self.correcting = False
             self.unchecked_reason = "the neutral's inner contour is doubtful"
             self.notes.append(
-                "the neutral's lips are {:.1f} and {:.1f} times as thick as the model's: its inner "
-                "contour is doubtful, so its four outer points are judged (occlusion) but no point "
-                "is corrected".format(*ratio)
+                "the neutral's lips are {:.2f} and {:.2f} of its mouth width thick, beyond real lips': "
+                "its inner contour is doubtful, so its four outer points are judged (occlusion) but no "
+                "point is corrected".format(*lips)
             )
         self.confidence, why = self._confidence(neutral)
         if self.confidence < params.min_confidence and self.checked:
