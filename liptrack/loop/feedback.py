@@ -512,8 +512,7 @@ class LipFeedback:
         nu = self.neutral_u
         self.neutral_thickness = _thickness(nu)
         ratio = self.neutral_thickness / np.maximum(rig_thickness, 1e-6)
-        width = math.hypot(nu[U.RIGHT_X] - nu[U.LEFT_X], nu[U.RIGHT_Y] - nu[U.LEFT_Y])
-        lips = self.neutral_thickness / max(width, 1e-6)
+        lips = self.neutral_thickness / max(calibration.mw0, 1e-6)  # the neutral's mouth widths
         plausible = all(lo <= t <= hi for t, (lo, hi) in zip(lips, params.plausible_lips, strict=True))
         self.thickness_scale = 1.0
         self.checked = list(POINT_NAMES)  # the points the loop judges (and may correct)
