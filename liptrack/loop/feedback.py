@@ -1172,17 +1172,23 @@ class LipFeedback:
         mouth that moved while hidden is found again as soon as it shows), and it becomes
         hidden only when the model also disagrees with one of its tracked points (``bad``):
         lips that look pale for a frame but are tracked where the model expects them are
-        no occlusion. At most max_hold frames in a row."""
+        no occlusion. At most max_hold frames in a row. (The evidence returned is the
+        larger of the two where the tracker's points alone do not show every part.)"""
         if self.evidence is None or previous is None:
             return {}, {}
         if not bad and not any(self.held.values()):
             return {}, {}  # nothing can become or stay hidden: not measured (it costs a millisecond)
         tracked = self.evidence.measure(image, result.points)
-        held_points = pose.from_neutral(previous[None])[0]
-        held = self.evidence.measure(image, dict(zip(POINT_NAMES, held_points, strict=True)))
-        if tracked is None or held is None:
+        if tracked is None:
             return {}, {}
-        both = np.fmax(tracked, held)
+        both = tracked
+        if not (tracked >= self.params.occluded_evidence).all():
+            # Only then can a part be hidden (a LUX of the mouth again: most of the check's cost).
+            held_points = pose.from_neutral(previous[None])[0]
+            held = self.evidence.measure(image, dict(zip(POINT_NAMES, held_points, strict=True)))
+            if held is None:
+                return {}, {}
+            both = np.fmax(tracked, held)
         evidence = {part: float(both[k]) for k, part in enumerate(PARTS) if np.isfinite(both[k])}
         hidden = {}
         for part, value in evidence.items():
@@ -1201,13 +1207,9 @@ class LipFeedback:
         return hidden, evidence
 
     def _context(self, image, result, name, camera: FrameCamera, weights) -> str:
-        """What is at a bad point: the model's part under it (ray cast) and the pixels."""
+        """What is at a bad point: the pixels, and the model's part under it (ray cast)
+        where the pixels alone do not tell (a bright or dark spot at a lip point)."""
         x, y = result.points[name]
-        part = None
-        if self.caster is not None:
-            origins, directions = camera.rays(np.array([[x, y]]))
-            _, parts = self.caster.cast(weights, origins, directions)
-            part = parts[0]
         width = result.mouth_width or 10.0
         r = max(3, int(0.08 * width))
         x0, y0 = max(0, int(x) - r), max(0, int(y) - r)
@@ -1215,19 +1217,24 @@ class LipFeedback:
         if patch.size == 0:
             return "plain"
         top, low = patch.max(axis=2), patch.min(axis=2)
-        bright = (top > 190) & ((top - low) < 0.3 * top)
-        dark = top < 0.35 * float(np.median(image[int(y)].max(axis=1)))
+        bright = float(((top > 190) & ((top - low) < 0.3 * top)).mean())
+        dark = float((top < 0.35 * float(np.median(image[int(y)].max(axis=1)))).mean())
         if name.startswith("corner"):
-            return "beard" if dark.mean() > 0.2 else "plain"
-        on_lip = part == "lips" or (part is None and not name.startswith("inner"))
-        if not on_lip and bright.mean() > 0.05:
+            return "beard" if dark > 0.2 else "plain"
+        inner = name.startswith("inner")
+        hit = None  # the model's part under the point
+        if self.caster is not None and (bright > 0.05 or (dark > 0.2 and not inner)):
+            # Cast only where the part decides the answer: it costs more than the rest.
+            origins, directions = camera.rays(np.array([[x, y]]))
+            hit = self.caster.cast(weights, origins, directions)[1][0]
+        on_lip = hit == "lips" or (hit is None and not inner)
+        if not on_lip and bright > 0.05:
             # Bright at an inner point, where the model has teeth or the mouth: teeth. (Where
             # the model has lip, the bright spot is on the lip: a highlight, below.)
             return "teeth"
-        if part in ("teeth", "cavity") or name.startswith("inner"):
-            if dark.mean() > 0.2:
-                return "dark_gap"
-        if bright.mean() > 0.02:
+        if (inner or hit in ("teeth", "cavity")) and dark > 0.2:
+            return "dark_gap"
+        if bright > 0.02:
             return "highlight"
         return "plain"
 
