@@ -284,6 +284,63 @@ def test_a_neutral_is_believed_when_its_lips_are_as_thick_as_real_lips(dev_data,
     assert lips.correcting is believed, lips.notes
 
 
+def test_a_doubted_neutral_is_measured_again_on_a_later_closed_mouth(dev_data):
+    # grid_lbax4n's first closed frames are tracked with a lower lip 0.39 of the mouth width
+    # thick (doubtful: no point moved); a later run of closed frames has real lips' thickness,
+    # and the loop takes it as the neutral from then on. Its lips are nearer the reference's.
+    reference = json.loads((dev_data / "reference" / "grid_lbax4n.dlib68.json").read_text())
+    truth = {f["frame"]: f["points"] for f in reference["frames"] if f.get("points")}
+    footage = open_footage(dev_data / "grid_lbax4n.mpg")
+    tracker = Tracker(fps=footage.fps)
+    loop = FeedbackLoop(footage.width, footage.height)
+    models = []
+    for frame in footage:
+        loop.push(frame.image, tracker.track(frame.image, frame.index, frame.time))
+        if loop.feedback is not None and (not models or models[-1] is not loop.feedback):
+            models.append(loop.feedback)
+    loop.finish()
+    assert len(models) == 2, [m.notes for m in models]
+    first, again = models
+    assert not first.correcting and first.lips_doubted
+    assert again.correcting and not again.lips_doubted
+    assert again.calibration.frames[0] > first.calibration.frames[1]
+    assert "measured again on frames" in again.notes[0]
+    described = loop.describe()
+    assert "measured again on frames" in described["notes"][0]
+    assert described["calibration_frames"] == list(first.calibration.frames)  # the FAPs keep it
+    assert described["model_frames"] == list(again.calibration.frames)
+
+    def lower_lip(model):  # in mouth widths, the tracked neutral's and the reference's
+        a, b = model.calibration.frames
+        ref = [truth[f] for f in range(a, b + 1) if f in truth]
+        width = np.median([np.hypot(*np.subtract(t["corner_right"], t["corner_left"])) for t in ref])
+        thick = np.median([t["outer_lower"][1] - t["inner_lower"][1] for t in ref]) / width
+        return model.neutral_thickness[1] / model.calibration.mw0, thick
+
+    tracked, real = lower_lip(first)
+    tracked_again, real_again = lower_lip(again)
+    assert abs(tracked_again - real_again) < 0.5 * abs(tracked - real), (
+        tracked,
+        real,
+        tracked_again,
+        real_again,
+    )
+
+
+def test_a_believed_neutral_is_kept(dev_data):
+    # tpsmm's first neutral has real lips: the loop keeps it through the clip's later closures.
+    footage = open_footage(dev_data / "tpsmm_driving.mp4")
+    tracker = Tracker(fps=footage.fps)
+    loop = FeedbackLoop(footage.width, footage.height)
+    models = set()
+    for frame in footage:
+        loop.push(frame.image, tracker.track(frame.image, frame.index, frame.time))
+        if loop.feedback is not None:
+            models.add(id(loop.feedback))
+    loop.finish()
+    assert len(models) == 1 and loop.feedback.correcting
+
+
 def test_the_models_inner_upper_lip_lies_low_on_an_open_mouth(yiranran_looped):
     # The model keeps the neutral's upper lip thickness, and an opening mouth's upper lip thins:
     # on yiranran_31's open frames the model's inner upper point lies below the reference's

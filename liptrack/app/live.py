@@ -287,7 +287,7 @@ class Sender:
         self._send(encode_hello(self.session, self.fps, self.start_us))
 
     def _stream(self, image, result) -> None:
-        calibration = self.loop.feedback.calibration if self.loop.feedback else None
+        calibration = self.loop.neutral  # the FAPs' neutral (None until it is found)
         faps, raw = self.animator(result, calibration)
         if self.sent % HELLO_EVERY == 0:
             self.announce()
@@ -324,7 +324,7 @@ class Sender:
 
     def _answer(self, held: SentFrame, names: list[str]) -> None:
         checks = self.loop.feedback.recheck(held.image, held.result, names)
-        raw = self.animator.raw(held.result, self.loop.feedback.calibration)
+        raw = self.animator.raw(held.result, self.loop.neutral)
         if held.raw is not None:  # what the correction changes, on the streamed (filtered) values
             held.faps = {n: held.faps[n] + raw[n] - held.raw[n] for n in FAP_NUMBERS}
         held.raw = raw

@@ -46,7 +46,7 @@ The loop is causal: frames wait only until the neutral is known (at most
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum
 
 import cv2
@@ -517,6 +517,9 @@ class LipFeedback:
         self.thickness_scale = 1.0
         self.checked = list(POINT_NAMES)  # the points the loop judges (and may correct)
         self.correcting = True  # whether it may move a judged point (else it only holds occluded ones)
+        #: The neutral's lips are no model of real lips (so it corrects nothing): a later
+        #: neutral may be measured again (FeedbackLoop).
+        self.lips_doubted = False
         self.unchecked_reason = ""
         self.notes: list[str] = []
         if images and self.evidence is None:
@@ -528,6 +531,7 @@ class LipFeedback:
             self.thickness_scale = params.loose_thickness
             self.checked = []
             self.unchecked_reason = "the neutral is no model of these lips"
+            self.lips_doubted = True
             self.notes.append(
                 "the neutral's lips are {:.1f} and {:.1f} times as thick as the model's: the neutral "
                 "is no model of these lips, so no point is corrected".format(*ratio)
@@ -540,6 +544,7 @@ class LipFeedback:
             self.checked = list(PAPER_POINTS)
             self.correcting = False
             self.unchecked_reason = "the neutral's inner contour is doubtful"
+            self.lips_doubted = True
             self.notes.append(
                 "the neutral's lips are {:.2f} and {:.2f} of its mouth width thick, beyond real lips': "
                 "its inner contour is doubtful, so its four outer points are judged (occlusion) but no "
@@ -1389,6 +1394,12 @@ class FeedbackLoop:
     feedback: LipFeedback | None = None
     note: str | None = None  # why frames went unchecked, if any did
     _waiting: list = field(default_factory=list)
+    #: The neutral the FAPs are measured from: the first one found. (A model measured again
+    #: on a later neutral checks the frames from then on; the animation does not jump.)
+    neutral: Calibration | None = None
+    #: While the speaker model's neutral lips are doubted: the current run of closed-mouth
+    #: frames (image, the tracker's result), a later neutral to measure the model on again.
+    _closed_run: list = field(default_factory=list)
 
     def __post_init__(self):
         if self.model is None:
@@ -1439,7 +1450,9 @@ class FeedbackLoop:
                 "rotation": [[round(float(v), 6) for v in row] for row in cam.rotation],
                 "alignment_rms_px": round(self.feedback.alignment_rms, 3),
             }
-            out["calibration_frames"] = list(self.feedback.calibration.frames)
+            out["calibration_frames"] = list(self.neutral.frames)
+            if self.feedback.calibration is not self.neutral:
+                out["model_frames"] = list(self.feedback.calibration.frames)  # measured again
             out["checked_points"] = list(self.feedback.checked)
             out["correcting"] = self.feedback.correcting
             out["confidence"] = round(self.feedback.confidence, 3)
@@ -1452,9 +1465,53 @@ class FeedbackLoop:
     def apply(self, image: np.ndarray, result: FrameResult) -> None:
         if not result.tracked or self.feedback is None:
             return
+        if self.feedback.lips_doubted and self.frame_range is None:
+            self._neutral_again(image, result)
         result.feedback = self.feedback.check(image, result)
         if any(c.action != "kept" for c in result.feedback):
             result.status = "corrected"
+
+    def _neutral_again(self, image: np.ndarray, result: FrameResult) -> None:
+        """A neutral whose lips are no model of real lips (one misread while the speaker
+        settled: a lower lip tracked into the chin, an inner contour missed) corrects
+        nothing; a later run of closed-mouth frames (as the first neutral is found:
+        CalibrationParams.min_neutral_run to neutral_frames of them) whose lips are real
+        lips' becomes the model's neutral from then on."""
+        p = self.calibration
+        if closed(result, p):
+            # The tracker's own points (the check changes them in place).
+            self._closed_run.append((image, replace(result, points=dict(result.points))))
+            if len(self._closed_run) < p.neutral_frames:
+                return
+        run, self._closed_run = self._closed_run, []
+        if len(run) < p.min_neutral_run:
+            return
+        results = [r for _, r in run]
+        calibration = calibrate(results, None, p)
+        if not _real_lips(calibration, self.params):
+            return  # not worth a model's set-up (tens of milliseconds)
+        first = self.feedback
+        again = LipFeedback(
+            self.model,
+            calibration,
+            results,
+            self.width,
+            self.height,
+            self.params,
+            self.mirrored,
+            self.caster,
+            images=[i for i, _ in run],
+        )
+        if again.lips_doubted or not again.correcting or not again.checked:
+            return
+        a, b = first.calibration.frames
+        c, d = calibration.frames
+        again.notes.insert(
+            0,
+            f"the neutral of frames {a}-{b} was no model of these lips ({first.unchecked_reason}): "
+            f"measured again on frames {c}-{d}, from where points are corrected",
+        )
+        self.feedback = again
 
     def _neutral_known(self) -> bool:
         if self.frame_range is not None:
@@ -1474,6 +1531,7 @@ class FeedbackLoop:
             for i, r in waiting
             if r.tracked and calibration.frames[0] <= r.frame <= calibration.frames[1]
         ]
+        self.neutral = calibration
         self.feedback = LipFeedback(
             self.model,
             calibration,
@@ -1488,6 +1546,16 @@ class FeedbackLoop:
         for image, result in waiting:
             self.apply(image, result)
         return waiting
+
+
+def _real_lips(calibration: Calibration, params: FeedbackParams) -> bool:
+    """Whether a neutral's lips, at its mouth's middle in its mouth widths, are as thick as
+    real lips are (FeedbackParams.plausible_lips; LipFeedback judges them exactly)."""
+    p = calibration.points
+    upper = (p["inner_upper"][1] - p["outer_upper"][1]) / max(calibration.mw0, 1e-6)
+    lower = (p["outer_lower"][1] - p["inner_lower"][1]) / max(calibration.mw0, 1e-6)
+    (ulo, uhi), (llo, lhi) = params.plausible_lips
+    return ulo <= upper <= uhi and llo <= lower <= lhi
 
 
 def _nearer_the_face(prior: MouthPrior | None, name: str, model, tracked) -> bool:
