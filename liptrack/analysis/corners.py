@@ -142,14 +142,14 @@ def _dark_region(window, mid0, mid1, skin_luminance):
 
 
 def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps: int, max_slope: float):
-    """Follow the dark line column by column from ``corner``; stop where it ends, widens or
-    turns off the mouth's line.
+    """Follow the dark line column by column from ``corner``; stop where it ends or turns
+    off the mouth's line.
 
-    In each column the line is the run of dark rows touching the previous column's
-    run; a run that grows by more than two rows is a shadow the line has run into
-    (a smile's fold, a cheek), not the narrowing commissure; a run whose middle has moved
-    more than ``max_slope`` rows a column (and a row) from where the walk began is a fold
-    the line has run down.
+    In each column the line is the dark rows within a row of the previous column's (so it
+    grows by at most two rows a column, and a shadow it runs into does not stop it by its
+    height: stopping at a taller run was measured worse, TUNING.md); a run whose middle has
+    moved more than ``max_slope`` rows a column (and a row) from where the walk began is a
+    fold the line has run down.
     """
     found = _walk_line(line, float(corner[0]), float(corner[1]), outward, max_steps, float(max_slope))
     return None if found[0] < 0 else (float(found[0]), float(found[1]))
@@ -187,7 +187,7 @@ def _walk_line(line, cx, cy, outward, max_steps, max_slope):
                 if na < 0:
                     na = r
                 nb = r
-        if na < 0 or (nb - na) > (b - a) + 2:
+        if na < 0:
             break
         if abs(0.5 * (na + nb) - start_y) > max_slope * step + 1.0:
             break
