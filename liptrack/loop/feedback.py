@@ -1396,7 +1396,7 @@ class FeedbackLoop:
     _waiting: list = field(default_factory=list)
     #: The neutral the FAPs are measured from: the first one found. (A model measured again
     #: on a later neutral checks the frames from then on; the animation does not jump.)
-    neutral: Calibration | None = None
+    neutral: Calibration | None = field(default=None, init=False)
     #: While the speaker model's neutral lips are doubted: the current run of closed-mouth
     #: frames (image, the tracker's result), a later neutral to measure the model on again.
     _closed_run: list = field(default_factory=list)
