@@ -327,6 +327,62 @@ def test_a_doubted_neutral_is_measured_again_on_a_later_closed_mouth(dev_data):
     )
 
 
+def test_a_bad_points_context_reads_the_pixels_and_the_models_part_where_it_decides(dev_data):
+    # What is at a bad point picks the zoomed re-run's preset: a dark corner is a beard, a dark
+    # inner point the gap between the teeth, a bright colourless spot at an inner point teeth
+    # where the posed model has its mouth open there and a highlight where it has lip (a ray
+    # cast into the rig says which). The ray is cast only where the answer depends on it.
+    from liptrack.loop.feedback import FrameCamera
+    from liptrack.model.calibration import head_pose
+
+    footage = open_footage(dev_data / "grid_bbaf2n.mpg")
+    tracker = Tracker(fps=footage.fps)
+    loop = FeedbackLoop(footage.width, footage.height)
+    kept = {}
+    for frame in footage:
+        result = tracker.track(frame.image, frame.index, frame.time)
+        kept[frame.index] = (frame.image, copy.deepcopy(result))
+        loop.push(frame.image, result)
+    lips = loop.feedback
+    casts = []
+    cast = lips.caster.cast
+
+    def counted(*args):
+        casts.append(args)
+        return cast(*args)
+
+    lips.caster.cast = counted
+
+    def context(frame, name, paint=None, at=None):
+        image, result = kept[frame]
+        image, result = image.copy(), copy.deepcopy(result)
+        if at is not None:
+            result.points[name] = tuple(at)
+        pose = head_pose(result, lips.calibration)
+        values = lips._weights(lips.fit(result, pose).u[None])[0].tolist()
+        weights = dict(zip(lips.model.mapping.names, values, strict=True))
+        x, y = (int(round(v)) for v in result.points[name])
+        r = max(3, int(0.08 * result.mouth_width)) + 1
+        if paint is not None:
+            image[y - r : y + r + 1, x - r : x + r + 1] = paint
+        casts.clear()
+        found = lips._context(image, result, name, FrameCamera(lips.camera, pose), weights)
+        return found, len(casts)
+
+    bright, dark = (235, 235, 235), (8, 8, 8)
+    # Frame 30: closed, every mid-lip point on the model's lips; frame 49: open (its inner
+    # points 6 px apart), the model's cavity between them.
+    assert context(30, "corner_left") == ("plain", 0)
+    assert context(30, "corner_left", dark) == ("beard", 0)
+    assert context(30, "inner_lower") == ("plain", 0)
+    assert context(30, "inner_lower", dark) == ("dark_gap", 0)
+    assert context(30, "inner_lower", bright) == ("highlight", 1)  # bright on the model's lip
+    assert context(30, "outer_lower", bright) == ("highlight", 1)
+    p = kept[49][1].points
+    opening = 0.5 * (np.array(p["inner_upper"]) + np.array(p["inner_lower"]))
+    assert context(49, "inner_upper", bright, at=opening) == ("teeth", 1)  # bright in the model's mouth
+
+
 def test_a_believed_neutral_is_kept(dev_data):
     # tpsmm's first neutral has real lips: the loop keeps it through the clip's later closures.
     footage = open_footage(dev_data / "tpsmm_driving.mp4")
