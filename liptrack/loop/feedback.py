@@ -1370,6 +1370,10 @@ def _runs(column: np.ndarray, min_length: int) -> list[tuple[int, int]]:
     ]
 
 
+#: How many models a loop builds on later neutrals that are doubted still (FeedbackLoop._neutral_again).
+MAX_NEUTRAL_TRIES = 3
+
+
 @dataclass
 class FeedbackLoop:
     """The loop over a stream of frames: waits for the neutral, then checks each frame.
@@ -1400,6 +1404,9 @@ class FeedbackLoop:
     #: While the speaker model's neutral lips are doubted: the current run of closed-mouth
     #: frames (image, the tracker's result), a later neutral to measure the model on again.
     _closed_run: list = field(default_factory=list)
+    #: Models built on a later neutral and still doubted (each costs a model's set-up, tens of
+    #: milliseconds): after MAX_NEUTRAL_TRIES of them, the first neutral stays.
+    _neutral_tries: int = 0
 
     def __post_init__(self):
         if self.model is None:
@@ -1478,6 +1485,8 @@ class FeedbackLoop:
         CalibrationParams.min_neutral_run to neutral_frames of them) whose lips are real
         lips' becomes the model's neutral from then on."""
         p = self.calibration
+        if self._neutral_tries >= MAX_NEUTRAL_TRIES:
+            return
         if closed(result, p):
             # The tracker's own points (the check changes them in place).
             self._closed_run.append((image, replace(result, points=dict(result.points))))
@@ -1503,6 +1512,7 @@ class FeedbackLoop:
             images=[i for i, _ in run],
         )
         if again.lips_doubted or not again.correcting or not again.checked:
+            self._neutral_tries += 1
             return
         a, b = first.calibration.frames
         c, d = calibration.frames
