@@ -44,7 +44,14 @@ import numpy as np  # noqa: E402
 from liptrack.analysis.tracker import Tracker, compile_loops  # noqa: E402
 from liptrack.atomic import atomic_path  # noqa: E402
 from liptrack.bench.injected import KINDS, paint, window  # noqa: E402
-from liptrack.bench.metrics import mouth_state_misses, opening, point_errors  # noqa: E402
+from liptrack.bench.metrics import (  # noqa: E402
+    CLOSED_OPENING,
+    OPEN_OPENING,
+    SHOWN_OPEN,
+    mouth_state_misses,
+    opening,
+    point_errors,
+)
 from liptrack.io.footage import open_footage  # noqa: E402
 from liptrack.loop.feedback import FeedbackLoop  # noqa: E402
 from liptrack.names import POINT_NAMES  # noqa: E402
@@ -411,9 +418,10 @@ def _states_table(results: list[dict], kinds: list[str]) -> list[str]:
         "## Mouths shown in the wrong state",
         "",
         "In the painted frames (every frame of the clean clips), against the clean clip's reference: "
-        "closed mouths (its inner lips within 5 % of its mouth width) tracked more than 10 % more "
-        "open, and open ones (15 % or more) tracked within 5 % (metrics.mouth_state_misses); a "
-        "lost frame is neither. Loop off -> on.",
+        f"closed mouths (its inner lips within {100 * CLOSED_OPENING:.0f} % of its mouth width) tracked "
+        f"more than {SHOWN_OPEN:.0f} % more open, and open ones ({OPEN_OPENING:.0f} % or more) tracked "
+        f"within {100 * CLOSED_OPENING:.0f} % (metrics.mouth_state_misses); a lost frame is neither. "
+        "Loop off -> on.",
         "",
         "| failure | closed frames | shown open | open frames | shown closed |",
         "|---|---|---|---|---|",

@@ -74,7 +74,12 @@ def signed_offsets(points: dict, truth: dict) -> dict[str, tuple[float, float]]:
 
 def is_closed(truth: dict) -> bool:
     """Whether the true mouth is closed: its inner lips within CLOSED_OPENING of its width."""
-    return opening(truth, truth) < 100.0 * CLOSED_OPENING
+    return _shut(opening(truth, truth))
+
+
+def _shut(openings):
+    """Whether inner openings (opening: % of the true mouth width) are a closed mouth's."""
+    return openings < 100.0 * CLOSED_OPENING
 
 
 #: Tracked this much more open than the truth (% of its mouth width), a closed mouth is shown
@@ -100,13 +105,13 @@ def mouth_state_misses(openings: np.ndarray) -> dict:
     o = np.asarray(openings, float).reshape(-1, 2)
     o = o[np.isfinite(o).all(axis=1)]
     tracked, true = o[:, 0], o[:, 1]
-    closed = true < 100.0 * CLOSED_OPENING
+    closed = _shut(true)
     wide = true >= OPEN_OPENING
     return {
         "closed": int(closed.sum()),
         "shown_open": float(np.mean(tracked[closed] - true[closed] > SHOWN_OPEN)) if closed.any() else 0.0,
         "open": int(wide.sum()),
-        "shown_closed": float(np.mean(tracked[wide] < 100.0 * CLOSED_OPENING)) if wide.any() else 0.0,
+        "shown_closed": float(np.mean(_shut(tracked[wide]))) if wide.any() else 0.0,
     }
 
 
@@ -126,8 +131,8 @@ def compare_tracks(track: dict, reference: dict) -> dict:
         if r is None:
             continue
         frames.append(f["frame"])
-        closed.append(is_closed(r["points"]))
         true_opening = opening(r["points"], r["points"])
+        closed.append(bool(_shut(true_opening)))  # is_closed, from the opening measured once
         if f.get("status") not in TRACKED:
             openings.append((np.nan, true_opening))
             lost.append(f["frame"])

@@ -512,8 +512,8 @@ class LipFeedback:
         nu = self.neutral_u
         self.neutral_thickness = _thickness(nu)
         ratio = self.neutral_thickness / np.maximum(rig_thickness, 1e-6)
-        lips = self.neutral_thickness / max(calibration.mw0, 1e-6)  # the neutral's mouth widths
-        plausible = all(lo <= t <= hi for t, (lo, hi) in zip(lips, params.plausible_lips, strict=True))
+        lips = _lips(calibration)
+        plausible = _real_lips(lips, params)
         self.thickness_scale = 1.0
         self.checked = list(POINT_NAMES)  # the points the loop judges (and may correct)
         self.correcting = True  # whether it may move a judged point (else it only holds occluded ones)
@@ -1497,7 +1497,7 @@ class FeedbackLoop:
             return
         results = [r for _, r in run]
         calibration = calibrate(results, None, p)
-        if not _real_lips(calibration, self.params):
+        if not _real_lips(_lips(calibration), self.params):
             return  # not worth a model's set-up (tens of milliseconds)
         first = self.feedback
         again = LipFeedback(
@@ -1511,7 +1511,7 @@ class FeedbackLoop:
             self.caster,
             images=[i for i, _ in run],
         )
-        if again.lips_doubted or not again.correcting or not again.checked:
+        if again.lips_doubted or not again.checked:  # (a doubted model alone corrects nothing it judges)
             self._neutral_tries += 1
             return
         a, b = first.calibration.frames
@@ -1558,14 +1558,15 @@ class FeedbackLoop:
         return waiting
 
 
-def _real_lips(calibration: Calibration, params: FeedbackParams) -> bool:
-    """Whether a neutral's lips, at its mouth's middle in its mouth widths, are as thick as
-    real lips are (FeedbackParams.plausible_lips; LipFeedback judges them exactly)."""
-    p = calibration.points
-    upper = (p["inner_upper"][1] - p["outer_upper"][1]) / max(calibration.mw0, 1e-6)
-    lower = (p["outer_lower"][1] - p["inner_lower"][1]) / max(calibration.mw0, 1e-6)
-    (ulo, uhi), (llo, lhi) = params.plausible_lips
-    return ulo <= upper <= uhi and llo <= lower <= lhi
+def _lips(calibration: Calibration) -> np.ndarray:
+    """A neutral's upper and lower lip thickness at its mouth's middle, in its mouth widths."""
+    return _thickness(LipFeedback._coordinates(calibration.points)) / max(calibration.mw0, 1e-6)
+
+
+def _real_lips(lips: np.ndarray, params: FeedbackParams) -> bool:
+    """Whether lips of these thicknesses (_lips) are as thick as real lips are
+    (FeedbackParams.plausible_lips)."""
+    return all(lo <= t <= hi for t, (lo, hi) in zip(lips, params.plausible_lips, strict=True))
 
 
 def _nearer_the_face(prior: MouthPrior | None, name: str, model, tracked) -> bool:
