@@ -470,13 +470,20 @@ class LipFeedback:
         self.camera, self.alignment_rms = align_camera(
             rig_points, image_points, width, height, mirrored, params.focal
         )
-        self._cam0 = self.camera.to_camera(model.neutral)
-        self._cam_offsets = (model.offsets @ self.camera.rotation.T).reshape(len(model.offsets), -1)
         self.mns = calibration.mns0
         # The model the loop checks against is not limited to the keys' range (weight
         # 1): a clamped model would call every point beyond the rig's reach bad.
         coef, gain, offset, lo, _ = model.mapping.matrix(FAP_NUMBERS)
         self._mapping = (coef, gain, offset, lo, np.inf)
+        # The keys the checked FAPs do not drive (the outer-lip FAPs' keys) keep their rest
+        # weight in every pose: folded into the neutral, so that a pose is the product of the
+        # driven keys alone (25 of the default rig's 45).
+        offsets = (model.offsets @ self.camera.rotation.T).reshape(len(model.offsets), -1)
+        self._driven = np.abs(coef).sum(axis=1) > 0
+        rest = np.maximum(offset, lo)[~self._driven] @ offsets[~self._driven]
+        self._cam0 = self.camera.to_camera(model.neutral) + rest.reshape(-1, 3)
+        self._cam_offsets = offsets[self._driven]
+        self._driven_mapping = tuple(a[self._driven] for a in (coef, gain, offset, lo))
         # The coordinates-to-FAPs map is linear but for the one-sided FAPs (open_jaw,
         # never negative): measured on a wide-open mouth, where every FAP is two-sided.
         self._one_sided = np.array([not f.bidirectional for f in FAPS])
@@ -640,7 +647,7 @@ class LipFeedback:
     def _project(self, weights: np.ndarray) -> np.ndarray:
         """(B, 4, SAMPLES, 2) model curves in neutral-frame pixels, left to right."""
         # Posing and the camera's rotation are both linear: one product in camera space.
-        cam = self._cam0 + (weights @ self._cam_offsets).reshape(len(weights), -1, 3)
+        cam = self._cam0 + (weights[:, self._driven] @ self._cam_offsets).reshape(len(weights), -1, 3)
         pix = self.camera.focal * cam[..., :2] / cam[..., 2:] + self.camera.centre
         pix = pix.reshape(len(weights), 4, SAMPLES, 2)
         return pix[:, :, ::-1] if self.mirrored else pix
@@ -656,7 +663,7 @@ class LipFeedback:
         (4, SAMPLES, 2, 8), by the chain rule: coordinates -> FAPs (linear, FAP 3 one-sided)
         -> weights (affine, each key one-sided) -> camera space (linear) -> pixels. At a
         one-sided switch (a key at exactly zero) the two sides are averaged."""
-        coef, gain, offset, lo, _ = self._mapping
+        coef, gain, offset, lo = self._driven_mapping
         faps = self._fap_base + (u - self._fap_origin) @ self._fap_jac.T  # unclipped, linear
         d_faps = self._fap_jac * np.where(self._one_sided, _side(faps), 1.0)[:, None]
         pre = gain * (np.maximum(faps, self._fap_floor) @ coef.T) + offset
