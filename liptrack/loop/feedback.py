@@ -429,6 +429,32 @@ def _thickness(u: np.ndarray) -> np.ndarray:
     return np.array([u[U.INNER_UPPER] - u[U.OUTER_UPPER], u[U.OUTER_LOWER] - u[U.INNER_LOWER]])
 
 
+@dataclass
+class _Proposal:
+    """A correction proposed for a bad point (LipFeedback.check): the candidate in the
+    frame and in the neutral frame (None: none, the tracked point stays), the action and
+    the report's words for how it was found."""
+
+    candidate: np.ndarray | None
+    neutral: np.ndarray | None
+    action: str
+    how: str
+
+
+def _recentre_mid_points(result: FrameResult, report: list) -> None:
+    """A corner moved: the mid-lip points belong at the new middle of the mouth, where the
+    tracker puts it (moved by the head's turn: FrameResult.middle_shift)."""
+    left, right = result.points["corner_left"][0], result.points["corner_right"][0]
+    x_mid = 0.5 * (left + right) + result.middle_shift * (right - left)
+    for check, curve in zip(report[2:], _curves(result), strict=True):
+        if check.action == "occluded":
+            continue  # held where it was
+        x, y = result.points[check.point]
+        if check.action == "kept":
+            y = float(np.interp(x_mid, curve[:, 0], curve[:, 1]))
+        result.points[check.point] = (float(x_mid), y)
+
+
 class LipFeedback:
     """The calibrated model of one shot: camera, lip curves, and the per-frame check."""
 
@@ -945,7 +971,7 @@ class LipFeedback:
         off_face = prior is not None and prior.disagreement(dict(zip(names, model_frame, strict=True)))
         hidden, evidence = self._occluded(image, result, pose, previous, fit.bad) if not forced else ({}, {})
         report = []
-        weights = None
+        weights: dict[str, float] = {}  # the model's key weights, for the rays (once a frame)
         continuous: set[str] = set()  # kept: the tracked point went on from its trusted place
         for i, name in enumerate(names):
             distance, limit = fit.distance[name], fit.limits[name]
@@ -975,101 +1001,21 @@ class LipFeedback:
                     f"{verdict}; kept: the model's corner is further from the face's than the tracked one"
                 )
             else:
-                if weights is None:
+                if not weights:
                     values = self._weights(fit.u[None])[0].tolist()
-                    weights = dict(zip(self.model.mapping.names, values, strict=True))
-                camera = FrameCamera(self.camera, pose)
-                check.context = self._context(image, result, name, camera, weights)
-                found = resegment(image, result, name, model_frame[i], check.context, self.params.zoom_height)
-                to_model = to_tracked = np.inf
-                if found is not None:
-                    f = pose.to_neutral(found[None, None])[0, 0]
-                    to_model = _distance(name, f, fit.predicted[name]) / self.mns
-                    to_tracked = float(np.hypot(*(f - fit.measured[i]))) / self.mns
-                if found is not None and to_model <= p.agree * limit:
-                    candidate, c, action, how = found, f, "resegmented", f"re-segmented ({check.context})"
-                # A re-run tuned for a failure (a highlight, teeth, a beard) that lands where the
-                # tracker did was taken in by it as the tracker was: it confirms nothing.
-                elif (
-                    found is not None
-                    and check.context == "plain"
-                    and to_tracked <= p.confirm
-                    and distance <= 1.5 * limit
-                    and not forced
-                ):
-                    candidate, action = None, "kept"
-                    check.reason = (
-                        f"{verdict}; kept: the zoomed re-run ({check.context}) confirms the tracker"
-                    )
+                    weights.update(zip(self.model.mapping.names, values, strict=True))
+                check.context = self._context(image, result, name, FrameCamera(self.camera, pose), weights)
+                proposal = self._proposal(image, result, fit, pose, i, model_frame[i], check.context, forced)
+                if proposal.candidate is None:
+                    check.reason = f"{verdict}; kept: {proposal.how}"
                 else:
-                    candidate, c, action, how = (
-                        model_frame[i],
-                        fit.predicted[name],
-                        "replaced",
-                        "replaced by the model's",
-                    )
-                    if found is not None and to_tracked <= p.confirm:
-                        how += f" (the zoomed re-run ({check.context}) lands on the tracked point)"
-                if candidate is not None:
-                    # c: the candidate in the neutral frame (fit.measured: the tracked point there).
-                    model_gain = _distance(name, c, fit.predicted[name]) < _distance(
-                        name, fit.measured[i], fit.predicted[name]
-                    )
-                    anchor = self._anchor(name, result.frame)
-                    if anchor is not None:
-                        # Where the neighbouring frames put the point now: the model's point
-                        # with the offset the trusted point had from it then (the mouth has
-                        # moved since, and the model with it).
-                        expected = fit.predicted[name] + anchor[1]
-                        to_prev = _distance(name, c, expected) / self.mns
-                        tracked_prev = _distance(name, fit.measured[i], expected) / self.mns
-                    # And where the previous frame had the point: a correction that would
-                    # move it from there by more than the limit beyond the tracked point's own
-                    # move is the model jumping away from the lips, not the lips from the model
-                    # (lips stuck on a failure while the mouth moves on move less than that).
-                    jump = tracked_jump = 0.0
-                    if previous is not None and self._trusted_in(name, self.previous[0]):
-                        jump = _distance(name, c, previous[i]) / self.mns
-                        tracked_jump = _distance(name, fit.measured[i], previous[i]) / self.mns
-                    if forced and name in forced:
-                        check.action, check.reason = action, f"{verdict}; {how}: asked for"
-                    elif not model_gain:
-                        check.reason = f"{verdict}; kept: {how} would lie no nearer the model"
-                    elif (
-                        action == "replaced"
-                        and name == "inner_upper"
-                        and candidate[1] > result.points[name][1]
-                    ):
-                        # The model's upper lip keeps the neutral's thickness; an opening mouth's
-                        # thins, so its inner upper point lies low (the open frames of the seven
-                        # dev clips the loop corrects on: 0.8-10.5 % of the mouth width below the
-                        # reference's in the median; painted, its moves down made 1 -> 24 points bad).
-                        check.reason = f"{verdict}; kept: {how} would lower the inner upper lip"
-                    # The pixels are read (a LUX of the mouth) only for a correction still standing.
-                    elif against := self._against_the_pixels(image, result, name, candidate):
-                        check.reason = f"{verdict}; kept: {how} goes against the pixels ({against})"
-                    elif anchor is None:
-                        check.reason = f"{verdict}; kept: no neighbouring frame to confirm the correction"
-                    elif jump > tracked_jump + limit:
+                    accepted, why, jumped = self._borne_out(image, result, fit, i, proposal, previous, forced)
+                    check.reason = f"{verdict}; {why}"
+                    if jumped:
                         continuous.add(name)
-                        check.reason = (
-                            f"{verdict}; kept: {how} would jump {jump:.2f} MNS from frame "
-                            f"{self.previous[0]}'s point, the tracked one {tracked_jump:.2f}"
-                        )
-                    elif to_prev >= tracked_prev:
-                        check.reason = (
-                            f"{verdict}; kept: {how} would lie further from frame {anchor[0]}'s point "
-                            f"({to_prev:.2f} against {tracked_prev:.2f} MNS)"
-                        )
-                    else:
-                        check.action = action
-                        check.reason = (
-                            f"{verdict}; {how}: nearer the model and frame {anchor[0]}'s point "
-                            f"({to_prev:.2f} against {tracked_prev:.2f} MNS)"
-                        )
-                    if check.action != "kept":
-                        check.tracked = result.points[name]
-                        result.points[name] = (float(candidate[0]), float(candidate[1]))
+                    if accepted:
+                        check.action, check.tracked = proposal.action, result.points[name]
+                        result.points[name] = (float(proposal.candidate[0]), float(proposal.candidate[1]))
             report.append(check)
         if evidence:
             for check in report:
@@ -1078,38 +1024,130 @@ class LipFeedback:
                     check.reason += f"; lip evidence {evidence[part]:.2f} of the neutral's"
         result.occluded = tuple(c.point for c in report if c.action == "occluded")
         if any(c.action in ("resegmented", "replaced") for c in report[:2]):
-            # A corner moved: the mid-lip points belong at the new middle of the mouth, where the
-            # tracker puts it (moved by the head's turn: FrameResult.middle_shift).
-            left, right = result.points["corner_left"][0], result.points["corner_right"][0]
-            x_mid = 0.5 * (left + right) + result.middle_shift * (right - left)
-            for check, curve in zip(report[2:], _curves(result), strict=True):
-                if check.action == "occluded":
-                    continue  # held where it was
-                x, y = result.points[check.point]
-                if check.action == "kept":
-                    y = float(np.interp(x_mid, curve[:, 0], curve[:, 1]))
-                result.points[check.point] = (float(x_mid), y)
+            _recentre_mid_points(result, report)
         if not forced:
-            final = pose.to_neutral(np.array([[result.points[n] for n in names]], float))[0]
-            self.previous = (result.frame, final)
-            for i, check in enumerate(report):
-                self.held[check.point] = (
-                    self.held.get(check.point, 0) + 1 if check.action == "occluded" else 0
-                )
-                # The last place the point was trusted: the model agreed well (a point just
-                # inside the limit may already carry a failure's pull), it was corrected, or
-                # it went on from where it was trusted while the model jumped away (its offset
-                # from the model is then the model's error, which the next frames allow for).
-                if (
-                    check.action in ("resegmented", "replaced")
-                    or check.point in continuous
-                    or (
-                        check.action == "kept"
-                        and fit.distance[check.point] <= p.trusted * fit.limits[check.point]
-                    )
-                ):
-                    self.trusted[check.point] = (result.frame, final[i] - fit.predicted[check.point])
+            self._remember(result, report, fit, pose, continuous)
         return report
+
+    def _proposal(
+        self, image, result, fit: ModelFit, pose, i: int, model_point, context: str, forced
+    ) -> _Proposal:
+        """What a bad point could become: re-segmented in a zoomed region with the preset for
+        ``context`` (when that lands near the model), else the model's point; or nothing,
+        when a plain re-run lands on the tracked point (the model was wrong there)."""
+        p, name = self.params, POINT_NAMES[i]
+        distance, limit = fit.distance[name], fit.limits[name]
+        found = resegment(image, result, name, model_point, context, p.zoom_height)
+        to_model = to_tracked = np.inf
+        if found is not None:
+            f = pose.to_neutral(found[None, None])[0, 0]
+            to_model = _distance(name, f, fit.predicted[name]) / self.mns
+            to_tracked = float(np.hypot(*(f - fit.measured[i]))) / self.mns
+        if found is not None and to_model <= p.agree * limit:
+            return _Proposal(found, f, "resegmented", f"re-segmented ({context})")
+        # A re-run tuned for a failure (a highlight, teeth, a beard) that lands where the
+        # tracker did was taken in by it as the tracker was: it confirms nothing.
+        if (
+            found is not None
+            and context == "plain"
+            and to_tracked <= p.confirm
+            and distance <= 1.5 * limit
+            and not forced
+        ):
+            return _Proposal(None, None, "kept", f"the zoomed re-run ({context}) confirms the tracker")
+        how = "replaced by the model's"
+        if found is not None and to_tracked <= p.confirm:
+            how += f" (the zoomed re-run ({context}) lands on the tracked point)"
+        return _Proposal(model_point, fit.predicted[name], "replaced", how)
+
+    def _borne_out(
+        self, image, result, fit: ModelFit, i: int, proposal: _Proposal, previous, forced
+    ) -> tuple[bool, str, bool]:
+        """Whether the evidence bears a proposed correction out (see check), the report's
+        words for it, and whether it was refused for jumping from the previous frame's point
+        (the tracked point went on from its trusted place)."""
+        name, how, c = POINT_NAMES[i], proposal.how, proposal.neutral
+        limit, tracked = fit.limits[name], fit.measured[i]  # in the neutral frame, as c
+        model_gain = _distance(name, c, fit.predicted[name]) < _distance(name, tracked, fit.predicted[name])
+        anchor = self._anchor(name, result.frame)
+        if anchor is not None:
+            # Where the neighbouring frames put the point now: the model's point with the
+            # offset the trusted point had from it then (the mouth has moved since, and the
+            # model with it).
+            expected = fit.predicted[name] + anchor[1]
+            to_prev = _distance(name, c, expected) / self.mns
+            tracked_prev = _distance(name, tracked, expected) / self.mns
+        # And where the previous frame had the point: a correction that would move it from
+        # there by more than the limit beyond the tracked point's own move is the model
+        # jumping away from the lips, not the lips from the model (lips stuck on a failure
+        # while the mouth moves on move less than that).
+        jump = tracked_jump = 0.0
+        if previous is not None and self._trusted_in(name, self.previous[0]):
+            jump = _distance(name, c, previous[i]) / self.mns
+            tracked_jump = _distance(name, tracked, previous[i]) / self.mns
+        if forced and name in forced:
+            return True, f"{how}: asked for", False
+        if not model_gain:
+            return False, f"kept: {how} would lie no nearer the model", False
+        if (
+            proposal.action == "replaced"
+            and name == "inner_upper"
+            and proposal.candidate[1] > result.points[name][1]
+        ):
+            # The model's upper lip keeps the neutral's thickness; an opening mouth's thins,
+            # so its inner upper point lies low (the open frames of the seven dev clips the
+            # loop corrects on: 0.8-10.5 % of the mouth width below the reference's in the
+            # median; painted, its moves down made 1 -> 24 points bad).
+            return False, f"kept: {how} would lower the inner upper lip", False
+        # The pixels are read (a LUX of the mouth) only for a correction still standing.
+        if against := self._against_the_pixels(image, result, name, proposal.candidate):
+            return False, f"kept: {how} goes against the pixels ({against})", False
+        if anchor is None:
+            return False, "kept: no neighbouring frame to confirm the correction", False
+        if jump > tracked_jump + limit:
+            return (
+                False,
+                f"kept: {how} would jump {jump:.2f} MNS from frame "
+                f"{self.previous[0]}'s point, the tracked one {tracked_jump:.2f}",
+                True,
+            )
+        if to_prev >= tracked_prev:
+            return (
+                False,
+                f"kept: {how} would lie further from frame {anchor[0]}'s point "
+                f"({to_prev:.2f} against {tracked_prev:.2f} MNS)",
+                False,
+            )
+        return (
+            True,
+            f"{how}: nearer the model and frame {anchor[0]}'s point "
+            f"({to_prev:.2f} against {tracked_prev:.2f} MNS)",
+            False,
+        )
+
+    def _remember(
+        self, result: FrameResult, report: list[PointCheck], fit: ModelFit, pose, continuous
+    ) -> None:
+        """What the next frames are checked against: this frame's final points, how long
+        each has been held, and where each was last trusted."""
+        p = self.params
+        final = pose.to_neutral(np.array([[result.points[n] for n in POINT_NAMES]], float))[0]
+        self.previous = (result.frame, final)
+        for i, check in enumerate(report):
+            self.held[check.point] = self.held.get(check.point, 0) + 1 if check.action == "occluded" else 0
+            # The last place the point was trusted: the model agreed well (a point just
+            # inside the limit may already carry a failure's pull), it was corrected, or
+            # it went on from where it was trusted while the model jumped away (its offset
+            # from the model is then the model's error, which the next frames allow for).
+            if (
+                check.action in ("resegmented", "replaced")
+                or check.point in continuous
+                or (
+                    check.action == "kept"
+                    and fit.distance[check.point] <= p.trusted * fit.limits[check.point]
+                )
+            ):
+                self.trusted[check.point] = (result.frame, final[i] - fit.predicted[check.point])
 
     def _corner_off_lip(self, image, result, name: str, corner: np.ndarray) -> str:
         """Why a corrected corner would lie off the lips (empty: it would not): the lip
