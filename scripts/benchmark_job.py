@@ -106,8 +106,8 @@ print("BREAKDOWN", len(done), t1 - t0, t2 - t1, t3 - t2, decode, chain, check, t
 PARTS = ("imports", "compiled loops", "set-up", "decoding", "chain", "loop", "writing")
 
 
-def wall(command: list[str], repeat: int = 1, env=None) -> float:
-    """The median wall time of ``command`` (seconds); a failure stops the benchmark."""
+def walls(command: list[str], repeat: int = 1, env=None) -> list[float]:
+    """The wall times of ``repeat`` runs of ``command`` (seconds); a failure stops the benchmark."""
     times = []
     for _ in range(repeat):
         start = time.perf_counter()
@@ -115,7 +115,12 @@ def wall(command: list[str], repeat: int = 1, env=None) -> float:
         times.append(time.perf_counter() - start)
         if out.returncode != 0:
             raise SystemExit(f"{' '.join(command)} failed:\n{out.stderr[-2000:]}")
-    return statistics.median(times)
+    return times
+
+
+def wall(command: list[str], repeat: int = 1, env=None) -> float:
+    """The median wall time of ``command`` (seconds)."""
+    return statistics.median(walls(command, repeat, env))
 
 
 def liptrack(*args) -> list[str]:
@@ -151,17 +156,26 @@ def looped(clip: Path, out: Path, frames: int = LOOPED_FRAMES) -> Path:
 def tracks(dev: Path, tmp: Path, repeat: int, peer: bool) -> list[dict]:
     rows = []
     for path in (dev / WEBCAM, looped(dev / WEBCAM, tmp), dev / LONG):
-        ours = wall(liptrack("track", path, "-o", tmp / "t.json", "-q"), repeat)
+        command = liptrack("track", path, "-o", tmp / "t.json", "-q")
+        ours = walls(command, repeat)
         frames = len(json.loads((tmp / "t.json").read_text())["frames"])
         both = wall(liptrack("track", path, "-o", tmp / "t.json", "-q", "--both-ways"), repeat)
-        row = {"clip": path.name, "frames": frames, "liptrack_s": ours, "both_ways_s": both}
+        row = {"clip": path.name, "frames": frames, "both_ways_s": both}
         if peer:
+            # This machine's speed drifts by the minute: each peer run sits between runs of
+            # ours, and is compared with the runs on either side of it.
             for upsample in (1, 0):
                 seconds = wall([sys.executable, "-c", PEER, str(path), str(upsample)])
+                after = walls(command, repeat)
                 row[f"dlib_up{upsample}_s"] = seconds
-                row[f"speedup_up{upsample}"] = seconds / ours
+                row[f"speedup_up{upsample}"] = seconds / statistics.median(ours[-repeat:] + after)
+                ours += after
+        row["liptrack_s"] = statistics.median(ours)
         rows.append(row)
-        print(f"  track {path.name}: {ours:.2f} s" + (f", dlib {row['dlib_up1_s']:.1f} s" if peer else ""))
+        print(
+            f"  track {path.name}: {row['liptrack_s']:.2f} s"
+            + (f", dlib {row['dlib_up1_s']:.1f} s" if peer else "")
+        )
     return rows
 
 
@@ -255,7 +269,9 @@ def plot(result: dict, path: Path) -> None:
 def report(result: dict) -> str:
     lines = ["# The whole job: wall time as a user waits for it", ""]
     lines += [
-        f"Machine: {os.cpu_count()} cores; each figure the median of {result['repeat']} fresh processes.",
+        f"Machine: {os.cpu_count()} cores; each figure the median of {result['repeat']} fresh processes "
+        "(liptrack track: of all its runs; each dlib run once, between runs of ours, and its x against "
+        "the runs of ours on either side of it: the machine's speed drifts by the minute).",
         "",
     ]
     lines += [
