@@ -332,7 +332,6 @@ def test_a_bad_points_context_reads_the_pixels_and_the_models_part_where_it_deci
     # inner point the gap between the teeth, a bright colourless spot at an inner point teeth
     # where the posed model has its mouth open there and a highlight where it has lip (a ray
     # cast into the rig says which). The ray is cast only where the answer depends on it.
-    from liptrack.loop.feedback import FrameCamera
     from liptrack.model.calibration import head_pose
 
     footage = open_footage(dev_data / "grid_bbaf2n.mpg")
@@ -359,14 +358,13 @@ def test_a_bad_points_context_reads_the_pixels_and_the_models_part_where_it_deci
         if at is not None:
             result.points[name] = tuple(at)
         pose = head_pose(result, lips.calibration)
-        values = lips._weights(lips.fit(result, pose).u[None])[0].tolist()
-        weights = dict(zip(lips.model.mapping.names, values, strict=True))
+        u = lips.fit(result, pose).u
         x, y = (int(round(v)) for v in result.points[name])
         r = max(3, int(0.08 * result.mouth_width)) + 1
         if paint is not None:
             image[y - r : y + r + 1, x - r : x + r + 1] = paint
         casts.clear()
-        found = lips._context(image, result, name, FrameCamera(lips.camera, pose), weights)
+        found = lips._context(image, result, name, pose, u)
         return found, len(casts)
 
     bright, dark = (235, 235, 235), (8, 8, 8)

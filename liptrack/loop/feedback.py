@@ -971,7 +971,6 @@ class LipFeedback:
         off_face = prior is not None and prior.disagreement(dict(zip(names, model_frame, strict=True)))
         hidden, evidence = self._occluded(image, result, pose, previous, fit.bad) if not forced else ({}, {})
         report = []
-        weights: dict[str, float] = {}  # the model's key weights, for the rays (once a frame)
         continuous: set[str] = set()  # kept: the tracked point went on from its trusted place
         for i, name in enumerate(names):
             distance, limit = fit.distance[name], fit.limits[name]
@@ -1001,10 +1000,7 @@ class LipFeedback:
                     f"{verdict}; kept: the model's corner is further from the face's than the tracked one"
                 )
             else:
-                if not weights:
-                    values = self._weights(fit.u[None])[0].tolist()
-                    weights.update(zip(self.model.mapping.names, values, strict=True))
-                check.context = self._context(image, result, name, FrameCamera(self.camera, pose), weights)
+                check.context = self._context(image, result, name, pose, fit.u)
                 proposal = self._proposal(image, result, fit, pose, i, model_frame[i], check.context, forced)
                 if proposal.candidate is None:
                     check.reason = f"{verdict}; kept: {proposal.how}"
@@ -1043,20 +1039,14 @@ class LipFeedback:
             f = pose.to_neutral(found[None, None])[0, 0]
             to_model = _distance(name, f, fit.predicted[name]) / self.mns
             to_tracked = float(np.hypot(*(f - fit.measured[i]))) / self.mns
-        if found is not None and to_model <= p.agree * limit:
+        if to_model <= p.agree * limit:  # (no re-run: infinitely far)
             return _Proposal(found, f, "resegmented", f"re-segmented ({context})")
         # A re-run tuned for a failure (a highlight, teeth, a beard) that lands where the
         # tracker did was taken in by it as the tracker was: it confirms nothing.
-        if (
-            found is not None
-            and context == "plain"
-            and to_tracked <= p.confirm
-            and distance <= 1.5 * limit
-            and not forced
-        ):
+        if context == "plain" and to_tracked <= p.confirm and distance <= 1.5 * limit and not forced:
             return _Proposal(None, None, "kept", f"the zoomed re-run ({context}) confirms the tracker")
         how = "replaced by the model's"
-        if found is not None and to_tracked <= p.confirm:
+        if to_tracked <= p.confirm:
             how += f" (the zoomed re-run ({context}) lands on the tracked point)"
         return _Proposal(model_point, fit.predicted[name], "replaced", how)
 
@@ -1068,26 +1058,9 @@ class LipFeedback:
         (the tracked point went on from its trusted place)."""
         name, how, c = POINT_NAMES[i], proposal.how, proposal.neutral
         limit, tracked = fit.limits[name], fit.measured[i]  # in the neutral frame, as c
-        model_gain = _distance(name, c, fit.predicted[name]) < _distance(name, tracked, fit.predicted[name])
-        anchor = self._anchor(name, result.frame)
-        if anchor is not None:
-            # Where the neighbouring frames put the point now: the model's point with the
-            # offset the trusted point had from it then (the mouth has moved since, and the
-            # model with it).
-            expected = fit.predicted[name] + anchor[1]
-            to_prev = _distance(name, c, expected) / self.mns
-            tracked_prev = _distance(name, tracked, expected) / self.mns
-        # And where the previous frame had the point: a correction that would move it from
-        # there by more than the limit beyond the tracked point's own move is the model
-        # jumping away from the lips, not the lips from the model (lips stuck on a failure
-        # while the mouth moves on move less than that).
-        jump = tracked_jump = 0.0
-        if previous is not None and self._trusted_in(name, self.previous[0]):
-            jump = _distance(name, c, previous[i]) / self.mns
-            tracked_jump = _distance(name, tracked, previous[i]) / self.mns
         if forced and name in forced:
             return True, f"{how}: asked for", False
-        if not model_gain:
+        if _distance(name, c, fit.predicted[name]) >= _distance(name, tracked, fit.predicted[name]):
             return False, f"kept: {how} would lie no nearer the model", False
         if (
             proposal.action == "replaced"
@@ -1102,15 +1075,28 @@ class LipFeedback:
         # The pixels are read (a LUX of the mouth) only for a correction still standing.
         if against := self._against_the_pixels(image, result, name, proposal.candidate):
             return False, f"kept: {how} goes against the pixels ({against})", False
+        anchor = self._anchor(name, result.frame)
         if anchor is None:
             return False, "kept: no neighbouring frame to confirm the correction", False
-        if jump > tracked_jump + limit:
-            return (
-                False,
-                f"kept: {how} would jump {jump:.2f} MNS from frame "
-                f"{self.previous[0]}'s point, the tracked one {tracked_jump:.2f}",
-                True,
-            )
+        # Where the previous frame had the point: a correction that would move it from there
+        # by more than the limit beyond the tracked point's own move is the model jumping away
+        # from the lips, not the lips from the model (lips stuck on a failure while the mouth
+        # moves on move less than that).
+        if previous is not None and self._trusted_in(name, self.previous[0]):
+            jump = _distance(name, c, previous[i]) / self.mns
+            tracked_jump = _distance(name, tracked, previous[i]) / self.mns
+            if jump > tracked_jump + limit:
+                return (
+                    False,
+                    f"kept: {how} would jump {jump:.2f} MNS from frame "
+                    f"{self.previous[0]}'s point, the tracked one {tracked_jump:.2f}",
+                    True,
+                )
+        # Where the neighbouring frames put the point now: the model's point with the offset
+        # the trusted point had from it then (the mouth has moved since, and the model with it).
+        expected = fit.predicted[name] + anchor[1]
+        to_prev = _distance(name, c, expected) / self.mns
+        tracked_prev = _distance(name, tracked, expected) / self.mns
         if to_prev >= tracked_prev:
             return (
                 False,
@@ -1256,9 +1242,10 @@ class LipFeedback:
                 hidden[name] = f"the {part} shows {value:.2f} of its neutral lip evidence"
         return hidden, evidence
 
-    def _context(self, image, result, name, camera: FrameCamera, weights) -> str:
-        """What is at a bad point: the pixels, and the model's part under it (ray cast)
-        where the pixels alone do not tell (a bright or dark spot at a lip point)."""
+    def _context(self, image, result, name, pose: HeadPose, u: np.ndarray) -> str:
+        """What is at a bad point: the pixels, and the model's part under it (ray cast into
+        the model posed at the fitted coordinates ``u``) where the pixels alone do not tell (a
+        bright or dark spot at a lip point)."""
         x, y = result.points[name]
         width = result.mouth_width or 10.0
         r = max(3, int(0.08 * width))
@@ -1275,7 +1262,8 @@ class LipFeedback:
         hit = None  # the model's part under the point
         if self.caster is not None and (bright > 0.05 or (dark > 0.2 and not inner)):
             # Cast only where the part decides the answer: it costs more than the rest.
-            origins, directions = camera.rays(np.array([[x, y]]))
+            weights = dict(zip(self.model.mapping.names, self._weights(u[None])[0].tolist(), strict=True))
+            origins, directions = FrameCamera(self.camera, pose).rays(np.array([[x, y]]))
             hit = self.caster.cast(weights, origins, directions)[1][0]
         on_lip = hit == "lips" or (hit is None and not inner)
         if not on_lip and bright > 0.05:
