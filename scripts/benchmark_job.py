@@ -159,8 +159,7 @@ def tracks(dev: Path, tmp: Path, repeat: int, peer: bool) -> list[dict]:
         command = liptrack("track", path, "-o", tmp / "t.json", "-q")
         ours = walls(command, repeat)
         frames = len(json.loads((tmp / "t.json").read_text())["frames"])
-        both = wall(liptrack("track", path, "-o", tmp / "t.json", "-q", "--both-ways"), repeat)
-        row = {"clip": path.name, "frames": frames, "both_ways_s": both}
+        row = {"clip": path.name, "frames": frames}
         if peer:
             # This machine's speed drifts by the minute: each peer run sits between runs of
             # ours, and is compared with the runs on either side of it.
@@ -171,6 +170,8 @@ def tracks(dev: Path, tmp: Path, repeat: int, peer: bool) -> list[dict]:
                 row[f"speedup_up{upsample}"] = seconds / statistics.median(ours[-repeat:] + after)
                 ours += after
         row["liptrack_s"] = statistics.median(ours)
+        # After the peer, so that the runs of ours are the ones beside its runs.
+        row["both_ways_s"] = wall(liptrack("track", path, "-o", tmp / "t.json", "-q", "--both-ways"), repeat)
         rows.append(row)
         print(
             f"  track {path.name}: {row['liptrack_s']:.2f} s"
