@@ -12,16 +12,23 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $@
 
-demo: $(VENV)/.installed
+# The tracker's loops compiled ahead of time, so that a job starts without numba (about half a
+# minute; again when a file that declares loops changes). Where it cannot be done (no C
+# compiler) make goes on and numba's JIT does the work.
+$(VENV)/.loops: $(VENV)/.installed $(wildcard liptrack/analysis/*.py) liptrack/loop/feedback.py
+	-$(VENV)/bin/liptrack build-loops
+	touch $@
+
+demo: $(VENV)/.loops
 	$(VENV)/bin/liptrack demo --out $(OUT)
 
-test: $(VENV)/.installed
+test: $(VENV)/.loops
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest
 
-bench: $(VENV)/.installed
+bench: $(VENV)/.loops
 	$(PY) scripts/benchmark_corpus.py --mirrored
 	$(PY) scripts/benchmark_feedback_real.py
 	$(PY) scripts/benchmark_tracker.py
@@ -32,7 +39,7 @@ bench: $(VENV)/.installed
 	$(PY) scripts/benchmark_job.py
 	$(PY) scripts/benchmark_hostile.py
 
-bench-synthetic: $(VENV)/.installed
+bench-synthetic: $(VENV)/.loops
 	$(PY) scripts/benchmark_synthetic.py
 	$(PY) scripts/benchmark_feedback.py
 

@@ -101,7 +101,8 @@ document = track_document(str(footage.path), footage.width, footage.height, foot
 add_faps(document)
 write_track(sys.argv[2], document)
 t4 = time.perf_counter()
-print("BREAKDOWN", len(done), t1 - t0, t2 - t1, t3 - t2, decode, chain, check, t4 - a)
+from liptrack.analysis import kernels
+print("BREAKDOWN", len(done), t1 - t0, t2 - t1, t3 - t2, decode, chain, check, t4 - a, kernels.mode())
 """
 PARTS = ("imports", "compiled loops", "set-up", "decoding", "chain", "loop", "writing")
 
@@ -121,6 +122,10 @@ def walls(command: list[str], repeat: int = 1, env=None) -> list[float]:
 def wall(command: list[str], repeat: int = 1, env=None) -> float:
     """The median wall time of ``command`` (seconds)."""
     return statistics.median(walls(command, repeat, env))
+
+
+#: The environment of a run with numba's JIT loops instead of the built ones (kernels.py).
+JIT = {**os.environ, "LIPTRACK_LOOPS": "jit"}
 
 
 def liptrack(*args) -> list[str]:
@@ -170,6 +175,7 @@ def tracks(dev: Path, tmp: Path, repeat: int, peer: bool) -> list[dict]:
                 row[f"speedup_up{upsample}"] = seconds / statistics.median(ours[-repeat:] + after)
                 ours += after
         row["liptrack_s"] = statistics.median(ours)
+        row["jit_s"] = wall(command, repeat, JIT)
         # After the peer, so that the runs of ours are the ones beside its runs.
         row["both_ways_s"] = wall(liptrack("track", path, "-o", tmp / "t.json", "-q", "--both-ways"), repeat)
         rows.append(row)
@@ -190,8 +196,8 @@ def breakdown(dev: Path, tmp: Path) -> dict:
             check=True,
         ).stdout
         values = next(line for line in text.splitlines() if line.startswith("BREAKDOWN")).split()[1:]
-        frames, seconds = int(values[0]), [float(v) for v in values[1:]]
-        out[Path(clip).name] = {"frames": frames, **dict(zip(PARTS, seconds, strict=True))}
+        frames, seconds, loops = int(values[0]), [float(v) for v in values[1:-1]], values[-1]
+        out[Path(clip).name] = {"frames": frames, "loops": loops, **dict(zip(PARTS, seconds, strict=True))}
     return out
 
 
@@ -276,10 +282,11 @@ def report(result: dict) -> str:
         "",
     ]
     lines += [
-        "| clip | frames | liptrack track | with --both-ways | dlib (upsampled once) | x | x, both ways "
-        "| dlib (no upsampling) | x |"
+        "| clip | frames | liptrack track | with numba's JIT loops | with --both-ways "
+        "| dlib (upsampled once) "
+        "| x | x, both ways | dlib (no upsampling) | x |"
     ]
-    lines += ["|---|---|---|---|---|---|---|---|---|"]
+    lines += ["|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["tracks"]:
         peer = "- | - | - | - | -"
         if "dlib_up1_s" in r:
@@ -287,13 +294,23 @@ def report(result: dict) -> str:
             peer = f"{r['dlib_up1_s']:.1f} s | {r['speedup_up1']:.1f} | {both:.1f} | "
             peer += f"{r['dlib_up0_s']:.1f} s | {r['speedup_up0']:.1f}"
         lines.append(
-            f"| {r['clip']} | {r['frames']} | {r['liptrack_s']:.2f} s | {r['both_ways_s']:.2f} s | {peer} |"
+            f"| {r['clip']} | {r['frames']} | {r['liptrack_s']:.2f} s | {r['jit_s']:.2f} s "
+            f"| {r['both_ways_s']:.2f} s | {peer} |"
         )
-    lines += ["", "Target: 15 times dlib's wall time, loop on (one look, the default).", ""]
-    lines += ["| command | wall time | target |", "|---|---|---|"]
-    lines.append(f"| `liptrack track {PHOTO}` | {result['photo_s']:.2f} s | 0.8 s |")
+    lines += [
+        "",
+        "Target: 15 times dlib's wall time, loop on (one look, the default). The tracker's loops: "
+        f"{result.get('loops', '?')} (the JIT column: `LIPTRACK_LOOPS=jit`, numba's JIT as where they "
+        "are not built).",
+        "",
+    ]
+    lines += ["| command | wall time | with numba's JIT loops | target |", "|---|---|---|---|"]
     lines.append(
-        f"| `liptrack bake {GRID} --out .usda --out .glb --out .fap` | {result['bake_s']:.2f} s | 1.5 s |"
+        f"| `liptrack track {PHOTO}` | {result['photo_s']:.2f} s | {result['photo_jit_s']:.2f} s | 0.8 s |"
+    )
+    lines.append(
+        f"| `liptrack bake {GRID} --out .usda --out .glb --out .fap` | {result['bake_s']:.2f} s "
+        f"| {result['bake_jit_s']:.2f} s | 1.5 s |"
     )
     lines += [
         "",
@@ -358,12 +375,17 @@ def main() -> int:
         subprocess.run([sys.executable, "-m", "compileall", "-q", str(ROOT / "liptrack")], check=True)
         wall(liptrack("track", dev / GRID, "-o", tmp / "warm.json", "-q"))
         result["tracks"] = tracks(dev, tmp, args.repeat, peer)
-        result["photo_s"] = wall(liptrack("track", dev / PHOTO, "-o", tmp / "p.json", "-q"), args.repeat)
+        photo = liptrack("track", dev / PHOTO, "-o", tmp / "p.json", "-q")
+        result["photo_s"], result["photo_jit_s"] = wall(photo, args.repeat), wall(photo, args.repeat, JIT)
         print(f"  one photo: {result['photo_s']:.2f} s")
         outs = [a for s in (".usda", ".glb", ".fap") for a in ("--out", tmp / f"grid{s}")]
-        result["bake_s"] = wall(liptrack("bake", dev / GRID, *outs, "-q"), args.repeat)
+        bake = liptrack("bake", dev / GRID, *outs, "-q")
+        result["bake_s"], result["bake_jit_s"] = wall(bake, args.repeat), wall(bake, args.repeat, JIT)
         print(f"  bake GRID: {result['bake_s']:.2f} s")
         result["breakdown"] = breakdown(dev, tmp)
+        result["loops"] = {"built": "built ahead of time", "jit": "numba's JIT (not built)"}.get(
+            next(iter(result["breakdown"].values()))["loops"], "interpreted"
+        )
         if not args.no_batch:
             result["batch"] = batch(dev, tmp)
     (out / "job.json").write_text(json.dumps(result, indent=1) + "\n")

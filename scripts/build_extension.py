@@ -101,7 +101,8 @@ def checkout_wheel(folder: Path) -> Path:
         source = Path(tmp)
         for name in ("pyproject.toml", "README.md"):
             shutil.copy2(ROOT / name, source / name)
-        ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc")
+        # (The built loops, _loops*, are this machine's: kernels.py.)
+        ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc", "_loops*")
         for name in ("liptrack", "rigs"):
             shutil.copytree(ROOT / name, source / name, ignore=ignore)
         _pip("wheel", "-q", "--no-deps", "-w", str(folder), str(source))

@@ -437,8 +437,10 @@ def test_a_snake_that_is_not_a_number_is_reported_not_run():
 
 def test_compile_loops_compiles_every_loop_the_chain_runs():
     """The warm-up before a progress bar tracks a drawn mouth through first sight and two
-    tracked frames: in a fresh process, every compiled loop of the chain then has its
-    signature (compiled or loaded), so the bar does not sit at its first frame compiling."""
+    tracked frames: in a fresh process with numba's JIT (the built loops need no warm-up),
+    every compiled loop of the chain then has its signature (compiled or loaded), so the bar
+    does not sit at its first frame compiling."""
+    import os
     import subprocess
     import sys
 
@@ -458,7 +460,8 @@ helpers |= {"liptrack.analysis.small.cholesky", "liptrack.analysis.small.cholesk
 missing = [n for n, k in kernels().items() if n not in helpers and not k.signatures]
 print(len(kernels()), len(before), missing)
 """
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    env = {**os.environ, "LIPTRACK_LOOPS": "jit"}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     count, before, missing = out.stdout.split(" ", 2)
     assert int(count) >= 19 and int(before) == 0

@@ -110,7 +110,7 @@ def dark_line(
     return out
 
 
-@kernel
+@kernel("f4[:, :], i8, i8, f8")
 def _dark_region(window, mid0, mid1, skin_luminance):
     """dark_line in the search window, compiled: the 8-connected region of pixels darker than
     the threshold that holds the darkest pixel of the middle columns (the first of equals in
@@ -155,7 +155,7 @@ def _walk(line: np.ndarray, corner: tuple[float, float], outward: int, max_steps
     return None if found[0] < 0 else (float(found[0]), float(found[1]))
 
 
-@kernel
+@kernel("b1[:, :], f8, f8, i8, i8, f8")
 def _walk_line(line, cx, cy, outward, max_steps, max_slope):
     """_walk compiled (a few cells a column): the end (x, y), or (-1, -1) when the corner's
     column has no dark row."""
@@ -209,7 +209,7 @@ def _pocket(smooth: np.ndarray, corner: tuple[float, float], outward: int, max_s
     return (x, y) if depth >= p.pocket_depth else None
 
 
-@kernel
+@kernel("f4[:, :], i8, i8, i8, i8, f8, i8")
 def _valley(smooth, x, y, outward, max_steps, valley_depth, valley_reach):
     """_pocket compiled (a few cells a column): the deepest dip (x, y) and its depth below the
     faintest point before it (0 when there is none)."""
@@ -244,7 +244,7 @@ def side_skin(luminance: np.ndarray, skin: np.ndarray, box: tuple[int, int, int,
     return left, right
 
 
-@kernel
+@kernel("f4[:, :], b1[:, :], i8")
 def _side_means(luminance, skin, middle):
     """side_skin compiled: one pass summing the skin's luminance left and right of ``middle``."""
     h, w = luminance.shape

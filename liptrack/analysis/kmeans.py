@@ -212,7 +212,7 @@ def classify(
     return table[keys], new
 
 
-@kernel
+@kernel("f8[:], f8[:], f8[:], f8[:, :], f8[:], i8, f8")
 def lloyd_steps(m, d, weight, c, unscale, iterations, tolerance):
     """Weighted Lloyd iterations from centres ``c`` (3, 2, in the scaled feature space) over
     bins with features (m, d) and counts ``weight``; the background centre stays at (255, 0).

@@ -50,7 +50,7 @@ def m_filter(lip: np.ndarray, params: MFilterParams = MFilterParams()) -> np.nda
     return m_filter_loop(lip, p.left, p.upper_left, p.up, p.upper_right).astype(np.float32)
 
 
-@kernel
+@kernel("b1[:, :], f8, f8, f8, f8")
 def m_filter_loop(lip, left, upper_left, up, upper_right):
     """Eq. 3's recursion over a boolean lip map, row by row (the loop m_filter runs; compiled)."""
     h, w = lip.shape
@@ -175,7 +175,7 @@ def follow_mouth(
     return LipRegion(box=box, mask=keep[labels], peak=None)
 
 
-@kernel
+@kernel("i4[:, :], i4[:, :], f8[:, :], UniTuple(i8, 4), i8")
 def _linked_components(labels, stats, points, link_box, min_area):
     """follow_mouth's choice, compiled: which components are kept (those within 2 pixels of a
     point, since the points sit on the contour, the edge of a component; those of at least
@@ -238,7 +238,7 @@ def extend_corners(
     return LipRegion(box=(min(x0, left + bx0), y0, max(x1, right + bx0), y1), mask=mask, peak=region.peak)
 
 
-@kernel
+@kernel("b1[:, :], b1[:, :], i4[:, :], i4[:, :]")
 def _grow_band(mask, mouth, labels, stats):
     """extend_corners' growth, compiled: the band's components that hold mouth pixels added to
     ``mask`` (in place), and their leftmost and rightmost columns."""

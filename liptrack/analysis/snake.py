@@ -127,7 +127,7 @@ def _force(potentials, curve, x0, fx, y):
     return slope(row) + (slope(row + 1) - slope(row)) * (y - row)
 
 
-@kernel
+@kernel("f8[:], f4[:, :, :], f8[:], f8[:, :], f8, f8[:], f8[:], f8[:], i8, f8")
 def _iterate_pair(y, potentials, xs, free, keep, constant, floor, ceiling, iterations, tolerance):
     """converge_pair's iterations on ``y`` (2n: the upper curve, then the lower), in place:
     the semi-implicit step new = free @ (keep y + f(y)) + constant, then the curves kept in
@@ -319,7 +319,7 @@ def _add_row(normal, rhs, t, y, sign):
             normal[i, j] += sign * terms[i] * terms[j]
 
 
-@kernel
+@kernel("f8[:], i8, f8, f8, f8, f8, f8[:], f8, f8")
 def _fit_cubic(profile, x0, left_x, left_y, right_x, right_y, xs, outlier_factor, outlier_floor):
     """A profile's least-squares cubic at ``xs``: its columns (NaN ones left out) and the two
     corners, each weighing as three columns, in the centred and scaled abscissa t (for the

@@ -1290,12 +1290,13 @@ def _prior_weight(prior: face_framing.MouthPrior, grid, spread: tuple[float, flo
 
 
 def compile_loops(notice: Callable[[], None] | None = None, warm_up: bool = True) -> None:
-    """Compile the chain's loops (kernels.compile_kernels) and, with ``warm_up``, track a
-    drawn mouth for three frames, so that each is compiled, on the first run after
-    installing (about 10 s), or loaded from numba's cache (a fifth of a second in all),
-    before the real work and its progress bar start; without, each loads at its first call
-    (a job without a bar to stall: only the loops the footage needs are loaded). ``notice``
-    is called when that takes over a second, to say why nothing moves."""
+    """Compile the chain's loops (kernels.compile_kernels): the built ones where they are
+    built (a millisecond), else numba's JIT, which with ``warm_up`` tracks a drawn mouth for
+    three frames, so that each is compiled, on the first run after installing (about 10 s),
+    or loaded from numba's cache (a fifth of a second in all), before the real work and its
+    progress bar start; without, each loads at its first call (a job without a bar to stall:
+    only the loops the footage needs are loaded). ``notice`` is called when that takes over
+    a second, to say why nothing moves."""
     timer = threading.Timer(1.0, notice) if notice is not None else None
     if timer is not None:
         timer.daemon = True
@@ -1326,7 +1327,7 @@ def _corners_and_profiles(mask: np.ndarray, box):
     return (float(x0), left_y), (float(x1), right_y), top, bottom, x0
 
 
-@kernel
+@kernel("b1[:, :], i8, i8")
 def _lip_profiles(mask, x0, x1):
     """Per column from x0 to x1, the first and last lip row (NaN without), and the corners'
     ordinates: the middle of the lip pixels in the outermost columns (a twentieth of the
@@ -1391,7 +1392,7 @@ def _middle_third(
 # where numpy's per-call cost is most of the work (see snake._iterate_pair).
 
 
-@kernel
+@kernel("b1[:, :], f4[:, :], i8, i8[:], i8[:]")
 def _lip_luminance(mask, luminance, first, top, bottom):
     """Per column, the mean luminance of the lip pixels between the outer curves (0 without)."""
     out = np.empty(top.size)
@@ -1405,7 +1406,7 @@ def _lip_luminance(mask, luminance, first, top, bottom):
     return out
 
 
-@kernel
+@kernel("f4[:, :], f4[:, :], f8[:], i8, i8[:], f8, i8")
 def _teeth_runs(hue, luminance, lip_luminance, first, top, hue_above, reach):
     """Per column, how far the run of teeth that starts within ``reach`` rows above the outer
     upper curve reaches above it (rows), or -1 where none does. Teeth: a hue above
@@ -1429,7 +1430,7 @@ def _teeth_runs(hue, luminance, lip_luminance, first, top, hue_above, reach):
     return out
 
 
-@kernel
+@kernel("b1[:, :], f4[:, :], f4[:, :], f8[:], i8, i8[:], i8[:], f8")
 def _lip_runs(mask, luminance, hue, lip_luminance, first, top, bottom, skin_hue):
     """Per column at least two rows tall, the upper and lower lips' thickness (see
     _lip_thickness): from the outer curves to the gap in the lip map when it is an opening,
@@ -1484,7 +1485,7 @@ def _teeth_above(
     return _in_most_columns(runs)
 
 
-@kernel
+@kernel("b1[:, :], f4[:, :], i8, i8[:], f8, i8")
 def _lip_runs_below(lip, hue, first, bottom, hue_above, reach):
     """Per column, how far the run of lip pixels that starts within ``reach`` rows below the
     outer lower curve reaches below it (rows), where the opening (a hue above ``hue_above``:

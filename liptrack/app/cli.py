@@ -417,6 +417,30 @@ def cmd_receive(args) -> int:
     return 0
 
 
+def cmd_build_loops(args) -> int:
+    """Compile the chain's loops ahead of time (kernels.build): a job then starts without
+    numba. Where that cannot be done (no C compiler), numba's JIT still does the work."""
+    import time
+    import warnings
+
+    from ..analysis import kernels
+
+    start = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numba's notice that its ahead-of-time compiler is to go
+            path = kernels.build()
+    except Exception as exc:  # noqa: BLE001 - whatever stops the build, the JIT remains
+        print(
+            f"liptrack: the loops were not built ({type(exc).__name__}: {exc}); "
+            "numba's JIT compiles them at a job's start instead",
+            file=sys.stderr,
+        )
+        return EXIT_INPUT
+    print(f"built the tracker's loops into {path} in {time.perf_counter() - start:.0f} s")
+    return 0
+
+
 def cmd_demo(args) -> int:
     """The README's main job: bake the bundled sample clip onto the default rig, with
     pictures to look at."""
@@ -616,6 +640,11 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="bake the bundled carphone clip: USD, GLB, .fap, overlay, preview")
     d.add_argument("--out", default="out/demo", help="folder for the outputs (default out/demo)")
     d.set_defaults(func=cmd_demo)
+    bl = sub.add_parser(
+        "build-loops",
+        help="compile the tracker's loops ahead of time, so that a job starts without numba (make does it)",
+    )
+    bl.set_defaults(func=cmd_build_loops)
     return parser
 
 

@@ -1665,7 +1665,7 @@ class _LeastSquares:
         return np.minimum(r2[:, :m], cap**2).sum(axis=1) + r2[:, m:].sum(axis=1)
 
 
-@kernel
+@kernel("f8[:, :, :], f8[:, :], b1")
 def _cholesky_solve(normal, rhs, inverse):
     """Solutions (H, n) of the symmetric positive definite systems normal (H, n, n) x = rhs
     (H, n), by Cholesky, and with ``inverse`` the inverse matrices (H, n, n) (else an empty
@@ -1744,7 +1744,7 @@ def _side(value: np.ndarray) -> np.ndarray:
     return np.where(value > 1e-9, 1.0, np.where(value < -1e-9, 0.0, 0.5))
 
 
-@kernel
+@kernel("f8[:, :, :], f8[:, :, :, :], f8[:, :]")
 def _interp_linearised(curves, d_curves, x):
     """y of curves (K, S, 2) at abscissae x (K, Q), and its derivatives (K, Q, n) given
     the curves' (K, S, 2, n): a sample moving sideways changes y at a fixed abscissa
