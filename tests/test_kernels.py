@@ -189,6 +189,8 @@ def test_kernel_argument_types_are_read_or_refused():
     ]
     with pytest.raises(ValueError, match="cannot read"):
         kernels._parse("f4[:, :], int")
+    with pytest.raises(TypeError, match="2 argument types for 3 arguments"):
+        kernels.kernel("f8, f8")(_function("def f(a, b, c):\n    return a + b + c\n"))
 
 
 def test_a_photo_is_tracked_without_loading_numba(carphone, tmp_path):

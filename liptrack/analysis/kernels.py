@@ -78,10 +78,16 @@ def kernel(func_or_types: Callable | str) -> Callable:
 
 def _declare(func: Callable, argument_types: str | None) -> Callable:
     with _lock:
-        _declared.append(func)
         if argument_types is not None:
-            _parse(argument_types)  # a typo fails at import, not at a build
+            # A typo or a missing type fails at import, not at a build or a swap.
+            count = len(_parse(argument_types))
+            if count != func.__code__.co_argcount:
+                raise TypeError(
+                    f"{func.__module__}.{func.__name__}: {count} argument types for "
+                    f"{func.__code__.co_argcount} arguments"
+                )
             _argument_types[func] = argument_types
+        _declared.append(func)
         if _mode == "interpreted" or (_mode == "built" and argument_types is None):
             return func
         if _mode == "jit":
@@ -174,8 +180,6 @@ def _checked(func: Callable, export: Callable | None) -> Callable:
     code = func.__code__
     names = list(code.co_varnames[: code.co_argcount])
     specs = _parse(_argument_types[func])
-    if len(specs) != len(names):
-        raise TypeError(f"{func.__module__}.{func.__name__}: {len(specs)} types for {len(names)} arguments")
     env: dict = {"export": export, "ndarray": np.ndarray, "fallback": _fallback(func)}
     tests = []
     for i, (name, (kind, dtype, size)) in enumerate(zip(names, specs, strict=True)):
