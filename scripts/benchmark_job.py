@@ -119,6 +119,16 @@ def walls(command: list[str], repeat: int = 1, env=None) -> list[float]:
     return times
 
 
+def built_and_jit(command: list[str], repeat: int) -> tuple[list[float], list[float]]:
+    """``repeat`` runs of ``command`` with the built loops and as many with numba's JIT,
+    alternating (the machine's speed drifts by the minute): their wall times."""
+    built, jit = [], []
+    for _ in range(repeat):
+        built += walls(command)
+        jit += walls(command, env=JIT)
+    return built, jit
+
+
 def wall(command: list[str], repeat: int = 1, env=None) -> float:
     """The median wall time of ``command`` (seconds)."""
     return statistics.median(walls(command, repeat, env))
@@ -162,7 +172,7 @@ def tracks(dev: Path, tmp: Path, repeat: int, peer: bool) -> list[dict]:
     rows = []
     for path in (dev / WEBCAM, looped(dev / WEBCAM, tmp), dev / LONG):
         command = liptrack("track", path, "-o", tmp / "t.json", "-q")
-        ours = walls(command, repeat)
+        ours, jit = built_and_jit(command, repeat)
         frames = len(json.loads((tmp / "t.json").read_text())["frames"])
         row = {"clip": path.name, "frames": frames}
         if peer:
@@ -174,8 +184,7 @@ def tracks(dev: Path, tmp: Path, repeat: int, peer: bool) -> list[dict]:
                 row[f"dlib_up{upsample}_s"] = seconds
                 row[f"speedup_up{upsample}"] = seconds / statistics.median(ours[-repeat:] + after)
                 ours += after
-        row["liptrack_s"] = statistics.median(ours)
-        row["jit_s"] = wall(command, repeat, JIT)
+        row["liptrack_s"], row["jit_s"] = statistics.median(ours), statistics.median(jit)
         # After the peer, so that the runs of ours are the ones beside its runs.
         row["both_ways_s"] = wall(liptrack("track", path, "-o", tmp / "t.json", "-q", "--both-ways"), repeat)
         rows.append(row)
@@ -301,7 +310,7 @@ def report(result: dict) -> str:
         "",
         "Target: 15 times dlib's wall time, loop on (one look, the default). The tracker's loops: "
         f"{result.get('loops', '?')} (the JIT column: `LIPTRACK_LOOPS=jit`, numba's JIT as where they "
-        "are not built).",
+        "are not built, each run alternating with one of the built loops' first).",
         "",
     ]
     lines += ["| command | wall time | with numba's JIT loops | target |", "|---|---|---|---|"]
@@ -376,11 +385,11 @@ def main() -> int:
         wall(liptrack("track", dev / GRID, "-o", tmp / "warm.json", "-q"))
         result["tracks"] = tracks(dev, tmp, args.repeat, peer)
         photo = liptrack("track", dev / PHOTO, "-o", tmp / "p.json", "-q")
-        result["photo_s"], result["photo_jit_s"] = wall(photo, args.repeat), wall(photo, args.repeat, JIT)
+        result["photo_s"], result["photo_jit_s"] = map(statistics.median, built_and_jit(photo, args.repeat))
         print(f"  one photo: {result['photo_s']:.2f} s")
         outs = [a for s in (".usda", ".glb", ".fap") for a in ("--out", tmp / f"grid{s}")]
         bake = liptrack("bake", dev / GRID, *outs, "-q")
-        result["bake_s"], result["bake_jit_s"] = wall(bake, args.repeat), wall(bake, args.repeat, JIT)
+        result["bake_s"], result["bake_jit_s"] = map(statistics.median, built_and_jit(bake, args.repeat))
         print(f"  bake GRID: {result['bake_s']:.2f} s")
         result["breakdown"] = breakdown(dev, tmp)
         result["loops"] = {"built": "built ahead of time", "jit": "numba's JIT (not built)"}.get(
