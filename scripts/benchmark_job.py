@@ -16,7 +16,8 @@ of --repeat runs):
 * one photo (``liptrack track photo.jpg``; target 0.8 s) and ``liptrack bake`` of the 75 GRID
   frames to USD + GLB + .fap (target 1.5 s).
 * where a track's time goes: imports, compiled loops, set-up (rig, model, loop), decoding,
-  the chain, the loop, writing.
+  the chain, the loop, writing; and frame for frame, the built loops against numba's JIT in
+  one process (blocks of frames alternating).
 * a batch of the 18 dev clips (``bake --out-dir``, .usdc + .fap): --jobs 1, --jobs 2 (target
   1.8 times faster) and a 2-worker local Dask cluster (target within 15 % of --jobs 2).
 
@@ -105,6 +106,46 @@ from liptrack.analysis import kernels
 print("BREAKDOWN", len(done), t1 - t0, t2 - t1, t3 - t2, decode, chain, check, t4 - a, kernels.mode())
 """
 PARTS = ("imports", "compiled loops", "set-up", "decoding", "chain", "loop", "writing")
+
+#: Frame for frame, the built loops against numba's JIT in one process: two trackers (and
+#: loops) on the same frames, the modules' loops swapped between blocks of 20 frames, the
+#: order alternating (the machine's speed drifts by the minute; fresh processes cannot tell).
+LOOPS_PER_FRAME = """
+import importlib, sys, time
+from liptrack.analysis import kernels
+from liptrack.analysis.tracker import Tracker, compile_loops
+from liptrack.app.session import one_thread_per_library
+from liptrack.io.footage import open_footage
+from liptrack.loop.feedback import FeedbackLoop
+for name in kernels.KERNEL_MODULES:
+    importlib.import_module(name)
+compile_loops()
+if kernels.mode() != "built":
+    print("PERFRAME none")
+    sys.exit()
+built = {f: getattr(sys.modules[f.__module__], f.__name__) for f in kernels._declared}
+kernels._use_jit()
+jit = {f: getattr(sys.modules[f.__module__], f.__name__) for f in kernels._declared}
+footage = open_footage(sys.argv[1])
+frames = list(footage)
+one_thread_per_library(opencv=True).__enter__()
+runs = {}
+for name, table in (("built", built), ("jit", jit)):
+    runs[name] = [table, Tracker(fps=footage.fps), FeedbackLoop(footage.width, footage.height), 0.0]
+    for f, g in table.items():  # a first frame each: the JIT's loops loaded from its cache
+        setattr(sys.modules[f.__module__], f.__name__, g)
+    Tracker(fps=footage.fps).track(frames[0].image, 0, 0.0)
+for k in range(0, len(frames), 20):
+    for name in (("built", "jit") if k // 20 % 2 == 0 else ("jit", "built")):
+        run = runs[name]
+        for f, g in run[0].items():
+            setattr(sys.modules[f.__module__], f.__name__, g)
+        start = time.perf_counter()
+        for frame in frames[k : k + 20]:
+            run[2].push(frame.image, run[1].track(frame.image, frame.index, frame.time))
+        run[3] += time.perf_counter() - start
+print("PERFRAME", len(frames), runs["built"][3], runs["jit"][3])
+"""
 
 
 def walls(command: list[str], repeat: int = 1, env=None) -> list[float]:
@@ -208,6 +249,18 @@ def breakdown(dev: Path, tmp: Path) -> dict:
         frames, seconds, loops = int(values[0]), [float(v) for v in values[1:-1]], values[-1]
         out[Path(clip).name] = {"frames": frames, "loops": loops, **dict(zip(PARTS, seconds, strict=True))}
     return out
+
+
+def loops_per_frame(clip: Path) -> dict | None:
+    """The chain and the loop frame for frame with the built loops and with the JIT's, in one
+    process (LOOPS_PER_FRAME); None where the loops are not built."""
+    text = subprocess.run(
+        [sys.executable, "-c", LOOPS_PER_FRAME, str(clip)], capture_output=True, text=True, check=True
+    ).stdout
+    values = next(line for line in text.splitlines() if line.startswith("PERFRAME")).split()[1:]
+    if values == ["none"]:
+        return None
+    return {"frames": int(values[0]), "built_s": float(values[1]), "jit_s": float(values[2])}
 
 
 def batch(dev: Path, tmp: Path) -> dict:
@@ -332,6 +385,15 @@ def report(result: dict) -> str:
         per_frame = 1e3 * (b["decoding"] + b["chain"] + b["loop"]) / b["frames"]
         cells = " | ".join(f"{b[p]:.2f}" for p in PARTS)
         lines.append(f"| {name} | {b['frames']} | {cells} | {per_frame:.1f} |")
+    if result.get("per_frame"):
+        p = result["per_frame"]
+        lines += [
+            "",
+            f"Frame for frame, in one process (the {p['frames']}-frame clip's chain and loop, two trackers "
+            "on the same frames, the loops swapped between blocks of 20 frames in alternating order): "
+            f"built {p['built_s']:.2f} s, numba's JIT {p['jit_s']:.2f} s "
+            f"({100 * (p['built_s'] / p['jit_s'] - 1):+.1f} %).",
+        ]
     if "batch" in result:
         b = result["batch"]
         lines += ["", f"## A batch: the {b['takes']} dev clips to .usdc + .fap", ""]
@@ -392,6 +454,7 @@ def main() -> int:
         result["bake_s"], result["bake_jit_s"] = map(statistics.median, built_and_jit(bake, args.repeat))
         print(f"  bake GRID: {result['bake_s']:.2f} s")
         result["breakdown"] = breakdown(dev, tmp)
+        result["per_frame"] = loops_per_frame(tmp / f"{Path(WEBCAM).stem}_looped{LOOPED_FRAMES}.mp4")
         result["loops"] = {"built": "built ahead of time", "jit": "numba's JIT (not built)"}.get(
             next(iter(result["breakdown"].values()))["loops"], "interpreted"
         )
