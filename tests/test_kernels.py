@@ -4,7 +4,6 @@ runs its loops; the built ones start without numba and are never given types the
 
 from __future__ import annotations
 
-import importlib
 import json
 import shutil
 import subprocess
@@ -57,18 +56,34 @@ def test_interpreted_and_compiled_loops_track_the_same(carphone):
     assert result["same"] and result["same_checked"]
 
 
+#: In a fresh process: which loops the chain calls from Python the built module lacks (all of
+#: them when there is none). A module built from other code (a loop edited since) lacks some.
+MISSING_EXPORTS = """
+import importlib, json
+from liptrack.analysis import kernels
+for name in kernels.KERNEL_MODULES:
+    importlib.import_module(name)
+module = kernels._built()
+print(json.dumps([f.__name__ for f in kernels._argument_types
+                  if module is None or not hasattr(module, kernels._export_name(f))]))
+"""
+
+
+def _missing_exports() -> list[str]:
+    out = subprocess.run([sys.executable, "-c", MISSING_EXPORTS], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 @pytest.fixture(scope="module")
-def built_loops():
-    """The built module, as make builds it after installing (built now if it is missing); the
-    tests of it are skipped only where no C compiler can build it."""
-    if kernels._built() is None:
+def built_loops() -> None:
+    """The built module as make builds it after installing, every loop in it as the code is
+    now (built here if it is missing or was built from other code, as after an edit without
+    make); the tests of it are skipped only where no C compiler can build it. (Checked in
+    fresh processes: a process cannot load an extension module again.)"""
+    if _missing_exports():
         if shutil.which("cc") is None and shutil.which("gcc") is None:
             pytest.skip("no C compiler here: the loops cannot be built (numba's JIT runs them)")
         subprocess.run([sys.executable, "-m", "liptrack", "build-loops"], check=True, capture_output=True)
-        kernels._built_module = False  # look for it again
-    module = kernels._built()
-    assert module is not None
-    return module
 
 
 def test_short_jobs_run_interpreted_unless_the_loops_are_built():
@@ -171,13 +186,8 @@ def test_a_loop_changed_since_the_build_is_not_taken_from_it(built_loops):
     assert kernels._fingerprint(base) != kernels._fingerprint(
         _function("def f(b):\n    return b * LIMIT + 1\n", LIMIT=3)
     )
-    # Every loop the chain calls from Python is in the built module under its fingerprint.
-    for name in kernels.KERNEL_MODULES:
-        importlib.import_module(name)
-    missing = [
-        f.__name__ for f in kernels._argument_types if not hasattr(built_loops, kernels._export_name(f))
-    ]
-    assert missing == []
+    # Every loop the chain calls from Python is in the (fresh) build under its fingerprint.
+    assert _missing_exports() == []
 
 
 def test_kernel_argument_types_are_read_or_refused():
