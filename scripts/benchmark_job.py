@@ -209,9 +209,9 @@ def looped(clip: Path, out: Path, frames: int = LOOPED_FRAMES) -> Path:
     return path
 
 
-def tracks(dev: Path, tmp: Path, repeat: int, peer: bool) -> list[dict]:
+def tracks(dev: Path, tmp: Path, long_webcam: Path, repeat: int, peer: bool) -> list[dict]:
     rows = []
-    for path in (dev / WEBCAM, looped(dev / WEBCAM, tmp), dev / LONG):
+    for path in (dev / WEBCAM, long_webcam, dev / LONG):
         command = liptrack("track", path, "-o", tmp / "t.json", "-q")
         ours, jit = built_and_jit(command, repeat)
         frames = len(json.loads((tmp / "t.json").read_text())["frames"])
@@ -445,7 +445,8 @@ def main() -> int:
         # numba's cache, the rig cache and the disk cache.
         subprocess.run([sys.executable, "-m", "compileall", "-q", str(ROOT / "liptrack")], check=True)
         wall(liptrack("track", dev / GRID, "-o", tmp / "warm.json", "-q"))
-        result["tracks"] = tracks(dev, tmp, args.repeat, peer)
+        long_webcam = looped(dev / WEBCAM, tmp)
+        result["tracks"] = tracks(dev, tmp, long_webcam, args.repeat, peer)
         photo = liptrack("track", dev / PHOTO, "-o", tmp / "p.json", "-q")
         result["photo_s"], result["photo_jit_s"] = map(statistics.median, built_and_jit(photo, args.repeat))
         print(f"  one photo: {result['photo_s']:.2f} s")
@@ -454,7 +455,7 @@ def main() -> int:
         result["bake_s"], result["bake_jit_s"] = map(statistics.median, built_and_jit(bake, args.repeat))
         print(f"  bake GRID: {result['bake_s']:.2f} s")
         result["breakdown"] = breakdown(dev, tmp)
-        result["per_frame"] = loops_per_frame(tmp / f"{Path(WEBCAM).stem}_looped{LOOPED_FRAMES}.mp4")
+        result["per_frame"] = loops_per_frame(long_webcam)
         result["loops"] = {"built": "built ahead of time", "jit": "numba's JIT (not built)"}.get(
             next(iter(result["breakdown"].values()))["loops"], "interpreted"
         )

@@ -13,7 +13,8 @@ import pytest
 
 from liptrack.analysis import kernels
 
-SAME_TRACK = """
+#: 40 frames of a clip tracked, then checked by the feedback loop: the chain's and the loop's JSON.
+TRACK = """
 import json, sys
 from liptrack.analysis import kernels
 from liptrack.io.footage import open_footage
@@ -32,7 +33,11 @@ def track():
         checked += [done.to_json() for _, done in loop.push(f.image, r)]
     checked += [done.to_json() for _, done in loop.finish()]
     return chain, checked
+"""
 
+SAME_TRACK = (
+    TRACK
+    + """
 assert not kernels.compiled()
 plain, plain_checked = track()
 compile_loops()
@@ -42,6 +47,7 @@ print(json.dumps({"same": plain == chain, "same_checked": plain_checked == check
                   "tracked": sum(f["status"] != "lost" for f in plain),
                   "checked": sum(f.get("feedback") is not None for f in checked)}))
 """
+)
 
 
 def test_interpreted_and_compiled_loops_track_the_same(carphone):
@@ -92,30 +98,18 @@ def test_short_jobs_run_interpreted_unless_the_loops_are_built():
     assert kernels.worth_compiling(kernels.COMPILE_FROM_FRAMES) and kernels.worth_compiling(None)
 
 
-BUILT_AND_JIT = """
-import json, sys
-from liptrack.analysis import kernels
-from liptrack.io.footage import open_footage
-from liptrack.analysis.tracker import Tracker, compile_loops
-from liptrack.loop.feedback import FeedbackLoop
-
-def track():
-    tracker = Tracker(fps=25.0)
-    frames = [f for f in open_footage(sys.argv[1]) if f.index < 40]
-    loop = FeedbackLoop(frames[0].image.shape[1], frames[0].image.shape[0])
-    checked = []
-    for f in frames:
-        checked += [done.to_json() for _, done in loop.push(f.image, tracker.track(f.image, f.index, f.time))]
-    return checked + [done.to_json() for _, done in loop.finish()]
-
+BUILT_AND_JIT = (
+    TRACK
+    + """
 compile_loops()
 mode = kernels.mode()
 built = track()
 state = {"mode": mode, "numba": "numba" in sys.modules, "fallbacks": list(kernels.fallbacks)}
 kernels._use_jit()
 jit = track()
-print(json.dumps({**state, "same": built == jit, "frames": len(built), "jit": kernels.mode()}))
+print(json.dumps({**state, "same": built == jit, "frames": len(built[0]), "jit": kernels.mode()}))
 """
+)
 
 
 def test_built_and_jit_loops_track_the_same(carphone, built_loops):

@@ -155,22 +155,22 @@ def _use_built() -> bool:
     """Swap in the built loops, if the built module holds every declared loop as it is."""
     global _mode
     module = _built()
-    if module is None or not all(hasattr(module, _export_name(f)) for f in _argument_types):
+    if module is None:
         return False
-    for func in _argument_types:
-        _swap(func, _built_one(func))
+    exports = {func: getattr(module, _export_name(func), None) for func in _argument_types}
+    if any(export is None for export in exports.values()):
+        return False
+    for func, export in exports.items():
+        _swap(func, _checked(func, export))
     _mode = "built"
     return True
 
 
-def _built_one(func: Callable) -> Callable | None:
-    """``func``'s built export behind a check of its arguments' types (None for a helper:
-    it is compiled into its callers)."""
-    if func not in _argument_types:
-        return None
+def _built_one(func: Callable) -> Callable:
+    """The export of ``func`` (a loop with argument types) behind a check of its arguments'
+    types; without one (a module built from other code), the JIT at its first call."""
     module = _built()
-    export = getattr(module, _export_name(func), None) if module is not None else None
-    return _checked(func, export)
+    return _checked(func, getattr(module, _export_name(func), None) if module is not None else None)
 
 
 def _checked(func: Callable, export: Callable | None) -> Callable:
@@ -231,7 +231,6 @@ _SCALARS = {
     "f4": (np.float32,),
     "f8": (float, np.float64),
 }
-_DTYPES = {"b1": "bool", "i4": "int32", "i8": "int64", "f4": "float32", "f8": "float64"}
 _TYPE = re.compile(r"\s*(?:(b1|i4|i8|f4|f8)(\[[:, ]*\])?|UniTuple\((b1|i4|i8|f4|f8), *(\d+)\))\s*(?:,|$)")
 
 
@@ -246,7 +245,7 @@ def _parse(argument_types: str) -> list[tuple[str, str, int]]:
         if tuple_of is not None:
             specs.append(("tuple", tuple_of, int(length)))
         elif dims is not None:
-            specs.append(("array", _DTYPES[scalar], dims.count(":")))
+            specs.append(("array", np.dtype(_SCALARS[scalar][-1]).name, dims.count(":")))
         else:
             specs.append(("scalar", scalar, 0))
         at = match.end()
@@ -338,9 +337,7 @@ def _prepare_numba() -> None:
             sys.modules.pop(name, None)
 
 
-def _swap(func: Callable, replacement: Callable | None) -> None:
-    if replacement is None:
-        return
+def _swap(func: Callable, replacement: Callable) -> None:
     _original[id(replacement)] = func
     setattr(sys.modules[func.__module__], func.__name__, replacement)
 
