@@ -79,7 +79,11 @@ footage = open_footage(sys.argv[1])
 tracker = Tracker(fps=footage.fps)
 loop = FeedbackLoop(footage.width, footage.height)
 t3 = time.perf_counter()
-one_thread_per_library(opencv=footage.is_video).__enter__()  # the libraries' threads as a track sets them
+# The libraries' threads as a track sets them; the context kept referenced (a context
+# manager left to the garbage collector is closed at once, and the libraries' idle threads
+# then spin on the second core).
+limits = one_thread_per_library(opencv=footage.is_video)
+limits.__enter__()
 decode = chain = check = 0.0
 done = []
 frames = iter(footage)
@@ -128,7 +132,8 @@ kernels._use_jit()
 jit = {f: getattr(sys.modules[f.__module__], f.__name__) for f in kernels._declared}
 footage = open_footage(sys.argv[1])
 frames = list(footage)
-one_thread_per_library(opencv=True).__enter__()
+limits = one_thread_per_library(opencv=True)  # kept referenced, as in BREAKDOWN
+limits.__enter__()
 runs = {}
 for name, table in (("built", built), ("jit", jit)):
     runs[name] = [table, Tracker(fps=footage.fps), FeedbackLoop(footage.width, footage.height), 0.0]
