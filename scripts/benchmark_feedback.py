@@ -163,7 +163,7 @@ def main() -> int:
         "| failure | mean off | mean on | > 10 % off | > 10 % on | fewer | frames corrected |",
         "|---|---|---|---|---|---|---|",
     ]
-    bars, pictures, total = [], [], [0, 0]
+    bars, pictures, total, seen = [], [], [0, 0], [0, 0]
     for failure in FAILURES:
         video, truth_path = injected_clip(clips, failure)
         truth = json.loads(truth_path.read_text())
@@ -172,6 +172,11 @@ def main() -> int:
         n_off, n_on = int(np.nansum(e_off > 10)), int(np.nansum(e_on > 10))
         total[0] += n_off
         total[1] += n_on
+        # The same without the points the render itself hides (the truth's "occluded": the
+        # rig's corner vertices behind its own lower lip on the widest-open frames), which the
+        # clean renders' table below leaves out: bad alike with and without a failure or the loop.
+        seen[0] += int(np.nansum(errors(off, truth) > 10))
+        seen[1] += int(np.nansum(errors(on, truth) > 10))
         fewer = 100.0 * (1 - n_on / n_off) if n_off else 0.0
         corrected = sum(r.status == "corrected" for r in on)
         lines.append(
@@ -188,7 +193,9 @@ def main() -> int:
     lines += [
         "",
         f"All failures: {total[0]} -> {total[1]} points beyond 10 %, {fewer:.0f} % fewer "
-        f"(target ≥ {FEWER} %: {verdict}).",
+        f"(target ≥ {FEWER} %: {verdict}). Without the points the clean render itself hides "
+        f"(as the clean renders' table scores): {seen[0]} -> {seen[1]}, "
+        f"{100.0 * (1 - seen[1] / seen[0]) if seen[0] else 0.0:.0f} % fewer.",
         "",
     ]
     off_on_plot(bars, out / "feedback_failures.png", "points beyond 10 % of the mouth width")
