@@ -19,7 +19,8 @@ of --repeat runs):
   the chain, the loop, writing; and frame for frame, the built loops against numba's JIT in
   one process (blocks of frames alternating).
 * a batch of the 18 dev clips (``bake --out-dir``, .usdc + .fap): --jobs 1, --jobs 2 (target
-  1.8 times faster) and a 2-worker local Dask cluster (target within 15 % of --jobs 2).
+  1.8 times faster) and a 2-worker local Dask cluster (target within 15 % of --jobs 2), in
+  --repeat rounds of the three (medians, and each round's ratios).
 
 Writes out/bench/job.md, job.json and job.png.
 """
@@ -268,7 +269,11 @@ def loops_per_frame(clip: Path) -> dict | None:
     return {"frames": int(values[0]), "built_s": float(values[1]), "jit_s": float(values[2])}
 
 
-def batch(dev: Path, tmp: Path) -> dict:
+def batch(dev: Path, tmp: Path, rounds: int) -> dict:
+    """The 18-clip batch with --jobs 1, --jobs 2 and on a 2-worker local Dask cluster, in
+    ``rounds`` rounds of the three (the machine's speed drifts by the minute: one run of each
+    can be a third apart from the next): each run's wall time, their medians, and the
+    ratios of the medians."""
     clips = sorted((dev / "clips").glob("*.mp4")) + [
         dev / GRID,
         dev / "grid_lbax4n.mpg",
@@ -277,31 +282,45 @@ def batch(dev: Path, tmp: Path) -> dict:
     listing = tmp / "takes.txt"
     listing.write_text("\n".join(map(str, clips)) + "\n")
     common = ["bake", listing, "--out", ".usdc", "--out", ".fap", "-q", "--force"]
-    out = {"takes": len(clips)}
-    for jobs in (1, 2):
-        out[f"jobs{jobs}_s"] = wall(liptrack(*common, "--out-dir", tmp / f"jobs{jobs}", "--jobs", jobs))
-        print(f"  batch --jobs {jobs}: {out[f'jobs{jobs}_s']:.1f} s")
     import dask
     from distributed import LocalCluster
 
-    start = time.perf_counter()
-    # Workers as the README starts them: without Dask's sampling profiler, which stops a
-    # take every 10 ms to walk its Python stack (a few % of a take's time).
-    with (
-        dask.config.set({"distributed.worker.profile.enabled": False}),
-        LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
-    ):
-        out["cluster_start_s"] = time.perf_counter() - start
-        address = cluster.scheduler_address
-        out["cluster_s"] = wall(liptrack(*common, "--out-dir", tmp / "cluster", "--cluster", address))
-    print(f"  batch on a 2-worker cluster: {out['cluster_s']:.1f} s")
+    runs = {"jobs1": [], "jobs2": [], "cluster": []}
+    starts = []
+    for k in range(rounds):
+        for jobs in (1, 2):
+            runs[f"jobs{jobs}"] += walls(liptrack(*common, "--out-dir", tmp / f"jobs{jobs}", "--jobs", jobs))
+        start = time.perf_counter()
+        # Workers as the README starts them: without Dask's sampling profiler, which stops a
+        # take every 10 ms to walk its Python stack (a few % of a take's time). Started for
+        # each round and closed after it, so that its idle processes never share the
+        # machine with the local runs.
+        with (
+            dask.config.set({"distributed.worker.profile.enabled": False}),
+            LocalCluster(
+                n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+            ) as cluster,
+        ):
+            starts.append(time.perf_counter() - start)
+            address = cluster.scheduler_address
+            runs["cluster"] += walls(liptrack(*common, "--out-dir", tmp / "cluster", "--cluster", address))
+        print(
+            f"  batch, round {k + 1} of {rounds}: --jobs 1 {runs['jobs1'][-1]:.1f} s, "
+            f"--jobs 2 {runs['jobs2'][-1]:.1f} s, 2-worker cluster {runs['cluster'][-1]:.1f} s"
+        )
     same = all(
         (tmp / "cluster" / f"{c.stem}.fap").read_bytes() == (tmp / "jobs1" / f"{c.stem}.fap").read_bytes()
         for c in clips
     )
-    out["same_outputs"] = same
+    out = {"takes": len(clips), "rounds": rounds, "runs": runs, "same_outputs": same}
+    for name, times in runs.items():
+        out[f"{name}_s"] = statistics.median(times)
+    out["cluster_start_s"] = statistics.median(starts)
     out["speedup_jobs2"] = out["jobs1_s"] / out["jobs2_s"]
     out["cluster_vs_jobs2"] = out["cluster_s"] / out["jobs2_s"] - 1.0
+    # Round by round, the runs minutes apart rather than the medians of different minutes.
+    out["speedup_by_round"] = [a / b for a, b in zip(runs["jobs1"], runs["jobs2"], strict=True)]
+    out["cluster_by_round"] = [c / b - 1.0 for c, b in zip(runs["cluster"], runs["jobs2"], strict=True)]
     return out
 
 
@@ -402,15 +421,30 @@ def report(result: dict) -> str:
     if "batch" in result:
         b = result["batch"]
         lines += ["", f"## A batch: the {b['takes']} dev clips to .usdc + .fap", ""]
-        lines += ["| run | wall time | against --jobs 2 |", "|---|---|---|"]
-        lines.append(f"| --jobs 1 | {b['jobs1_s']:.1f} s | |")
+        lines += [
+            f"Wall time, the median of {b['rounds']} rounds of the three runs (each round's runs in turn).",
+            "",
+            "| run | wall time | each round | against --jobs 2 | each round |",
+            "|---|---|---|---|---|",
+        ]
+
+        def each(values, fmt):
+            return " / ".join(fmt.format(v) for v in values)
+
+        lines.append(f"| --jobs 1 | {b['jobs1_s']:.1f} s | {each(b['runs']['jobs1'], '{:.1f}')} | | |")
         lines.append(
-            f"| --jobs 2 | {b['jobs2_s']:.1f} s | {b['speedup_jobs2']:.2f} x faster than --jobs 1 "
-            "(target 1.8) |"
+            f"| --jobs 2 | {b['jobs2_s']:.1f} s | {each(b['runs']['jobs2'], '{:.1f}')} | "
+            f"{b['speedup_jobs2']:.2f} x faster than --jobs 1 (target 1.8) | "
+            f"{each(b['speedup_by_round'], '{:.2f} x')} |"
+        )
+        by_round, cluster_runs = (
+            each([100 * v for v in b["cluster_by_round"]], "{:+.1f} %"),
+            each(b["runs"]["cluster"], "{:.1f}"),
         )
         lines.append(
-            f"| 2-worker local Dask cluster | {b['cluster_s']:.1f} s | {100 * b['cluster_vs_jobs2']:+.1f} % "
-            f"(target within 15 %; the cluster's own start, {b['cluster_start_s']:.1f} s, not counted) |"
+            f"| 2-worker local Dask cluster | {b['cluster_s']:.1f} s | {cluster_runs} | "
+            f"{100 * b['cluster_vs_jobs2']:+.1f} % (target within 15 %; the cluster's own start, "
+            f"{b['cluster_start_s']:.1f} s, not counted) | {by_round} |"
         )
         lines.append("")
         lines.append(f"The cluster's outputs equal the local run's: {'yes' if b['same_outputs'] else 'NO'}.")
@@ -465,7 +499,7 @@ def main() -> int:
             next(iter(result["breakdown"].values()))["loops"], "interpreted"
         )
         if not args.no_batch:
-            result["batch"] = batch(dev, tmp)
+            result["batch"] = batch(dev, tmp, args.repeat)
     (out / "job.json").write_text(json.dumps(result, indent=1) + "\n")
     plot(result, out / "job.png")
     (out / "job.md").write_text(report(result))
