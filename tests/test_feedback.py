@@ -801,3 +801,44 @@ def test_a_speaker_model_from_a_scattered_neutral_corrects_nothing(carphone_runs
     frame = copy.deepcopy(results[60])
     frame.points["outer_lower"] = (frame.points["outer_lower"][0], frame.points["outer_lower"][1] + 6)
     assert all(c.action == "kept" for c in unsure.check(np.zeros((144, 176, 3), np.uint8), frame))
+
+
+def test_frames_held_for_the_neutral_keep_only_the_rows_the_loop_reads(carphone, tmp_path, monkeypatch):
+    """Without an overlay, a frame the loop may hold back (until it has found the neutral) is
+    handed to it as the rows about the mouth only, in an anonymous mapping whose other pages
+    the system never backs with memory; the track is the one whole frames give (an overlay
+    keeps them whole)."""
+    import mmap
+
+    from liptrack.app.session import TrackOutputs
+    from liptrack.loop.feedback import ROWS_READ_MARGIN, rows_read
+
+    def mapped(image):  # the buffer under the array (through numpy's and memoryview's links)
+        while image is not None and not isinstance(image, mmap.mmap):
+            image = image.base if isinstance(image, np.ndarray) else getattr(image, "obj", None)
+        return image is not None
+
+    pushed = []
+    push = FeedbackLoop.push
+
+    def spy(self, image, result):
+        pushed.append((self.holds_frames, mapped(image)))
+        return push(self, image, result)
+
+    monkeypatch.setattr(FeedbackLoop, "push", spy)
+    banded = track_footage(open_footage(carphone)).document
+    assert any(holds for holds, _ in pushed) and all(holds == rows for holds, rows in pushed)
+    pushed.clear()
+    whole = track_footage(open_footage(carphone), outputs=TrackOutputs(overlay=tmp_path / "o.mp4")).document
+    assert pushed and not any(rows for _, rows in pushed)
+    assert banded["frames"] == whole["frames"]
+
+    frame = next(iter(open_footage(carphone))).image
+    result = Tracker().track(frame, 0, 0.0)
+    out = rows_read(frame, result)
+    x0, y0, x1, y1 = result.bbox
+    margin = ROWS_READ_MARGIN * (x1 - x0)
+    rows = np.arange(frame.shape[0])
+    inside = (rows >= int(y0 - margin)) & (rows <= int(np.ceil(y1 + margin)))
+    assert np.array_equal(out[inside], frame[inside]) and not out[~inside].any()
+    assert inside.sum() < len(rows)  # this small clip's band still leaves rows out

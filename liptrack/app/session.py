@@ -24,7 +24,7 @@ from ..atomic import OutputError, atomic_path, check_outputs, check_writable
 from ..io.fapfile import fap_stream, write_fap
 from ..io.footage import Footage, listed
 from ..io.trackfile import track_document, write_track
-from ..loop.feedback import FeedbackLoop, FeedbackParams
+from ..loop.feedback import FeedbackLoop, FeedbackParams, rows_read
 from ..model.calibration import CalibrationError
 from ..model.dynamics import PointSmoother
 from ..model.faps import AnimationParams, add_faps
@@ -337,6 +337,7 @@ def _track_steps(
     overlay = None
     if outputs.overlay is not None:
         overlay = _OverlayWriter(outputs.overlay, footage.fps, (footage.width, footage.height))
+    pictures = overlay is not None  # frames drawn on after the loop (the stages are the result's own)
     frames_json: list[dict] = []
     results: list[FrameResult] = []
     sheet: list = []
@@ -431,7 +432,13 @@ def _track_steps(
                 result = tracker.track(image, frame.index, frame.time, frame.source)
                 if mirror is not None:
                     result = tracker.with_look_of(mirror, image, result, frame.index, frame.time)
-            ready = loop.push(image, result) if loop is not None else [(image, result)]
+            if loop is None:
+                ready = [(image, result)]
+            else:
+                # A frame the loop may hold back keeps only the rows it reads when no overlay
+                # is drawn on it: a 4K clip held 1.2 GB otherwise.
+                held = rows_read(image, result) if loop.holds_frames and not pictures else image
+                ready = loop.push(held, result)
             for image, done in smoothed(ready):
                 emit(image, done)
             if bar is not None:

@@ -46,6 +46,7 @@ The loop is causal: frames wait only until the neutral is known (at most
 from __future__ import annotations
 
 import math
+import mmap
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
 
@@ -1476,6 +1477,14 @@ class FeedbackLoop:
     def finish(self) -> list[tuple[np.ndarray, FrameResult]]:
         return self._release() if self._waiting else []
 
+    @property
+    def holds_frames(self) -> bool:
+        """Whether a frame pushed now may be held back: until the neutral is found, or while
+        a doubted neutral waits for a later run of closed-mouth frames (_neutral_again)."""
+        if not self.params.enabled:
+            return False
+        return self.feedback is None or (self.feedback.lips_doubted and self.frame_range is None)
+
     def describe(self) -> dict:
         """The loop's settings and calibration, for the track document."""
         p = self.params
@@ -1632,6 +1641,29 @@ def _hypotheses(checked: list[str]) -> tuple[list[tuple[str, ...]], np.ndarray]:
             hypotheses.append((m, n))
     incidence = np.array([[n in h for n in GROUPS] for h in hypotheses], float)
     return hypotheses, incidence
+
+
+#: How far about the mouth's box (in mouth widths, above and below) the loop reads a frame:
+#: its re-runs and lip evidence reach a fraction of a width beyond the box and the model's
+#: points; whole rows, as _context takes a row's median.
+ROWS_READ_MARGIN = 1.5
+
+
+def rows_read(image: np.ndarray, result: FrameResult) -> np.ndarray:
+    """``image`` as the loop reads it for ``result``: the rows about the mouth (ROWS_READ_MARGIN),
+    in a frame-sized array whose other rows are zeros the system never backs with memory. For
+    a frame the loop holds while it looks for the neutral, when the caller draws nothing on it:
+    4K frames are 25-33 MB each, and up to CalibrationParams.neutral_search of them wait."""
+    # An anonymous mapping: its pages are zero until written, whatever the allocator does
+    # (np.zeros may reuse freed heap and clear all of it, which costs what it would save).
+    buffer = mmap.mmap(-1, max(1, image.nbytes))
+    out = np.frombuffer(buffer, image.dtype, count=image.size).reshape(image.shape)
+    if result.tracked and result.bbox is not None:
+        x0, y0, x1, y1 = result.bbox
+        margin = ROWS_READ_MARGIN * max(x1 - x0, 1.0)
+        top, bottom = max(0, int(y0 - margin)), min(image.shape[0], int(math.ceil(y1 + margin)) + 1)
+        out[top:bottom] = image[top:bottom]
+    return out
 
 
 class _LeastSquares:
