@@ -804,10 +804,10 @@ def test_a_speaker_model_from_a_scattered_neutral_corrects_nothing(carphone_runs
 
 
 def test_frames_held_for_the_neutral_keep_only_the_rows_the_loop_reads(carphone, tmp_path, monkeypatch):
-    """Without an overlay, a frame the loop may hold back (until it has found the neutral) is
-    handed to it as the rows about the mouth only, in an anonymous mapping whose other pages
-    the system never backs with memory; the track is the one whole frames give (an overlay
-    keeps them whole)."""
+    """Without an overlay, a frame the loop holds back (until it has found the neutral) is kept
+    as the rows about the mouth only, in an anonymous mapping whose other pages the system
+    never backs with memory, and a frame it checks at once is the frame itself; the track is
+    the one whole frames give (an overlay keeps them whole)."""
     import mmap
 
     from liptrack.app.session import TrackOutputs
@@ -818,19 +818,25 @@ def test_frames_held_for_the_neutral_keep_only_the_rows_the_loop_reads(carphone,
             image = image.base if isinstance(image, np.ndarray) else getattr(image, "obj", None)
         return image is not None
 
-    pushed = []
-    push = FeedbackLoop.push
+    held, applied = [], []  # (mapped?) of the frames held back, of every frame checked
+    release, apply = FeedbackLoop._release, FeedbackLoop.apply
 
-    def spy(self, image, result):
-        pushed.append((self.holds_frames, mapped(image)))
-        return push(self, image, result)
+    def spy_release(self):
+        held.extend(mapped(image) for image, _ in self._waiting)
+        return release(self)
 
-    monkeypatch.setattr(FeedbackLoop, "push", spy)
+    def spy_apply(self, image, result):
+        applied.append(mapped(image))
+        return apply(self, image, result)
+
+    monkeypatch.setattr(FeedbackLoop, "_release", spy_release)
+    monkeypatch.setattr(FeedbackLoop, "apply", spy_apply)
     banded = track_footage(open_footage(carphone)).document
-    assert any(holds for holds, _ in pushed) and all(holds == rows for holds, rows in pushed)
-    pushed.clear()
+    assert held and all(held) and sum(applied) == len(held)  # the frames checked at once are whole
+    held.clear()
+    applied.clear()
     whole = track_footage(open_footage(carphone), outputs=TrackOutputs(overlay=tmp_path / "o.mp4")).document
-    assert pushed and not any(rows for _, rows in pushed)
+    assert held and applied and not any(held) and not any(applied)
     assert banded["frames"] == whole["frames"]
 
     frame = next(iter(open_footage(carphone))).image

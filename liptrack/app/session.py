@@ -24,7 +24,7 @@ from ..atomic import OutputError, atomic_path, check_outputs, check_writable
 from ..io.fapfile import fap_stream, write_fap
 from ..io.footage import Footage, listed
 from ..io.trackfile import track_document, write_track
-from ..loop.feedback import FeedbackLoop, FeedbackParams, rows_read
+from ..loop.feedback import FeedbackLoop, FeedbackParams
 from ..model.calibration import CalibrationError
 from ..model.dynamics import PointSmoother
 from ..model.faps import AnimationParams, add_faps
@@ -337,7 +337,6 @@ def _track_steps(
     overlay = None
     if outputs.overlay is not None:
         overlay = _OverlayWriter(outputs.overlay, footage.fps, (footage.width, footage.height))
-    pictures = overlay is not None  # frames drawn on after the loop (the stages are the result's own)
     frames_json: list[dict] = []
     results: list[FrameResult] = []
     sheet: list = []
@@ -364,6 +363,9 @@ def _track_steps(
                 calibration=anim.calibration,
                 mapping=mapping,
                 caster=caster,
+                # Only the overlay draws on the frames the loop held back (the stages are
+                # the results' own): else it keeps the rows it reads (a 4K clip held 1.2 GB).
+                whole_frames=overlay is not None,
             )
         except ModelError as exc:
             warnings.append(f"no feedback loop: {exc}")
@@ -432,13 +434,7 @@ def _track_steps(
                 result = tracker.track(image, frame.index, frame.time, frame.source)
                 if mirror is not None:
                     result = tracker.with_look_of(mirror, image, result, frame.index, frame.time)
-            if loop is None:
-                ready = [(image, result)]
-            else:
-                # A frame the loop may hold back keeps only the rows it reads when no overlay
-                # is drawn on it: a 4K clip held 1.2 GB otherwise.
-                held = rows_read(image, result) if loop.holds_frames and not pictures else image
-                ready = loop.push(held, result)
+            ready = loop.push(image, result) if loop is not None else [(image, result)]
             for image, done in smoothed(ready):
                 emit(image, done)
             if bar is not None:

@@ -1429,6 +1429,10 @@ class FeedbackLoop:
     calibration: CalibrationParams = field(default_factory=CalibrationParams)
     mapping: Mapping | None = None  # FAPs to this rig's keys (default: the rig's own)
     caster: RayCaster | None = None
+    #: Whether frames held back (for the neutral) are kept whole, as the caller draws on them
+    #: when they come back; else only the rows the loop reads of them (rows_read): 4K frames
+    #: are 25-33 MB each, and up to CalibrationParams.neutral_search of them wait.
+    whole_frames: bool = True
     feedback: LipFeedback | None = None
     note: str | None = None  # why frames went unchecked, if any did
     _waiting: list = field(default_factory=list)
@@ -1469,7 +1473,7 @@ class FeedbackLoop:
         if self.feedback is not None:
             self.apply(image, result)
             return [(image, result)]
-        self._waiting.append((image, result))
+        self._waiting.append((self._held(image, result), result))
         if self._neutral_known() or len(self._waiting) >= self.calibration.neutral_search:
             return self._release()
         return []
@@ -1477,13 +1481,9 @@ class FeedbackLoop:
     def finish(self) -> list[tuple[np.ndarray, FrameResult]]:
         return self._release() if self._waiting else []
 
-    @property
-    def holds_frames(self) -> bool:
-        """Whether a frame pushed now may be held back: until the neutral is found, or while
-        a doubted neutral waits for a later run of closed-mouth frames (_neutral_again)."""
-        if not self.params.enabled:
-            return False
-        return self.feedback is None or (self.feedback.lips_doubted and self.frame_range is None)
+    def _held(self, image: np.ndarray, result: FrameResult) -> np.ndarray:
+        """What of ``image`` a frame held back keeps (whole_frames)."""
+        return image if self.whole_frames else rows_read(image, result)
 
     def describe(self) -> dict:
         """The loop's settings and calibration, for the track document."""
@@ -1531,7 +1531,7 @@ class FeedbackLoop:
             return
         if closed(result, p):
             # The tracker's own points (the check changes them in place).
-            self._closed_run.append((image, replace(result, points=dict(result.points))))
+            self._closed_run.append((self._held(image, result), replace(result, points=dict(result.points))))
             if len(self._closed_run) < p.neutral_frames:
                 return
         run, self._closed_run = self._closed_run, []
@@ -1651,9 +1651,8 @@ ROWS_READ_MARGIN = 1.5
 
 def rows_read(image: np.ndarray, result: FrameResult) -> np.ndarray:
     """``image`` as the loop reads it for ``result``: the rows about the mouth (ROWS_READ_MARGIN),
-    in a frame-sized array whose other rows are zeros the system never backs with memory. For
-    a frame the loop holds while it looks for the neutral, when the caller draws nothing on it:
-    4K frames are 25-33 MB each, and up to CalibrationParams.neutral_search of them wait."""
+    in a frame-sized array whose other rows are zeros the system never backs with memory (a
+    frame held back, FeedbackLoop.whole_frames)."""
     # An anonymous mapping: its pages are zero until written, whatever the allocator does
     # (np.zeros may reuse freed heap and clear all of it, which costs what it would save).
     buffer = mmap.mmap(-1, max(1, image.nbytes))
