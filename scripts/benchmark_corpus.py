@@ -2,7 +2,7 @@
 
     python scripts/benchmark_corpus.py [--dev ../shared/data/dev] [--out out/bench] [--jobs N]
                                        [--no-feedback] [--only photos|clips] [--compare OLD.json]
-                                       [--mirrored]
+                                       [--mirrored] [--turned DEG]
 
 Photos: each folder of annotated photos (``photos/`` and the top level) tracked in one run as
 ``liptrack track DIR --stills`` does (the tracker's own face detection, nothing carried from one
@@ -23,6 +23,8 @@ earlier corpus.json gives a before/after table).
 before they are scored) and reports its distribution beside the corpus's: the same faces, but a
 chain that leans on the corpus's own particulars (a side the light comes from, a turn most heads
 share, a fix fitted to one clip's fold) does worse there. Unseen material is neither.
+``--turned DEG`` tracks it again turned by DEG degrees each way (the points turned back): heads
+rolled further than the corpus's own, as unseen footage has them.
 """
 
 from __future__ import annotations
@@ -100,6 +102,67 @@ class MirroredFootage(Footage):
                 self.widths[frame.source] = frame.image.shape[1]
             yield frame
 
+    def back(self, result: FrameResult) -> FrameResult:
+        """A result found on a mirrored frame, in the frame itself."""
+        return result.mirrored(self.widths[result.source])
+
+
+class TurnedFootage(Footage):
+    """A footage whose frames come turned by ``degrees`` (counter-clockwise as seen) about
+    their middle, on a canvas grown to hold the whole frame (black beyond it): a head rolled
+    that far more than in the footage itself. ``back`` turns a result's points back."""
+
+    degrees = 0.0
+
+    def __iter__(self):
+        self.matrices = {}
+        for frame in super().__iter__():
+            if frame.image is not None:
+                frame.image, self.matrices[frame.source] = turned(frame.image, self.degrees)
+            yield frame
+
+    def back(self, result: FrameResult) -> FrameResult:
+        """A result found on a turned frame, in the frame itself: its points and contours."""
+        if not result.tracked:
+            return result
+        m = cv2.invertAffineTransform(self.matrices[result.source])
+
+        def move(xy):
+            return np.asarray(xy, float) @ m[:, :2].T + m[:, 2]
+
+        result.points = {n: tuple(move(p).tolist()) for n, p in result.points.items()}
+        for name in ("outer", "inner"):
+            if getattr(result, name) is not None:
+                setattr(result, name, move(getattr(result, name)))
+        if result.bbox is not None:
+            x0, y0, x1, y1 = result.bbox
+            corners = move([(x0, y0), (x1, y0), (x0, y1), (x1, y1)])
+            result.bbox = (*corners.min(axis=0).tolist(), *corners.max(axis=0).tolist())
+        return result
+
+
+def turned(image: np.ndarray, degrees: float) -> tuple[np.ndarray, np.ndarray]:
+    """``image`` turned by ``degrees`` about its middle on a canvas that holds all of it, and
+    the 2x3 map of its pixels into the turned one."""
+    h, w = image.shape[:2]
+    m = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), degrees, 1.0)
+    c, s = abs(m[0, 0]), abs(m[0, 1])
+    size = (int(round(h * s + w * c)), int(round(h * c + w * s)))
+    m[:, 2] += ((size[0] - w) / 2, (size[1] - h) / 2)
+    return cv2.warpAffine(image, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT), m
+
+
+def viewed(source: str, view: str | None) -> Footage:
+    """The footage of ``source`` as a view shows it: None as it is, "mirrored", or "turned D"
+    (D degrees, signed)."""
+    if view is None:
+        return open_footage(source)
+    if view == "mirrored":
+        return MirroredFootage(source)
+    footage = TurnedFootage(source)
+    footage.degrees = float(view.split()[1])
+    return footage
+
 
 def _photo_entry(result: FrameResult, truth: dict) -> dict:
     entry = {"status": result.status, "reason": result.reason}
@@ -115,10 +178,11 @@ def _photo_entry(result: FrameResult, truth: dict) -> dict:
     return entry
 
 
-def run_photos(folder: str, mirrored: bool = False) -> dict[str, dict]:
-    """Every annotated photo of ``folder`` tracked in one run, as ``liptrack track DIR --stills``."""
+def run_photos(folder: str, view: str | None = None) -> dict[str, dict]:
+    """Every annotated photo of ``folder`` tracked in one run, as ``liptrack track DIR --stills``
+    (in a ``view``: see viewed)."""
     folder = Path(folder)
-    footage = MirroredFootage(folder) if mirrored else open_footage(folder)
+    footage = viewed(folder, view)
     run = track_footage(footage, RunOptions(animation=None, feedback=None, stills=True))
     out = {}
     for result in run.results:
@@ -126,8 +190,8 @@ def run_photos(folder: str, mirrored: bool = False) -> dict[str, dict]:
         if not pts.exists():
             continue
         truth = points_from_ibug68(read_pts(pts))
-        if mirrored:  # found on the mirrored picture: in the picture itself
-            result = result.mirrored(footage.widths[result.source])
+        if view:  # found on the mirrored or turned picture: in the picture itself
+            result = footage.back(result)
         out[str(folder / result.source)] = _photo_entry(result, truth)
     return out
 
@@ -136,14 +200,14 @@ def run_clip(
     clip: str,
     ref: str,
     feedback: bool,
-    mirrored: bool = False,
+    view: str | None = None,
     both_ways: bool = False,
     one_way: bool = False,
 ) -> dict:
-    """A clip tracked as ``liptrack track CLIP`` does (with ``--both-ways`` or ``--one-way``),
-    scored against its reference track."""
+    """A clip tracked as ``liptrack track CLIP`` does (with ``--both-ways`` or ``--one-way``;
+    in a ``view``: see viewed), scored against its reference track."""
     t0 = time.perf_counter()
-    footage = MirroredFootage(clip) if mirrored else open_footage(clip)
+    footage = viewed(clip, view)
     options = RunOptions(
         TrackerParams(mirrored_looks=not one_way),
         feedback=FeedbackParams() if feedback else None,
@@ -152,8 +216,8 @@ def run_clip(
     run = track_footage(footage, options)
     seconds = time.perf_counter() - t0
     document = run.document
-    if mirrored:  # found on the mirrored frames: in the frames themselves
-        document = {"frames": [r.mirrored(footage.width).to_json() for r in run.results]}
+    if view:  # found on the mirrored or turned frames: in the frames themselves
+        document = {"frames": [footage.back(r).to_json() for r in run.results]}
     reference = json.loads(Path(ref).read_text())
     cmp = compare_tracks(document, reference)
     per_frame = cmp["errors"].mean(axis=1)  # NaN where the tracker lost the frame
@@ -371,6 +435,36 @@ def _state_lines(photos: dict, clip_items: dict) -> list[str]:
     ]
 
 
+def _view_lines(views: list[str], summary: dict, view_clips: dict, clip_items: dict) -> list[str]:
+    """The distribution table of the corpus in ``views`` and each view's lost frames and clips
+    beyond a 10 % median (against the corpus as it is)."""
+    lines = ["", "| items | count | median | 90th percentile | under 5 % | under 10 % | gross |"]
+    lines.append("|---|---|---|---|---|---|---|")
+    for view in views:
+        for kind, d in summary[view]["distribution"].items():
+            lines.append(_distribution_rows(f"{kind}, {view}", d))
+    lines.append("")
+    for view in views:
+        beyond = sorted(view_clips[view].items(), key=lambda kv: -kv[1]["error"])
+        lines.append(
+            f"Clips {view}: {summary[view]['lost_frames']} frames lost, "
+            f"{sum(c['error'] > 10 for c in view_clips[view].values())} clips beyond a 10 % median"
+            + (
+                " ("
+                + ", ".join(
+                    f"{Path(k).stem} {c['error']:.1f} against {clip_items[k]['error']:.1f}"
+                    for k, c in beyond
+                    if c["error"] > 10
+                )
+                + ")"
+                if any(c["error"] > 10 for c in view_clips[view].values())
+                else ""
+            )
+            + "."
+        )
+    return lines
+
+
 def _distribution_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
     """The before/after table's rows of two runs' distributions (``prefix``: "mirrored ")."""
     lines = []
@@ -394,8 +488,9 @@ def _distribution_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
 def _compare_lines(old: dict, new: dict) -> list[str]:
     lines = ["", "## Before / after", "", "| measure | before | after |", "|---|---|---|"]
     lines += _distribution_changes(old, new)
-    if old.get("mirrored") and new.get("mirrored"):  # the nearest to unseen faces: judged too
-        lines += _distribution_changes(old["mirrored"], new["mirrored"], "mirrored ")
+    for view in new:  # the other views are the nearest to unseen faces: judged too
+        if (view == "mirrored" or view.startswith("turned ")) and old.get(view):
+            lines += _distribution_changes(old[view], new[view], f"{view}: ")
     changed = []
     for kind in ("photos", "clips"):
         for name, item in new.get(kind, {}).items():
@@ -434,6 +529,9 @@ def main() -> int:
     ap.add_argument("--no-sheets", action="store_true", help="skip the contact sheets (faster)")
     ap.add_argument("--mirrored", action="store_true", help="the corpus mirrored left to right too")
     ap.add_argument(
+        "--turned", type=float, metavar="DEG", help="the corpus turned by DEG degrees, either way, too"
+    )
+    ap.add_argument(
         "--both-ways", action="store_true", help="the clips tracked as `liptrack track --both-ways`"
     )
     ap.add_argument("--one-way", action="store_true", help="the clips tracked as `liptrack track --one-way`")
@@ -449,33 +547,28 @@ def main() -> int:
     t0 = time.perf_counter()
     photos: dict[str, dict] = {}
     clip_items: dict[str, dict] = {}
-    mirrored_photos: dict[str, dict] = {}
-    mirrored_clips: dict[str, dict] = {}
+    # The corpus again in other views (see viewed): mirrored, turned either way.
+    views = (["mirrored"] if args.mirrored else []) + (
+        [f"turned {args.turned:+g}", f"turned {-args.turned:+g}"] if args.turned else []
+    )
+    view_photos: dict[str, dict[str, dict]] = {v: {} for v in views}
+    view_clips: dict[str, dict[str, dict]] = {v: {} for v in views}
     from tqdm import tqdm
 
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         # Photos in chunks of one folder's pictures (each chunk one --stills run), clips one each.
         jobs = []
         looks = (args.both_ways, args.one_way)  # run_clip's last two
-        for folder in folders:
-            jobs.append(("photos", pool.submit(run_photos, str(folder))))
-        for clip, ref in clips:
-            jobs.append((clip, pool.submit(run_clip, str(clip), str(ref), feedback, False, *looks)))
-        if args.mirrored:
+        for view in [None, *views]:
             for folder in folders:
-                jobs.append(("mirrored photos", pool.submit(run_photos, str(folder), True)))
+                jobs.append((view, None, pool.submit(run_photos, str(folder), view)))
             for clip, ref in clips:
-                job = pool.submit(run_clip, str(clip), str(ref), feedback, True, *looks)
-                jobs.append((("mirrored", clip), job))
-        for kind, job in tqdm(jobs, desc="corpus", unit="item", file=sys.stderr):
-            if kind == "photos":
-                photos.update(job.result())
-            elif kind == "mirrored photos":
-                mirrored_photos.update(job.result())
-            elif isinstance(kind, tuple):
-                mirrored_clips[str(kind[1].relative_to(dev))] = job.result()
+                jobs.append((view, clip, pool.submit(run_clip, str(clip), str(ref), feedback, view, *looks)))
+        for view, clip, job in tqdm(jobs, desc="corpus", unit="item", file=sys.stderr):
+            if clip is None:
+                (photos if view is None else view_photos[view]).update(job.result())
             else:
-                clip_items[str(kind.relative_to(dev))] = job.result()
+                (clip_items if view is None else view_clips[view])[str(clip.relative_to(dev))] = job.result()
     seconds = time.perf_counter() - t0
     photo_errors = [p.get("error") for p in photos.values()]
     clip_errors = [c["error"] for c in clip_items.values()]
@@ -517,16 +610,17 @@ def main() -> int:
             f"{gross_frames} tracked frames beyond {GROSS:.0f} %; "
             f"{sum(c['error'] > 10 for c in clip_items.values())} clips beyond a 10 % median.",
         ]
-    if args.mirrored:
-        mirrored = _distributions(mirrored_photos, mirrored_clips)
-        summary["mirrored"] = {
-            "distribution": mirrored,
-            "lost_frames": sum(c["lost"] for c in mirrored_clips.values()),
+    for view in views:
+        seen = _distributions(view_photos[view], view_clips[view])
+        summary[view] = {
+            "distribution": seen,
+            "lost_frames": sum(c["lost"] for c in view_clips[view].values()),
             "photos": {
-                Path(k).relative_to(dev).as_posix(): v.get("error") for k, v in mirrored_photos.items()
+                Path(k).relative_to(dev).as_posix(): v.get("error") for k, v in view_photos[view].items()
             },
-            "clips": {k: v["error"] for k, v in mirrored_clips.items()},
+            "clips": {k: v["error"] for k, v in view_clips[view].items()},
         }
+    if "mirrored" in views:
         lines += [
             "",
             "## The corpus mirrored",
@@ -534,23 +628,18 @@ def main() -> int:
             "The same photos and clips mirrored left to right (the points mirrored back before they "
             "are scored): a chain that leans on the corpus's own particulars (the side the light comes "
             "from, a turn most heads share, a fix fitted to one clip) does worse here.",
-            "",
-            "| items | count | median | 90th percentile | under 5 % | under 10 % | gross |",
-            "|---|---|---|---|---|---|---|",
         ]
-        for kind, d in mirrored.items():
-            lines.append(_distribution_rows(kind + ", mirrored", d))
-        lines.append(
-            f"\nClips mirrored: {summary['mirrored']['lost_frames']} frames lost, "
-            f"{sum(c['error'] > 10 for c in mirrored_clips.values())} clips beyond a 10 % median "
-            "("
-            + ", ".join(
-                f"{Path(k).stem} {c['error']:.1f} against {clip_items[k]['error']:.1f}"
-                for k, c in sorted(mirrored_clips.items(), key=lambda kv: -kv[1]["error"])
-                if c["error"] > 10
-            )
-            + ")."
-        )
+        lines += _view_lines(["mirrored"], summary, view_clips, clip_items)
+    if args.turned:
+        lines += [
+            "",
+            f"## The corpus turned by {args.turned:g} degrees either way",
+            "",
+            "The same photos and clips turned about their middle (counter-clockwise +, on a canvas "
+            "that holds the whole frame, black beyond it; the points turned back before they are "
+            "scored): heads rolled further than the corpus's own, as unseen footage has them.",
+        ]
+        lines += _view_lines(views[-2:], summary, view_clips, clip_items)
     lines += _offset_lines(photos, clip_items)
     lines += _state_lines(photos, clip_items)
     if args.compare and Path(args.compare).exists():

@@ -1,7 +1,9 @@
+import cv2
 import numpy as np
 import pytest
 
-from liptrack.analysis.lux import CHAIN, PAPER, default_lambda, lux, lux_luminance
+from liptrack.analysis.lux import CHAIN, PAPER, default_lambda, is_colour, lux, lux_luminance
+from liptrack.io.footage import open_footage
 
 HUE_BLUE_WEIGHT = CHAIN.blue_weight
 
@@ -109,3 +111,23 @@ def test_every_colour_agrees_with_a_direct_computation():
 def test_rejects_non_colour_input():
     with pytest.raises(ValueError, match="BGR uint8"):
         lux(np.zeros((4, 4), np.uint8))
+
+
+def test_a_pale_colour_picture_between_black_bars_is_colour(carphone):
+    """The carphone frame with most of its colour taken out (a pale, dim scene) is still
+    colour, and stays so letterboxed in black bars eight times its area (near-black and
+    near-white pixels show no colour either way); grey footage in the same bars, and a black
+    frame, are not."""
+    image = next(iter(open_footage(carphone))).image
+    grey = cv2.cvtColor(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+    pale = cv2.addWeighted(image, 0.35, grey, 0.65, 0)
+    h, w = image.shape[:2]
+
+    def letterboxed(picture):
+        canvas = np.zeros((3 * h, 3 * w, 3), np.uint8)
+        canvas[h : 2 * h, w : 2 * w] = picture
+        return canvas
+
+    assert is_colour(pale) and is_colour(letterboxed(pale))
+    assert not is_colour(letterboxed(grey))
+    assert not is_colour(np.zeros_like(image))

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from .lux import lux_luminance
+from .resample import turned_region
 
 Box = tuple[int, int, int, int]  # x, y, w, h in frame pixels
 
@@ -46,6 +47,13 @@ class DetectorParams:
     #: ``recheck_width``.
     fine_width: int = 240
     recheck_width: int = 120
+    #: A face whose eyes' line turns further than this (degrees) from the image's rows is
+    #: looked at again in the region turned level by that roll (detect_level): YuNet learnt
+    #: upright faces. Its mouth corners against the annotations of the 153 dev photos turned by
+    #: -30 to 30 degrees (median error in % of the mouth width, direct / levelled), by the
+    #: face's whole roll: 0-5: 8.35 / 8.77, 5-10: 8.84 / 9.00, 10-15: 8.98 / 8.96, 15-20: 9.92 /
+    #: 8.31, 20-25: 10.75 / 8.68, 25-30: 12.86 / 9.07, 30-35: 17.19 / 8.64 (TUNING.md).
+    level_roll: float = 15.0
     #: Faces YuNet scores below this are not faces (its own demo's threshold is 0.9 for a
     #: precise box; the dev photos' faces scored 0.91 at the least) ...
     score_threshold: float = 0.6
@@ -239,7 +247,8 @@ def detect_face(
     followed so far, or a box the user gave): the search runs around it, the face reduced to
     about ``face_width`` pixels (default ``params.fine_width``), and returns the face that
     overlaps it most (at least a third), or None: a speaker is followed, never swapped for
-    another face.
+    another face. A face found rolled further than ``params.level_roll`` is looked at again
+    turned level (detect_level), and that look is the one returned.
     """
     h, w = bgr.shape[:2]
     face_width = params.fine_width if face_width is None else face_width
@@ -263,7 +272,35 @@ def detect_face(
     if not faces:
         return None
     best = max(faces, key=lambda f: overlap(f.box, near.box))
-    return best if overlap(best.box, near.box) > 0.3 else None
+    if overlap(best.box, near.box) <= 0.3:
+        return None
+    if abs(math.degrees(best.roll)) > params.level_roll:
+        # YuNet learnt upright faces, and its landmarks stray on a tilted head (its roll too,
+        # short of the head's): looked at again in the region turned level by that roll.
+        level = detect_level(bgr, best, scale, params)
+        if level:
+            again = max(level, key=lambda f: overlap(f.box, best.box))
+            if overlap(again.box, near.box) > 0.3:
+                best = again
+    return best
+
+
+def detect_level(bgr: np.ndarray, face: Face, scale: float, params: DetectorParams = DETECTOR) -> list[Face]:
+    """The faces in the region around ``face`` (twice its box) turned level by its roll and
+    reduced by ``scale``, as faces of the frame: their landmarks turned back, each box the
+    frame's box of the same size about its turned-back middle."""
+    x, y, fw, fh = face.box
+    image, to_frame, _ = turned_region(bgr, scale, face.roll, (x + fw / 2, y + fh / 2), (2 * fw, 2 * fh))
+    faces = []
+    for f in FaceDetector.detect(image, 1.0, params=params):
+        lx, ly = to_frame(f.landmarks[:, 0], f.landmarks[:, 1])
+        bx, by, bw, bh = f.box
+        # The box's middle as a pixel position (its edges lie half a pixel outside its pixels).
+        cx, cy = to_frame(bx + bw / 2 - 0.5, by + bh / 2 - 0.5)
+        bw, bh = bw / scale, bh / scale
+        box = (float(cx) + 0.5 - bw / 2, float(cy) + 0.5 - bh / 2, bw, bh)
+        faces.append(Face(box, np.stack([lx, ly], axis=1), f.score))
+    return faces
 
 
 def overlap(a, b) -> float:

@@ -152,9 +152,16 @@ def is_colour(bgr: np.ndarray) -> bool:
 
     Compression leaves several levels of chroma error on grey footage (5 on an
     MPEG-4 grey frame), so the test is
-    statistical: a colour face differs between R, G and B by tens of levels.
+    statistical: a colour face differs between R, G and B by tens of levels. Pixels near
+    black or white show no colour either way and are left out: black bars or a turned
+    picture's corners took a pale colour photo under the bar (a dev photo turned by 15
+    degrees: mean spread 15.2 -> 9.9 with its black corners, 15.2 without them).
     """
     step = max(1, min(bgr.shape[:2]) // 96)
     small = bgr[::step, ::step].astype(np.int16)
-    spread = np.abs(small[..., 2] - small[..., 1]) + np.abs(small[..., 1] - small[..., 0])
+    level = small.sum(axis=2)
+    small = small[(level > 3 * 16) & (level < 3 * 240)]
+    if small.size == 0:  # black, white or both: no colour to see
+        return False
+    spread = np.abs(small[:, 2] - small[:, 1]) + np.abs(small[:, 1] - small[:, 0])
     return float(spread.mean()) >= 10.0 or float(np.percentile(spread, 99)) >= 24.0
