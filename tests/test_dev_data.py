@@ -255,3 +255,26 @@ def test_a_first_sight_turned_from_the_face_s_line_is_weighed_against_the_templa
     path = dev_data / "photos" / "helen_trainset_2279324750_1.jpg"
     unchecked = _photo_error(path, max_turn=np.inf)
     assert _photo_error(path) < min(15.0, 0.7 * unchecked)
+
+
+def test_a_small_face_is_enlarged_before_the_detector_s_near_look(dev_data):
+    """Every eighth dev photo reduced to 0.3 of its size (faces of about 120 pixels): YuNet's
+    mouth corners are nearer the annotated ones when the crop around the face is enlarged to
+    DetectorParams.fine_width (measured on all 153: 11.6 -> 9.0 % of the mouth width; on these
+    19, 13.5 -> 9.0)."""
+    from dataclasses import replace
+
+    from liptrack.analysis.face import DETECTOR, detect_face
+
+    as_found = replace(DETECTOR, max_enlarge=1.0)
+    errors = {"enlarged": [], "as found": []}
+    for photo in sorted((dev_data / "photos").glob("*.jpg"))[::8]:
+        truth = points_from_ibug68(read_pts(photo.with_suffix(".pts")))
+        corners = (np.array([truth["corner_left"], truth["corner_right"]]) + 0.5) * 0.3 - 0.5
+        width = np.linalg.norm(corners[1] - corners[0])
+        small = cv2.resize(cv2.imread(str(photo)), None, fx=0.3, fy=0.3, interpolation=cv2.INTER_AREA)
+        for name, params in (("enlarged", DETECTOR), ("as found", as_found)):
+            face = detect_face(small, params=params)
+            assert face is not None, photo.name
+            errors[name].append(np.linalg.norm(face.landmarks[3:5] - corners, axis=1).mean() / width)
+    assert np.median(errors["enlarged"]) < 0.9 * np.median(errors["as found"]), errors

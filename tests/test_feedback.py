@@ -3,12 +3,14 @@ and correction of points on a real Cycles render of the default rig."""
 
 import copy
 import json
+from dataclasses import replace
 
 import cv2
 import numpy as np
 import pytest
 
-from liptrack.analysis.tracker import FEATURE_POINTS, Tracker
+from liptrack.analysis.face import DETECTOR
+from liptrack.analysis.tracker import FEATURE_POINTS, Tracker, TrackerParams
 from liptrack.app.session import RunOptions, track_footage
 from liptrack.bench.injected import KINDS, paint, window
 from liptrack.bench.metrics import point_errors
@@ -182,14 +184,16 @@ def test_a_failure_after_a_trusted_frame_is_still_corrected(checked):
     assert point_errors(bad.points, true)["outer_lower"] < 7.0
 
 
-def _clip_looped(dev_data, name: str, frames: int, params: FeedbackParams):
-    """A dev clip's first ``frames`` frames tracked with the loop: (results, reference points
-    by frame)."""
+def _clip_looped(
+    dev_data, name: str, frames: int, params: FeedbackParams, tracking: TrackerParams | None = None
+):
+    """A dev clip's first ``frames`` frames tracked (with ``tracking``'s parameters) with the
+    loop: (results, reference points by frame)."""
     video = dev_data / "clips" / f"{name}.mp4"
     reference = json.loads((dev_data / "clips" / "reference" / f"{name}.dlib68.json").read_text())
     truth = {f["frame"]: f["points"] for f in reference["frames"] if f.get("points")}
     footage = open_footage(video)
-    tracker = Tracker(fps=footage.fps)
+    tracker = Tracker(tracking or TrackerParams(), fps=footage.fps)
     loop = FeedbackLoop(footage.width, footage.height, params)
     done = []
     for frame in footage:
@@ -245,8 +249,12 @@ def test_an_open_mouth_is_not_opened_further_across_lip(dev_data):
     # skyreels_driving_video_2's mouth is open from about frame 44, and the model puts its inner
     # lower point 13-23 % of the mouth width below the reference's, inside the lower lip. The
     # pixels between it and the tracked point are lip: the tracked point, on the lip's inner
-    # edge, stays, and it is mostly the one nearer the reference (on frame 1 it is not).
-    done, truth = _clip_looped(dev_data, "skyreels_driving_video_2", 63, FeedbackParams())
+    # edge, stays, and it is mostly the one nearer the reference (on frame 1 it is not). The
+    # face's first look as YuNet gives it at its own size (not enlarged: DetectorParams.
+    # max_enlarge), from which that speaker model is made; from the enlarged look's the model
+    # seldom puts the point there (once in the first 150 frames).
+    as_found = TrackerParams(detector=replace(DETECTOR, max_enlarge=1.0))
+    done, truth = _clip_looped(dev_data, "skyreels_driving_video_2", 63, FeedbackParams(), as_found)
     nearer = []
     for r in done:
         for c in r.feedback or ():

@@ -38,15 +38,26 @@ class DetectorParams:
     #: finds faces of about 10 to 300 pixels at its input: 12 ms at 320 x 256 on one core),
     #: and, when that finds nothing, at this larger size (a small face in a wide shot: 43 ms).
     search_sides: tuple[int, ...] = (320, 640)
-    #: A search near a known face crops twice the face around it and reduces it so the face is
-    #: about this many pixels wide. YuNet's landmarks are finer on a larger face (its mouth
-    #: corners against the 150 dev photos' annotations, median error in % of the mouth width,
-    #: for faces of 80 / 120 / 160 / 200 / 240 pixels: 13.0 / 11.8 / 10.0 / 9.1 / 8.5), and
-    #: dearer (9 / 13 / 16 / 22 / 30 ms a photo): the face a mouth is looked for in is found at
-    #: ``fine_width``; the re-checks while a mouth is tracked, which only confirm the face, at
-    #: ``recheck_width``.
+    #: A search near a known face crops twice the face around it and reduces it (or enlarges
+    #: it: max_enlarge) so the face is about this many pixels wide. YuNet's landmarks are finer
+    #: on a larger face (its mouth corners against the 150 dev photos' annotations, median
+    #: error in % of the mouth width, for faces of 80 / 120 / 160 / 200 / 240 pixels: 13.0 /
+    #: 11.8 / 10.0 / 9.1 / 8.5), and dearer (9 / 13 / 16 / 22 / 30 ms a photo): the face a mouth
+    #: is looked for in is found at ``fine_width``; the re-checks while a mouth is tracked,
+    #: which only confirm the face, at ``recheck_width``.
     fine_width: int = 240
     recheck_width: int = 120
+    #: A face found smaller than that is enlarged to it, up to ``max_enlarge`` times, when it
+    #: must grow by ``enlarge_from`` or more (a few per cent more only resample the picture)
+    #: and is at least ``enlarge_faces_from`` pixels wide. Enlarged, YuNet's landmarks are
+    #: nearly a large face's: its mouth corners against the dev photos' annotations, the photos
+    #: reduced to 0.7 / 0.5 / 0.3 / 0.2 / 0.14 of their size (faces of 285 / 202 / 124 / 82 / 59
+    #: pixels), 8.82 / 9.22 / 11.57 / 12.63 / 11.90 % of the mouth width as they are, 8.51 / 8.37
+    #: / 9.02 / 9.86 / 12.39 enlarged to 240 pixels up to twice (8.63 at full size, reduced to
+    #: 240): a face under a third of ``fine_width`` has too few pixels to gain (TUNING.md).
+    max_enlarge: float = 2.0
+    enlarge_from: float = 1.25
+    enlarge_faces_from: int = 80
     #: A face whose eyes' line turns further than this (degrees) from the image's rows is
     #: looked at again in the region turned level by that roll (detect_level): YuNet learnt
     #: upright faces. Its mouth corners against the annotations of the 153 dev photos turned by
@@ -215,7 +226,7 @@ class FaceDetector:
         full = bgr.shape[1], bgr.shape[0]
         if scale != 1.0:
             size = (max(1, round(full[0] * scale)), max(1, round(full[1] * scale)))
-            bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+            bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR)
         h, w = bgr.shape[:2]
         if min(h, w) < 16:
             return []
@@ -267,7 +278,11 @@ def detect_face(
     x1, y1 = min(w, int(x + 1.5 * fw) + 1), min(h, int(y + 1.5 * fh) + 1)
     if x1 - x0 < 16 or y1 - y0 < 16:
         return None
-    scale = min(1.0, face_width / max(1.0, fw))
+    scale = face_width / max(1.0, fw)
+    if scale > 1.0:
+        # A small face enlarged: YuNet's landmarks are finer on a larger face, even enlarged.
+        enlarged = scale >= params.enlarge_from and fw >= params.enlarge_faces_from
+        scale = min(params.max_enlarge, scale) if enlarged else 1.0
     faces = FaceDetector.detect(bgr[y0:y1, x0:x1], scale, (x0, y0), params)
     if not faces:
         return None
