@@ -302,8 +302,9 @@ def detect_face(
 
 def detect_level(bgr: np.ndarray, face: Face, scale: float, params: DetectorParams = DETECTOR) -> list[Face]:
     """The faces in the region around ``face`` (twice its box) turned level by its roll and
-    reduced by ``scale``, as faces of the frame: their landmarks turned back, each box the
-    frame's box of the same size about its turned-back middle."""
+    resized by ``scale`` (detect_face's: reduced, or a small face enlarged), as faces of the
+    frame: their landmarks turned back, each box the frame's box of the same size about its
+    turned-back middle."""
     x, y, fw, fh = face.box
     image, to_frame, _ = turned_region(bgr, scale, face.roll, (x + fw / 2, y + fh / 2), (2 * fw, 2 * fh))
     faces = []
