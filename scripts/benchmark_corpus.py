@@ -60,6 +60,7 @@ from liptrack.bench.metrics import (  # noqa: E402
     read_pts,
     signed_offsets,
 )
+from liptrack.bench.views import turned  # noqa: E402
 from liptrack.io.footage import Footage, open_footage  # noqa: E402
 from liptrack.loop.feedback import FeedbackParams  # noqa: E402
 from liptrack.names import POINT_NAMES  # noqa: E402
@@ -109,10 +110,12 @@ class MirroredFootage(Footage):
 
 class TurnedFootage(Footage):
     """A footage whose frames come turned by ``degrees`` (counter-clockwise as seen) about
-    their middle, on a canvas grown to hold the whole frame (black beyond it): a head rolled
-    that far more than in the footage itself. ``back`` turns a result's points back."""
+    their middle, on a canvas grown to hold the whole frame (black beyond it: views.turned): a
+    head rolled that far more than in the footage itself. ``back`` turns a result's points back."""
 
-    degrees = 0.0
+    def __init__(self, path, degrees: float):
+        super().__init__(path)
+        self.degrees = degrees
 
     def __iter__(self):
         self.matrices = {}
@@ -141,17 +144,6 @@ class TurnedFootage(Footage):
         return result
 
 
-def turned(image: np.ndarray, degrees: float) -> tuple[np.ndarray, np.ndarray]:
-    """``image`` turned by ``degrees`` about its middle on a canvas that holds all of it, and
-    the 2x3 map of its pixels into the turned one."""
-    h, w = image.shape[:2]
-    m = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), degrees, 1.0)
-    c, s = abs(m[0, 0]), abs(m[0, 1])
-    size = (int(round(h * s + w * c)), int(round(h * c + w * s)))
-    m[:, 2] += ((size[0] - w) / 2, (size[1] - h) / 2)
-    return cv2.warpAffine(image, m, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT), m
-
-
 def viewed(source: str, view: str | None) -> Footage:
     """The footage of ``source`` as a view shows it: None as it is, "mirrored", or "turned D"
     (D degrees, signed)."""
@@ -159,9 +151,7 @@ def viewed(source: str, view: str | None) -> Footage:
         return open_footage(source)
     if view == "mirrored":
         return MirroredFootage(source)
-    footage = TurnedFootage(source)
-    footage.degrees = float(view.split()[1])
-    return footage
+    return TurnedFootage(source, float(view.split()[1]))
 
 
 def _photo_entry(result: FrameResult, truth: dict) -> dict:
@@ -445,22 +435,15 @@ def _view_lines(views: list[str], summary: dict, view_clips: dict, clip_items: d
             lines.append(_distribution_rows(f"{kind}, {view}", d))
     lines.append("")
     for view in views:
-        beyond = sorted(view_clips[view].items(), key=lambda kv: -kv[1]["error"])
+        beyond = [
+            f"{Path(k).stem} {c['error']:.1f} against {clip_items[k]['error']:.1f}"
+            for k, c in sorted(view_clips[view].items(), key=lambda kv: -kv[1]["error"])
+            if c["error"] > 10
+        ]
+        named = f" ({', '.join(beyond)})" if beyond else ""
         lines.append(
             f"Clips {view}: {summary[view]['lost_frames']} frames lost, "
-            f"{sum(c['error'] > 10 for c in view_clips[view].values())} clips beyond a 10 % median"
-            + (
-                " ("
-                + ", ".join(
-                    f"{Path(k).stem} {c['error']:.1f} against {clip_items[k]['error']:.1f}"
-                    for k, c in beyond
-                    if c["error"] > 10
-                )
-                + ")"
-                if any(c["error"] > 10 for c in view_clips[view].values())
-                else ""
-            )
-            + "."
+            f"{len(beyond)} clips beyond a 10 % median{named}."
         )
     return lines
 

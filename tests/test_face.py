@@ -21,6 +21,7 @@ from liptrack.analysis.face import (
 )
 from liptrack.analysis.motion import MOTION, HeadTracker
 from liptrack.analysis.tracker import Tracker, TrackerParams
+from liptrack.bench.views import turned
 from liptrack.io.footage import open_footage
 
 
@@ -231,17 +232,6 @@ def test_a_mouth_s_turn_is_measured_from_the_face_s_line():
     assert prior.turn(corners(5.0)) == pytest.approx(15.0)  # either way
 
 
-def _turned(image, degrees):
-    """``image`` turned by ``degrees`` (counter-clockwise as seen) on a canvas that holds it,
-    and the 2x3 map of its pixels into the turned one."""
-    h, w = image.shape[:2]
-    m = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), degrees, 1.0)
-    c, s = abs(m[0, 0]), abs(m[0, 1])
-    size = (round(h * s + w * c), round(h * c + w * s))
-    m[:, 2] += ((size[0] - w) / 2, (size[1] - h) / 2)
-    return cv2.warpAffine(image, m, size, borderMode=cv2.BORDER_REPLICATE), m
-
-
 def test_a_tilted_head_is_looked_at_again_turned_level(rendered):
     """The rendered face turned by 30 degrees: YuNet's own look puts the mouth corners off and
     the roll short of the head's; the look at the face turned level by that roll puts them
@@ -253,9 +243,9 @@ def test_a_tilted_head_is_looked_at_again_turned_level(rendered):
     corners = np.array([truth["corner_left"], truth["corner_right"]])
     width = np.linalg.norm(corners[1] - corners[0])
     once = replace(DETECTOR, level_roll=math.inf)
-    turned, m = _turned(image, 30.0)
+    turned_image, m = turned(image, 30.0, cv2.BORDER_REPLICATE)
     true_corners = corners @ m[:, :2].T + m[:, 2]
-    direct, level = detect_face(turned, params=once), detect_face(turned)
+    direct, level = detect_face(turned_image, params=once), detect_face(turned_image)
 
     def corner_error(face):
         return np.linalg.norm(face.landmarks[3:5] - true_corners, axis=1).mean() / width
@@ -265,5 +255,5 @@ def test_a_tilted_head_is_looked_at_again_turned_level(rendered):
     assert corner_error(level) < 0.8 * corner_error(direct), (corner_error(level), corner_error(direct))
     assert corner_error(level) < 0.12
     # Below the threshold nothing changes.
-    slight, _ = _turned(image, 8.0)
+    slight, _ = turned(image, 8.0, cv2.BORDER_REPLICATE)
     assert np.array_equal(detect_face(slight).landmarks, detect_face(slight, params=once).landmarks)
