@@ -303,3 +303,27 @@ def test_a_head_moved_faster_than_its_features_follow_is_detected_again(dev_data
     ]
     assert len(with_face) == footage.frame_count
     assert not lost, lost
+
+
+def test_a_closed_mouth_whose_lips_the_lip_map_leaves_out_is_not_shown_open(dev_data):
+    """pcavs_00098: a bearded speaker whose pale lips the lip map leaves out in the mouth's
+    middle. A column there held no lip pixel: all gap, taken for the opening, so the lips measured no
+    thickness, the inner contour started on the outer one and the mouth was shown open (inner
+    lips more than SHOWN_OPEN of the width further apart than the reference's) on 108 of its
+    137 closed frames (the chain alone). The lips are what lies between the column's opening
+    pixels (the dark line where they meet) and the outer curves: 19 of 137."""
+    from liptrack.bench.metrics import SHOWN_OPEN, is_closed, opening
+
+    video = dev_data / "clips" / "pcavs_00098.mp4"
+    reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+    truth = {r["frame"]: r["points"] for r in reference["frames"] if r["status"] == "tracked"}
+    footage = open_footage(video)
+    tracker = Tracker(fps=footage.fps)
+    shown_open = []
+    for f in footage:
+        r = tracker.track(f.image, f.index, f.time)
+        if r.tracked and f.index in truth and is_closed(truth[f.index]):
+            t = truth[f.index]
+            shown_open.append(opening(r.points, t) > opening(t, t) + SHOWN_OPEN)
+    assert len(shown_open) > 100
+    assert np.mean(shown_open) < 0.25, (sum(shown_open), len(shown_open))

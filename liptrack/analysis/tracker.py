@@ -1440,23 +1440,32 @@ def _teeth_runs(hue, luminance, lip_luminance, first, top, hue_above, reach):
 @kernel("b1[:, :], f4[:, :], f4[:, :], f8[:], i8, i8[:], i8[:], f8")
 def _lip_runs(mask, luminance, hue, lip_luminance, first, top, bottom, skin_hue):
     """Per column at least two rows tall, the upper and lower lips' thickness (see
-    _lip_thickness): from the outer curves to the gap in the lip map when it is an opening,
-    else to the darkest row strictly between the curves (the first of equals)."""
+    _lip_thickness): from the outer curves to the gap in the lip map when it is an opening
+    (to the opening's own pixels when the whole column is gap), else to the darkest row
+    strictly between the curves (the first of equals)."""
     ups, lows = np.empty(top.size), np.empty(top.size)
     k = 0
     for j in range(top.size):
         t, b, c = top[j], bottom[j], first + j
         if b - t < 2:
             continue
-        gap_first, gap_last, opening = -1, -1, False
+        gap_first, gap_last, open_first, open_last, lips = -1, -1, -1, -1, False
         for r in range(t, b + 1):
-            if not mask[r, c]:
+            if mask[r, c]:
+                lips = True
+            else:
                 if gap_first < 0:
                     gap_first = r
                 gap_last = r
                 if hue[r, c] > skin_hue or luminance[r, c] < lip_luminance[j]:
-                    opening = True
-        if opening:
+                    if open_first < 0:
+                        open_first = r
+                    open_last = r
+        if open_first >= 0 and not lips:
+            # No lip pixel in the column (lips the lip map leaves out: a beard's pale lips):
+            # the lips are what lies between the opening and the outer curves.
+            ups[k], lows[k] = open_first - t, b - open_last
+        elif open_first >= 0:
             ups[k], lows[k] = gap_first - t, b - gap_last
         else:
             darkest, value = t + 1, np.inf
@@ -1568,7 +1577,8 @@ def _lip_thickness(middle: _MiddleThird | None, skin_hue: float) -> tuple[float,
     it holds a pixel darker than the column's lip pixels (the cavity) or of a hue
     beyond the skin's (``skin_hue``, the face class's centre: teeth). A column with no
     gap, or whose gap is neither (a pale lip that the lip map leaves out), is a closed
-    mouth and splits at its darkest row, where the lips meet.
+    mouth and splits at its darkest row, where the lips meet. A column the lip map leaves
+    out whole (pale lips in a beard) has lips between its opening's pixels and the curves.
     (Only an opening counts as a gap: a pale lower lip left out of the lip map is a gap
     of skin hue and lip brightness; on tpsmm frames 150-166 the inner contour started on
     the outer lower curve and stayed there, its lower point 11 % off.)
