@@ -1441,7 +1441,7 @@ def _teeth_runs(hue, luminance, lip_luminance, first, top, hue_above, reach):
 def _lip_runs(mask, luminance, hue, lip_luminance, first, top, bottom, skin_hue):
     """Per column at least two rows tall, the upper and lower lips' thickness (see
     _lip_thickness): from the outer curves to the gap in the lip map when it is an opening
-    (to the opening's own pixels when the whole column is gap), else to the darkest row
+    (to the opening's own pixels in a column the lip map leaves out), else to the darkest row
     strictly between the curves (the first of equals)."""
     ups, lows = np.empty(top.size), np.empty(top.size)
     k = 0
