@@ -493,6 +493,7 @@ class Tracker:
     ) -> FrameResult:
         """``result`` (this tracker's look at ``bgr``) with ``mirror``'s look at the frame
         mirrored (a tracker from ``mirrored``), as one (with_mirrored_look)."""
+        mirror._shape = self._shape  # a frame found in colour here needs no second test
         seen = mirror.track(cv2.flip(bgr, 1), frame, time, source)
         return self.with_mirrored_look(result, seen.mirrored(bgr.shape[1]))
 
@@ -506,6 +507,7 @@ class Tracker:
         mirror = self.mirrored(width)
         mirror._face = self._face.mirrored(width, self._count)
         mirror._mouth.face_searched = True
+        mirror._shape = self._shape  # the frame is in colour (tested on the shot's first)
         seen = mirror._track(cv2.flip(bgr, 1), frame, time, source, look_mirrored=False, zoomed=False)
         return self.with_mirrored_look(result, seen.mirrored(width), weighed=False)
 
