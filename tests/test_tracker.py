@@ -591,3 +591,18 @@ def test_the_tracker_s_parameters_reach_their_stages_and_travel_with_the_frame(c
     chain = Tracker().track(image)
     assert chain.hue_space.params == TrackerParams().lux
     assert any(paper.points[n] != chain.points[n] for n in POINT_NAMES)
+
+
+def test_lip_thickness_of_lips_the_lip_map_leaves_out_whole():
+    """Outer curves at rows 10 and 30, no lip pixel between them (pale lips in a beard), the
+    dark line where the lips meet at row 15 (LUX gives a pixel that dark hue 255): the lips
+    reach from the curves to that line, not to each other's curve (no thickness: the inner
+    contour would start on the outer one and show the closed mouth open)."""
+    h, w = 40, 60
+    xs = np.linspace(0.0, w - 1.0, 16)
+    outer = Contour(xs, np.full(16, 10.0), np.full(16, 30.0))
+    mask = np.zeros((h, w), bool)
+    luminance = np.full((h, w), 120.0, np.float32)
+    hue = np.full((h, w), 190.0, np.float32)  # the lips' pale hue, under the skin's
+    luminance[15], hue[15] = 20.0, 255.0
+    assert _lip_thickness(_middle_third(outer, mask, luminance, hue), skin_hue=200.0) == (5.0, 15.0)
