@@ -493,7 +493,6 @@ class Tracker:
     ) -> FrameResult:
         """``result`` (this tracker's look at ``bgr``) with ``mirror``'s look at the frame
         mirrored (a tracker from ``mirrored``), as one (with_mirrored_look)."""
-        mirror._shape = self._shape  # a frame found in colour here needs no second test
         seen = mirror.track(cv2.flip(bgr, 1), frame, time, source)
         return self.with_mirrored_look(result, seen.mirrored(bgr.shape[1]))
 
@@ -507,7 +506,10 @@ class Tracker:
         mirror = self.mirrored(width)
         mirror._face = self._face.mirrored(width, self._count)
         mirror._mouth.face_searched = True
-        mirror._shape = self._shape  # the frame is in colour (tested on the shot's first)
+        # A fresh tracker for this frame, which this one found in colour (tested on the shot's
+        # first): no second test of the whole frame. (Not for a mirror kept across frames, as
+        # --both-ways keeps one: its own shape is how it knows a new shot.)
+        mirror._shape = self._shape
         seen = mirror._track(cv2.flip(bgr, 1), frame, time, source, look_mirrored=False, zoomed=False)
         return self.with_mirrored_look(result, seen.mirrored(width), weighed=False)
 
