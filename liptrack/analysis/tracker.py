@@ -389,9 +389,6 @@ class _FollowedFace:
     head: HeadTracker = field(default_factory=HeadTracker)
     detected_on: int = 0  # the frame of the last detection
     head_frame: int = -1  # the frame the head was last followed on (once a frame)
-    #: The head's motion could not be followed on this frame (its features lost, or a move
-    #: beyond a similarity's): the box and landmarks are where the last frame had them.
-    unfollowed: bool = False
     scale: float | None = None  # working pixels per frame pixel
     #: The lips' middle from the corners' midpoint (see middle_shift): the last detections'
     #: and their mean.
@@ -434,7 +431,9 @@ class _LastMouth:
     lk_points: np.ndarray | None = None
     lk_joins: np.ndarray | None = None
     grey: GreyWindow | None = None
-    #: The face was looked for since the mouth was lost (a first sight starts with a detection).
+    #: The face was looked for since the mouth was lost (a first sight starts with a detection)
+    #: and since the head last moved faster than its features could follow; False: this
+    #: frame's framing detects it.
     face_searched: bool = False
 
 
@@ -753,8 +752,12 @@ class Tracker:
             return
         followed = self._face.head.points is not None
         matrix = self._face.head.update(bgr)
-        self._face.unfollowed = followed and matrix is None
         if matrix is None:
+            if followed:
+                # The head moved faster than its features could follow (or beyond a
+                # similarity): its box and landmarks are where the last frame had them, so the
+                # face is looked for where it is now, this frame (_framing).
+                self._mouth.face_searched = False
             self._seed_head(bgr)
             return
         cx, cy, w, h, roll = self._face.geometry
@@ -814,8 +817,7 @@ class Tracker:
         h, w = bgr.shape[:2]
         every = self.params.redetect_every
         due = every and self._count - self._face.detected_on >= every
-        # A head moved faster than its features could follow is looked for where it is now.
-        if self._face.detected is None or not self._mouth.face_searched or due or self._face.unfollowed:
+        if self._face.detected is None or not self._mouth.face_searched or due:
             start = _time.perf_counter()
             found = self._detect(bgr)
             if found is None and self._mouth.box is None and self._face.detected is not None:
@@ -826,7 +828,6 @@ class Tracker:
             self._place_face(bgr, found)
             self._mouth.face_searched = True
             self._face.detected_on = self._count
-            self._face.unfollowed = False
         if self._face.detected is None:
             return None
         face_w = self._face.detected.box[2]
