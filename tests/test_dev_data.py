@@ -14,12 +14,17 @@ from liptrack.io.footage import open_footage
 GRID = ("grid_bbaf2n.mpg", "grid_lbax4n.mpg")
 
 
+def _reference(video):
+    """The reference landmarker's track of a dev clip (beside it, in ``reference/``)."""
+    return json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+
+
 @pytest.mark.parametrize("clip", GRID)
 def test_grid_clips_agree_with_the_reference_landmarker(dev_data, clip):
     footage = open_footage(dev_data / clip)
     tracker = Tracker(fps=footage.fps)
     frames = [tracker.track(f.image, f.index, f.time).to_json() for f in footage]
-    reference = json.loads((dev_data / "reference" / (clip.split(".")[0] + ".dlib68.json")).read_text())
+    reference = _reference(dev_data / clip)
     cmp = compare_tracks({"frames": frames}, reference)
     assert len(frames) == 75
     # Regression bounds, looser than the benchmark's targets (see scripts/benchmark_tracker.py).
@@ -132,7 +137,7 @@ def test_a_track_smoothed_over_time_is_nearer_the_reference(dev_data, clip):
     from liptrack.app.session import RunOptions, track_footage
 
     video = dev_data / clip
-    reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+    reference = _reference(video)
     errors = []
     for smoothing in (True, False):
         doc = track_footage(open_footage(video), RunOptions(animation=None, smoothing=smoothing)).document
@@ -160,7 +165,7 @@ def test_clips_looked_at_both_ways_are_nearer_the_reference(dev_data):
         errors = []
         for clip in clips:
             video = dev_data / clip
-            reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+            reference = _reference(video)
             doc = track_footage(open_footage(video), RunOptions(animation=None, both_ways=both_ways)).document
             cmp = compare_tracks(doc, reference)
             assert not cmp["lost"], clip
@@ -182,7 +187,7 @@ def test_the_feedback_loop_never_makes_a_dev_clip_worse(dev_data, clip):
     from liptrack.app.session import RunOptions, track_footage
 
     video = dev_data / clip
-    reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+    reference = _reference(video)
 
     def median(**kw):
         doc = track_footage(open_footage(video), RunOptions(animation=None, **kw)).document
@@ -210,7 +215,7 @@ def test_a_track_drifting_from_the_face_s_landmarks_is_looked_for_afresh(dev_dat
     (measured, the chain alone: styletalk 103 against 126 of 210, median 14.8 against 18.0 %;
     pcavs_00473 35 against 64 of 158, median 10.1 against 11.7 %)."""
     video = dev_data / clip
-    reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+    reference = _reference(video)
 
     def errors(params):
         footage = open_footage(video)
@@ -291,7 +296,7 @@ def test_a_head_moved_faster_than_its_features_follow_is_detected_again(dev_data
     lost ("a mouth corner far from the face's") while the reference has a face there. A frame
     whose head could not be followed has its face detected afresh: no frame is lost."""
     video = dev_data / "clips" / "skyreels_driving_video_2.mp4"
-    reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+    reference = _reference(video)
     with_face = {r["frame"] for r in reference["frames"] if r["status"] == "tracked"}
     footage = open_footage(video)
     tracker = Tracker(fps=footage.fps)
@@ -315,7 +320,7 @@ def test_a_closed_mouth_whose_lips_the_lip_map_leaves_out_is_not_shown_open(dev_
     from liptrack.bench.metrics import SHOWN_OPEN, is_closed, opening
 
     video = dev_data / "clips" / "pcavs_00098.mp4"
-    reference = json.loads((video.parent / "reference" / (video.stem + ".dlib68.json")).read_text())
+    reference = _reference(video)
     truth = {r["frame"]: r["points"] for r in reference["frames"] if r["status"] == "tracked"}
     footage = open_footage(video)
     tracker = Tracker(fps=footage.fps)
