@@ -252,8 +252,9 @@ def test_an_open_mouth_is_not_opened_further_across_lip(dev_data):
     # edge, stays, and it is mostly the one nearer the reference (on frame 1 it is not). The
     # face's first look as YuNet gives it at its own size (not enlarged: DetectorParams.
     # max_enlarge), from which that speaker model is made; from the enlarged look's the model
-    # seldom puts the point there (once in the first 150 frames). The case arises 9 times in
-    # these frames (10 before a head its features could not follow was detected again).
+    # seldom puts the point there (once in the first 150 frames). The case arises 6 times in
+    # these frames (9 before the lips' middle followed the mouth's mirror axis, 10 before a
+    # head its features could not follow was detected again).
     as_found = TrackerParams(detector=replace(DETECTOR, max_enlarge=1.0))
     done, truth = _clip_looped(dev_data, "skyreels_driving_video_2", 63, FeedbackParams(), as_found)
     nearer = []
@@ -264,7 +265,7 @@ def test_an_open_mouth_is_not_opened_further_across_lip(dev_data):
                 kept = point_errors(r.points, truth[r.frame])[c.point]
                 model = point_errors({**r.points, c.point: c.model}, truth[r.frame])[c.point]
                 nearer.append(kept < model)
-    assert len(nearer) >= 8 and np.mean(nearer) >= 0.8, nearer
+    assert len(nearer) >= 5 and np.mean(nearer) >= 0.8, nearer
 
 
 @pytest.mark.parametrize(

@@ -52,6 +52,7 @@ from .snake import (
     initial_outer,
     lift_outer_upper,
 )
+from .symmetry import MirrorParams, mirror_axis
 
 #: Control point -> the MPEG-4 feature point it is, for non-mirrored footage of a face that
 #: looks at the camera (the face's left, +X, on the image's right).
@@ -107,8 +108,19 @@ class PriorParams:
     #: this (a frontal face's detected nose is that far off) ...
     max_middle_shift: float = 0.12
     nose_noise: float = 0.04
-    #: ... averaged over the shot's last this many detections.
+    #: ... averaged over the shot's last this many detections. The mouth's own mirror axis
+    #: (symmetry.mirror_axis) moves that middle this share of the way toward it ...
     middle_shift_detections: int = 8
+    mirror_weight: float = 0.5
+    #: ... where the mouth mirrors well about it (a correlation) ...
+    mirror_min_score: float = 0.7
+    #: ... and it lies within this share of the mouth's width of the nose's middle (further,
+    #: one of the two is misled: a beard or a shadow on one side, a lopsided smile, a turn).
+    mirror_max_disagreement: float = 0.08
+    #: ... for a mouth this many frame pixels wide or more (the dev corpus's are 33-190: a
+    #: smaller mouth's picture has too few pixels for its lips' middle to show).
+    mirror_min_width: float = 24.0
+    mirror: MirrorParams = MirrorParams()
     #: Where a face's lips lie: an ellipse's centre across the mouth and its semi-axes (along,
     #: across) about the lips' usual middle, through the corners and a slack beyond.
     mouth_zone: tuple[float, float, float] = (0.12, 0.8, 0.5)
@@ -549,6 +561,7 @@ class Tracker:
             if mine is not None and theirs is not None and mine.shape == theirs.shape:
                 setattr(result, name, blend(mine, theirs))
         result.bbox = tuple(blend(result.bbox, other.bbox).tolist())
+        result.middle_shift = float(blend(result.middle_shift, other.middle_shift))
 
     def track(
         self, bgr: np.ndarray, frame: int | None = None, time: float | None = None, source: str | None = None
@@ -1078,12 +1091,29 @@ class Tracker:
             work.stages.initial_outer, work.stages.outer = work.outer0, work.outer
             work.stages.initial_inner, work.stages.inner = inner0, work.inner
 
+    def _middle_shift(self, work: _Work) -> float:
+        """Where the lips' middle lies from the corners' midpoint (a share of the mouth's width
+        along it): the nose's parallax (middle_shift), moved toward the mouth's own mirror axis
+        where the mouth mirrors well about one near it."""
+        p, shift, outer = self.params.prior, self._face.middle_shift, work.outer
+        if (outer.xs[-1] - outer.xs[0]) / work.sx < p.mirror_min_width:
+            return shift
+        seen = mirror_axis(
+            work.luminance, (outer.xs[0], outer.upper[0]), (outer.xs[-1], outer.upper[-1]), p.mirror
+        )
+        if seen is not None:
+            axis, score = seen
+            if score >= p.mirror_min_score and abs(axis - shift) <= p.mirror_max_disagreement:
+                shift += p.mirror_weight * (axis - shift)
+        return shift
+
     def _control_points(self, work: _Work, result: FrameResult, tracking: bool) -> str | None:
         """The six control points at the mouth's middle abscissa, the contours and the box, in
         frame pixels (mapped in one go), checked against the face's geometry; why they are
         not this face's mouth, if so."""
         outer, inner, region = work.outer, work.inner, work.region
-        x_mid = 0.5 * (outer.xs[0] + outer.xs[-1]) + self._face.middle_shift * (outer.xs[-1] - outer.xs[0])
+        shift = self._middle_shift(work)
+        x_mid = 0.5 * (outer.xs[0] + outer.xs[-1]) + shift * (outer.xs[-1] - outer.xs[0])
         ou, ol = outer.at(x_mid)
         iu, il = inner.at(x_mid)
         work_pts = np.array(
@@ -1122,7 +1152,7 @@ class Tracker:
         result.status = "tracked"
         result.centres = self._mouth.centres
         result.hue_space = self._hue_space()
-        result.middle_shift = self._face.middle_shift
+        result.middle_shift = shift
         result.points = points
         result.outer = mapped[10 : 10 + len(op)]
         result.inner = mapped[10 + len(op) :]
