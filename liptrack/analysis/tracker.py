@@ -241,7 +241,8 @@ class FrameResult:
     #: The mouth geometry the landmarks were read with (the loop checks a model against it).
     mouth_geometry: face_framing.MouthGeometry = face_framing.MOUTH_GEOMETRY
     #: Where the lips' middle lies from the corners' midpoint, a fraction of the mouth's width
-    #: along it (the head's turn: see middle_shift), for whoever moves the corners afterwards.
+    #: along it (the head's turn and the mouth's mirror axis: Tracker._middle_shift), for
+    #: whoever moves the corners afterwards.
     middle_shift: float = 0.0
     #: Control points the feedback loop found hidden (no lip evidence where the model puts
     #: lips: a hand, a finger, a microphone): their places are the model's, held.
