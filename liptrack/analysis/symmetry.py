@@ -15,6 +15,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from .corners import mouth_axes
+
 
 @dataclass(frozen=True)
 class MirrorParams:
@@ -51,12 +53,10 @@ def mirror_axis(
     the two sides, -1..1); None for corners too close to tell."""
     p = params
     left, right = np.asarray(left, float), np.asarray(right, float)
-    width = float(np.hypot(*(right - left)))
+    width, along, across = mouth_axes({"corner_left": left, "corner_right": right})
     if not np.isfinite(width) or width < 8.0:
         return None
     shifts, a_cols, b_cols, columns = _pairs(p.samples, p.reach, p.max_shift)
-    along = (right - left) / width
-    across = np.array([-along[1], along[0]])
     # The patch: the mouth resampled along and across the corners' line, samples per width.
     rows = round(p.band * p.samples)
     step = width / p.samples
