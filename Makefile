@@ -29,7 +29,7 @@ test: $(VENV)/.loops
 	$(PY) -m pytest
 
 bench: $(VENV)/.loops
-	$(PY) scripts/benchmark_corpus.py --mirrored --turned 20
+	$(PY) scripts/benchmark_corpus.py --mirrored --turned 20 --reduced 0.5
 	$(PY) scripts/benchmark_feedback_real.py
 	$(PY) scripts/benchmark_tracker.py
 	$(PY) scripts/benchmark_faps.py

@@ -2,7 +2,7 @@
 
     python scripts/benchmark_corpus.py [--dev ../shared/data/dev] [--out out/bench] [--jobs N]
                                        [--no-feedback] [--only photos|clips] [--compare OLD.json]
-                                       [--mirrored] [--turned DEG]
+                                       [--mirrored] [--turned DEG] [--reduced F]
 
 Photos: each folder of annotated photos (``photos/`` and the top level) tracked in one run as
 ``liptrack track DIR --stills`` does (the tracker's own face detection, nothing carried from one
@@ -24,7 +24,9 @@ before they are scored) and reports its distribution beside the corpus's: the sa
 chain that leans on the corpus's own particulars (a side the light comes from, a turn most heads
 share, a fix fitted to one clip's fold) does worse there. Unseen material is neither.
 ``--turned DEG`` tracks it again turned by DEG degrees each way (the points turned back): heads
-rolled further than the corpus's own, as unseen footage has them.
+rolled further than the corpus's own, as unseen footage has them. ``--reduced F`` tracks it
+again with every frame reduced to F of its size (the points scaled back up): a camera of lower
+resolution, or the face further from it.
 """
 
 from __future__ import annotations
@@ -126,32 +128,71 @@ class TurnedFootage(Footage):
 
     def back(self, result: FrameResult) -> FrameResult:
         """A result found on a turned frame, in the frame itself: its points and contours."""
-        if not result.tracked:
-            return result
-        m = cv2.invertAffineTransform(self.matrices[result.source])
+        m = cv2.invertAffineTransform(self.matrices[result.source]) if result.tracked else None
+        return _moved(result, lambda xy: np.asarray(xy, float) @ m[:, :2].T + m[:, 2])
 
-        def move(xy):
-            return np.asarray(xy, float) @ m[:, :2].T + m[:, 2]
 
-        result.points = {n: tuple(move(p).tolist()) for n, p in result.points.items()}
-        for name in ("outer", "inner"):
-            if getattr(result, name) is not None:
-                setattr(result, name, move(getattr(result, name)))
-        if result.bbox is not None:
-            x0, y0, x1, y1 = result.bbox
-            corners = move([(x0, y0), (x1, y0), (x0, y1), (x1, y1)])
-            result.bbox = (*corners.min(axis=0).tolist(), *corners.max(axis=0).tolist())
+def _moved(result: FrameResult, move) -> FrameResult:
+    """``result`` with its points, contours and box mapped by ``move`` ((n, 2) pixels -> (n, 2)
+    pixels; the box: the bounds of its mapped corners), a view's result back in the frame."""
+    if not result.tracked:
         return result
+    result.points = {n: tuple(move(p).tolist()) for n, p in result.points.items()}
+    for name in ("outer", "inner"):
+        if getattr(result, name) is not None:
+            setattr(result, name, move(getattr(result, name)))
+    if result.bbox is not None:
+        x0, y0, x1, y1 = result.bbox
+        corners = move([(x0, y0), (x1, y0), (x0, y1), (x1, y1)])
+        result.bbox = (*corners.min(axis=0).tolist(), *corners.max(axis=0).tolist())
+    return result
+
+
+class ReducedFootage(Footage):
+    """A footage whose frames come reduced to ``factor`` of their size (area resampling, as a
+    camera's own scaler does): a camera of lower resolution, or the face further away. Its
+    ``width`` and ``height`` are the reduced frames' (the loop's camera is set from them);
+    ``back`` scales a result's points up to the frame itself."""
+
+    def __init__(self, path, factor: float):
+        super().__init__(path)
+        self.factor = factor
+        self._source = Footage(path)  # decoded at its own size, checked against it
+        self.width, self.height = self._size(self.width, self.height)
+
+    def _size(self, width: int, height: int) -> tuple[int, int]:
+        return max(1, round(width * self.factor)), max(1, round(height * self.factor))
+
+    def __iter__(self):
+        self.scales = {}
+        for frame in self._source:
+            if frame.image is not None:
+                h, w = frame.image.shape[:2]
+                size = self._size(w, h)
+                frame.image = cv2.resize(frame.image, size, interpolation=cv2.INTER_AREA)
+                self.scales[frame.source] = (w / size[0], h / size[1])
+            yield frame
+        # What the decoding could not give, for the run's warnings as on the footage itself.
+        self.damaged, self.short = self._source.damaged, self._source.short
+
+    def back(self, result: FrameResult) -> FrameResult:
+        """A result found on a reduced frame, in the frame itself: its points and contours."""
+        scale = np.array(self.scales[result.source]) if result.tracked else None
+        # Pixel centres: (x + 0.5) * scale - 0.5.
+        return _moved(result, lambda xy: (np.asarray(xy, float) + 0.5) * scale - 0.5)
 
 
 def viewed(source: str, view: str | None) -> Footage:
-    """The footage of ``source`` as a view shows it: None as it is, "mirrored", or "turned D"
-    (D degrees, signed)."""
+    """The footage of ``source`` as a view shows it: None as it is, "mirrored", "turned D"
+    (D degrees, signed) or "reduced F" (to F of its size)."""
     if view is None:
         return open_footage(source)
     if view == "mirrored":
         return MirroredFootage(source)
-    return TurnedFootage(source, float(view.split()[1]))
+    kind, value = view.split()
+    if kind == "reduced":
+        return ReducedFootage(source, float(value))
+    return TurnedFootage(source, float(value))
 
 
 def _photo_entry(result: FrameResult, truth: dict) -> dict:
@@ -472,7 +513,7 @@ def _compare_lines(old: dict, new: dict) -> list[str]:
     lines = ["", "## Before / after", "", "| measure | before | after |", "|---|---|---|"]
     lines += _distribution_changes(old, new)
     for view in new:  # the other views are the nearest to unseen faces: judged too
-        if (view == "mirrored" or view.startswith("turned ")) and old.get(view):
+        if (view == "mirrored" or view.startswith(("turned ", "reduced "))) and old.get(view):
             lines += _distribution_changes(old[view], new[view], f"{view}: ")
     changed = []
     for kind in ("photos", "clips"):
@@ -515,10 +556,18 @@ def main() -> int:
         "--turned", type=float, metavar="DEG", help="the corpus turned by DEG degrees, either way, too"
     )
     ap.add_argument(
+        "--reduced",
+        type=float,
+        metavar="F",
+        help="the corpus reduced to F of its size too (a camera of lower resolution)",
+    )
+    ap.add_argument(
         "--both-ways", action="store_true", help="the clips tracked as `liptrack track --both-ways`"
     )
     ap.add_argument("--one-way", action="store_true", help="the clips tracked as `liptrack track --one-way`")
     args = ap.parse_args()
+    if args.reduced is not None and not 0 < args.reduced < 1:
+        ap.error(f"--reduced {args.reduced:g}: F is a share of the frames' size, between 0 and 1")
     dev, out = Path(args.dev), Path(args.out)
     if not dev.is_dir():
         print(f"error: {dev}: no development data (the corpus benchmark needs it)", file=sys.stderr)
@@ -530,10 +579,10 @@ def main() -> int:
     t0 = time.perf_counter()
     photos: dict[str, dict] = {}
     clip_items: dict[str, dict] = {}
-    # The corpus again in other views (see viewed): mirrored, turned either way.
-    views = (["mirrored"] if args.mirrored else []) + (
-        [f"turned {args.turned:+g}", f"turned {-args.turned:+g}"] if args.turned else []
-    )
+    # The corpus again in other views (see viewed): mirrored, turned either way, reduced.
+    turned = [f"turned {args.turned:+g}", f"turned {-args.turned:+g}"] if args.turned else []
+    reduced = [f"reduced {args.reduced:g}"] if args.reduced else []
+    views = (["mirrored"] if args.mirrored else []) + turned + reduced
     view_photos: dict[str, dict[str, dict]] = {v: {} for v in views}
     view_clips: dict[str, dict[str, dict]] = {v: {} for v in views}
     from tqdm import tqdm
@@ -622,7 +671,18 @@ def main() -> int:
             "that holds the whole frame, black beyond it; the points turned back before they are "
             "scored): heads rolled further than the corpus's own, as unseen footage has them.",
         ]
-        lines += _view_lines(views[-2:], summary, view_clips, clip_items)
+        lines += _view_lines(turned, summary, view_clips, clip_items)
+    if args.reduced:
+        lines += [
+            "",
+            f"## The corpus reduced to {args.reduced:g} of its size",
+            "",
+            "The same photos and clips with every frame reduced (area resampling; the points scaled "
+            "back up before they are scored): a camera of lower resolution, or the face further from "
+            "it. Errors stay in % of the mouth width, so a chain that holds its figures here does not "
+            "lean on the corpus's sizes.",
+        ]
+        lines += _view_lines(reduced, summary, view_clips, clip_items)
     lines += _offset_lines(photos, clip_items)
     lines += _state_lines(photos, clip_items)
     if args.compare and Path(args.compare).exists():
