@@ -119,8 +119,11 @@ class FeedbackParams:
     agree: float = 0.5
     #: A plain re-run within this of the tracked point confirms it (the model was wrong).
     confirm: float = 0.08
-    #: Spread of a snake point around the model (before trust), and of the priors.
-    point_sigma: float = 0.05
+    #: Spread of a snake point around the model (before trust), and of the priors. A
+    #: curve's snake points are not independent (the snake's own smoothness ties them), so
+    #: each counts for less than one measurement would: 0.05 let a failure that bends one
+    #: curve (a highlight, a beard) pull the model with it (TUNING.md).
+    point_sigma: float = 0.07
     min_sigma: float = 0.5  # pixels
     thickness_sigma: float = 0.15
     #: A neutral's upper and lower lip as thick as real lips are (fractions of its mouth
@@ -158,7 +161,7 @@ class FeedbackParams:
     #: beyond, it is no longer a correction but a guess.
     max_correction: float = 0.8
     #: A point is bad only this many standard deviations of the model's prediction away.
-    significance: float = 2.0
+    significance: float = 1.5
     #: At most this many points of a frame are corrected.
     max_bad: int = 3
     #: A lip part shows less than this fraction of its neutral lip evidence, both where the
