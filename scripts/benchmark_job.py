@@ -12,7 +12,8 @@ of --repeat runs):
   come from: dlib's HOG face detector and 68-point predictor on every frame, as its examples
   run it (upsampled once) and without upsampling; the whole process too (imports, models,
   decoding). Target: 15 times faster. Also with ``--both-ways`` (every frame looked at mirrored
-  too: a second chain run a frame). The peer needs ``pip install '.[peer]'``.
+  too: a second chain run a frame). The peer needs ``pip install -e '.[peer]'`` (editable, as
+  make installs: a plain install puts a copy of liptrack ahead of the checkout).
 * one photo (``liptrack track photo.jpg``; target 0.8 s) and ``liptrack bake`` of the 75 GRID
   frames to USD + GLB + .fap (target 1.5 s).
 * where a track's time goes: imports, compiled loops, set-up (rig, model, loop), decoding,
@@ -471,7 +472,7 @@ def main() -> int:
             import face_recognition_models  # noqa: F401
         except ImportError:
             print(
-                "benchmark_job: no dlib peer (pip install '.[peer]'); measuring liptrack alone",
+                "benchmark_job: no dlib peer (pip install -e '.[peer]'); measuring liptrack alone",
                 file=sys.stderr,
             )
             peer = False
